@@ -1,0 +1,3 @@
+from synthair_companion.cli import main
+
+raise SystemExit(main())

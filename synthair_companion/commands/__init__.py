@@ -1,0 +1,1 @@
+"""One module per ``synthair`` command (``add_arguments`` + ``run``)."""

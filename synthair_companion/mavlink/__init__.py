@@ -1,0 +1,7 @@
+"""MAVLink edge: frame reading and decoding into typed samples (SI units)."""
+
+import os
+
+# The ardupilotmega v2 dialect includes common and the ArduPilot messages we need
+# (WIND, RPM, ESC_TELEMETRY_*, AIRSPEED_AUTOCAL). integration_notes.md: set before import.
+os.environ.setdefault("MAVLINK20", "1")

@@ -1,0 +1,449 @@
+"""MAVLink messages -> typed samples in SI units (body FRD, NED).
+
+Units are converted here and nowhere else: mG -> m/s^2, mrad/s -> rad/s, cm/s -> m/s,
+hPa -> Pa, cdegC -> K, cdeg -> rad, mm -> m.
+
+Time base: samples are stamped with the autopilot's own clock (time_boot_ms /
+time_usec) shifted onto the epoch by the offset of the first timed message, and kept
+until the autopilot reboots (its clock goes back). Messages without a time field take
+the latest autopilot time seen. The record (arrival) time is kept as ``rx_s``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from synthair_companion.core import samples as S
+from synthair_companion.core.airdata import eas2tas, pitot_eas
+from synthair_companion.mavlink.dialect import mavlink
+from synthair_companion.settings.profile import ChannelSource, InputsSection
+
+G0 = 9.80665
+MG_TO_MPS2 = G0 / 1000.0
+
+#: MAV_AUTOPILOT_INVALID: heartbeats from GCSs, companions and peripherals.
+_AUTOPILOT_INVALID = mavlink.MAV_AUTOPILOT_INVALID
+_MAV_TYPE_GCS = mavlink.MAV_TYPE_GCS
+#: A clock step back larger than this [s] is a reboot of the autopilot.
+_REBOOT_STEP_S = 1.0
+#: EXTENDED_SYS_STATE.landed_state: 1 on ground, 2 in air, 3 takeoff, 4 landing.
+_LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
+
+
+@dataclass
+class DecodeStats:
+    rejected: dict[str, int] = field(default_factory=dict)
+    reboots: int = 0
+    foreign_system: int = 0
+
+    def reject(self, why: str) -> None:
+        self.rejected[why] = self.rejected.get(why, 0) + 1
+
+
+def _finite(*xs: float) -> bool:
+    return all(math.isfinite(x) for x in xs)
+
+
+class Decoder:
+    """Stateful decoder for one autopilot (the first one that sends a HEARTBEAT)."""
+
+    #: Message ids this decoder reads (the tlog reader decodes only these).
+    WANTED = frozenset(
+        getattr(mavlink, f"MAVLINK_MSG_ID_{n}")
+        for n in (
+            "HEARTBEAT", "ATTITUDE", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "SCALED_IMU",
+            "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU", "GLOBAL_POSITION_INT",
+            "LOCAL_POSITION_NED", "GPS_RAW_INT", "SCALED_PRESSURE", "SCALED_PRESSURE2",
+            "AIRSPEED", "VFR_HUD", "AIRSPEED_AUTOCAL", "PARAM_VALUE", "ESC_TELEMETRY_1_TO_4",
+            "ESC_TELEMETRY_5_TO_8", "ESC_TELEMETRY_9_TO_12", "RPM", "RAW_RPM",
+            "SERVO_OUTPUT_RAW", "NAMED_VALUE_FLOAT", "EXTENDED_SYS_STATE", "WIND", "SYSTEM_TIME",
+        )
+    )
+
+    def __init__(self, inputs: InputsSection, system_id: int | None = None):
+        self.inputs = inputs
+        self.system_id = system_id
+        self.stats = DecodeStats()
+        self._offset_s: float | None = None
+        self._last_boot_s: float | None = None
+        self._last_t: float | None = None
+        self._last_seen: dict[str, float] = {}
+        self._ratio = inputs.pitot_ratio
+        self._ratio_from_autocal = False
+        self._eas2tas: float | None = None
+        self._eas2tas_t = -math.inf
+        self._static_pa: float | None = None
+        self._esc_rpm: dict[int, float] = {}
+        self._servo: dict[int, float] = {}
+        self._dispatch = {
+            "HEARTBEAT": self._heartbeat,
+            "ATTITUDE": self._attitude,
+            "ATTITUDE_QUATERNION": self._attitude_q,
+            "HIGHRES_IMU": self._highres_imu,
+            "SCALED_IMU": self._scaled_imu,
+            "SCALED_IMU2": self._scaled_imu,
+            "SCALED_IMU3": self._scaled_imu,
+            "RAW_IMU": self._raw_imu,
+            "GLOBAL_POSITION_INT": self._global_pos,
+            "LOCAL_POSITION_NED": self._local_pos,
+            "GPS_RAW_INT": self._gps_raw,
+            "SCALED_PRESSURE": self._scaled_pressure,
+            "SCALED_PRESSURE2": self._scaled_pressure,
+            "AIRSPEED": self._airspeed,
+            "VFR_HUD": self._vfr_hud,
+            "AIRSPEED_AUTOCAL": self._autocal,
+            "PARAM_VALUE": self._param,
+            "ESC_TELEMETRY_1_TO_4": self._esc,
+            "ESC_TELEMETRY_5_TO_8": self._esc,
+            "ESC_TELEMETRY_9_TO_12": self._esc,
+            "RPM": self._rpm,
+            "RAW_RPM": self._raw_rpm,
+            "SERVO_OUTPUT_RAW": self._servo_raw,
+            "NAMED_VALUE_FLOAT": self._named_float,
+            "EXTENDED_SYS_STATE": self._ext_sys_state,
+            "WIND": self._wind,
+            "SYSTEM_TIME": self._system_time,
+        }
+
+    # ------------------------------------------------------------------ entry point
+    def decode(self, msg, rx_s: float) -> list[S.Sample]:
+        """Samples carried by one message (often none). Never raises on bad content:
+        non-finite or out-of-range fields are rejected and counted."""
+        handler = self._dispatch.get(msg.get_type())
+        if handler is None:
+            return []
+        hdr = msg.get_header()
+        if msg.get_type() == "HEARTBEAT":
+            return handler(msg, rx_s, hdr)
+        if self.system_id is not None and hdr.srcSystem != self.system_id:
+            self.stats.foreign_system += 1
+            return []
+        if self.system_id is None and hdr.srcComponent != 1:
+            # Before the autopilot has identified itself, trust only component 1.
+            return []
+        try:
+            return handler(msg, rx_s)
+        except (ValueError, OverflowError, ZeroDivisionError, TypeError, AttributeError):
+            self.stats.reject(f"{msg.get_type()}: malformed")
+            return []
+
+    # ------------------------------------------------------------------ time base
+    def _clock(self, boot_s: float, rx_s: float) -> float:
+        if self._offset_s is None:
+            self._offset_s = rx_s - boot_s
+        elif self._last_boot_s is not None and boot_s < self._last_boot_s - _REBOOT_STEP_S:
+            self.stats.reboots += 1
+            self._offset_s = rx_s - boot_s
+        self._last_boot_s = boot_s
+        t = boot_s + self._offset_s
+        self._last_t = t
+        return t
+
+    def _now(self, rx_s: float) -> float:
+        """Time for messages without a time field."""
+        return self._last_t if self._last_t is not None else rx_s
+
+    @property
+    def time_offset_s(self) -> float | None:
+        return self._offset_s
+
+    def _use(self, kind: str, priority: list[str], mtype: str, t: float) -> bool:
+        """Failover between sources of the same input (see InputsSection)."""
+        if mtype not in priority:
+            return False
+        self._last_seen[mtype] = t
+        fo = self.inputs.failover_s
+        for higher in priority:
+            if higher == mtype:
+                return True
+            seen = self._last_seen.get(higher)
+            if seen is not None and t - seen <= fo:
+                return False
+        return True
+
+    # ------------------------------------------------------------------ handlers
+    def _heartbeat(self, m, rx_s, hdr):
+        if (
+            self.system_id is None
+            and m.autopilot != _AUTOPILOT_INVALID
+            and m.type != _MAV_TYPE_GCS
+        ):
+            self.system_id = hdr.srcSystem
+        return []
+
+    def _system_time(self, m, rx_s):
+        self._clock(m.time_boot_ms * 1e-3, rx_s)
+        return []
+
+    def _attitude(self, m, rx_s):
+        t = self._clock(m.time_boot_ms * 1e-3, rx_s)
+        if not self._use("attitude", self.inputs.attitude, "ATTITUDE", t):
+            return []
+        if not _finite(m.roll, m.pitch, m.yaw):
+            self.stats.reject("ATTITUDE: non-finite")
+            return []
+        return [S.AttitudeSample(t, rx_s, m.roll, m.pitch, m.yaw, "ATTITUDE")]
+
+    def _attitude_q(self, m, rx_s):
+        t = self._clock(m.time_boot_ms * 1e-3, rx_s)
+        if not self._use("attitude", self.inputs.attitude, "ATTITUDE_QUATERNION", t):
+            return []
+        qw, qx, qy, qz = m.q1, m.q2, m.q3, m.q4
+        n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        if not _finite(n) or n < 0.5:
+            self.stats.reject("ATTITUDE_QUATERNION: invalid")
+            return []
+        qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
+        roll = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (qw * qy - qz * qx))))
+        yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+        return [S.AttitudeSample(t, rx_s, roll, pitch, yaw, "ATTITUDE_QUATERNION")]
+
+    def _imu(self, mtype, t, rx_s, acc, gyr):
+        if not self._use("imu", self.inputs.imu, mtype, t):
+            return []
+        if not _finite(*acc, *gyr):
+            self.stats.reject(f"{mtype}: non-finite")
+            return []
+        # 16 g / 35 rad/s are beyond any airframe we fly; larger values are corruption.
+        if max(abs(a) for a in acc) > 16 * G0 or max(abs(g) for g in gyr) > 35.0:
+            self.stats.reject(f"{mtype}: out of range")
+            return []
+        return [S.ImuSample(t, rx_s, acc, gyr, mtype)]
+
+    def _highres_imu(self, m, rx_s):
+        t = self._clock(m.time_usec * 1e-6, rx_s)
+        out = self._imu(
+            "HIGHRES_IMU", t, rx_s, (m.xacc, m.yacc, m.zacc), (m.xgyro, m.ygyro, m.zgyro)
+        )
+        # PX4 reports the pitot differential pressure here [hPa].
+        if "HIGHRES_IMU" in self.inputs.pitot and _finite(m.diff_pressure, m.abs_pressure):
+            if m.abs_pressure > 0:
+                self._static_pa = m.abs_pressure * 100.0
+            if self._use("pitot", self.inputs.pitot, "HIGHRES_IMU", t):
+                out += self._pitot_from_dp(t, rx_s, m.diff_pressure * 100.0, "HIGHRES_IMU")
+        return out
+
+    def _scaled_imu(self, m, rx_s):
+        t = self._clock(m.time_boot_ms * 1e-3, rx_s)
+        return self._imu(
+            m.get_type(), t, rx_s,
+            (m.xacc * MG_TO_MPS2, m.yacc * MG_TO_MPS2, m.zacc * MG_TO_MPS2),
+            (m.xgyro * 1e-3, m.ygyro * 1e-3, m.zgyro * 1e-3),
+        )
+
+    def _raw_imu(self, m, rx_s):
+        # ArduPilot scales RAW_IMU like SCALED_IMU (mG, mrad/s) -- integration_notes.md.
+        t = self._clock(m.time_usec * 1e-6, rx_s)
+        return self._imu(
+            "RAW_IMU", t, rx_s,
+            (m.xacc * MG_TO_MPS2, m.yacc * MG_TO_MPS2, m.zacc * MG_TO_MPS2),
+            (m.xgyro * 1e-3, m.ygyro * 1e-3, m.zgyro * 1e-3),
+        )
+
+    def _velocity(self, mtype, t, rx_s, vel, acc=None):
+        if not self._use("velocity", self.inputs.velocity, mtype, t):
+            return []
+        if not _finite(*vel) or max(abs(x) for x in vel) > 150.0:
+            self.stats.reject(f"{mtype}: invalid velocity")
+            return []
+        return [S.VelocitySample(t, rx_s, vel, mtype, acc)]
+
+    def _global_pos(self, m, rx_s):
+        t = self._clock(m.time_boot_ms * 1e-3, rx_s)
+        out: list[S.Sample] = [S.AltitudeSample(t, rx_s, m.alt * 1e-3, m.relative_alt * 1e-3,
+                                                "GLOBAL_POSITION_INT")]
+        return out + self._velocity(
+            "GLOBAL_POSITION_INT", t, rx_s, (m.vx * 1e-2, m.vy * 1e-2, m.vz * 1e-2)
+        )
+
+    def _local_pos(self, m, rx_s):
+        t = self._clock(m.time_boot_ms * 1e-3, rx_s)
+        return self._velocity("LOCAL_POSITION_NED", t, rx_s, (m.vx, m.vy, m.vz))
+
+    def _gps_raw(self, m, rx_s):
+        t = self._now(rx_s)
+        # GPS_RAW_INT has ground speed and course only: no vertical velocity, so it
+        # cannot stand in for a 3-axis velocity source. It is used only when it is
+        # the sole source, with vertical velocity taken as unknown (NaN is never
+        # fused: the pipeline drops that row).
+        if m.fix_type < 3 or m.vel == 65535 or m.cog == 65535:
+            if "GPS_RAW_INT" in self.inputs.velocity:
+                self.stats.reject("GPS_RAW_INT: no 3D fix")
+            return []
+        if not self._use("velocity", self.inputs.velocity, "GPS_RAW_INT", t):
+            return []
+        spd, cog = m.vel * 1e-2, math.radians(m.cog * 1e-2)
+        acc = m.vel_acc * 1e-3 if getattr(m, "vel_acc", 0) else None
+        return [S.VelocitySample(t, rx_s, (spd * math.cos(cog), spd * math.sin(cog), math.nan),
+                                 "GPS_RAW_INT", acc)]
+
+    # -- pitot --------------------------------------------------------------------
+    def _current_eas2tas(self, t: float) -> float:
+        if self._eas2tas is not None and t - self._eas2tas_t < 30.0:
+            return self._eas2tas
+        if self._static_pa is not None and self._static_pa > 1000.0:
+            return eas2tas(self._static_pa)
+        return 1.0
+
+    def _pitot_from_dp(self, t, rx_s, dp_pa, src):
+        if not _finite(dp_pa) or abs(dp_pa) > 20_000.0:
+            self.stats.reject(f"{src}: invalid differential pressure")
+            return []
+        eas = pitot_eas(dp_pa, self._ratio)
+        return [S.PitotSample(t, rx_s, eas * self._current_eas2tas(t), eas, src)]
+
+    def _scaled_pressure(self, m, rx_s):
+        t = self._clock(m.time_boot_ms * 1e-3, rx_s)
+        mtype = m.get_type()
+        out: list[S.Sample] = []
+        if _finite(m.press_abs) and m.press_abs > 10.0:
+            self._static_pa = m.press_abs * 100.0
+            out.append(S.AirSample(t, rx_s, self._static_pa, None, mtype))
+        if self._use("pitot", self.inputs.pitot, mtype, t):
+            out += self._pitot_from_dp(t, rx_s, m.press_diff * 100.0, mtype)
+        return out
+
+    def _reported_airspeed(self, t, rx_s, value, src):
+        if not _finite(value) or not 0.0 <= value < 150.0:
+            self.stats.reject(f"{src}: invalid airspeed")
+            return []
+        k = self._current_eas2tas(t)
+        if self.inputs.reported_airspeed_is_eas:
+            return [S.PitotSample(t, rx_s, value * k, value, src)]
+        return [S.PitotSample(t, rx_s, value, value / k, src)]
+
+    def _airspeed(self, m, rx_s):
+        t = self._now(rx_s)
+        if not self._use("pitot", self.inputs.pitot, "AIRSPEED", t):
+            return []
+        return self._reported_airspeed(t, rx_s, m.airspeed, "AIRSPEED")
+
+    def _vfr_hud(self, m, rx_s):
+        t = self._now(rx_s)
+        out: list[S.Sample] = []
+        for group, src in (("pusher", self.inputs.pusher_rpm), ("hover", self.inputs.hover_rpm)):
+            if src is not None and src.message == "THROTTLE":
+                out.append(S.RpmSample(t, rx_s, group, self._linear(src, m.throttle), "THROTTLE"))
+        if self._use("pitot", self.inputs.pitot, "VFR_HUD", t):
+            out += self._reported_airspeed(t, rx_s, m.airspeed, "VFR_HUD")
+        return out
+
+    def _autocal(self, m, rx_s):
+        t = self._now(rx_s)
+        if _finite(m.ratio, m.EAS2TAS) and 0.5 < m.ratio < 10.0 and 0.5 < m.EAS2TAS < 3.0:
+            self._ratio = m.ratio
+            self._ratio_from_autocal = True
+            self._eas2tas = m.EAS2TAS
+            self._eas2tas_t = t
+        return []
+
+    def _param(self, m, rx_s):
+        name = m.param_id.decode() if isinstance(m.param_id, bytes) else m.param_id
+        if name in ("ARSPD_RATIO", "ARSPD1_RATIO") and not self._ratio_from_autocal:
+            if _finite(m.param_value) and 0.5 < m.param_value < 10.0:
+                self._ratio = m.param_value
+        return []
+
+    @property
+    def pitot_ratio(self) -> float:
+        return self._ratio
+
+    # -- motors and skew --------------------------------------------------------------
+    @staticmethod
+    def _linear(src: ChannelSource, raw: float) -> float:
+        f = (raw - src.raw_min) / (src.raw_max - src.raw_min)
+        f = min(max(f, 0.0), 1.0)
+        return src.value_min + f * (src.value_max - src.value_min)
+
+    def _channel_samples(self, t, rx_s, kind: str, values: dict[int, float]) -> list[S.Sample]:
+        """Emit RPM/skew samples for the sources that read ``kind`` messages."""
+        out: list[S.Sample] = []
+        for group, src in (
+            ("pusher", self.inputs.pusher_rpm),
+            ("hover", self.inputs.hover_rpm),
+            ("skew", self.inputs.skew_deg),
+        ):
+            if src is None or src.message != kind:
+                continue
+            got = [values[i] for i in src.indices if i in values]
+            if not got:
+                continue
+            v = sum(got) / len(got)
+            if kind == "SERVO_OUTPUT_RAW":
+                if v <= 0:  # channel not driven
+                    continue
+                v = self._linear(src, v)
+            else:
+                v *= src.scale
+            if not _finite(v):
+                self.stats.reject(f"{kind}: non-finite")
+                continue
+            if group == "skew":
+                out.append(S.SkewSample(t, rx_s, math.radians(v), kind))
+            else:
+                out.append(S.RpmSample(t, rx_s, group, max(v, 0.0), kind))
+        return out
+
+    def _esc(self, m, rx_s):
+        base = {"ESC_TELEMETRY_1_TO_4": 0, "ESC_TELEMETRY_5_TO_8": 4}.get(m.get_type(), 8)
+        for i, rpm in enumerate(m.rpm):
+            self._esc_rpm[base + i] = float(rpm)
+        return self._channel_samples(self._now(rx_s), rx_s, "ESC_TELEMETRY", self._esc_rpm)
+
+    def _rpm(self, m, rx_s):
+        vals = {i: v for i, v in enumerate((m.rpm1, m.rpm2)) if v >= 0 and _finite(v)}
+        return self._channel_samples(self._now(rx_s), rx_s, "RPM", vals)
+
+    def _raw_rpm(self, m, rx_s):
+        if m.frequency < 0 or not _finite(m.frequency):
+            return []
+        return self._channel_samples(self._now(rx_s), rx_s, "RAW_RPM", {m.index: m.frequency})
+
+    def _servo_raw(self, m, rx_s):
+        base = 16 if m.port == 1 else 0
+        for i in range(1, 17):
+            v = getattr(m, f"servo{i}_raw", None)
+            if v is not None:
+                self._servo[base + i] = float(v)
+        return self._channel_samples(self._now(rx_s), rx_s, "SERVO_OUTPUT_RAW", self._servo)
+
+    def _named_float(self, m, rx_s):
+        name = m.name.decode(errors="replace") if isinstance(m.name, bytes) else m.name
+        name = name.rstrip("\x00")
+        t = self._now(rx_s)
+        out: list[S.Sample] = []
+        for group, src in (
+            ("pusher", self.inputs.pusher_rpm),
+            ("hover", self.inputs.hover_rpm),
+            ("skew", self.inputs.skew_deg),
+        ):
+            if src is None or src.message != "NAMED_VALUE_FLOAT" or src.name != name:
+                continue
+            v = m.value * src.scale
+            if not _finite(v):
+                self.stats.reject("NAMED_VALUE_FLOAT: non-finite")
+                continue
+            if group == "skew":
+                out.append(S.SkewSample(t, rx_s, math.radians(v), "NAMED_VALUE_FLOAT"))
+            else:
+                out.append(S.RpmSample(t, rx_s, group, max(v, 0.0), "NAMED_VALUE_FLOAT"))
+        return out
+
+    # -- state and references ------------------------------------------------------------
+    def _ext_sys_state(self, m, rx_s):
+        if m.landed_state == 0:  # MAV_LANDED_STATE_UNDEFINED
+            return []
+        return [S.LandedSample(self._now(rx_s), rx_s, m.landed_state == _LANDED_ON_GROUND,
+                               "EXTENDED_SYS_STATE")]
+
+    def _wind(self, m, rx_s):
+        # ArduPilot: direction = degrees(atan2(-wind.y, -wind.x)), i.e. where the wind
+        # comes FROM; speed = |wind| (3D); speed_z = wind.z (NED, down positive).
+        if not _finite(m.direction, m.speed, m.speed_z):
+            return []
+        d = math.radians(m.direction)
+        h = math.sqrt(max(m.speed * m.speed - m.speed_z * m.speed_z, 0.0))
+        return [S.ReferenceWindSample(self._now(rx_s), rx_s,
+                                      (-h * math.cos(d), -h * math.sin(d), m.speed_z), "WIND")]

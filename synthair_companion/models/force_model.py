@@ -1,0 +1,96 @@
+"""The whole-vehicle force model: specific force a = F / m (paper Eq. 5, 30-32)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from synthair_companion.models.aero import flow
+from synthair_companion.models.components import Fuselage, HoverRotors, Propeller, Wing
+
+
+@dataclass(frozen=True, slots=True)
+class ModelInputs:
+    """Actuator inputs of the force model (paper Eq. 34: omega_p, omega_h, Lambda)."""
+
+    pusher_rpm: float = 0.0
+    hover_rpm: float = 0.0
+    skew_rad: float = math.pi / 2
+
+
+@dataclass(frozen=True)
+class ForceModel:
+    """Sum of components. ``axes`` says which specific-force axes the model predicts
+    well enough to be fused as measurements (Eq. 30-32); an axis with no modelled
+    component is left out rather than fused as "zero force"."""
+
+    mass_kg: float
+    fuselage: Fuselage | None = None
+    hover: HoverRotors | None = None
+    propeller: Propeller | None = None
+    wing: Wing | None = None
+    alpha_limit_rad: float = math.radians(15.0)
+    axes: tuple[bool, bool, bool] = field(default=(True, True, True))
+
+    def specific_force(
+        self, vel_body_mps: tuple[float, float, float], inputs: ModelInputs
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted accelerometer specific force [m/s^2] (body FRD) and its 3x3
+        Jacobian with respect to (u, v, w) [1/s]."""
+        u, v, w = vel_body_mps
+        fl = flow(u, v, w, self.alpha_limit_rad)
+        f = np.zeros(3)
+        j = np.zeros((3, 3))
+        if self.fuselage is not None:
+            ff, jf = self.fuselage.force(u, v, w, fl)
+            f += ff
+            j += jf
+        if self.hover is not None:
+            ff, jf = self.hover.force(u, v, w, inputs.hover_rpm)
+            f += ff
+            j += jf
+        if self.propeller is not None:
+            ff, jf = self.propeller.force(u, v, w, inputs.pusher_rpm)
+            f += ff
+            j += jf
+        if self.wing is not None:
+            ff, jf = self.wing.force(u, v, w, fl, inputs.skew_rad)
+            f += ff
+            j += jf
+        inv_m = 1.0 / self.mass_kg
+        return f * inv_m, j * inv_m
+
+
+def build_force_model(profile_model, mass_kg: float) -> ForceModel | None:
+    """ForceModel from a profile's ``[model]`` section (settings.profile.ModelSection)."""
+    if profile_model is None:
+        return None
+    m = profile_model
+    fus = (
+        Fuselage(kx=m.fuselage.kx, ky_beta=m.fuselage.ky_beta, ky_v=m.fuselage.ky_v)
+        if m.fuselage
+        else None
+    )
+    hov = (
+        HoverRotors(kx=m.hover.kx, ky=m.hover.ky, kz=m.hover.kz, min_rpm=m.hover.min_rpm)
+        if m.hover
+        else None
+    )
+    prop = (
+        Propeller(k1=m.propeller.k1, k2=m.propeller.k2, k3=m.propeller.k3,
+                  min_rpm=m.propeller.min_rpm)
+        if m.propeller
+        else None
+    )
+    wing = Wing(kx=tuple(m.wing.kx), kz=tuple(m.wing.kz), ky=m.wing.ky) if m.wing else None
+    return ForceModel(
+        mass_kg=mass_kg,
+        fuselage=fus,
+        hover=hov,
+        propeller=prop,
+        wing=wing,
+        alpha_limit_rad=math.radians(m.alpha_limit_deg),
+        axes=tuple(m.fuse_axes),
+    )

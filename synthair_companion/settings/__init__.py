@@ -1,0 +1,1 @@
+"""Typed configuration: vehicle profiles and the service configuration."""
