@@ -37,7 +37,9 @@ def skew3(x: np.ndarray | tuple[float, float, float]) -> np.ndarray:
     return np.array(((0.0, -x[2], x[1]), (x[2], 0.0, -x[0]), (-x[1], x[0], 0.0)))
 
 
-def rotation_integrals(gyro: tuple[float, float, float], dt: float) -> tuple[np.ndarray, np.ndarray]:
+def rotation_integrals(
+    gyro: tuple[float, float, float], dt: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Phi = exp(-[omega]x dt) and Gamma = int_0^dt exp(-[omega]x s) ds (Rodrigues)."""
     k = skew3(gyro)
     k2 = k @ k

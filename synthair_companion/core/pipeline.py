@@ -289,7 +289,8 @@ class Pipeline:
             (float(x[0]), float(x[1]), float(x[2])), ModelInputs(rpm_p, rpm_h, skew)
         )
         r = self.noise.r_accel_model
-        gain_z = az_skew_gain(skew) if (self.profile.filter.az_skew_schedule and self.has_skew_input) else 1.0
+        scheduled = self.profile.filter.az_skew_schedule and self.has_skew_input
+        gain_z = az_skew_gain(skew) if scheduled else 1.0
         for i, nm in enumerate(("accel_x", "accel_y", "accel_z")):
             if not m.axes[i]:
                 continue
