@@ -8,6 +8,10 @@ STAMP  := $(VENV)/.installed
 .PHONY: demo test bench lint venv clean
 
 $(STAMP): pyproject.toml
+	@command -v lua5.3 >/dev/null 2>&1 || command -v lua5.4 >/dev/null 2>&1 || \
+	  { echo "installing a Lua interpreter (lua5.3, as embedded in ArduPilot) for the script tests"; \
+	    (apt-get update -qq && apt-get install -y -qq lua5.3) >/dev/null 2>&1 || \
+	    echo "warning: could not install lua5.3; tests/test_lua.py will fail"; }
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'

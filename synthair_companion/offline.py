@@ -39,7 +39,7 @@ def iter_samples(
 ) -> Iterator[tuple[float, S.Sample]]:
     """(log-relative record time, sample) for every sample in [start_s, end_s]."""
     t0 = None
-    for rec in iter_tlog(path, stats, wanted_ids=Decoder.WANTED):
+    for rec in iter_tlog(path, stats, wanted_ids=Decoder.WANTED, fast=True):
         if t0 is None:
             t0 = rec.rx_s
         rel = rec.rx_s - t0

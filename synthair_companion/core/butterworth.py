@@ -60,3 +60,79 @@ class Butter2:
         self.z1 = b1 * x - a1 * y + self.z2
         self.z2 = b2 * x - a2 * y
         return y
+
+
+class AdaptiveButter2:
+    """A Butter2 whose sample rate is learnt from the sample intervals.
+
+    The rate is a slow running mean of 1/dt (so it is deterministic and stable); the
+    filter is redesigned only when it moves by more than 20 %. The cutoff is capped at
+    ``max_fraction`` of the rate (a 5 Hz cutoff cannot run on a 10 Hz stream).
+    """
+
+    __slots__ = ("n", "cutoff_hz", "max_fraction", "rate_hz", "_dt", "_f")
+
+    def __init__(self, n: int, cutoff_hz: float | None, max_fraction: float = 0.4):
+        self.n = n
+        self.cutoff_hz = cutoff_hz
+        self.max_fraction = max_fraction
+        self.rate_hz: float | None = None
+        self._dt: float | None = None
+        self._f: Butter2 | None = None
+
+    def reset(self) -> None:
+        if self._f is not None:
+            self._f.reset()
+
+    def __call__(self, x: np.ndarray, dt: float) -> np.ndarray:
+        if dt > 0:
+            self._dt = dt if self._dt is None else 0.95 * self._dt + 0.05 * dt
+        if self._f is None or (
+            self._dt is not None and abs(1.0 / self._dt - self.rate_hz) > 0.2 * self.rate_hz
+        ):
+            rate = 1.0 / self._dt if self._dt else 25.0
+            fc = self.cutoff_hz
+            if fc is not None:
+                fc = min(fc, self.max_fraction * rate)
+            self._f = Butter2(self.n, fc, rate)
+            self.rate_hz = rate
+        return self._f(x)
+
+
+class ScalarButter2:
+    """The same adaptive 2nd-order low-pass for one channel, on Python floats (numpy's
+    per-call overhead dominates for a single value)."""
+
+    __slots__ = ("cutoff_hz", "max_fraction", "rate_hz", "_dt", "_c", "_z1", "_z2", "_primed")
+
+    def __init__(self, cutoff_hz: float, max_fraction: float = 0.4):
+        self.cutoff_hz = cutoff_hz
+        self.max_fraction = max_fraction
+        self.rate_hz: float | None = None
+        self._dt: float | None = None
+        self._c: tuple[float, float, float, float, float] | None = None
+        self._z1 = self._z2 = 0.0
+        self._primed = False
+
+    def reset(self) -> None:
+        self._primed = False
+
+    def __call__(self, x: float, dt: float) -> float:
+        if dt > 0:
+            self._dt = dt if self._dt is None else 0.95 * self._dt + 0.05 * dt
+        if self._c is None or (
+            self._dt is not None and abs(1.0 / self._dt - self.rate_hz) > 0.2 * self.rate_hz
+        ):
+            rate = 1.0 / self._dt if self._dt else 25.0
+            b, a = butter2_coefficients(min(self.cutoff_hz, self.max_fraction * rate), rate)
+            self._c = (float(b[0]), float(b[1]), float(b[2]), float(a[1]), float(a[2]))
+            self.rate_hz = rate
+        b0, b1, b2, a1, a2 = self._c
+        if not self._primed:
+            self._z1 = (b1 + b2 - a1 - a2) * x
+            self._z2 = (b2 - a2) * x
+            self._primed = True
+        y = b0 * x + self._z1
+        self._z1 = b1 * x - a1 * y + self._z2
+        self._z2 = b2 * x - a2 * y
+        return y

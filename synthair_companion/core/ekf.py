@@ -27,6 +27,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dgesv as _dgesv
+from scipy.linalg.lapack import dposv as _dposv
 
 GRAVITY_MPS2 = 9.80665
 _I6 = np.eye(6)
@@ -40,22 +42,38 @@ def skew3(x: np.ndarray | tuple[float, float, float]) -> np.ndarray:
 def rotation_integrals(
     gyro: tuple[float, float, float], dt: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Phi = exp(-[omega]x dt) and Gamma = int_0^dt exp(-[omega]x s) ds (Rodrigues)."""
-    k = skew3(gyro)
-    k2 = k @ k
-    wn2 = gyro[0] ** 2 + gyro[1] ** 2 + gyro[2] ** 2
+    """Phi = exp(-[omega]x dt) and Gamma = int_0^dt exp(-[omega]x s) ds (Rodrigues).
+
+    With K = [omega]x, K^2 = omega omega^T - |omega|^2 I, so
+    Phi   = I - a K + b K^2,   a = sin(th)/|w|,  b = (1 - cos th)/|w|^2,
+    Gamma = dt I - b K + c K^2, c = (dt - sin(th)/|w|)/|w|^2,   th = |w| dt;
+    for small th the Taylor series of a, b, c are used.
+    """
+    wx, wy, wz = gyro
+    wn2 = wx * wx + wy * wy + wz * wz
     th2 = wn2 * dt * dt
-    if th2 < 1e-8:
-        # series to third order: exp(-K dt) = I - K dt + K^2 dt^2/2, Gamma likewise
-        phi = np.eye(3) - k * dt + k2 * (0.5 * dt * dt)
-        gam = np.eye(3) * dt - k * (0.5 * dt * dt) + k2 * (dt**3 / 6.0)
-        return phi, gam
-    wn = math.sqrt(wn2)
-    th = wn * dt
-    s, c = math.sin(th), math.cos(th)
-    phi = np.eye(3) - k * (s / wn) + k2 * ((1.0 - c) / wn2)
-    gam = np.eye(3) * dt - k * ((1.0 - c) / wn2) + k2 * ((dt - s / wn) / wn2)
-    return phi, gam
+    if th2 < 1e-6:
+        a = dt * (1.0 - th2 / 6.0)
+        b = dt * dt * (0.5 - th2 / 24.0)
+        c = dt**3 * (1.0 / 6.0 - th2 / 120.0)
+    else:
+        wn = math.sqrt(wn2)
+        th = wn * dt
+        sn = math.sin(th)
+        a = sn / wn
+        b = (1.0 - math.cos(th)) / wn2
+        c = (dt - sn / wn) / wn2
+    return _i_k_k2(1.0, a, b, wx, wy, wz, wn2), _i_k_k2(dt, b, c, wx, wy, wz, wn2)
+
+
+def _i_k_k2(d, a, b, wx, wy, wz, wn2) -> np.ndarray:
+    """d I - a K + b K^2 for K = [w]x."""
+    e = d - b * wn2
+    return np.array((
+        (e + b * wx * wx, a * wz + b * wx * wy, -a * wy + b * wx * wz),
+        (-a * wz + b * wy * wx, e + b * wy * wy, a * wx + b * wy * wz),
+        (a * wy + b * wz * wx, -a * wx + b * wz * wy, e + b * wz * wz),
+    ))
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,12 +92,15 @@ class Noise:
 class AirDataEkf:
     """6-state EKF. Owns only x and P; the pipeline decides what to fuse."""
 
-    __slots__ = ("x", "P", "noise", "_qa", "_qg")
+    __slots__ = ("x", "P", "noise", "_qa_diag", "_qg_diag", "_F", "accel_var_floor")
 
     def __init__(self, noise: Noise):
         self.noise = noise
-        self._qa = np.diag(noise.q_accel)
-        self._qg = np.diag(noise.q_gyro)
+        self._qa_diag = tuple(float(q) for q in noise.q_accel)
+        self._qg_diag = tuple(float(q) for q in noise.q_gyro)
+        self._F = np.eye(6)
+        #: per-axis lower bound on the accelerometer variance (adaptive, see pipeline)
+        self.accel_var_floor: np.ndarray | None = None
         self.x = np.zeros(6)
         self.P = np.eye(6)
 
@@ -103,22 +124,36 @@ class AirDataEkf:
         """Eq. 3-4 over dt [s]; Eq. 52 with F exact and Q scaled with dt."""
         phi, gam = rotation_integrals(gyro, dt)
         x = self.x
-        v = x[:3]
         # R_bE [0 0 g]^T is g times the third row of R_Eb.
-        b = accel + GRAVITY_MPS2 * r_eb[2]
-        x[:3] = phi @ v + gam @ b
-        vx = skew3(v)
-        step_scale = dt * self.noise.reference_rate_hz
-        qv = (self._qa + vx @ self._qg @ vx.T) * step_scale
-        P = self.P
-        pvv = phi @ P[:3, :3] @ phi.T + qv
-        pvw = phi @ P[:3, 3:]
-        P[:3, :3] = pvv
-        P[:3, 3:] = pvw
-        P[3:, :3] = pvw.T
-        P[3, 3] += self.noise.q_wind[0] * dt * wind_q_gain
-        P[4, 4] += self.noise.q_wind[1] * dt * wind_q_gain
-        P[5, 5] += self.noise.q_wind[2] * dt * wind_q_gain
+        x[:3] = phi @ x[:3] + gam @ (accel + GRAVITY_MPS2 * r_eb[2])
+        # Q_v = Q_a + [v]x Q_g [v]x^T, written out for diagonal Q_g (Eq. 36, 48)
+        u, v, w = x[0], x[1], x[2]
+        g1, g2, g3 = self._qg_diag
+        a1, a2, a3 = self._qa_diag
+        fl = self.accel_var_floor
+        if fl is not None:
+            a1, a2, a3 = max(a1, fl[0]), max(a2, fl[1]), max(a3, fl[2])
+        sc = dt * self.noise.reference_rate_hz
+        qw = self.noise.q_wind * (dt * wind_q_gain)
+        f = self._F
+        f[:3, :3] = phi
+        P = f @ self.P @ f.T
+        P[0, 0] += (a1 + g2 * w * w + g3 * v * v) * sc
+        P[1, 1] += (a2 + g1 * w * w + g3 * u * u) * sc
+        P[2, 2] += (a3 + g1 * v * v + g2 * u * u) * sc
+        q01 = -g3 * u * v * sc
+        q02 = -g2 * u * w * sc
+        q12 = -g1 * v * w * sc
+        P[0, 1] += q01
+        P[1, 0] += q01
+        P[0, 2] += q02
+        P[2, 0] += q02
+        P[1, 2] += q12
+        P[2, 1] += q12
+        P[3, 3] += qw[0]
+        P[4, 4] += qw[1]
+        P[5, 5] += qw[2]
+        self.P = P
 
     # -- update ------------------------------------------------------------------------
     def update(self, h_rows: np.ndarray, innov: np.ndarray, r_diag: np.ndarray) -> np.ndarray:
@@ -127,13 +162,21 @@ class AirDataEkf:
         P = self.P
         pht = P @ h_rows.T
         s = h_rows @ pht
-        s[np.diag_indices_from(s)] += r_diag
-        k = np.linalg.solve(s, pht.T).T
+        m = len(r_diag)
+        s.flat[:: m + 1] += r_diag
+        s_diag = s.diagonal().copy()
+        # K^T = S^-1 (P H^T)^T by Cholesky (S is SPD); LU if round-off broke that.
+        _, kt, info = _dposv(s, pht.T)
+        if info != 0:
+            _, _, kt, info = _dgesv(s, pht.T)
+            if info != 0:
+                raise np.linalg.LinAlgError("singular innovation covariance")
+        k = kt.T
         self.x += k @ innov
         a = _I6 - k @ h_rows
-        P = a @ P @ a.T + (k * r_diag) @ k.T
+        P = a @ P @ a.T + (k * r_diag) @ kt
         self.P = 0.5 * (P + P.T)
-        return np.diag(s).copy()
+        return s_diag
 
     def innovation_variance(self, h_rows: np.ndarray, r_diag: np.ndarray) -> np.ndarray:
         """diag(H P H^T + R) without updating (for gated-out measurements)."""

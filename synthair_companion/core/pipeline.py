@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from synthair_companion.core import samples as S
-from synthair_companion.core.butterworth import Butter2
+from synthair_companion.core.butterworth import AdaptiveButter2
 from synthair_companion.core.ekf import AirDataEkf, Noise
-from synthair_companion.core.frames import dcm_body_to_ned
+from synthair_companion.core.frames import dcm_body_to_ned, wrap_pi
 from synthair_companion.core.synchroniser import StepInputs, Synchroniser
 from synthair_companion.core.takeoff import TakeoffDetector
 from synthair_companion.models import ModelInputs, build_force_model
@@ -30,6 +30,9 @@ MAX_CUTOFF_FRACTION = 0.4
 #: Variance inflation of an excluded (faulty) measurement, reported in the innovation
 #: covariance so monitors see how uncertain the estimate became.
 EXCLUDED_R_GAIN = 1e4
+
+#: Time constant of the running accelerometer-noise estimate [s].
+ACCEL_NOISE_TAU_S = 2.0
 
 MEAS_NAMES = ("gnss_n", "gnss_e", "gnss_d", "accel_x", "accel_y", "accel_z", "sideslip")
 
@@ -66,11 +69,18 @@ class StepResult:
     used: tuple[str, ...] = ()
     inputs: StepInputs | None = None
     faults: dict[str, int] = field(default_factory=dict)
+    #: this step's GNSS fix failed the outlier gate (reported, not fused)
+    gnss_gated: bool = False
+    #: total heading change since the filter started [deg] (excitation, see Pipeline)
+    heading_change_deg: float = 0.0
+    #: the estimate is observable: a force model, or enough heading change (kinematic)
+    excited: bool = True
 
 
 @dataclass
 class PipelineCounters:
     nonfinite_reset: int = 0
+    gnss_gated: int = 0
     steps_without_attitude: int = 0
     reinitialisations: int = 0
     model_inputs_missing: dict[str, int] = field(default_factory=dict)
@@ -110,9 +120,10 @@ class Pipeline:
         self.exclude: set[str] = set()
         self._started_t: float | None = None
         self._last_step_t: float | None = None
-        self._prefilter: Butter2 | None = None
-        self._prefilter_rate: float | None = None
-        self._imu_dt_est: float | None = None
+        self._prefilter = AdaptiveButter2(9, f.prefilter_hz, MAX_CUTOFF_FRACTION)
+        self._accel_hf_var = np.zeros(3)
+        self._heading_change = 0.0
+        self._last_yaw: float | None = None
         self._last_result: StepResult | None = None
 
     # ------------------------------------------------------------------ entry point
@@ -149,21 +160,6 @@ class Pipeline:
         return self._last_result
 
     # ------------------------------------------------------------------ one step
-    def _prefilter_for(self, dt: float) -> Butter2:
-        # The step rate is estimated from the step intervals (slowly, so it is stable
-        # and deterministic); the Butterworth is redesigned only on a >20 % change.
-        est = self._imu_dt_est = dt if self._imu_dt_est is None else (
-            0.95 * self._imu_dt_est + 0.05 * dt
-        )
-        rate = 1.0 / est
-        if self._prefilter is None or abs(rate - self._prefilter_rate) > 0.2 * self._prefilter_rate:
-            fc = self.profile.filter.prefilter_hz
-            if fc is not None:
-                fc = min(fc, MAX_CUTOFF_FRACTION * rate)
-            self._prefilter = Butter2(9, fc, rate)
-            self._prefilter_rate = rate
-        return self._prefilter
-
     def _start(self, inp: StepInputs, r_eb: np.ndarray) -> None:
         f = self.profile.filter
         vel = self.sync.last_velocity
@@ -173,13 +169,18 @@ class Pipeline:
             if not np.isfinite(vn[2]):
                 vn[2] = 0.0
             v0 = r_eb.T @ vn  # zero wind: air velocity = ground velocity
-        wind_var = self.noise.q_wind * (f.quick_convergence_gain if f.quick_convergence_s else 1.0)
-        self.ekf.initialise(v0, f.p0_velocity, np.maximum(wind_var, 1e-6))
+        if f.p0_wind is not None:
+            wind_var = np.array((f.p0_wind, f.p0_wind, f.p0_wind * 0.04))
+        else:  # paper V.C: the wind's process noise value
+            gain = f.quick_convergence_gain if f.quick_convergence_s else 1.0
+            wind_var = np.maximum(self.noise.q_wind * gain, 1e-6)
+        self.ekf.initialise(v0, f.p0_velocity, wind_var)
         if self._started_t is not None:
             self.counters.reinitialisations += 1
         self._started_t = inp.t_s
-        if self._prefilter is not None:
-            self._prefilter.reset()
+        self._heading_change = 0.0
+        self._last_yaw = None
+        self._prefilter.reset()
 
     def _step(self, inp: StepInputs) -> StepResult | None:
         if not self.takeoff.in_air:
@@ -197,19 +198,34 @@ class Pipeline:
         ):
             self._start(inp, r_eb)
         self._last_step_t = inp.t_s
+        # Excitation (Borup et al. Section V: the kinematic wind estimate converges only
+        # under persistence of excitation). Its practical measure here: how much the
+        # heading has turned since the filter started.
+        if self._last_yaw is not None:
+            self._heading_change += abs(wrap_pi(yaw - self._last_yaw))
+        self._last_yaw = yaw
 
         # Prefilter (paper Section V): accel, gyro and the model inputs alike.
-        pf = self._prefilter_for(inp.dt_s)
         rpm_p = inp.pusher_rpm if inp.pusher_rpm is not None else 0.0
         rpm_h = inp.hover_rpm if inp.hover_rpm is not None else 0.0
         skew = inp.skew_rad if inp.skew_rad is not None else self.fixed_skew
         raw = np.array((*inp.accel, *inp.gyro, rpm_p, rpm_h, skew))
-        filt = pf(raw)
+        filt = self._prefilter(raw, inp.dt_s)
         accel = filt[:3]
         gyro = (float(filt[3]), float(filt[4]), float(filt[5]))
 
         ekf = self.ekf
         converging = inp.t_s - self._started_t < f.quick_convergence_s
+        if f.adaptive_accel_noise:
+            # Vibration-aware process noise: the high-frequency part the prefilter
+            # removes shows how noisy the accelerometer is right now (rotors in hover,
+            # turbulence). Its variance [(m/s^2)^2] times the reference step
+            # 1/reference_rate_hz is a velocity variance per reference step, the unit of
+            # q_accel; it floors the configured value.
+            hf = raw[:3] - accel
+            a = min(inp.dt_s / ACCEL_NOISE_TAU_S, 1.0)
+            self._accel_hf_var += a * (hf * hf - self._accel_hf_var)
+            ekf.accel_var_floor = self._accel_hf_var / self.noise.reference_rate_hz
         ekf.predict(inp.dt_s, accel, gyro, r_eb, f.quick_convergence_gain if converging else 1.0)
 
         rows: list[np.ndarray] = []
@@ -231,11 +247,13 @@ class Pipeline:
         # GNSS velocity (Eq. 2), each fix fused once, carried from its own time to the
         # step time with the measured kinematic acceleration a_ned = R_Eb a + g.
         vel = inp.velocity
+        gated = False
         if vel is not None:
             h, hj = ekf.gnss_model(r_eb)
             age = max(0.0, min(inp.t_s - vel.t_s, f.staleness_s))
             acc_ned = r_eb @ accel
             acc_ned[2] += 9.80665
+            g_rows = []
             for i, axis in enumerate(("gnss_n", "gnss_e", "gnss_d")):
                 z = vel.vel_ned_mps[i]
                 if not math.isfinite(z):
@@ -243,7 +261,19 @@ class Pipeline:
                 r = self.noise.r_gnss[i]
                 if vel.accuracy_mps is not None and vel.accuracy_mps > 0:
                     r = max(r, vel.accuracy_mps**2)
-                add(axis, hj[i], z + acc_ned[i] * age - h[i], r)
+                g_rows.append((axis, hj[i], z + acc_ned[i] * age - h[i], r))
+            if g_rows:
+                y2 = sum(y * y for _, _, y, _ in g_rows)
+                s_tr = sum(float(hr @ ekf.P @ hr) + r for _, hr, _, r in g_rows)
+                gate = max(f.gnss_gate_min_mps, f.gnss_gate_sigma * math.sqrt(s_tr))
+                gated = y2 > gate * gate
+                if gated:
+                    self.counters.gnss_gated += 1
+                for axis, hr, y, r in g_rows:
+                    if gated:
+                        excluded_rows.append((axis, hr, y, r))
+                    else:
+                        add(axis, hr, y, r)
 
         # Model specific force (Eq. 30-32).
         if self.model is not None:
@@ -268,7 +298,13 @@ class Pipeline:
             self._started_t = None
             return None
 
-        return self._result(inp, diag, tuple(names), converging)
+        res = self._result(inp, diag, tuple(names), converging)
+        res.gnss_gated = gated
+        res.heading_change_deg = math.degrees(self._heading_change)
+        if self.model is None and res.heading_change_deg < f.kinematic_min_heading_change_deg:
+            res.excited = False
+            res.valid = False
+        return res
 
     def _model_rows(self, inp, rpm_p, rpm_h, skew, accel, add) -> None:
         m = self.model

@@ -61,13 +61,20 @@ def iter_tlog(
     stats: TlogStats | None = None,
     keep_unknown: bool = False,
     wanted_ids: frozenset[int] | None = None,
+    fast: bool = False,
 ) -> Iterator[TlogRecord]:
     """Yield every decodable record of a tlog in file order.
 
     ``wanted_ids``: decode only these message ids (decoding is most of the cost; the
     pipeline needs about a third of what ArduPilot sends). Frames skipped this way are
-    stepped over by their length without a CRC check.
+    stepped over by their length without a CRC check. ``fast`` (with ``wanted_ids``):
+    decode them with :mod:`fastdecode` light messages instead of pymavlink objects.
     """
+    fastdec = None
+    if fast and wanted_ids is not None:
+        from synthair_companion.mavlink.fastdecode import FastDecoder
+
+        fastdec = FastDecoder(wanted_ids)
     buf = source if isinstance(source, bytes | bytearray) else Path(source).read_bytes()
     stats = stats if stats is not None else TlogStats()
     mav = new_parser()
@@ -89,10 +96,13 @@ def iter_tlog(
                     continue
         if flen is not None and ok_ts:
             raw = buf[pos + 8 : pos + 8 + flen]
-            try:
-                msg = mav.decode(bytearray(raw))
-            except (mavlink.MAVError, struct.error, IndexError, ValueError):
-                msg = None
+            if fastdec is not None:
+                msg = fastdec.decode(raw)
+            else:
+                try:
+                    msg = mav.decode(bytearray(raw))
+                except (mavlink.MAVError, struct.error, IndexError, ValueError):
+                    msg = None
         if msg is None:
             stats.bad_frames += 1
             # Does the next record line up after this damaged frame? Then skip just it.
@@ -112,7 +122,7 @@ def iter_tlog(
         last_us = us
         pos += 8 + flen
         mtype = msg.get_type()
-        if mtype == "UNKNOWN" or isinstance(msg, mavlink.MAVLink_unknown):
+        if mtype == "UNKNOWN" or (fastdec is None and isinstance(msg, mavlink.MAVLink_unknown)):
             if not keep_unknown:
                 continue
         stats.messages += 1

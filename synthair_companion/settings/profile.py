@@ -173,8 +173,27 @@ class FilterSection(_Strict):
     quick_convergence_gain: Annotated[float, Field(ge=1)] = 100.0
     #: Eq. 38 a_z covariance schedule by skew; only meaningful with a skew input.
     az_skew_schedule: bool = True
+    #: Floor the accelerometer process noise by its measured high-frequency variance
+    #: (vibration in hover, turbulence); the paper measured Table 2 at rest.
+    adaptive_accel_noise: bool = True
+    #: GNSS outlier gate: a fix whose innovation norm exceeds
+    #: max(gnss_gate_min_mps, gnss_gate_sigma * sqrt(trace S)) is not fused (ArduPilot
+    #: and PX4 gate velocity innovations at 5 sigma). It is still reported, so the GNSS
+    #: monitor sees it.
+    gnss_gate_sigma: Annotated[float, Field(gt=0)] = 5.0
+    gnss_gate_min_mps: Annotated[float, Field(gt=0)] = 3.0
+    #: Without a force model the along-track wind is unobservable until the vehicle
+    #: turns (Borup et al. V: persistence of excitation). The kinematic estimate is
+    #: marked not valid (and the pitot not judged against it) until the heading has
+    #: changed by this much in total since the filter started [deg].
+    kinematic_min_heading_change_deg: Annotated[float, Field(ge=0)] = 90.0
     #: Initial body-velocity variance [(m/s)^2] (paper: identity).
     p0_velocity: Positive = 1.0
+    #: Initial wind variance [(m/s)^2]. The paper sets it to the wind Q, which claims
+    #: the wind is known to a few cm/s at takeoff; 25 says "about 5 m/s", so the
+    #: estimate reports itself unconverged until turns or the model pin the wind down.
+    #: None: the paper's value.
+    p0_wind: Positive | None = 25.0
     #: Initial body velocity from the first GNSS velocity assuming zero wind (True), or
     #: zero as in the paper (False).
     init_from_gnss: bool = True

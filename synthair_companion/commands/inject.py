@@ -1,0 +1,60 @@
+"""``synthair inject LOG.tlog --out OUT.tlog --fault KIND@T[:PARAM][/DUR] [--fault ...]``
+
+Rewrites a recorded tlog with injected sensor faults (valid CRCs, unchanged bytes
+outside the fault windows) and prints what it changed. Fault kinds and laws:
+:mod:`synthair_companion.faults`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from synthair_companion.cli import UsageError
+from synthair_companion.faults import KINDS, parse_fault
+from synthair_companion.faults.tlog_rewrite import rewrite_tlog
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    kinds = "; ".join(f"{k} ({v.param_doc})" for k, v in KINDS.items())
+    parser.add_argument("log", metavar="LOG.tlog", help="the recorded tlog to rewrite")
+    parser.add_argument("--out", required=True, metavar="OUT.tlog", help="where to write")
+    parser.add_argument(
+        "--fault", action="append", required=True, metavar="KIND@T[:PARAM][/DUR]",
+        help="a fault, T and DUR in seconds from the first record (repeatable). "
+        f"Kinds: {kinds}",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    parser.add_argument("--ratio", type=float, default=None,
+                        help="pitot ratio (default: from the log's AIRSPEED_AUTOCAL or "
+                        "ARSPD_RATIO, else 1.9936)")
+    parser.add_argument("--skew-name", default="SKEW",
+                        help="NAMED_VALUE_FLOAT name of the skew sensor (default SKEW)")
+
+
+def run(args: argparse.Namespace) -> int:
+    src = Path(args.log)
+    dst = Path(args.out)
+    if not src.is_file():
+        raise UsageError(f"{src}: no such file")
+    if dst.exists() and dst.resolve() == src.resolve():
+        raise UsageError("--out must differ from the input log")
+    if args.ratio is not None and not args.ratio > 0:
+        raise UsageError(f"--ratio must be > 0, got {args.ratio}")
+    try:
+        faults = [parse_fault(f) for f in args.fault]
+    except ValueError as exc:
+        raise UsageError(f"--fault: {exc}") from None
+    try:
+        stats = rewrite_tlog(src, dst, faults, seed=args.seed, ratio=args.ratio,
+                             skew_name=args.skew_name)
+    except OSError as exc:
+        raise UsageError(f"{exc.filename or dst}: {exc.strerror}") from None
+    for f in faults:
+        print(f"fault: {f.describe()}")
+    print(stats.summary())
+    if stats.signed_unchanged:
+        print("note: signed MAVLink 2 frames cannot be re-packed without the key and were "
+              "left unchanged")
+    print(f"wrote {dst}")
+    return 0

@@ -1,0 +1,162 @@
+"""``synthair process``: the pipeline over a tlog, as fast as possible.
+
+    synthair process LOG.tlog [--config FILE | --profile NAME] [--estimator NAME]
+                     --out OUT.csv [--events OUT.jsonl] [--start S] [--end S]
+
+Prints a summary at the end: steps, flight time covered, the RMS error of the
+synthetic airspeed against the pitot and, side by side on the same window,
+ArduPilot's own synthetic airspeed |v_gps - wind| from its WIND messages.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from synthair_companion.cli import UsageError
+from synthair_companion.evaluation.metrics import error_stats, wind_triangle_airspeed
+from synthair_companion.monitors.runner import MonitoredPipeline
+from synthair_companion.offline import process_tlog
+from synthair_companion.outputs.csv_writer import CsvWriter
+from synthair_companion.settings.profile import ESTIMATORS, Profile, load_profile
+from synthair_companion.settings.service import ServiceConfig, load_config
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log", type=Path, help="MAVLink telemetry log (.tlog)")
+    p.add_argument("--out", type=Path, required=True, help="output CSV, one row per step")
+    p.add_argument("--events", type=Path, help="output JSONL of fault events")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--config", type=Path, help="service config or vehicle profile TOML file")
+    g.add_argument("--profile", default=None,
+                   help="shipped profile name (vsqp, quadplane, fixedwing, kinematic) or "
+                   "TOML path; default: kinematic")
+    p.add_argument("--estimator", choices=ESTIMATORS,
+                   help="estimator variant (default: the profile's)")
+    p.add_argument("--start", type=float, help="seconds from the log's first record")
+    p.add_argument("--end", type=float, help="seconds from the log's first record")
+    p.add_argument("--quiet", action="store_true", help="no progress and no summary")
+
+
+def _load(args) -> tuple[Profile, ServiceConfig]:
+    try:
+        if args.config is not None:
+            return load_config(args.config)
+        return load_profile(args.profile or "kinematic"), ServiceConfig()
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+
+
+class _Progress:
+    """A progress line on stderr at most twice a second (wall clock: this is the edge)."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.last = time.monotonic()
+        self.t0 = None
+        self.steps = 0
+
+    def __call__(self, res) -> None:
+        self.steps += 1
+        if self.t0 is None:
+            self.t0 = res.rx_s
+        if not self.enabled or self.steps % 256:
+            return
+        now = time.monotonic()
+        if now - self.last >= 0.5:
+            self.last = now
+            end = "\r" if sys.stderr.isatty() else "\n"
+            print(f"  {self.steps} steps, {res.rx_s - self.t0:7.1f} s of flight", end=end,
+                  file=sys.stderr, flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.log.is_file():
+        raise UsageError(f"{args.log}: no such file")
+    profile, service = _load(args)
+    try:
+        estimator = profile.estimator_name(args.estimator or service.estimator)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+    monitors = MonitoredPipeline(profile, estimator, service.monitors)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    events_fh = args.events.open("w") if args.events else None
+    progress = _Progress(not args.quiet)
+    wall0 = time.perf_counter()
+    with args.out.open("w") as fh:
+        writer = CsvWriter(fh)
+
+        def on_result(res):
+            for ev in monitors.pop_events():
+                if events_fh is not None:
+                    events_fh.write(ev.to_json() + "\n")
+            writer.write(res)
+            progress(res)
+
+        run_ = process_tlog(args.log, profile, estimator, args.start, args.end, on_result,
+                            pipeline=monitors)
+        for ev in monitors.pop_events():
+            if events_fh is not None:
+                events_fh.write(ev.to_json() + "\n")
+    if events_fh is not None:
+        events_fh.close()
+    wall = time.perf_counter() - wall0
+    if not args.quiet:
+        if sys.stderr.isatty():
+            print(" " * 60, end="\r", file=sys.stderr)
+        print(summary(run_, profile, estimator, args, wall, monitors))
+    return 0
+
+
+def summary(run_, profile, estimator, args, wall_s, monitors=None) -> str:
+    res = run_.results
+    lines = [f"synthair process: {args.log.name} with profile {profile.vehicle.name!r}, "
+             f"estimator {estimator!r}"]
+    st = run_.tlog
+    lines.append(f"  log: {st.records} records, {st.bad_frames} bad frames skipped, "
+                 f"{st.resyncs} resyncs")
+    if not res:
+        lines.append("  no filter step: the vehicle never took off, or the log lacks IMU, "
+                     "attitude or velocity messages")
+        return "\n".join(lines)
+    t_first = run_.log_start_rx_s
+    t = np.array([r.rx_s for r in res]) - t_first
+    ours = np.array([r.airspeed_mps for r in res])
+    pitot = np.array([np.nan if r.pitot_tas_mps is None else r.pitot_tas_mps for r in res])
+    # Score from the end of quick convergence (filter start + quick_convergence_s).
+    conv = np.array([r.converging for r in res])
+    w = ~conv
+    lines.append(f"  steps: {len(res)} over {t[-1] - t[0]:.1f} s of flight "
+                 f"(filter at {len(res) / max(t[-1] - t[0], 1e-9):.1f} Hz), "
+                 f"{wall_s:.2f} s wall, {len(res) / max(wall_s, 1e-9):.0f} steps/s")
+    if w.any():
+        lines.append(f"  scored window: {t[w][0]:.1f} s to {t[w][-1]:.1f} s after the log start "
+                     f"(after {profile.filter.quick_convergence_s:.0f} s quick convergence)")
+    if np.isfinite(pitot[w]).any():
+        lines.append(f"  synthetic airspeed vs pitot TAS: {error_stats(ours[w], pitot[w])}")
+        ref = [rw is not None and gv is not None and math.isfinite(gv[2])
+               for rw, gv in zip(run_.reference_wind, run_.ground_velocity, strict=True)]
+        ref = np.array(ref)
+        if (ref & w).any():
+            gv = np.array([g if ok else (np.nan,) * 3 for g, ok in zip(run_.ground_velocity, ref,
+                                                                        strict=True)])
+            wd = np.array([rw if ok else (np.nan,) * 3
+                           for rw, ok in zip(run_.reference_wind, ref, strict=True)])
+            ap = wind_triangle_airspeed(gv, wd)
+            m = w & ref
+            lines.append(f"  ArduPilot |v_gps - wind| vs pitot (same window): "
+                         f"{error_stats(ap[m], pitot[m])}")
+    else:
+        lines.append("  no pitot in the log: no accuracy figure")
+    last = res[-1]
+    wn, we, wd_ = last.wind_ned_mps
+    lines.append(f"  final wind: {math.hypot(wn, we):.1f} m/s from "
+                 f"{(math.degrees(math.atan2(-we, -wn)) % 360):.0f} deg, vertical {wd_:+.2f} m/s")
+    if monitors is not None:
+        lines.extend("  " + s for s in monitors.summary_lines())
+    return "\n".join(lines)

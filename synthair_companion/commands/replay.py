@@ -1,0 +1,335 @@
+"""``synthair replay LOG.tlog --to URL [--speed X] [--loop] [--start S] [--end S]``
+
+Replays the raw frames of a tlog over a link (default ``udpout:127.0.0.1:14550``,
+where a GCS or ``synthair run --mavlink udpin:127.0.0.1:14550`` listens) with the
+original timing: each frame leaves at ``(t_record - t_first) / speed`` after the start,
+byte for byte as recorded (one frame per datagram on UDP). ``--start``/``--end`` select
+seconds from the log's first record (as for ``synthair process``); ``--loop`` starts
+over at the end (the autopilot's ``time_boot_ms`` then goes back, as after a reboot).
+Progress: a line updated in place on a terminal, a line every 10 s otherwise.
+Ctrl-C (SIGINT) or SIGTERM stops cleanly and prints what was sent.
+
+The core is :func:`replay`, an importable coroutine (daemon integration tests run it
+in-process and cancel or ``stop`` it mid-flight).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from synthair_companion.links import Link, LinkUrlError, open_link, parse_link_url
+from synthair_companion.mavlink.dialect import frame_length
+from synthair_companion.mavlink.tlog import TlogStats, iter_tlog
+
+DEFAULT_URL = "udpout:127.0.0.1:14550"
+#: Frames sent back to back before yielding to the loop when behind schedule (keeps the
+#: loop responsive at high speed factors).
+_BATCH = 64
+
+
+@dataclass
+class ReplayProgress:
+    log_time_s: float  #: position in the selected window, log seconds
+    log_duration_s: float  #: length of the selected window, log seconds
+    frames: int  #: frames sent so far (all loops)
+    loops: int  #: completed passes
+    wall_s: float  #: wall time since the start
+    speed: float
+    lag_s: float  #: how late the last frame left against its schedule
+    done: bool = False
+    waiting_for: str | None = None  #: the link is not up yet (no peer/connection)
+
+
+@dataclass
+class ReplayStats:
+    frames: int = 0  #: frames handed to the link
+    bytes: int = 0
+    dropped: int = 0  #: frames the link refused (down, buffer full)
+    loops: int = 0  #: completed passes
+    log_span_s: float = 0.0  #: log seconds of the selected window
+    wall_s: float = 0.0
+    max_lag_s: float = 0.0  #: worst lateness of a frame against its schedule
+    interrupted: bool = False  #: stopped by ``stop`` before the end
+    bad_records: int = 0  #: damaged tlog records skipped by the reader
+
+
+#: A record timestamp further than this from the previous one means the record
+#: structure is damaged (same bound as the tlog reader) [us].
+_MAX_TS_JUMP_US = 3_600 * 1_000_000
+
+
+def _walk_records(buf: bytes) -> list[tuple[float, bytes]] | None:
+    """Fast path: every record in order, frames untouched (no decode, no CRC check),
+    or None as soon as the record structure does not line up."""
+    out: list[tuple[float, bytes]] = []
+    pos, n = 0, len(buf)
+    last_us: int | None = None
+    while pos + 8 < n:
+        us = int.from_bytes(buf[pos : pos + 8], "big")
+        if last_us is not None and abs(us - last_us) > _MAX_TS_JUMP_US:
+            return None
+        flen = frame_length(buf, pos + 8)
+        if flen is None:
+            return None
+        out.append((us * 1e-6, buf[pos + 8 : pos + 8 + flen]))
+        last_us = us
+        pos += 8 + flen
+    return out if pos == n else None
+
+
+def load_frames(
+    path: str | Path, start_s: float | None = None, end_s: float | None = None
+) -> tuple[list[tuple[float, bytes]], TlogStats]:
+    """``(rx_s, raw_frame)`` of the records in the window, in file order.
+
+    Records are replayed byte for byte, including a frame whose CRC is bad (the
+    receiver has to cope with it, as the original receiver did). Only when the file's
+    record structure is damaged does this fall back to the resynchronising tlog
+    reader, which drops the damaged records (counted in the returned stats)."""
+    stats = TlogStats()
+    buf = Path(path).read_bytes()
+    records = _walk_records(buf)
+    if records is None:
+        records = [(r.rx_s, bytes(r.raw)) for r in iter_tlog(buf, stats, keep_unknown=True)]
+    else:
+        stats.records = len(records)
+    if not records:
+        return [], stats
+    t_first = records[0][0]
+    lo = t_first + start_s if start_s is not None else float("-inf")
+    hi = t_first + end_s if end_s is not None else float("inf")
+    out = []
+    for rec in records:
+        if rec[0] < lo:
+            continue
+        if rec[0] > hi:
+            break
+        out.append(rec)
+    return out, stats
+
+
+async def replay(
+    path: str | Path,
+    url: str = DEFAULT_URL,
+    speed: float = 1.0,
+    loop: bool = False,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    stop: asyncio.Event | None = None,
+    progress: Callable[[ReplayProgress], None] | None = None,
+    *,
+    link: Link | None = None,
+    progress_interval_s: float = 0.25,
+) -> ReplayStats:
+    """Replay ``path`` over ``url`` (or an already started ``link``) at ``speed``.
+
+    The timeline starts once the link is up: at once for ``udpout:``, when connected
+    for ``tcp:``/serial, when a peer has been heard for ``udpin:``/``tcpin:``.
+    Returns when the window has been sent (never with ``loop``), when ``stop`` is set
+    (``interrupted``), or raises ``CancelledError`` if cancelled; the link it opened is
+    closed in every case. The tlog is read in a worker thread, so a large log does not
+    stall the caller's event loop.
+    """
+    if not speed > 0:
+        raise ValueError(f"speed must be > 0: {speed}")
+    if start_s is not None and end_s is not None and end_s <= start_s:
+        raise ValueError("end must be after start")
+    frames, tstats = await asyncio.to_thread(load_frames, path, start_s, end_s)
+    stats = ReplayStats(bad_records=tstats.bad_frames)
+    if not frames:
+        return stats
+    t0 = frames[0][0]
+    stats.log_span_s = frames[-1][0] - t0
+    aio = asyncio.get_running_loop()
+    own_link = link is None
+    if link is None:
+        link = open_link(url)
+        await link.start()
+    stop_waiter = asyncio.ensure_future(stop.wait()) if stop is not None else None
+    wall_start = aio.time()
+    next_progress = wall_start
+    position = 0.0  # log seconds into the window of the last frame sent
+
+    def report(rel: float, lag: float, done: bool = False, waiting: str | None = None) -> None:
+        if progress is not None:
+            progress(
+                ReplayProgress(rel, stats.log_span_s, stats.frames, stats.loops,
+                               aio.time() - wall_start, speed, lag, done, waiting)
+            )
+
+    try:
+        # a tcp: link still connecting, a udpin:/tcpin: link nobody talked to yet: the
+        # timeline starts when the link is up (like a vehicle powered on then)
+        if not link.is_up:
+            report(0.0, 0.0, waiting=link.name)
+            while not link.is_up:
+                if stop_waiter is not None:
+                    await asyncio.wait({stop_waiter}, timeout=0.01)
+                    if stop_waiter.done():
+                        stats.interrupted = True
+                        return stats
+                else:
+                    await asyncio.sleep(0.01)
+            wall_start = aio.time()
+        while True:
+            wall0 = aio.time()
+            i, n = 0, len(frames)
+            lag = 0.0
+            while i < n:
+                if stop_waiter is not None and stop_waiter.done():
+                    stats.interrupted = True
+                    return stats
+                target = wall0 + (frames[i][0] - t0) / speed
+                now = aio.time()
+                if target > now:
+                    if stop_waiter is not None:
+                        await asyncio.wait({stop_waiter}, timeout=target - now)
+                        continue  # re-check stop, then send
+                    await asyncio.sleep(target - now)
+                    now = aio.time()
+                sent = 0
+                while i < n and sent < _BATCH:
+                    t_rec, raw = frames[i]
+                    target = wall0 + (t_rec - t0) / speed
+                    if target > now:
+                        break
+                    position = t_rec - t0
+                    lag = now - target
+                    if lag > stats.max_lag_s:
+                        stats.max_lag_s = lag
+                    if link.send(raw):
+                        stats.frames += 1
+                        stats.bytes += len(raw)
+                    else:
+                        stats.dropped += 1
+                    i += 1
+                    sent += 1
+                if sent == _BATCH:
+                    await asyncio.sleep(0)  # behind schedule: let the loop breathe
+                if now >= next_progress:
+                    next_progress = now + progress_interval_s
+                    report(position, lag)
+            stats.loops += 1
+            if not loop:
+                break
+        return stats
+    finally:
+        stats.wall_s = aio.time() - wall_start
+        if stop_waiter is not None and not stop_waiter.done():
+            stop_waiter.cancel()
+        if own_link:
+            await link.close()
+        report(position, 0.0, done=True)
+
+
+# --- command line -------------------------------------------------------------------
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", metavar="LOG.tlog", help="telemetry log to replay")
+    parser.add_argument(
+        "--to", dest="url", default=DEFAULT_URL, metavar="URL",
+        help=f"link to send on: udpout:HOST:PORT, udpin:, tcp:, tcpin:, serial:DEV:BAUD "
+        f"(default {DEFAULT_URL})",
+    )
+    parser.add_argument("--speed", type=float, default=1.0, metavar="X",
+                        help="time scale: 2 plays twice as fast (default 1)")
+    parser.add_argument("--loop", action="store_true", help="start over at the end")
+    parser.add_argument("--start", type=float, default=None, metavar="S",
+                        help="start S seconds after the log's first record")
+    parser.add_argument("--end", type=float, default=None, metavar="S",
+                        help="stop S seconds after the log's first record")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+class _ProgressPrinter:
+    """One line rewritten in place on a TTY, otherwise a line every ``every_s``."""
+
+    def __init__(self, stream=sys.stderr, every_s: float = 10.0) -> None:
+        self.stream = stream
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.every_s = every_s
+        self._last = -1e9
+
+    def __call__(self, p: ReplayProgress) -> None:
+        if p.waiting_for is not None:
+            self.stream.write(f"replay: waiting for {p.waiting_for} to come up (a peer)\n")
+            self.stream.flush()
+            return
+        pct = 100.0 * p.log_time_s / p.log_duration_s if p.log_duration_s > 0 else 100.0
+        line = (
+            f"replay {p.log_time_s:7.1f}/{p.log_duration_s:.1f} s ({pct:5.1f} %) "
+            f"x{p.speed:g}  {p.frames} frames"
+            + (f"  pass {p.loops + 1}" if p.loops and not p.done else "")
+            + (f"  lag {p.lag_s * 1000:.0f} ms" if p.lag_s > 0.05 else "")
+        )
+        if self.tty:
+            self.stream.write("\r" + line + "\x1b[K" + ("\n" if p.done else ""))
+            self.stream.flush()
+        elif p.done or p.wall_s - self._last >= self.every_s:
+            self._last = p.wall_s
+            self.stream.write(line + "\n")
+            self.stream.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    from synthair_companion.cli import UsageError
+
+    path = Path(args.log)
+    if not path.is_file():
+        raise UsageError(f"{path}: no such file")
+    if not args.speed > 0:
+        raise UsageError(f"--speed must be > 0, got {args.speed}")
+    for name in ("start", "end"):
+        v = getattr(args, name)
+        if v is not None and v < 0:
+            raise UsageError(f"--{name} must be >= 0 s, got {v}")
+    if args.start is not None and args.end is not None and args.end <= args.start:
+        raise UsageError("--end must be after --start")
+    try:
+        parse_link_url(args.url)
+    except LinkUrlError as exc:
+        raise UsageError(f"--to: {exc}") from None
+    printer = None if args.quiet else _ProgressPrinter()
+
+    async def main() -> ReplayStats:
+        stop = asyncio.Event()
+        aio = asyncio.get_running_loop()
+        sigs = (signal.SIGINT, signal.SIGTERM)
+        for s in sigs:
+            try:
+                aio.add_signal_handler(s, stop.set)
+            except (NotImplementedError, RuntimeError, ValueError):
+                pass
+        try:
+            return await replay(
+                path, args.url, args.speed, args.loop, args.start, args.end, stop, printer
+            )
+        finally:
+            for s in sigs:
+                try:
+                    aio.remove_signal_handler(s)
+                except (NotImplementedError, RuntimeError, ValueError):
+                    pass
+
+    t = time.monotonic()
+    try:
+        stats = asyncio.run(main())
+    except OSError as exc:
+        print(f"synthair replay: error: {args.url}: {exc}", file=sys.stderr)
+        return 1
+    how = "stopped" if stats.interrupted else "done"
+    print(
+        f"replay {how}: {stats.frames} frames ({stats.bytes} bytes) in "
+        f"{time.monotonic() - t:.1f} s, {stats.loops} full pass(es)"
+        + (f", {stats.dropped} dropped" if stats.dropped else ""),
+        file=sys.stderr,
+    )
+    return 0

@@ -1,0 +1,158 @@
+"""Monitor configuration: every threshold, time, cutoff and hysteresis, with defaults.
+
+Defaults are the paper's Table 3 and the authors' settings (vsqp_model.md, "Fault
+detection settings"), unless noted. A criterion fires once it has held continuously
+for its time threshold.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Pos = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Criterion(_Strict):
+    """|x| >= threshold held for time_s. ``enabled = false`` turns it off."""
+
+    threshold: Pos
+    time_s: NonNeg
+    enabled: bool = True
+
+
+class GlrSection(_Strict):
+    """Generalized likelihood ratio test for a ramp of unknown onset in the pitot
+    residual (paper Section VII.B.2 recommends GLR tests [24], Hansen & Blanke 2010).
+
+    The residual, normalised by sigma_total = sqrt(sigma_synthetic^2 + noise_mps^2),
+    is tested for a ramp starting at any time within ``window_s``; the test fires when
+    the log-likelihood ratio exceeds ``threshold`` and the fitted ramp is both fast
+    and large enough to matter (``min_rate_mps2``, ``min_error_mps``).
+    """
+
+    enabled: bool = True
+    window_s: Pos = 6.0
+    #: Healthy residual noise [m/s] beyond the estimate's own sigma: the pitot noise
+    #: and the estimator's slow errors. `synthair thresholds` measures it.
+    noise_mps: Pos = 1.2
+    #: Largest healthy values seen: 4.1 on the real flight, 6.3 on the SITL plane
+    #: (its pitot carries about 1.5 m/s of broadband turbulence noise), 0.9 on the
+    #: SITL quadplane; 8 keeps every healthy flight clear.
+    threshold: Pos = 8.0
+    min_rate_mps2: Pos = 1.5
+    min_error_mps: Pos = 2.5
+
+
+class CusumSection(_Strict):
+    """Two-sided CUSUM for slow drifts (leaks, creeping blockage, icing) on the
+    residual minus its long-term baseline (the estimator's own bias, learnt while
+    healthy), normalised by sigma_total as in the GLR:
+
+        g+ <- max(0, g+ + (d / sigma - k) dt),  g- likewise with -d; fire at g >= h.
+    """
+
+    enabled: bool = True
+    #: "low": only a pitot reading low is accumulated (water, ice and leaks all read
+    #: low, peers.md); "both": two-sided.
+    direction: Literal["low", "both"] = "low"
+    baseline_tau_s: Pos = 60.0
+    #: Allowance k in sigma: drifts smaller than k sigma are not accumulated.
+    k_sigma: Pos = 1.0
+    #: Decision threshold h [sigma * s].
+    threshold: Pos = 15.0
+
+
+class PitotSection(_Strict):
+    lowpass_hz: Pos = 5.0
+    #: Table 3: residual 5.5 m/s for 0.25 s.
+    high: Criterion = Criterion(threshold=5.5, time_s=0.25)
+    #: vsqp_model.md: 3 m/s for 7 s, suspended during quick convergence.
+    low: Criterion = Criterion(threshold=3.0, time_s=7.0)
+    #: Table 3: derivative of the filtered residual 25 m/s^2 for 0.12 s.
+    derivative: Criterion = Criterion(threshold=25.0, time_s=0.12)
+    glr: GlrSection = GlrSection()
+    cusum: CusumSection = CusumSection()
+    #: The derivative threshold is at least this many times the running RMS of the
+    #: healthy residual derivative (pitot noise differs by airframe and sensor).
+    noise_gain: Pos = 6.0
+    #: Magnitude thresholds are at least this many sigma of the synthetic estimate, so
+    #: a poorly observed estimate cannot blame a healthy pitot.
+    sigma_gain: Pos = 4.0
+    #: No verdict while the synthetic airspeed's sigma is above this [m/s].
+    max_sigma_mps: Pos = 2.0
+    #: No verdict below this airspeed (pitot and estimate both) [m/s]: a pitot reads
+    #: noise near zero (ground, hover). INAV judges above 7 m/s.
+    min_airspeed_mps: NonNeg = 7.0
+    #: No verdict outside +-this angle of attack / sideslip [deg]: the paper's +-25 deg
+    #: range where a pitot is insensitive to flow angle.
+    max_flow_angle_deg: Pos = 25.0
+    #: Identical readings (within stuck_tolerance_mps) for this long = frozen pitot.
+    #: PX4: identical value for 2 s.
+    stuck_time_s: Pos = 2.0
+    stuck_tolerance_mps: NonNeg = 1e-4
+    #: No pitot sample for this long = missing. PX4: 1 s.
+    timeout_s: Pos = 1.0
+    #: Sustained healthy period before a detected fault clears (and is reported).
+    recovery_s: Pos = 5.0
+    #: After a sensor fault that degrades the estimate clears, pitot verdicts wait this
+    #: long so the estimate can re-converge.
+    settle_after_sensor_fault_s: NonNeg = 5.0
+
+
+class GnssSection(_Strict):
+    """Table 3: V^E innovation norm 2.5 m/s for 0.08 s, derivative 30 m/s^2 for 0.08 s,
+    5 Hz low-pass; plus a frozen-velocity test. The norm threshold is at least
+    ``sigma_gain`` times the innovation's own sigma (sqrt(trace S)): a vehicle whose
+    IMU is noisy (rotor vibration, turbulence) has larger healthy innovations than
+    the VSQP the 2.5 m/s was set for."""
+
+    lowpass_hz: Pos = 5.0
+    high: Criterion = Criterion(threshold=2.5, time_s=0.08)
+    derivative: Criterion = Criterion(threshold=30.0, time_s=0.08)
+    sigma_gain: Pos = 5.0
+    #: Derivative threshold floor in multiples of the healthy derivative RMS.
+    noise_gain: Pos = 6.0
+    #: A moving vehicle's velocity never repeats exactly: this long identical = frozen.
+    frozen_time_s: Pos = 0.5
+    min_speed_for_frozen_mps: NonNeg = 3.0
+    recovery_s: Pos = 5.0
+
+
+class AccelSection(_Strict):
+    """Table 3: a_x model innovation 1.25 m/s^2 for 2 s, derivative 250 m/s^3 for 0.12 s,
+    0.1 Hz low-pass (the innovation must be filtered hard: accelerometer noise)."""
+
+    lowpass_hz: Pos = 0.1
+    high: Criterion = Criterion(threshold=1.25, time_s=2.0)
+    derivative: Criterion = Criterion(threshold=250.0, time_s=0.12)
+    noise_gain: Pos = 6.0
+    #: The paper implemented the x axis only; y and z use the same law when enabled.
+    axes: Annotated[list[bool], Field(min_length=3, max_length=3)] = Field(
+        default_factory=lambda: [True, False, False]
+    )
+    recovery_s: Pos = 5.0
+
+
+class SkewSection(_Strict):
+    """Skew-sensor plausibility: the reading must lie in the wing's mechanical range."""
+
+    min_deg: float = -5.0
+    max_deg: float = 95.0
+    recovery_s: Pos = 5.0
+
+
+class MonitorsSection(_Strict):
+    enabled: bool = True
+    #: A filter that has not run this long since takeoff gives no verdict [s].
+    min_filter_time_s: NonNeg = 3.0
+    pitot: PitotSection = PitotSection()
+    gnss: GnssSection = GnssSection()
+    accel: AccelSection = AccelSection()
+    skew: SkewSection = SkewSection()

@@ -1,0 +1,218 @@
+"""Pitot monitor: the pitot true airspeed against the synthetic one (paper VI.A).
+
+Residual r = V_pitot - V_synthetic [m/s], low-passed (2nd-order Butterworth, 5 Hz).
+Criteria, each with a persistence time (defaults from Table 3 / vsqp_model.md):
+
+* ``high``: |r| >= max(5.5 m/s, k sigma) for 0.25 s            (abrupt faults)
+* ``derivative``: |dr/dt| >= 25 m/s^2 for 0.12 s               (abrupt faults, fastest)
+* ``low``: |r| >= max(3 m/s, k sigma) for 7 s, not during quick convergence (slow bias)
+* ``glr``: ramp GLR on r normalised by sqrt(sigma^2 + noise^2) (incipient: blockage,
+  leak, icing), see glr.py
+* ``cusum``: two-sided CUSUM on r minus its long-term baseline (slow drift), cusum.py
+* ``stuck``: identical readings for 2 s (PX4's check), ``missing``: no data for 1 s
+
+A verdict needs: the filter running long enough and converged (sigma below
+``max_sigma_mps``), an airspeed where a pitot means something, flow angles inside
++-25 deg, and no active sensor fault that degrades the estimate. A detected fault
+latches until the residual has been healthy for ``recovery_s``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from synthair_companion.monitors.config import PitotSection
+from synthair_companion.monitors.criteria import FilteredSignal, Persistence
+from synthair_companion.monitors.cusum import Cusum
+from synthair_companion.monitors.events import Event
+from synthair_companion.monitors.glr import RampGlr
+
+#: Time constant and warm-up of the healthy residual-deviation RMS [s].
+DEV_RMS_TAU_S = 60.0
+DEV_RMS_WARMUP_S = 10.0
+
+
+@dataclass(frozen=True, slots=True)
+class SyntheticView:
+    """What the pitot monitor needs from the latest estimate."""
+
+    airspeed_mps: float
+    sigma_mps: float
+    alpha_deg: float
+    beta_deg: float
+    converging: bool
+    judgeable: bool  # running long enough, converged, no degrading sensor fault
+
+
+class PitotMonitor:
+    def __init__(self, cfg: PitotSection):
+        self.cfg = cfg
+        self.res = FilteredSignal(cfg.lowpass_hz)
+        self.glr = RampGlr(cfg.glr.window_s)
+        self.cusum = Cusum(cfg.cusum.k_sigma, cfg.cusum.threshold, cfg.cusum.baseline_tau_s,
+                           two_sided=cfg.cusum.direction == "both")
+        self.p_high = Persistence(cfg.high.time_s)
+        self.p_low = Persistence(cfg.low.time_s)
+        self.p_der = Persistence(cfg.derivative.time_s)
+        self.p_stuck = Persistence(cfg.stuck_time_s)
+        self.p_healthy = Persistence(cfg.recovery_s)
+        self.faulty = False
+        self.criterion = ""
+        self.detected_at: float | None = None
+        self.residual_mps: float | None = None
+        self.suspended_reason: str | None = "no estimate yet"
+        self._last_reading: float | None = None
+        self._last_sample_t: float | None = None
+        self._prev_t: float | None = None
+        self._dev_ms = 0.0
+        self._dev_n = 0.0
+        self.detections = 0
+
+    # -----------------------------------------------------------------------------
+    def sample(self, t_s: float, pitot_tas: float, syn: SyntheticView | None) -> list[Event]:
+        cfg = self.cfg
+        stuck = False
+        if self._last_reading is not None:
+            same = abs(pitot_tas - self._last_reading) <= cfg.stuck_tolerance_mps
+            flying = syn is not None and syn.airspeed_mps >= cfg.min_airspeed_mps
+            stuck = self.p_stuck.update(t_s, same and flying)
+        self._last_reading = pitot_tas
+        self._last_sample_t = t_s
+        if syn is None:
+            self.suspended_reason = "no synthetic estimate"
+            return []
+        r = pitot_tas - syn.airspeed_mps
+        self.residual_mps = r
+        rf = self.res.update(t_s, r)
+        drf = self.res.derivative
+        reason = self._suspension(pitot_tas, syn)
+        self.suspended_reason = reason
+        # residual noise: the configured floor or what this flight's healthy residual
+        # shows around its baseline, whichever is larger
+        noise = max(cfg.glr.noise_mps, self._dev_rms())
+        sigma_total = math.sqrt(syn.sigma_mps**2 + noise**2)
+        g = self.glr.update(t_s, rf, sigma_total, freeze_baseline=reason is not None
+                            or self.faulty or self.glr.last.statistic > cfg.glr.threshold / 3)
+        cs = self.cusum.update(t_s, r, sigma_total, learn=reason is None and not self.faulty)
+        if reason is not None and not self.faulty:
+            for p in (self.p_high, self.p_low, self.p_der):
+                p.reset()
+            # the change detectors start afresh when verdicts become possible: their
+            # windows must not hold data the estimate could not be trusted on
+            self.glr.reset()
+            self.cusum.reset()
+            if syn.airspeed_mps >= cfg.min_airspeed_mps:
+                self.res.learn_noise(t_s - self._prev_t if self._prev_t is not None else 0.0)
+            self._prev_t = t_s
+            return []
+        z_high = max(cfg.high.threshold, cfg.sigma_gain * syn.sigma_mps)
+        z_low = max(cfg.low.threshold, cfg.sigma_gain * syn.sigma_mps)
+        hit_high = cfg.high.enabled and self.p_high.update(t_s, abs(rf) >= z_high)
+        z_der = max(cfg.derivative.threshold, cfg.noise_gain * self.res.derivative_rms)
+        hit_der = cfg.derivative.enabled and self.p_der.update(
+            t_s, abs(drf) >= z_der and self.res.noise_known)
+        hit_low = (cfg.low.enabled and not syn.converging
+                   and self.p_low.update(t_s, abs(rf) >= z_low))
+        gc = cfg.glr
+        hit_glr = (
+            gc.enabled and not syn.converging and self._noise_known and g.statistic >= gc.threshold
+            and abs(g.slope_mps2) >= gc.min_rate_mps2 and abs(g.error_mps) >= gc.min_error_mps
+        )
+        hit_cusum = (cfg.cusum.enabled and not syn.converging and self._noise_known
+                     and cs >= cfg.cusum.threshold)
+        detail = {
+            "residual_mps": rf, "residual_rate_mps2": drf, "rate_threshold_mps2": z_der,
+            "pitot_mps": pitot_tas,
+            "synthetic_mps": syn.airspeed_mps, "synthetic_sigma_mps": syn.sigma_mps,
+        }
+        if not self.faulty and not hit_der and not hit_high:
+            dtl = t_s - self._prev_t if self._prev_t is not None else 0.0
+            self.res.learn_noise(dtl)
+            if self.cusum.baseline is not None and 0 < dtl < 1.0 and g.statistic < gc.threshold / 2:
+                dev = rf - self.cusum.baseline
+                self._dev_n += dtl
+                self._dev_ms += dtl / min(self._dev_n, DEV_RMS_TAU_S) * (dev * dev - self._dev_ms)
+        self._prev_t = t_s
+        if not self.faulty:
+            crit = None
+            if hit_der:
+                crit, held = "derivative", self.p_der.held_s
+            elif hit_high:
+                crit, held = "high", self.p_high.held_s
+            elif hit_glr:
+                crit, held = "glr", -g.onset_s
+                detail.update(glr_statistic=g.statistic, ramp_rate_mps2=g.slope_mps2,
+                              ramp_error_mps=g.error_mps)
+            elif hit_low:
+                crit, held = "low", self.p_low.held_s
+            elif hit_cusum:
+                crit, held = "cusum", 0.0
+                detail.update(cusum_statistic=cs, baseline_mps=self.cusum.baseline)
+            elif stuck:
+                crit, held = "stuck", self.p_stuck.held_s
+            if crit is None:
+                return []
+            detail["held_s"] = held
+            return [self._detect(t_s, crit, detail)]
+        # latched: recover after a sustained healthy period
+        healthy = (
+            abs(rf) < cfg.low.threshold and abs(drf) < z_der / 2
+            and g.statistic < gc.threshold / 2 and not stuck and reason is None
+            and abs(r - (self.cusum.baseline or 0.0)) < cfg.low.threshold
+        )
+        if self.p_healthy.update(t_s, healthy):
+            return [self._clear(t_s, detail)]
+        return []
+
+    def check_timeout(self, t_s: float, flying: bool) -> list[Event]:
+        """Called every filter step: a pitot that stopped reporting is a fault."""
+        if self._last_sample_t is None or not flying:
+            return []
+        silent = t_s - self._last_sample_t
+        if silent >= self.cfg.timeout_s and not self.faulty:
+            return [self._detect(t_s, "missing", {"silent_s": silent})]
+        return []
+
+    @property
+    def _noise_known(self) -> bool:
+        """The statistical tests need the residual's noise: they wait for its warm-up."""
+        return self._dev_n >= DEV_RMS_WARMUP_S
+
+    def _dev_rms(self) -> float:
+        """RMS of the healthy filtered residual around its baseline [m/s], once known."""
+        return math.sqrt(self._dev_ms) if self._dev_n >= DEV_RMS_WARMUP_S else 0.0
+
+    # -----------------------------------------------------------------------------
+    def _suspension(self, pitot_tas: float, syn: SyntheticView) -> str | None:
+        cfg = self.cfg
+        if not syn.judgeable:
+            return "estimate not converged or degraded by a sensor fault"
+        if syn.sigma_mps > cfg.max_sigma_mps:
+            return f"synthetic sigma {syn.sigma_mps:.1f} m/s above {cfg.max_sigma_mps:.1f}"
+        if max(pitot_tas, syn.airspeed_mps) < cfg.min_airspeed_mps:
+            return "airspeed too low for a pitot verdict"
+        if (abs(syn.alpha_deg) > cfg.max_flow_angle_deg
+                or abs(syn.beta_deg) > cfg.max_flow_angle_deg):
+            return "flow angle outside the pitot's range"
+        return None
+
+    def _detect(self, t_s: float, criterion: str, detail: dict) -> Event:
+        self.faulty = True
+        self.criterion = criterion
+        self.detected_at = t_s
+        self.detections += 1
+        self.p_healthy.reset()
+        return Event(t_s, "pitot_fault", "detected", criterion, detail)
+
+    def _clear(self, t_s: float, detail: dict) -> Event:
+        self.faulty = False
+        crit = self.criterion
+        self.criterion = ""
+        for p in (self.p_high, self.p_low, self.p_der, self.p_stuck):
+            p.reset()
+        self.glr.reset()
+        self.cusum.g_pos = self.cusum.g_neg = 0.0
+        detail = dict(detail, fault_duration_s=t_s - (self.detected_at or t_s),
+                      healthy_for_s=self.cfg.recovery_s, was=crit)
+        return Event(t_s, "pitot_fault", "cleared", "recovered", detail)

@@ -1,0 +1,291 @@
+"""The monitored pipeline: the estimator pipeline plus every monitor, with fault
+isolation (paper Table 4), measurement exclusion and recovery.
+
+On a detected sensor fault the disturbed measurements are excluded from the update
+(their innovation covariance is still reported, inflated) and, when the sensor is
+healthy again for its recovery period, re-admitted with the state covariance
+inflated so the filter accepts them. While a fault that degrades the synthetic
+estimate is active (and for a settle period after it), pitot verdicts are suspended
+so the pitot is not blamed for another sensor's fault.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from synthair_companion.core import samples as S
+from synthair_companion.core.ekf import GRAVITY_MPS2
+from synthair_companion.core.frames import dcm_body_to_ned
+from synthair_companion.core.pipeline import Pipeline, StepResult
+from synthair_companion.monitors.config import MonitorsSection
+from synthair_companion.monitors.criteria import Persistence
+from synthair_companion.monitors.events import KINDS, Event
+from synthair_companion.monitors.pitot import PitotMonitor, SyntheticView
+from synthair_companion.monitors.sensors import AxisMonitor, GnssMonitor
+from synthair_companion.settings.profile import Profile
+
+_AXES = ("accel_x", "accel_y", "accel_z")
+#: A GNSS velocity change that the IMU cannot explain by more than this [m/s] between
+#: two fixes is inconsistent (used to re-admit a GNSS after a fault).
+GNSS_CONSISTENCY_MPS = 1.0
+
+
+class MonitoredPipeline:
+    """Drop-in for Pipeline (``feed`` / ``sync`` / ``last_result``) that also monitors."""
+
+    def __init__(self, profile: Profile, estimator: str | None = None,
+                 cfg: MonitorsSection | None = None):
+        self.pipeline = Pipeline(profile, estimator)
+        self.cfg = cfg or MonitorsSection()
+        self.pitot = PitotMonitor(self.cfg.pitot)
+        self.gnss = GnssMonitor(self.cfg.gnss)
+        self.axes = [AxisMonitor(self.cfg.accel) for _ in range(3)]
+        self.state: dict[str, int] = {k: 0 for k in KINDS}
+        self.criteria: dict[str, str] = {}
+        self.events: list[Event] = []
+        self.all_events = 0
+        self._pending: list[Event] = []
+        self._degraded_until = -math.inf
+        self._gnss_consistent = Persistence(self.cfg.gnss.recovery_s)
+        self._gnss_prev: S.VelocitySample | None = None
+        self._dv_imu = np.zeros(3)
+        self._axis_fault_kind: dict[int, str] = {}
+        self._gnss_sigma = 0.0
+        self._last_fix_t: float | None = None
+        self._skew_bad = Persistence(0.5)
+        self._skew_ok = Persistence(self.cfg.skew.recovery_s)
+
+    # -- Pipeline interface -------------------------------------------------------
+    @property
+    def sync(self):
+        return self.pipeline.sync
+
+    @property
+    def last_result(self) -> StepResult | None:
+        return self.pipeline.last_result
+
+    @property
+    def profile(self) -> Profile:
+        return self.pipeline.profile
+
+    @property
+    def estimator(self) -> str:
+        return self.pipeline.estimator
+
+    def pop_events(self) -> list[Event]:
+        ev, self._pending = self._pending, []
+        return ev
+
+    def feed(self, s: S.Sample) -> StepResult | None:
+        if not self.cfg.enabled:
+            return self.pipeline.feed(s)
+        if isinstance(s, S.VelocitySample):
+            self._velocity(s)
+        res = self.pipeline.feed(s)
+        if isinstance(s, S.PitotSample):
+            self._pitot_sample(s)
+        if res is not None:
+            self._step(res)
+        return res
+
+    # -- events -------------------------------------------------------------------
+    def _emit(self, ev: Event) -> None:
+        self.state[ev.kind] = 1 if ev.state == "detected" else 0
+        if ev.state == "detected":
+            self.criteria[ev.kind] = ev.criterion
+        else:
+            self.criteria.pop(ev.kind, None)
+        self._pending.append(ev)
+        self.events.append(ev)
+        self.all_events += 1
+
+    def _degrading_fault(self) -> bool:
+        return any(self.state[k] for k in ("gnss_fault", "accel_fault", "rpm_fault",
+                                           "skew_fault"))
+
+    # -- pitot -------------------------------------------------------------------
+    def _pitot_sample(self, s: S.PitotSample) -> None:
+        res = self.pipeline.last_result
+        syn = None
+        if res is not None and self.pipeline.running:
+            running_for = res.t_s - (self.pipeline._started_t or res.t_s)
+            judgeable = (
+                running_for >= self.cfg.min_filter_time_s
+                and res.excited
+                and not self._degrading_fault()
+                and s.t_s >= self._degraded_until
+            )
+            syn = SyntheticView(res.airspeed_mps, res.airspeed_sigma_mps, res.alpha_deg,
+                                res.beta_deg, res.converging, judgeable)
+        for ev in self.pitot.sample(s.t_s, s.tas_mps, syn):
+            self._emit(ev)
+
+    # -- GNSS ------------------------------------------------------------------------
+    def _velocity(self, s: S.VelocitySample) -> None:
+        # Moving: the last trusted fix said so (a hovering vehicle legitimately
+        # repeats 0 cm/s).
+        prev = self._gnss_prev
+        moving = prev is not None and math.hypot(*prev.vel_ned_mps[:2]) >= (
+            self.cfg.gnss.min_speed_for_frozen_mps)
+        if self.state["gnss_fault"] and self.criteria.get("gnss_fault") == "frozen":
+            moving = True
+        frozen = self.gnss.velocity_sample(s.t_s, s.vel_ned_mps, moving)
+        if self._gnss_prev is not None:
+            dv = np.array(s.vel_ned_mps) - np.array(self._gnss_prev.vel_ned_mps)
+            if not np.isfinite(dv[2]):
+                dv[2] = self._dv_imu[2] = 0.0
+            mismatch = float(np.linalg.norm(dv - self._dv_imu))
+            # a noisy IMU (the innovation sigma says how noisy) explains less
+            limit = max(GNSS_CONSISTENCY_MPS, 3.0 * self._gnss_sigma)
+            consistent = mismatch < limit and not frozen
+        else:
+            consistent = not frozen
+        self._gnss_prev = s
+        self._dv_imu[:] = 0.0
+        ok = self._gnss_consistent.update(s.t_s, consistent)
+        if frozen and not self.state["gnss_fault"]:
+            self._gnss_detect(s.t_s, "frozen", {"velocity_ned_mps": list(s.vel_ned_mps)})
+        elif self.state["gnss_fault"] and ok:
+            self._gnss_clear(s.t_s, s)
+
+    def _gnss_detect(self, t_s: float, criterion: str, detail: dict) -> None:
+        self.pipeline.exclude.add("gnss")
+        self._emit(Event(t_s, "gnss_fault", "detected", criterion, detail))
+
+    def _gnss_clear(self, t_s: float, vel: S.VelocitySample) -> None:
+        self.pipeline.exclude.discard("gnss")
+        # The body velocity has been dead-reckoned on the IMU alone while the wind was
+        # held; the wind is still good, the velocity is not. Restart the velocity from
+        # the fix through the held wind and forget its correlation with the wind.
+        res = self.pipeline.last_result
+        ekf = self.pipeline.ekf
+        if res is not None and res.inputs is not None and res.inputs.attitude is not None:
+            vn = np.array(vel.vel_ned_mps)
+            if not np.isfinite(vn[2]):
+                vn[2] = float(dcm_body_to_ned(*res.inputs.attitude)[2] @ ekf.x[:3] + ekf.x[5])
+            r_eb = dcm_body_to_ned(*res.inputs.attitude)
+            ekf.x[:3] = r_eb.T @ (vn - ekf.x[3:])
+            ekf.P[:3, 3:] = 0.0
+            ekf.P[3:, :3] = 0.0
+            ekf.P[:3, :3] = np.eye(3) * self.pipeline.profile.filter.p0_velocity
+        self.gnss.innov.reset()
+        self._degraded_until = t_s + self.cfg.pitot.settle_after_sensor_fault_s
+        self._emit(Event(t_s, "gnss_fault", "cleared", "recovered",
+                         {"healthy_for_s": self.cfg.gnss.recovery_s}))
+
+    # -- per step ------------------------------------------------------------------------
+    def _step(self, res: StepResult) -> None:
+        inp = res.inputs
+        if inp is not None and inp.attitude is not None:
+            r_eb = dcm_body_to_ned(*inp.attitude)
+            a = r_eb @ np.array(inp.accel)
+            a[2] += GRAVITY_MPS2
+            self._dv_imu += a * res.dt_s
+        inn = res.innovations
+        g = [inn[k] for k in ("gnss_n", "gnss_e", "gnss_d") if k in inn]
+        if res.gnss_gated:
+            # An outlier fix was kept out of the state; let the estimate prove itself
+            # before the pitot is judged against it.
+            self._degraded_until = max(self._degraded_until, res.t_s + 1.0)
+        if g:
+            self._gnss_sigma = math.sqrt(sum(sv for _, sv in g))
+        if g and not self.state["gnss_fault"]:
+            norm = math.sqrt(sum(y * y for y, _ in g))
+            sigma = self._gnss_sigma
+            interval = res.t_s - self._last_fix_t if self._last_fix_t is not None else 0.0
+            self._last_fix_t = res.t_s
+            fired, _ = self.gnss.innovation(res.t_s, norm, sigma, interval)
+            if fired:
+                self._gnss_detect(res.t_s, f"innovation_{fired}",
+                                  {"innovation_mps": self.gnss.innov.value,
+                                   "innovation_sigma_mps": sigma})
+        self._model_axes(res)
+        self._skew(res)
+        flying = res.airspeed_mps >= self.cfg.pitot.min_airspeed_mps
+        for ev in self.pitot.check_timeout(res.t_s, flying):
+            self._emit(ev)
+        res.faults = {
+            "pitot_fault": self.state["pitot_fault"],
+            "gnss_fault": self.state["gnss_fault"],
+            "accel_fault": self.state["accel_fault"] | self.state["skew_fault"],
+            "rpm_fault": self.state["rpm_fault"],
+        }
+
+    def _model_axes(self, res: StepResult) -> None:
+        cfg = self.cfg.accel
+        inn = res.innovations
+        inp = res.inputs
+        model = self.pipeline.model
+        for i, name in enumerate(_AXES):
+            if not cfg.axes[i] or name not in inn:
+                continue
+            fired, healthy = self.axes[i].update(res.t_s, inn[name][0])
+            kind = self._axis_fault_kind.get(i)
+            if kind is None and fired:
+                kind = self._isolate(i, inp, model)
+                self._axis_fault_kind[i] = kind
+                for nm in self._disturbed(kind, i):
+                    self.pipeline.exclude.add(nm)
+                self._emit(Event(res.t_s, kind, "detected", f"{name}_innovation_{fired}",
+                                 {"innovation_mps2": self.axes[i].value,
+                                  "pusher_rpm": inp.pusher_rpm if inp else None,
+                                  "hover_rpm": inp.hover_rpm if inp else None}))
+            elif kind is not None and healthy:
+                del self._axis_fault_kind[i]
+                if kind not in self._axis_fault_kind.values():
+                    for nm in self._disturbed(kind, i):
+                        self.pipeline.exclude.discard(nm)
+                    self._degraded_until = res.t_s + self.cfg.pitot.settle_after_sensor_fault_s
+                    self._emit(Event(res.t_s, kind, "cleared", "recovered",
+                                     {"healthy_for_s": cfg.recovery_s}))
+
+    def _skew(self, res: StepResult) -> None:
+        """Skew-sensor plausibility: a reading outside the wing's mechanical range."""
+        inp = res.inputs
+        if inp is None or inp.skew_rad is None:
+            return
+        deg = math.degrees(inp.skew_rad)
+        c = self.cfg.skew
+        bad = not c.min_deg <= deg <= c.max_deg
+        fired = self._skew_bad.update(res.t_s, bad)
+        healthy = self._skew_ok.update(res.t_s, not bad)
+        if fired and not self.state["skew_fault"]:
+            self.pipeline.exclude.update(_AXES)
+            self._emit(Event(res.t_s, "skew_fault", "detected", "out_of_range",
+                             {"skew_deg": deg}))
+        elif self.state["skew_fault"] and healthy:
+            self.pipeline.exclude.difference_update(_AXES)
+            self._emit(Event(res.t_s, "skew_fault", "cleared", "recovered", {"skew_deg": deg}))
+
+    @staticmethod
+    def _isolate(axis: int, inp, model) -> str:
+        """Paper Table 4: which sensor disturbs this axis' innovation. An RPM input that
+        reads below its component's idle speed is the culprit; otherwise the fault is
+        put on the accelerometer/model axis itself."""
+        if model is not None and inp is not None:
+            if axis == 0 and model.propeller is not None and inp.pusher_rpm is not None:
+                if inp.pusher_rpm < model.propeller.min_rpm:
+                    return "rpm_fault"
+            if axis in (1, 2) and model.hover is not None and inp.hover_rpm is not None:
+                if inp.hover_rpm < model.hover.min_rpm and math.isclose(inp.hover_rpm, 0.0):
+                    return "rpm_fault"
+        return "accel_fault"
+
+    @staticmethod
+    def _disturbed(kind: str, axis: int) -> tuple[str, ...]:
+        if kind == "skew_fault":
+            return _AXES
+        return (_AXES[axis],)
+
+    # -- reporting -------------------------------------------------------------------
+    def summary_lines(self) -> list[str]:
+        if not self.events:
+            return ["faults: none detected"]
+        out = [f"faults: {sum(e.state == 'detected' for e in self.events)} detected"]
+        for e in self.events[:12]:
+            out.append(f"  t={e.t_s:.2f} {e.kind} {e.state} ({e.criterion})")
+        if len(self.events) > 12:
+            out.append(f"  ... {len(self.events) - 12} more in the events file")
+        return out

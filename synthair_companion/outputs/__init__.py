@@ -1,0 +1,1 @@
+"""Outputs: CSV/JSONL files, MAVLink messages, Zenoh payloads."""

@@ -1,0 +1,1 @@
+"""Service integration (systemd notify); no dependencies beyond the standard library."""
