@@ -22,6 +22,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "inject": ("inject", "rewrite a recorded tlog with injected sensor faults"),
     "thresholds": ("thresholds", "calibrate detector thresholds from healthy flights"),
     "run": ("run", "the daemon: MAVLink in/out, estimator, monitors"),
+    "schema": ("schema", "print the JSON Schema of each Zenoh payload"),
+    "fit": ("fit", "identify force-model coefficients from a flight with a healthy pitot"),
 }
 
 

@@ -31,10 +31,40 @@ MAX_CUTOFF_FRACTION = 0.4
 #: covariance so monitors see how uncertain the estimate became.
 EXCLUDED_R_GAIN = 1e4
 
+#: The vertical wind's initial variance relative to the horizontal one: vertical wind
+#: is close to zero (the paper gives it a Q ten times smaller), so (0.5 m/s)^2 for 25.
+VERTICAL_WIND_P0_FRACTION = 0.01
 #: Time constant of the running accelerometer-noise estimate [s].
 ACCEL_NOISE_TAU_S = 2.0
 
 MEAS_NAMES = ("gnss_n", "gnss_e", "gnss_d", "accel_x", "accel_y", "accel_z", "sideslip")
+
+
+#: Plausibility limits at the pipeline's entry (every sample source, not only MAVLink):
+#: 16 g, 35 rad/s, 150 m/s, 300 m/s of airspeed, 30 000 RPM.
+_LIMITS = {"accel": 16 * 9.80665, "gyro": 35.0, "vel": 150.0, "tas": 300.0, "rpm": 30_000.0}
+
+
+def _ok(values, limit: float) -> bool:
+    return all(math.isfinite(v) and abs(v) <= limit for v in values)
+
+
+def _plausible(s) -> bool:
+    """Reject non-finite or physically impossible samples before they reach the state."""
+    if isinstance(s, S.ImuSample):
+        return _ok(s.accel_frd_mps2, _LIMITS["accel"]) and _ok(s.gyro_frd_radps, _LIMITS["gyro"])
+    if isinstance(s, S.AttitudeSample):
+        return _ok((s.roll_rad, s.pitch_rad, s.yaw_rad), 10.0)
+    if isinstance(s, S.VelocitySample):
+        vn, ve, vd = s.vel_ned_mps
+        return _ok((vn, ve), _LIMITS["vel"]) and (math.isnan(vd) or _ok((vd,), _LIMITS["vel"]))
+    if isinstance(s, S.PitotSample):
+        return _ok((s.tas_mps, s.eas_mps), _LIMITS["tas"])
+    if isinstance(s, S.RpmSample):
+        return _ok((s.rpm,), _LIMITS["rpm"])
+    if isinstance(s, S.SkewSample):
+        return _ok((s.skew_rad,), 10.0)
+    return math.isfinite(s.t_s)
 
 
 def az_skew_gain(skew_rad: float) -> float:
@@ -81,6 +111,7 @@ class StepResult:
 class PipelineCounters:
     nonfinite_reset: int = 0
     gnss_gated: int = 0
+    rejected_samples: int = 0
     steps_without_attitude: int = 0
     reinitialisations: int = 0
     model_inputs_missing: dict[str, int] = field(default_factory=dict)
@@ -128,6 +159,9 @@ class Pipeline:
 
     # ------------------------------------------------------------------ entry point
     def feed(self, s: S.Sample) -> StepResult | None:
+        if not _plausible(s):
+            self.counters.rejected_samples += 1
+            return None
         sync = self.sync
         if isinstance(s, S.ImuSample):
             inputs = sync.imu_sample(s)
@@ -170,7 +204,7 @@ class Pipeline:
                 vn[2] = 0.0
             v0 = r_eb.T @ vn  # zero wind: air velocity = ground velocity
         if f.p0_wind is not None:
-            wind_var = np.array((f.p0_wind, f.p0_wind, f.p0_wind * 0.04))
+            wind_var = np.array((f.p0_wind, f.p0_wind, f.p0_wind * VERTICAL_WIND_P0_FRACTION))
         else:  # paper V.C: the wind's process noise value
             gain = f.quick_convergence_gain if f.quick_convergence_s else 1.0
             wind_var = np.maximum(self.noise.q_wind * gain, 1e-6)

@@ -323,8 +323,8 @@ class Decoder:
     def _vfr_hud(self, m, rx_s):
         t = self._now(rx_s)
         out: list[S.Sample] = []
-        for group, src in (("pusher", self.inputs.pusher_rpm), ("hover", self.inputs.hover_rpm)):
-            if src is not None and src.message == "THROTTLE":
+        for group, src, prio, key in self._groups("THROTTLE"):
+            if group != "skew" and self._use(group, prio, key, t):
                 out.append(S.RpmSample(t, rx_s, group, self._linear(src, m.throttle), "THROTTLE"))
         if self._use("pitot", self.inputs.pitot, "VFR_HUD", t):
             out += self._reported_airspeed(t, rx_s, m.airspeed, "VFR_HUD")
@@ -357,16 +357,21 @@ class Decoder:
         f = min(max(f, 0.0), 1.0)
         return src.value_min + f * (src.value_max - src.value_min)
 
-    def _channel_samples(self, t, rx_s, kind: str, values: dict[int, float]) -> list[S.Sample]:
-        """Emit RPM/skew samples for the sources that read ``kind`` messages."""
-        out: list[S.Sample] = []
-        for group, src in (
+    def _groups(self, kind: str):
+        """(group, source, priority key) for every configured source of ``kind``."""
+        for group, sources in (
             ("pusher", self.inputs.pusher_rpm),
             ("hover", self.inputs.hover_rpm),
             ("skew", self.inputs.skew_deg),
         ):
-            if src is None or src.message != kind:
-                continue
+            for i, src in enumerate(sources or ()):
+                if src.message == kind:
+                    yield group, src, [f"{group}{j}" for j in range(len(sources))], f"{group}{i}"
+
+    def _channel_samples(self, t, rx_s, kind: str, values: dict[int, float]) -> list[S.Sample]:
+        """Emit RPM/skew samples for the sources that read ``kind`` messages."""
+        out: list[S.Sample] = []
+        for group, src, prio, key in self._groups(kind):
             got = [values[i] for i in src.indices if i in values]
             if not got:
                 continue
@@ -379,6 +384,8 @@ class Decoder:
                 v *= src.scale
             if not _finite(v):
                 self.stats.reject(f"{kind}: non-finite")
+                continue
+            if not self._use(group, prio, key, t):
                 continue
             if group == "skew":
                 out.append(S.SkewSample(t, rx_s, math.radians(v), kind))
@@ -414,16 +421,14 @@ class Decoder:
         name = name.rstrip("\x00")
         t = self._now(rx_s)
         out: list[S.Sample] = []
-        for group, src in (
-            ("pusher", self.inputs.pusher_rpm),
-            ("hover", self.inputs.hover_rpm),
-            ("skew", self.inputs.skew_deg),
-        ):
-            if src is None or src.message != "NAMED_VALUE_FLOAT" or src.name != name:
+        for group, src, prio, key in self._groups("NAMED_VALUE_FLOAT"):
+            if src.name != name:
                 continue
             v = m.value * src.scale
             if not _finite(v):
                 self.stats.reject("NAMED_VALUE_FLOAT: non-finite")
+                continue
+            if not self._use(group, prio, key, t):
                 continue
             if group == "skew":
                 out.append(S.SkewSample(t, rx_s, math.radians(v), "NAMED_VALUE_FLOAT"))

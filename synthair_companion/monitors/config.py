@@ -38,6 +38,10 @@ class GlrSection(_Strict):
     """
 
     enabled: bool = True
+    #: "low": only a falling pitot (blockage by water, icing, a leak: peers.md) is
+    #: tested; "both": also a rising one. Gusts move the pitot both ways; faults that
+    #: creep mostly read low. The magnitude and derivative criteria stay two-sided.
+    direction: Literal["low", "both"] = "low"
     window_s: Pos = 6.0
     #: Healthy residual noise [m/s] beyond the estimate's own sigma: the pitot noise
     #: and the estimator's slow errors. `synthair thresholds` measures it.

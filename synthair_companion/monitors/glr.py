@@ -39,7 +39,7 @@ class RampGlr:
     ``min_duration_s``: only onsets at least this old are candidates."""
 
     def __init__(self, window_s: float, baseline_tau_s: float = 10.0,
-                 eval_period_s: float = 0.1, min_duration_s: float = 0.8):
+                 eval_period_s: float = 0.1, min_duration_s: float = 1.2):
         self.window_s = window_s
         self.min_duration_s = min_duration_s
         self.eval_period_s = eval_period_s

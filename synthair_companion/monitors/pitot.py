@@ -65,13 +65,18 @@ class PitotMonitor:
         self._last_reading: float | None = None
         self._last_sample_t: float | None = None
         self._prev_t: float | None = None
+        self._rx = 0.0
         self._dev_ms = 0.0
         self._dev_n = 0.0
         self.detections = 0
 
     # -----------------------------------------------------------------------------
-    def sample(self, t_s: float, pitot_tas: float, syn: SyntheticView | None) -> list[Event]:
+    def sample(self, t_s: float, pitot_tas: float, syn: SyntheticView | None,
+               rx_s: float | None = None) -> list[Event]:
+        """``t_s``: the sample's time (dynamics); ``rx_s``: its record/arrival time, which
+        stamps the events (the time base of the ``process`` rows)."""
         cfg = self.cfg
+        self._rx = rx_s if rx_s is not None else t_s
         stuck = False
         if self._last_reading is not None:
             same = abs(pitot_tas - self._last_reading) <= cfg.stuck_tolerance_mps
@@ -115,9 +120,18 @@ class PitotMonitor:
         hit_low = (cfg.low.enabled and not syn.converging
                    and self.p_low.update(t_s, abs(rf) >= z_low))
         gc = cfg.glr
+        # Gusts: where the residual is rougher than the conditions the paper's 25 m/s^2
+        # derivative threshold was set for (its learnt floor is higher), gusts also make
+        # ramps; the ramp test's threshold rises by the same ratio (no false alarms in
+        # strong turbulence, peers.md), and is the configured one in calm air.
+        h_glr = gc.threshold * max(1.0, z_der / cfg.derivative.threshold)
+        # the ramp must also be visible in the residual now: same sign, large enough
+        dev = rf - (self.glr.baseline if self.glr.baseline is not None else rf)
         hit_glr = (
-            gc.enabled and not syn.converging and self._noise_known and g.statistic >= gc.threshold
+            gc.enabled and not syn.converging and self._noise_known and g.statistic >= h_glr
             and abs(g.slope_mps2) >= gc.min_rate_mps2 and abs(g.error_mps) >= gc.min_error_mps
+            and dev * g.slope_mps2 > 0 and abs(dev) >= gc.min_error_mps
+            and (gc.direction == "both" or g.slope_mps2 < 0)
         )
         hit_cusum = (cfg.cusum.enabled and not syn.converging and self._noise_known
                      and cs >= cfg.cusum.threshold)
@@ -142,7 +156,8 @@ class PitotMonitor:
                 crit, held = "high", self.p_high.held_s
             elif hit_glr:
                 crit, held = "glr", -g.onset_s
-                detail.update(glr_statistic=g.statistic, ramp_rate_mps2=g.slope_mps2,
+                detail.update(glr_statistic=g.statistic, glr_threshold=h_glr,
+                              ramp_rate_mps2=g.slope_mps2,
                               ramp_error_mps=g.error_mps)
             elif hit_low:
                 crit, held = "low", self.p_low.held_s
@@ -156,10 +171,11 @@ class PitotMonitor:
             detail["held_s"] = held
             return [self._detect(t_s, crit, detail)]
         # latched: recover after a sustained healthy period
+        # healthy again: the filtered residual back near the estimator's own bias and
+        # steady (the change detectors' windows still hold the fault; they restart)
         healthy = (
-            abs(rf) < cfg.low.threshold and abs(drf) < z_der / 2
-            and g.statistic < gc.threshold / 2 and not stuck and reason is None
-            and abs(r - (self.cusum.baseline or 0.0)) < cfg.low.threshold
+            abs(rf - (self.cusum.baseline or 0.0)) < cfg.low.threshold
+            and abs(drf) < z_der / 2 and not stuck and reason is None
         )
         if self.p_healthy.update(t_s, healthy):
             return [self._clear(t_s, detail)]
@@ -171,6 +187,7 @@ class PitotMonitor:
             return []
         silent = t_s - self._last_sample_t
         if silent >= self.cfg.timeout_s and not self.faulty:
+            self._rx = self._rx + silent
             return [self._detect(t_s, "missing", {"silent_s": silent})]
         return []
 
@@ -203,7 +220,8 @@ class PitotMonitor:
         self.detected_at = t_s
         self.detections += 1
         self.p_healthy.reset()
-        return Event(t_s, "pitot_fault", "detected", criterion, detail)
+        detail["t_sample_s"] = t_s
+        return Event(self._rx, "pitot_fault", "detected", criterion, detail)
 
     def _clear(self, t_s: float, detail: dict) -> Event:
         self.faulty = False
@@ -215,4 +233,5 @@ class PitotMonitor:
         self.cusum.g_pos = self.cusum.g_neg = 0.0
         detail = dict(detail, fault_duration_s=t_s - (self.detected_at or t_s),
                       healthy_for_s=self.cfg.recovery_s, was=crit)
-        return Event(t_s, "pitot_fault", "cleared", "recovered", detail)
+        detail["t_sample_s"] = t_s
+        return Event(self._rx, "pitot_fault", "cleared", "recovered", detail)

@@ -18,7 +18,7 @@ import numpy as np
 from synthair_companion.core import samples as S
 from synthair_companion.core.ekf import GRAVITY_MPS2
 from synthair_companion.core.frames import dcm_body_to_ned
-from synthair_companion.core.pipeline import Pipeline, StepResult
+from synthair_companion.core.pipeline import Pipeline, StepResult, _plausible
 from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.criteria import Persistence
 from synthair_companion.monitors.events import KINDS, Event
@@ -53,6 +53,7 @@ class MonitoredPipeline:
         self._dv_imu = np.zeros(3)
         self._axis_fault_kind: dict[int, str] = {}
         self._gnss_sigma = 0.0
+        self._rx_shift: float | None = None
         self._last_fix_t: float | None = None
         self._skew_bad = Persistence(0.5)
         self._skew_ok = Persistence(self.cfg.skew.recovery_s)
@@ -81,6 +82,9 @@ class MonitoredPipeline:
     def feed(self, s: S.Sample) -> StepResult | None:
         if not self.cfg.enabled:
             return self.pipeline.feed(s)
+        if not _plausible(s):
+            self.pipeline.counters.rejected_samples += 1
+            return None
         if isinstance(s, S.VelocitySample):
             self._velocity(s)
         res = self.pipeline.feed(s)
@@ -92,6 +96,12 @@ class MonitoredPipeline:
 
     # -- events -------------------------------------------------------------------
     def _emit(self, ev: Event) -> None:
+        """Sensor events carry step times on the sample clock: restamp them on the
+        record/arrival time base of the step that produced them (pitot events come
+        stamped already)."""
+        if self._rx_shift is not None and ev.kind != "pitot_fault":
+            ev = Event(ev.t_s + self._rx_shift, ev.kind, ev.state, ev.criterion,
+                       dict(ev.detail, t_sample_s=ev.t_s))
         self.state[ev.kind] = 1 if ev.state == "detected" else 0
         if ev.state == "detected":
             self.criteria[ev.kind] = ev.criterion
@@ -119,7 +129,7 @@ class MonitoredPipeline:
             )
             syn = SyntheticView(res.airspeed_mps, res.airspeed_sigma_mps, res.alpha_deg,
                                 res.beta_deg, res.converging, judgeable)
-        for ev in self.pitot.sample(s.t_s, s.tas_mps, syn):
+        for ev in self.pitot.sample(s.t_s, s.tas_mps, syn, s.rx_s):
             self._emit(ev)
 
     # -- GNSS ------------------------------------------------------------------------
@@ -177,6 +187,7 @@ class MonitoredPipeline:
 
     # -- per step ------------------------------------------------------------------------
     def _step(self, res: StepResult) -> None:
+        self._rx_shift = res.rx_s - res.t_s
         inp = res.inputs
         if inp is not None and inp.attitude is not None:
             r_eb = dcm_body_to_ned(*inp.attitude)

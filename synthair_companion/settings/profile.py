@@ -91,9 +91,20 @@ class InputsSection(_Strict):
     pitot_ratio: Positive = 1.9936
     #: AIRSPEED.airspeed and VFR_HUD.airspeed are equivalent airspeed on ArduPilot.
     reported_airspeed_is_eas: bool = True
-    pusher_rpm: ChannelSource | None = None
-    hover_rpm: ChannelSource | None = None
-    skew_deg: ChannelSource | None = None
+    #: Each of these is one source or a list of sources in priority order (the same
+    #: failover rule as above), e.g. ESC telemetry first, the servo PWM as a fallback.
+    pusher_rpm: list[ChannelSource] | None = None
+    hover_rpm: list[ChannelSource] | None = None
+    skew_deg: list[ChannelSource] | None = None
+
+    @field_validator("pusher_rpm", "hover_rpm", "skew_deg", mode="before")
+    @classmethod
+    def _one_or_many(cls, v):
+        if isinstance(v, dict | ChannelSource):
+            return [v]
+        if isinstance(v, list) and not v:
+            raise ValueError("give at least one source")
+        return v
 
 
 class FuselageSection(_Strict):
@@ -248,12 +259,13 @@ class Profile(_Strict):
 
     @property
     def has_skew_input(self) -> bool:
-        return self.inputs.skew_deg is not None and self.inputs.skew_deg.message != "FIXED"
+        src = self.inputs.skew_deg or []
+        return any(s.message != "FIXED" for s in src)
 
     def fixed_skew_rad(self) -> float:
-        s = self.inputs.skew_deg
-        if s is not None and s.message == "FIXED":
-            return math.radians(s.value)
+        for s in self.inputs.skew_deg or []:
+            if s.message == "FIXED":
+                return math.radians(s.value)
         return math.pi / 2
 
 

@@ -1,0 +1,140 @@
+"""``synthair sim``: the built-in simulator (issue 4).
+
+    synthair sim SCENARIO --out LOG.tlog [--truth TRUTH.csv] [--fault KIND@T[:PARAM][/DUR]]...
+                 [--seed N] [--duration S] [--udp URL] [--speed X]
+
+Writes a tlog with ArduPilot's message set and a truth CSV, or (``--udp``) streams
+the flight live like a SITL autopilot (``--out`` then records what was sent).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from synthair_companion.cli import UsageError
+from synthair_companion.sim.atmosphere import TURBULENCE_W20_MPS
+from synthair_companion.sim.engine import SimConfig, Simulation
+from synthair_companion.sim.faults_adapter import fault_kinds_help, parse_fault
+from synthair_companion.sim.scenarios import SCENARIOS, scenario_help
+
+EPILOG = f"""scenarios:
+{scenario_help()}
+
+fault kinds (--fault KIND@T[:PARAM][/DURATION], T seconds from the start of the flight;
+repeatable):
+{fault_kinds_help()}
+
+examples:
+  synthair sim vsqp-transition --out f.tlog --truth f.csv --fault pitot-drop@150
+  synthair sim fixedwing-loiter --out f.tlog --duration 3600 --seed 7
+  synthair sim vsqp-hover-wind --udp udpout:127.0.0.1:14550 --speed 2
+"""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = EPILOG
+    p.add_argument("scenario", metavar="SCENARIO", help="one of: " + ", ".join(SCENARIOS))
+    p.add_argument("--out", type=Path, help="output tlog (required without --udp)")
+    p.add_argument("--truth", type=Path, help="output truth CSV (t_s, tas_true_mps, ...)")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND@T[:PARAM]",
+                   help="inject a sensor fault (repeatable; kinds below)")
+    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--duration", type=float, help="flight duration [s] (scenario default)")
+    p.add_argument("--udp", metavar="URL", help="stream live: udpout:HOST:PORT or udpin:HOST:PORT")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="live speed-up (default 1 = real time; 0 = as fast as possible)")
+    p.add_argument("--wind", type=float, help="steady wind at 50 m [m/s] (scenario default)")
+    p.add_argument("--wind-from", type=float, help="wind direction it blows from [deg]")
+    p.add_argument("--turbulence", choices=tuple(TURBULENCE_W20_MPS),
+                   help="Dryden turbulence level (scenario default)")
+    p.add_argument("--perturbation", type=float, default=0.15,
+                   help="truth coefficients = nominal x (1 + U(-p, p)) (default 0.15)")
+    p.add_argument("--truth-wind", choices=("total", "mean"), default="total",
+                   help="truth wind/airspeed: total = steady + turbulence (the true airspeed, "
+                   "default) or mean = steady wind only (SITL truth convention)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def _config(args) -> SimConfig:
+    if args.scenario not in SCENARIOS:
+        raise UsageError(f"unknown scenario {args.scenario!r} (choose from {', '.join(SCENARIOS)})")
+    if args.out is None and args.udp is None:
+        raise UsageError("--out LOG.tlog is required (or --udp URL to stream live)")
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration must be > 0 s, got {args.duration:g}")
+    if not 0 <= args.perturbation < 1:
+        raise UsageError("--perturbation must be in [0, 1)")
+    if args.wind is not None and args.wind < 0:
+        raise UsageError("--wind must be >= 0 m/s")
+    faults = []
+    for f in args.fault:
+        try:
+            faults.append(parse_fault(f))
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+    for path in (args.out, args.truth):
+        if path is not None and not path.resolve().parent.is_dir():
+            raise UsageError(f"{path}: directory does not exist")
+    return SimConfig(args.scenario, seed=args.seed, duration_s=args.duration, faults=faults,
+                     perturbation=args.perturbation, wind_mps=args.wind,
+                     wind_from_deg=args.wind_from, turbulence=args.turbulence,
+                     truth_wind=args.truth_wind)
+
+
+def run(args) -> int:
+    cfg = _config(args)
+    quiet = args.quiet
+    t_wall = time.monotonic()
+    if args.udp is not None:
+        from synthair_companion.sim.live import parse_udp_url, run_live
+
+        try:
+            parse_udp_url(args.udp)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        sim = Simulation(cfg, truth_sink=None)
+        truth_fh = None
+        if args.truth is not None:
+            from synthair_companion.sim.engine import format_truth_row, truth_header
+
+            truth_fh = open(args.truth, "w")
+            truth_fh.write(truth_header() + "\n")
+            sim.truth_sink = lambda row: truth_fh.write(format_truth_row(row) + "\n")
+        if not quiet:
+            print(f"synthair sim: {cfg.scenario} ({sim.duration_s:g} s) live on {args.udp} at "
+                  f"{args.speed:g}x; Ctrl-C stops", file=sys.stderr)
+        try:
+            stats = run_live(sim, args.udp, args.speed, tlog_path=args.out)
+        except KeyboardInterrupt:
+            return 130
+        except OSError as exc:
+            raise UsageError(f"{args.udp}: {exc}") from None
+        finally:
+            if truth_fh is not None:
+                truth_fh.close()
+        if not quiet:
+            print(f"synthair sim: sent {stats.frames_sent} frames, {stats.acks_sent} command "
+                  f"acks, {stats.stream_requests} stream requests", file=sys.stderr)
+        return 0
+
+    from synthair_companion.sim.writer import simulate_to_files
+
+    def progress(t: float, total: float) -> None:
+        if not quiet:
+            el = time.monotonic() - t_wall
+            print(f"\rsynthair sim: {t:7.0f} / {total:.0f} s simulated ({el:5.1f} s)",
+                  end="", file=sys.stderr, flush=True)
+
+    summary = simulate_to_files(cfg, args.out, args.truth, progress=progress)
+    if not quiet:
+        el = time.monotonic() - t_wall
+        faults = ", ".join(summary.faults) or "none"
+        print(f"\rsynthair sim: {cfg.scenario} seed {cfg.seed}: {summary.duration_s:g} s of "
+              f"flight, {summary.frames} messages ({summary.bytes / 1e6:.1f} MB) to {args.out}"
+              + (f", {summary.truth_rows} truth rows to {args.truth}" if args.truth else "")
+              + f", faults: {faults} ({el:.1f} s)", file=sys.stderr)
+    return 0
