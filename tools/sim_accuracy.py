@@ -57,10 +57,10 @@ def read_truth(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
-def evaluate(tlog: Path, truth_csv: Path, profile_name: str = "vsqp", seed: int = 0
-             ) -> Accuracy:
+def evaluate(tlog: Path, truth_csv: Path, profile_name: str = "vsqp", seed: int = 0,
+             estimator: str = "force-model") -> Accuracy:
     truth = read_truth(truth_csv)
-    run = process_tlog(tlog, load_profile(profile_name), "force-model")
+    run = process_tlog(tlog, load_profile(profile_name), estimator)
     t_truth = truth["t_s"]
     rx = np.array([r.rx_s for r in run.results])
     est = np.array([r.airspeed_mps for r in run.results])

@@ -33,12 +33,13 @@ class Butter2:
     initialises the state at steady state so the output does not start from zero.
     """
 
-    __slots__ = ("b", "a", "z1", "z2", "primed", "enabled")
+    __slots__ = ("b", "a", "z1", "z2", "primed", "enabled", "_c")
 
     def __init__(self, n: int, cutoff_hz: float | None, rate_hz: float):
         self.enabled = cutoff_hz is not None
         if self.enabled:
             self.b, self.a = butter2_coefficients(cutoff_hz, rate_hz)
+            self._c = (*(float(c) for c in self.b), float(self.a[1]), float(self.a[2]))
         self.z1 = np.zeros(n)
         self.z2 = np.zeros(n)
         self.primed = False
@@ -59,6 +60,30 @@ class Butter2:
         y = b0 * x + self.z1
         self.z1 = b1 * x - a1 * y + self.z2
         self.z2 = b2 * x - a2 * y
+        return y
+
+    def filter_values(self, x: list[float]) -> list[float]:
+        """The same filter on a list of floats, channel by channel: for nine channels
+        this is faster than the six numpy calls of ``__call__`` and gives the same
+        numbers (the same IEEE operations in the same order)."""
+        if not self.enabled:
+            return list(x)
+        b0, b1, b2, a1, a2 = self._c
+        if not self.primed:
+            k1, k2 = b1 + b2 - a1 - a2, b2 - a2
+            self.z1 = [k1 * v for v in x]
+            self.z2 = [k2 * v for v in x]
+            self.primed = True
+        z1, z2 = self.z1, self.z2
+        y = [0.0] * len(x)
+        n1 = [0.0] * len(x)
+        n2 = [0.0] * len(x)
+        for i, xi in enumerate(x):
+            yi = b0 * xi + z1[i]
+            y[i] = yi
+            n1[i] = b1 * xi - a1 * yi + z2[i]
+            n2[i] = b2 * xi - a2 * yi
+        self.z1, self.z2 = n1, n2
         return y
 
 
@@ -85,6 +110,13 @@ class AdaptiveButter2:
             self._f.reset()
 
     def __call__(self, x: np.ndarray, dt: float) -> np.ndarray:
+        return self._filter(dt)(x)
+
+    def filter_values(self, x: list[float], dt: float) -> list[float]:
+        """``__call__`` on a list of floats (see Butter2.filter_values)."""
+        return self._filter(dt).filter_values(x)
+
+    def _filter(self, dt: float) -> Butter2:
         if dt > 0:
             self._dt = dt if self._dt is None else 0.95 * self._dt + 0.05 * dt
         if self._f is None or (
@@ -96,7 +128,7 @@ class AdaptiveButter2:
                 fc = min(fc, self.max_fraction * rate)
             self._f = Butter2(self.n, fc, rate)
             self.rate_hz = rate
-        return self._f(x)
+        return self._f
 
 
 class ScalarButter2:

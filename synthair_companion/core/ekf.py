@@ -19,6 +19,9 @@ Process noise (Eq. 36, Eq. 48): accelerometer noise enters v directly; gyro nois
 enters as v x w_omega, i.e. L_omega = [v]x. The update uses the Joseph form
 P = (I - KH) P (I - KH)^T + K R K^T, then symmetrises (the public C++ port's plain
 (I - KH)P is one of the defects listed in vsqp_model.md).
+
+The per-step algebra runs in the compiled kernels of ``ekf_kernels`` (numba) when
+numba is installed, else in their numpy equivalents: the same numbers either way.
 """
 
 from __future__ import annotations
@@ -27,11 +30,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dgesv as _dgesv
-from scipy.linalg.lapack import dposv as _dposv
 
-GRAVITY_MPS2 = 9.80665
-_I6 = np.eye(6)
+from synthair_companion.core.ekf_kernels import (
+    GRAVITY_MPS2,
+    all_finite,
+    predict_kernel,
+    quad_forms,
+    update_kernel,
+)
+
+__all__ = ["GRAVITY_MPS2", "AirDataEkf", "Noise", "rotation_integrals", "skew3"]
 
 
 def skew3(x: np.ndarray | tuple[float, float, float]) -> np.ndarray:
@@ -92,15 +100,17 @@ class Noise:
 class AirDataEkf:
     """6-state EKF. Owns only x and P; the pipeline decides what to fuse."""
 
-    __slots__ = ("x", "P", "noise", "_qa_diag", "_qg_diag", "_F", "accel_var_floor")
+    __slots__ = ("x", "P", "noise", "_qa_diag", "_qg_diag", "_qw_diag", "_ref_hz",
+                 "accel_var_floor")
 
     def __init__(self, noise: Noise):
         self.noise = noise
         self._qa_diag = tuple(float(q) for q in noise.q_accel)
         self._qg_diag = tuple(float(q) for q in noise.q_gyro)
-        self._F = np.eye(6)
+        self._qw_diag = tuple(float(q) for q in noise.q_wind)
+        self._ref_hz = float(noise.reference_rate_hz)
         #: per-axis lower bound on the accelerometer variance (adaptive, see pipeline)
-        self.accel_var_floor: np.ndarray | None = None
+        self.accel_var_floor: np.ndarray | tuple[float, float, float] | None = None
         self.x = np.zeros(6)
         self.P = np.eye(6)
 
@@ -121,66 +131,40 @@ class AirDataEkf:
         r_eb: np.ndarray,
         wind_q_gain: float = 1.0,
     ) -> None:
-        """Eq. 3-4 over dt [s]; Eq. 52 with F exact and Q scaled with dt."""
-        phi, gam = rotation_integrals(gyro, dt)
-        x = self.x
-        # R_bE [0 0 g]^T is g times the third row of R_Eb.
-        x[:3] = phi @ x[:3] + gam @ (accel + GRAVITY_MPS2 * r_eb[2])
-        # Q_v = Q_a + [v]x Q_g [v]x^T, written out for diagonal Q_g (Eq. 36, 48)
-        u, v, w = x[0], x[1], x[2]
-        g1, g2, g3 = self._qg_diag
+        """Eq. 3-4 over dt [s]; Eq. 52 with F exact and Q scaled with dt.
+
+        ``accel``, ``gyro``: FRD vectors (any sequence of 3 floats); ``r_eb``: R_Eb as a
+        3x3 array or nested sequence (only its third row, R_bE's gravity column, is
+        read). Q_v = Q_a + [v]x Q_g [v]x^T for diagonal Q_g (Eq. 36, 48), Q_mu = q_wind dt.
+        """
         a1, a2, a3 = self._qa_diag
         fl = self.accel_var_floor
         if fl is not None:
             a1, a2, a3 = max(a1, fl[0]), max(a2, fl[1]), max(a3, fl[2])
-        sc = dt * self.noise.reference_rate_hz
-        qw = self.noise.q_wind * (dt * wind_q_gain)
-        f = self._F
-        f[:3, :3] = phi
-        P = f @ self.P @ f.T
-        P[0, 0] += (a1 + g2 * w * w + g3 * v * v) * sc
-        P[1, 1] += (a2 + g1 * w * w + g3 * u * u) * sc
-        P[2, 2] += (a3 + g1 * v * v + g2 * u * u) * sc
-        q01 = -g3 * u * v * sc
-        q02 = -g2 * u * w * sc
-        q12 = -g1 * v * w * sc
-        P[0, 1] += q01
-        P[1, 0] += q01
-        P[0, 2] += q02
-        P[2, 0] += q02
-        P[1, 2] += q12
-        P[2, 1] += q12
-        P[3, 3] += qw[0]
-        P[4, 4] += qw[1]
-        P[5, 5] += qw[2]
-        self.P = P
+        g1, g2, g3 = self._qg_diag
+        qw1, qw2, qw3 = self._qw_diag
+        kw = dt * wind_q_gain
+        r2 = r_eb[2]
+        prm = np.array((
+            dt, accel[0], accel[1], accel[2], gyro[0], gyro[1], gyro[2], r2[0], r2[1], r2[2],
+            a1, a2, a3, g1, g2, g3, dt * self._ref_hz, qw1 * kw, qw2 * kw, qw3 * kw,
+        ), dtype=float)
+        predict_kernel(self.x, self.P, prm)
 
     # -- update ------------------------------------------------------------------------
     def update(self, h_rows: np.ndarray, innov: np.ndarray, r_diag: np.ndarray) -> np.ndarray:
         """Fuse m measurements at once (Eq. 53-57, Joseph form). Returns the diagonal of
         the innovation covariance S (for normalised-innovation monitors)."""
-        P = self.P
-        pht = P @ h_rows.T
-        s = h_rows @ pht
-        m = len(r_diag)
-        s.flat[:: m + 1] += r_diag
-        s_diag = s.diagonal().copy()
-        # K^T = S^-1 (P H^T)^T by Cholesky (S is SPD); LU if round-off broke that.
-        _, kt, info = _dposv(s, pht.T)
-        if info != 0:
-            _, _, kt, info = _dgesv(s, pht.T)
-            if info != 0:
-                raise np.linalg.LinAlgError("singular innovation covariance")
-        k = kt.T
-        self.x += k @ innov
-        a = _I6 - k @ h_rows
-        P = a @ P @ a.T + (k * r_diag) @ kt
-        self.P = 0.5 * (P + P.T)
+        s_diag = np.empty(len(r_diag))
+        if update_kernel(self.x, self.P, h_rows, innov, r_diag, s_diag) != 0:
+            raise np.linalg.LinAlgError("singular innovation covariance")
         return s_diag
 
     def innovation_variance(self, h_rows: np.ndarray, r_diag: np.ndarray) -> np.ndarray:
         """diag(H P H^T + R) without updating (for gated-out measurements)."""
-        return np.einsum("ij,jk,ik->i", h_rows, self.P, h_rows) + r_diag
+        out = np.empty(len(h_rows))
+        quad_forms(self.P, h_rows, out)
+        return out + r_diag
 
     # -- measurement models --------------------------------------------------------------
     def gnss_model(self, r_eb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -191,12 +175,16 @@ class AirDataEkf:
     # -- outputs ----------------------------------------------------------------------------
     def airspeed(self) -> tuple[float, float]:
         """True airspeed |v| [m/s] and its 1-sigma from P (first-order)."""
-        v = self.x[:3]
-        va = float(math.sqrt(v @ v))
+        u, v, w = self.x[:3].tolist()
+        va = math.sqrt(u * u + v * v + w * w)
+        p = self.P[:3, :3].tolist()
         if va < 1e-3:
-            return va, float(math.sqrt(max(np.trace(self.P[:3, :3]) / 3.0, 0.0)))
-        g = v / va
-        return va, float(math.sqrt(max(g @ self.P[:3, :3] @ g, 0.0)))
+            return va, math.sqrt(max((p[0][0] + p[1][1] + p[2][2]) / 3.0, 0.0))
+        g0, g1, g2 = u / va, v / va, w / va
+        var = ((g0 * p[0][0] + g1 * p[1][0] + g2 * p[2][0]) * g0
+               + (g0 * p[0][1] + g1 * p[1][1] + g2 * p[2][1]) * g1
+               + (g0 * p[0][2] + g1 * p[1][2] + g2 * p[2][2]) * g2)
+        return va, math.sqrt(max(var, 0.0))
 
     def is_finite(self) -> bool:
-        return bool(np.isfinite(self.x).all() and np.isfinite(self.P).all())
+        return bool(all_finite(self.x, self.P))

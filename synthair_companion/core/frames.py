@@ -6,19 +6,24 @@ import math
 
 import numpy as np
 
+Mat3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
 
-def dcm_body_to_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
-    """R_Eb: v_ned = R_Eb @ v_body (paper Eq. 2), ZYX Euler angles."""
+
+def dcm_rows(roll_rad: float, pitch_rad: float, yaw_rad: float) -> Mat3:
+    """R_Eb as nested tuples of floats (rows), for scalar code on the hot path."""
     cr, sr = math.cos(roll_rad), math.sin(roll_rad)
     cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
     cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
-    return np.array(
-        (
-            (cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy),
-            (cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy),
-            (-sp, sr * cp, cr * cp),
-        )
+    return (
+        (cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy),
+        (cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy),
+        (-sp, sr * cp, cr * cp),
     )
+
+
+def dcm_body_to_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """R_Eb: v_ned = R_Eb @ v_body (paper Eq. 2), ZYX Euler angles."""
+    return np.array(dcm_rows(roll_rad, pitch_rad, yaw_rad))
 
 
 def euler_rates(

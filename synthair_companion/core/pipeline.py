@@ -15,10 +15,10 @@ import numpy as np
 from synthair_companion.core import samples as S
 from synthair_companion.core.butterworth import AdaptiveButter2
 from synthair_companion.core.ekf import AirDataEkf, Noise
-from synthair_companion.core.frames import dcm_body_to_ned, wrap_pi
+from synthair_companion.core.frames import dcm_rows, wrap_pi
 from synthair_companion.core.synchroniser import StepInputs, Synchroniser
 from synthair_companion.core.takeoff import TakeoffDetector
-from synthair_companion.models import ModelInputs, build_force_model
+from synthair_companion.models import build_force_model
 from synthair_companion.settings.profile import Profile
 
 #: Zero-sideslip pseudo-measurement variance used by the kinematic estimator when the
@@ -152,7 +152,9 @@ class Pipeline:
         self._started_t: float | None = None
         self._last_step_t: float | None = None
         self._prefilter = AdaptiveButter2(9, f.prefilter_hz, MAX_CUTOFF_FRACTION)
-        self._accel_hf_var = np.zeros(3)
+        self._accel_hf_var = [0.0, 0.0, 0.0]
+        self._r_gnss = tuple(float(r) for r in self.noise.r_gnss)
+        self._r_accel_model = tuple(float(r) for r in self.noise.r_accel_model)
         self._heading_change = 0.0
         self._last_yaw: float | None = None
         self._last_result: StepResult | None = None
@@ -217,6 +219,10 @@ class Pipeline:
         self._prefilter.reset()
 
     def _step(self, inp: StepInputs) -> StepResult | None:
+        # The per-step hot path: scalar Python for the 3-vectors and the structured
+        # rows, the 6x6 algebra in the EKF kernels (see ekf_kernels). Every number is
+        # the same as the straightforward numpy formulation up to summation order
+        # (tests/test_hot_path_equivalence.py).
         if not self.takeoff.in_air:
             self._started_t = None
             return None
@@ -225,12 +231,12 @@ class Pipeline:
             return None
         f = self.profile.filter
         roll, pitch, yaw = inp.attitude
-        r_eb = dcm_body_to_ned(roll, pitch, yaw)
+        r_eb = dcm_rows(roll, pitch, yaw)
         if (
             self._started_t is None
             or (self._last_step_t is not None and inp.t_s - self._last_step_t > f.reinit_gap_s)
         ):
-            self._start(inp, r_eb)
+            self._start(inp, np.array(r_eb))
         self._last_step_t = inp.t_s
         # Excitation (Borup et al. Section V: the kinematic wind estimate converges only
         # under persistence of excitation). Its practical measure here: how much the
@@ -243,10 +249,13 @@ class Pipeline:
         rpm_p = inp.pusher_rpm if inp.pusher_rpm is not None else 0.0
         rpm_h = inp.hover_rpm if inp.hover_rpm is not None else 0.0
         skew = inp.skew_rad if inp.skew_rad is not None else self.fixed_skew
-        raw = np.array((*inp.accel, *inp.gyro, rpm_p, rpm_h, skew))
-        filt = self._prefilter(raw, inp.dt_s)
-        accel = filt[:3]
-        gyro = (float(filt[3]), float(filt[4]), float(filt[5]))
+        rx, ry, rz = inp.accel
+        gx, gy, gz = inp.gyro
+        filt = self._prefilter.filter_values(
+            [float(rx), float(ry), float(rz), float(gx), float(gy), float(gz),
+             float(rpm_p), float(rpm_h), float(skew)], inp.dt_s)
+        ax, ay, az = filt[0], filt[1], filt[2]
+        gyro = (filt[3], filt[4], filt[5])
 
         ekf = self.ekf
         converging = inp.t_s - self._started_t < f.quick_convergence_s
@@ -256,21 +265,27 @@ class Pipeline:
             # turbulence). Its variance [(m/s^2)^2] times the reference step
             # 1/reference_rate_hz is a velocity variance per reference step, the unit of
             # q_accel; it floors the configured value.
-            hf = raw[:3] - accel
             a = min(inp.dt_s / ACCEL_NOISE_TAU_S, 1.0)
-            self._accel_hf_var += a * (hf * hf - self._accel_hf_var)
-            ekf.accel_var_floor = self._accel_hf_var / self.noise.reference_rate_hz
-        ekf.predict(inp.dt_s, accel, gyro, r_eb, f.quick_convergence_gain if converging else 1.0)
+            hv = self._accel_hf_var
+            for i, hf in enumerate((rx - ax, ry - ay, rz - az)):
+                hv[i] += a * (hf * hf - hv[i])
+            ref = self.noise.reference_rate_hz
+            ekf.accel_var_floor = (hv[0] / ref, hv[1] / ref, hv[2] / ref)
+        ekf.predict(inp.dt_s, (ax, ay, az), gyro, r_eb,
+                    f.quick_convergence_gain if converging else 1.0)
 
-        rows: list[np.ndarray] = []
+        rows: list[list[float]] = []
         innov: list[float] = []
         rdiag: list[float] = []
         names: list[str] = []
         diag: dict[str, tuple[float, float]] = {}
-        excluded_rows: list[tuple[str, np.ndarray, float, float]] = []
+        excluded_rows: list[tuple[str, list[float], float, float]] = []
+        exclude = self.exclude
 
-        def add(name: str, h_row: np.ndarray, y: float, r: float) -> None:
-            if name in self.exclude or (name.startswith("gnss") and "gnss" in self.exclude):
+        def add(name: str, h_row: list[float], y: float, r: float) -> None:
+            if exclude and (
+                name in exclude or (name.startswith("gnss") and "gnss" in exclude)
+            ):
                 excluded_rows.append((name, h_row, y, r * EXCLUDED_R_GAIN))
                 return
             rows.append(h_row)
@@ -278,27 +293,37 @@ class Pipeline:
             rdiag.append(r)
             names.append(name)
 
-        # GNSS velocity (Eq. 2), each fix fused once, carried from its own time to the
-        # step time with the measured kinematic acceleration a_ned = R_Eb a + g.
+        u, v, w, mu_n, mu_e, mu_d = ekf.x.tolist()
+        # GNSS velocity (Eq. 2): h = R_Eb [u v w]^T + mu, H = [R_Eb, I]; each fix fused
+        # once, carried from its own time to the step time with the measured kinematic
+        # acceleration a_ned = R_Eb a + g.
         vel = inp.velocity
         gated = False
         if vel is not None:
-            h, hj = ekf.gnss_model(r_eb)
             age = max(0.0, min(inp.t_s - vel.t_s, f.staleness_s))
-            acc_ned = r_eb @ accel
-            acc_ned[2] += 9.80665
+            acc = vel.accuracy_mps
             g_rows = []
-            for i, axis in enumerate(("gnss_n", "gnss_e", "gnss_d")):
+            for i, (axis, mu) in enumerate((("gnss_n", mu_n), ("gnss_e", mu_e),
+                                            ("gnss_d", mu_d))):
                 z = vel.vel_ned_mps[i]
                 if not math.isfinite(z):
                     continue
-                r = self.noise.r_gnss[i]
-                if vel.accuracy_mps is not None and vel.accuracy_mps > 0:
-                    r = max(r, vel.accuracy_mps**2)
-                g_rows.append((axis, hj[i], z + acc_ned[i] * age - h[i], r))
+                r = self._r_gnss[i]
+                if acc is not None and acc > 0:
+                    r = max(r, acc**2)
+                r0, r1, r2 = r_eb[i]
+                acc_i = r0 * ax + r1 * ay + r2 * az
+                if i == 2:
+                    acc_i += 9.80665
+                h_row = [r0, r1, r2, 0.0, 0.0, 0.0]
+                h_row[3 + i] = 1.0
+                g_rows.append((axis, h_row, z + acc_i * age - (r0 * u + r1 * v + r2 * w + mu),
+                               r))
             if g_rows:
                 y2 = sum(y * y for _, _, y, _ in g_rows)
-                s_tr = sum(float(hr @ ekf.P @ hr) + r for _, hr, _, r in g_rows)
+                hpht = ekf.innovation_variance(np.array([hr for _, hr, _, _ in g_rows]),
+                                               0.0).tolist()
+                s_tr = sum(q + r for q, (_, _, _, r) in zip(hpht, g_rows, strict=True))
                 gate = max(f.gnss_gate_min_mps, f.gnss_gate_sigma * math.sqrt(s_tr))
                 gated = y2 > gate * gate
                 if gated:
@@ -311,20 +336,20 @@ class Pipeline:
 
         # Model specific force (Eq. 30-32).
         if self.model is not None:
-            self._model_rows(inp, float(filt[6]), float(filt[7]), float(filt[8]), accel, add)
+            self._model_rows(inp, filt[6], filt[7], filt[8], (ax, ay, az), (u, v, w), add)
 
         # Zero-sideslip pseudo-measurement.
         if self.r_sideslip is not None:
-            add("sideslip", np.array((0.0, 1.0, 0.0, 0.0, 0.0, 0.0)), -float(ekf.x[1]),
-                self.r_sideslip)
+            add("sideslip", [0.0, 1.0, 0.0, 0.0, 0.0, 0.0], -v, self.r_sideslip)
 
         if rows:
-            h_rows = np.array(rows)
-            s_diag = ekf.update(h_rows, np.array(innov), np.array(rdiag))
+            s_diag = ekf.update(np.array(rows), np.array(innov), np.array(rdiag)).tolist()
             for i, nm in enumerate(names):
-                diag[nm] = (innov[i], float(s_diag[i]))
-        for nm, h_row, y, r in excluded_rows:
-            diag[nm] = (y, float(h_row @ ekf.P @ h_row + r))
+                diag[nm] = (innov[i], s_diag[i])
+        if excluded_rows:
+            q = ekf.innovation_variance(np.array([hr for _, hr, _, _ in excluded_rows]), 0.0)
+            for (nm, _, y, r), qi in zip(excluded_rows, q.tolist(), strict=True):
+                diag[nm] = (y, qi + r)
 
         if not ekf.is_finite():
             # Never let NaN out: restart from the measurements at the next step.
@@ -340,7 +365,8 @@ class Pipeline:
             res.valid = False
         return res
 
-    def _model_rows(self, inp, rpm_p, rpm_h, skew, accel, add) -> None:
+    def _model_rows(self, inp, rpm_p, rpm_h, skew, accel, vel_body, add) -> None:
+        """Eq. 30-32: a_m = F(u, v, w, inputs) / m per fused body axis, H = [dF/dv / m, 0]."""
         m = self.model
         need = []
         if m.hover is not None and inp.hover_rpm is None:
@@ -354,25 +380,21 @@ class Pipeline:
                 c = self.counters.model_inputs_missing
                 c[nm] = c.get(nm, 0) + 1
             return
-        x = self.ekf.x
-        pred, jac = m.specific_force(
-            (float(x[0]), float(x[1]), float(x[2])), ModelInputs(rpm_p, rpm_h, skew)
-        )
-        r = self.noise.r_accel_model
+        pred, jac = m.specific_force_values(*vel_body, rpm_p, rpm_h, skew)
+        r = self._r_accel_model
         scheduled = self.profile.filter.az_skew_schedule and self.has_skew_input
         gain_z = az_skew_gain(skew) if scheduled else 1.0
         for i, nm in enumerate(("accel_x", "accel_y", "accel_z")):
             if not m.axes[i]:
                 continue
-            h_row = np.zeros(6)
-            h_row[:3] = jac[i]
-            add(nm, h_row, float(accel[i] - pred[i]), float(r[i] * (gain_z if i == 2 else 1.0)))
+            j = jac[i]
+            add(nm, [j[0], j[1], j[2], 0.0, 0.0, 0.0], accel[i] - pred[i],
+                r[i] * (gain_z if i == 2 else 1.0))
 
     def _result(self, inp: StepInputs, diag, used, converging) -> StepResult:
         ekf = self.ekf
         va, sig = ekf.airspeed()
-        x = ekf.x
-        u, v, w = float(x[0]), float(x[1]), float(x[2])
+        u, v, w, mu_n, mu_e, mu_d = ekf.x.tolist()
         alpha = math.degrees(math.atan2(w, u)) if (u * u + w * w) > 0.25 else 0.0
         beta = math.degrees(math.asin(max(-1.0, min(1.0, v / va)))) if va > 0.5 else 0.0
         P = ekf.P
@@ -383,8 +405,8 @@ class Pipeline:
             airspeed_mps=va,
             airspeed_sigma_mps=sig,
             pitot_tas_mps=inp.pitot.tas_mps if inp.pitot is not None else None,
-            wind_ned_mps=(float(x[3]), float(x[4]), float(x[5])),
-            wind_var=(float(P[3, 3]), float(P[4, 4]), float(P[5, 5])),
+            wind_ned_mps=(mu_n, mu_e, mu_d),
+            wind_var=(P.item(3, 3), P.item(4, 4), P.item(5, 5)),
             vel_body_mps=(u, v, w),
             alpha_deg=alpha,
             beta_deg=beta,

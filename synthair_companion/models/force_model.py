@@ -62,6 +62,35 @@ class ForceModel:
         inv_m = 1.0 / self.mass_kg
         return f * inv_m, j * inv_m
 
+    def specific_force_values(
+        self, u: float, v: float, w: float, pusher_rpm: float, hover_rpm: float,
+        skew_rad: float,
+    ) -> tuple[list[float], list[list[float]]]:
+        """:meth:`specific_force` on Python floats (the filter's hot path): the same
+        sums in the same order, so the same numbers, without numpy's per-call cost."""
+        fl = flow(u, v, w, self.alpha_limit_rad)
+        parts = []
+        if self.fuselage is not None:
+            parts.append(self.fuselage.force(u, v, w, fl))
+        if self.hover is not None:
+            parts.append(self.hover.force(u, v, w, hover_rpm))
+        if self.propeller is not None:
+            parts.append(self.propeller.force(u, v, w, pusher_rpm))
+        if self.wing is not None:
+            parts.append(self.wing.force(u, v, w, fl, skew_rad))
+        f = [0.0, 0.0, 0.0]
+        j = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+        for ff, jf in parts:
+            for i in range(3):
+                f[i] += ff[i]
+                ji, jfi = j[i], jf[i]
+                ji[0] += jfi[0]
+                ji[1] += jfi[1]
+                ji[2] += jfi[2]
+        inv_m = 1.0 / self.mass_kg
+        return ([fi * inv_m for fi in f],
+                [[jr[0] * inv_m, jr[1] * inv_m, jr[2] * inv_m] for jr in j])
+
 
 def build_force_model(profile_model, mass_kg: float) -> ForceModel | None:
     """ForceModel from a profile's ``[model]`` section (settings.profile.ModelSection)."""

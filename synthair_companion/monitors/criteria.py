@@ -50,12 +50,13 @@ class Persistence:
 
 
 class FilteredSignal:
-    """Low-passed signal, its finite-difference derivative, and the running RMS of
-    that derivative (``derivative_rms``, learnt only when the caller says the signal is
-    healthy): a derivative threshold below a few times the healthy RMS would fire on
-    noise alone, whatever vehicle the paper's fixed value was set for."""
+    """Low-passed signal, its finite-difference derivative, and the running RMS of the
+    value and of the derivative (learnt only when the caller says the signal is
+    healthy): a threshold below a few times the healthy RMS would fire on noise alone,
+    whatever vehicle the paper's fixed value was set for."""
 
-    __slots__ = ("_lp", "value", "derivative", "_prev", "_prev_t", "_ms", "_n", "_learnt_s")
+    __slots__ = ("_lp", "value", "derivative", "_prev", "_prev_t", "_ms", "_vs", "_n",
+                 "_learnt_s")
 
     #: time constant of the running derivative RMS [s]
     RMS_TAU_S = 30.0
@@ -67,6 +68,7 @@ class FilteredSignal:
         self._prev: float | None = None
         self._prev_t: float | None = None
         self._ms = 0.0
+        self._vs = 0.0
         self._n = 0
         self._learnt_s = 0.0
 
@@ -97,6 +99,7 @@ class FilteredSignal:
         self._learnt_s += dt
         a = max(min(dt / self.RMS_TAU_S, 1.0), 1.0 / self._n)
         self._ms += a * (self.derivative * self.derivative - self._ms)
+        self._vs += a * (self.value * self.value - self._vs)
 
     #: the RMS is trusted after this much healthy signal [s]
     WARMUP_S = 2.0
@@ -108,6 +111,11 @@ class FilteredSignal:
     @property
     def derivative_rms(self) -> float:
         return math.sqrt(self._ms)
+
+    @property
+    def value_rms(self) -> float:
+        """RMS of the healthy filtered value (for innovations: their healthy size)."""
+        return math.sqrt(self._vs) if self.noise_known else 0.0
 
 
 def finite(x: float | None) -> bool:

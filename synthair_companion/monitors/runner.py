@@ -162,6 +162,7 @@ class MonitoredPipeline:
 
     def _gnss_detect(self, t_s: float, criterion: str, detail: dict) -> None:
         self.pipeline.exclude.add("gnss")
+        self._gnss_consistent.reset()  # re-admission needs a fresh healthy period
         self._emit(Event(t_s, "gnss_fault", "detected", criterion, detail))
 
     def _gnss_clear(self, t_s: float, vel: S.VelocitySample) -> None:

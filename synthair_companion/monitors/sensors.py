@@ -48,7 +48,7 @@ class InnovationDetector:
         innovation, and k sigma per sample interval)."""
         y = self.sig.update(t_s, x)
         dy = self.sig.derivative
-        z = max(self.high.threshold, floor)
+        z = max(self.high.threshold, floor, self.noise_gain * self.sig.value_rms)
         zd = max(self.derivative.threshold, self.noise_gain * self.sig.derivative_rms,
                  rate_floor)
         fired = None

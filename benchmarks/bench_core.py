@@ -1,0 +1,102 @@
+"""Filter step time per estimator and end-to-end ``process`` throughput (issue 2).
+
+Targets on this 2-core machine: at most 60 us per 25 Hz step of the VSQP filter and at
+least 8,000 filter steps/s end to end including log decoding (a one-hour flight in
+under 12 s).
+
+    .venv/bin/python benchmarks/bench_core.py [--hour]
+
+``--hour`` also simulates a one-hour VSQP flight (about 40 s) and processes it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data"
+
+from synthair_companion.core import samples as S  # noqa: E402
+from synthair_companion.core.pipeline import Pipeline  # noqa: E402
+from synthair_companion.mavlink.decode import Decoder  # noqa: E402
+from synthair_companion.mavlink.tlog import TlogStats  # noqa: E402
+from synthair_companion.monitors.runner import MonitoredPipeline  # noqa: E402
+from synthair_companion.offline import iter_samples, process_tlog  # noqa: E402
+from synthair_companion.settings.profile import load_profile  # noqa: E402
+
+
+def step_times(log: Path, profile: str, estimator: str, monitored: bool) -> list[float]:
+    prof = load_profile(profile)
+    samples = [s for _, s in iter_samples(log, Decoder(prof.inputs), TlogStats())]
+    pipe = MonitoredPipeline(prof, estimator) if monitored else Pipeline(prof, estimator)
+    out = []
+    clock = time.perf_counter
+    for s in samples:
+        if isinstance(s, S.ImuSample):
+            t = clock()
+            r = pipe.feed(s)
+            dt = clock() - t
+            if r is not None:
+                out.append(dt)
+        else:
+            pipe.feed(s)
+    return out
+
+
+def throughput(log: Path, profile: str, monitored: bool = True) -> tuple[int, float]:
+    prof = load_profile(profile)
+    t = time.perf_counter()
+    run = process_tlog(log, prof, pipeline=MonitoredPipeline(prof) if monitored else None,
+                       keep_results=False, on_result=_count)
+    return _count.n, time.perf_counter() - t
+
+
+def _count(_res) -> None:
+    _count.n += 1
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--hour", action="store_true", help="also a one-hour simulated flight")
+    args = ap.parse_args(argv)
+    rows = []
+    cases = [
+        ("kinematic", "kinematic", DATA / "arduplane_sitl_plane_wind8.tlog"),
+        ("quadplane", "force-model", DATA / "arduplane_sitl_quadplane_wind4.tlog"),
+    ]
+    with tempfile.TemporaryDirectory() as tmp:
+        from synthair_companion.sim import SimConfig, simulate_to_files
+
+        vsqp_log = Path(tmp) / "vsqp.tlog"
+        simulate_to_files(SimConfig("vsqp-transition", seed=1), vsqp_log, None)
+        cases.append(("vsqp", "force-model", vsqp_log))
+        print("median time per 25 Hz filter step [us] (p90 in brackets)")
+        print(f"{'profile':>10} {'estimator':>12} {'filter only':>14} {'with monitors':>15}")
+        for prof, est, log in cases:
+            a = sorted(step_times(log, prof, est, False))
+            b = sorted(step_times(log, prof, est, True))
+            rows.append((prof, est, statistics.median(a) * 1e6, statistics.median(b) * 1e6))
+            print(f"{prof:>10} {est:>12} {statistics.median(a) * 1e6:8.1f} ({a[int(.9 * len(a))] * 1e6:4.0f})"
+                  f" {statistics.median(b) * 1e6:9.1f} ({b[int(.9 * len(b))] * 1e6:4.0f})")
+        print("\nend-to-end `process` (decode + synchronise + filter + monitors)")
+        logs = [("SITL plane, 346 s, 25 Hz", DATA / "arduplane_sitl_plane_wind8.tlog", "kinematic"),
+                ("VSQP sim, 25 Hz", vsqp_log, "vsqp")]
+        if args.hour:
+            hour = Path(tmp) / "hour.tlog"
+            print("  (simulating a one-hour VSQP flight...)", file=sys.stderr)
+            simulate_to_files(SimConfig("vsqp-transition", seed=2, duration_s=3600.0), hour, None)
+            logs.append(("VSQP sim, one hour", hour, "vsqp"))
+        for name, log, prof in logs:
+            _count.n = 0
+            n, wall = throughput(log, prof)
+            print(f"  {name:28s} {n:7d} steps in {wall:6.2f} s = {n / wall:7.0f} steps/s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

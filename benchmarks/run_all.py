@@ -1,0 +1,32 @@
+"""`make bench`: every benchmark, one after the other (none of them runs in `make test`)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+BENCHES = [
+    ("core: filter step and process throughput", ["bench_core.py", "--hour"]),
+    ("simulator: one hour of flight", ["bench_sim.py"]),
+    ("daemon: datagram-in to AIRSPEED-out latency", ["bench_latency.py"]),
+    ("zenoh: publish-to-receive latency", ["bench_zenoh.py"]),
+    ("detection times: ours vs ArduPilot and PX4", ["../tools/detection_table.py"]),
+]
+
+
+def main() -> int:
+    failed = 0
+    for title, (script, *args) in BENCHES:
+        path = HERE / script
+        if not path.exists():
+            continue
+        print(f"\n=== {title} ===", flush=True)
+        rc = subprocess.call([sys.executable, str(path), *args])
+        failed += rc != 0
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

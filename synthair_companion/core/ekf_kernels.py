@@ -1,0 +1,327 @@
+"""Compiled kernels of the EKF's per-step algebra (numba), with the numpy fallback.
+
+A 6-state filter step is a few hundred floating-point operations, but in numpy it is
+about thirty calls of 1-2 us each: the call overhead, not the arithmetic, sets the step
+time. These kernels do the same algebra as ``AirDataEkf``'s numpy reference path in one
+compiled call each:
+
+* :func:`predict_kernel` -- Eq. 3-4 and Eq. 52: Phi = exp(-[omega]x dt) and Gamma by
+  Rodrigues' formula (see ``ekf.rotation_integrals``), v <- Phi v + Gamma b,
+  P <- F P F^T + Q with F = blockdiag(Phi, I) exploited (the wind block is unchanged
+  by F), Q_v = Q_a + [v]x Q_g [v]x^T (Eq. 36, 48) and Q_mu = q_wind dt.
+* :func:`update_kernel` -- Eq. 53-57, Joseph form: S = H P H^T + R, K = P H^T S^-1
+  (Cholesky; Gaussian elimination with partial pivoting if round-off made S
+  indefinite), x <- x + K y, P <- (I - KH) P (I - KH)^T + K R K^T, symmetrised.
+* :func:`quad_forms` -- diag(H P H^T) (innovation variances of rows not fused).
+
+They differ from the numpy path only by the order of floating-point summation
+(``tests/test_hot_path_equivalence.py`` holds them to 1e-12). Without numba the same
+names are the numpy implementations, so results do not depend on whether it is
+installed; ``HAVE_NUMBA`` says which path runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg.lapack import dgesv as _dgesv
+from scipy.linalg.lapack import dposv as _dposv
+
+GRAVITY_MPS2 = 9.80665
+
+#: Layout of the predict parameter vector (one array so the call checks one argument).
+#: dt, accel (3), gyro (3), third row of R_Eb (3), accel variance (3, floor applied),
+#: gyro variance (3), the dt * reference-rate scale, wind variance * dt * gain (3).
+PREDICT_PARAMS = 20
+
+
+def _predict_py(x: np.ndarray, P: np.ndarray, prm: np.ndarray) -> None:
+    """Numpy reference of :func:`predict_kernel` (the EKF's original formulation)."""
+    from synthair_companion.core.ekf import rotation_integrals
+
+    dt = float(prm[0])
+    phi, gam = rotation_integrals((float(prm[4]), float(prm[5]), float(prm[6])), dt)
+    x[:3] = phi @ x[:3] + gam @ (prm[1:4] + GRAVITY_MPS2 * prm[7:10])
+    u, v, w = x[0], x[1], x[2]
+    a1, a2, a3, g1, g2, g3, sc = prm[10:17]
+    f = np.eye(6)
+    f[:3, :3] = phi
+    Pn = f @ P @ f.T
+    Pn[0, 0] += (a1 + g2 * w * w + g3 * v * v) * sc
+    Pn[1, 1] += (a2 + g1 * w * w + g3 * u * u) * sc
+    Pn[2, 2] += (a3 + g1 * v * v + g2 * u * u) * sc
+    q01 = -g3 * u * v * sc
+    q02 = -g2 * u * w * sc
+    q12 = -g1 * v * w * sc
+    Pn[0, 1] += q01
+    Pn[1, 0] += q01
+    Pn[0, 2] += q02
+    Pn[2, 0] += q02
+    Pn[1, 2] += q12
+    Pn[2, 1] += q12
+    Pn[3, 3] += prm[17]
+    Pn[4, 4] += prm[18]
+    Pn[5, 5] += prm[19]
+    P[:, :] = Pn
+
+
+def _update_py(x: np.ndarray, P: np.ndarray, h_rows: np.ndarray, innov: np.ndarray,
+               r_diag: np.ndarray, s_diag: np.ndarray) -> int:
+    """Numpy reference of :func:`update_kernel`: 0, or 1 if S is singular."""
+    pht = P @ h_rows.T
+    s = h_rows @ pht
+    m = len(r_diag)
+    s.flat[:: m + 1] += r_diag
+    s_diag[:m] = s.diagonal()
+    _, kt, info = _dposv(s, pht.T)
+    if info != 0:
+        _, _, kt, info = _dgesv(s, pht.T)
+        if info != 0:
+            return 1
+    k = kt.T
+    x += k @ innov
+    a = np.eye(6) - k @ h_rows
+    Pn = a @ P @ a.T + (k * r_diag) @ kt
+    P[:, :] = 0.5 * (Pn + Pn.T)
+    return 0
+
+
+def _quad_forms_py(P: np.ndarray, h_rows: np.ndarray, out: np.ndarray) -> None:
+    out[: len(h_rows)] = np.einsum("ij,jk,ik->i", h_rows, P, h_rows)
+
+
+def _all_finite_py(x: np.ndarray, P: np.ndarray) -> bool:
+    return bool(np.isfinite(x).all() and np.isfinite(P).all())
+
+
+# ------------------------------------------------------------------- compiled versions
+def _ikk2_nb(out, d, a, b, wx, wy, wz, wn2):  # pragma: no cover - compiled
+    """out = d I - a K + b K^2 for K = [w]x (the same expressions as ekf._i_k_k2)."""
+    e = d - b * wn2
+    out[0, 0] = e + b * wx * wx
+    out[0, 1] = a * wz + b * wx * wy
+    out[0, 2] = -a * wy + b * wx * wz
+    out[1, 0] = -a * wz + b * wy * wx
+    out[1, 1] = e + b * wy * wy
+    out[1, 2] = a * wx + b * wy * wz
+    out[2, 0] = a * wy + b * wz * wx
+    out[2, 1] = -a * wx + b * wz * wy
+    out[2, 2] = e + b * wz * wz
+
+
+def _predict_nb(x, P, prm):  # pragma: no cover - compiled
+    dt = prm[0]
+    wx, wy, wz = prm[4], prm[5], prm[6]
+    wn2 = wx * wx + wy * wy + wz * wz
+    th2 = wn2 * dt * dt
+    if th2 < 1e-6:
+        a = dt * (1.0 - th2 / 6.0)
+        b = dt * dt * (0.5 - th2 / 24.0)
+        c = dt**3 * (1.0 / 6.0 - th2 / 120.0)
+    else:
+        wn = math.sqrt(wn2)
+        sn = math.sin(wn * dt)
+        a = sn / wn
+        b = (1.0 - math.cos(wn * dt)) / wn2
+        c = (dt - sn / wn) / wn2
+    phi = np.empty((3, 3))
+    gam = np.empty((3, 3))
+    _ikk2(phi, 1.0, a, b, wx, wy, wz, wn2)
+    _ikk2(gam, dt, b, c, wx, wy, wz, wn2)
+    # b = a + R_bE [0 0 g]^T (g times the third row of R_Eb)
+    b0 = prm[1] + GRAVITY_MPS2 * prm[7]
+    b1 = prm[2] + GRAVITY_MPS2 * prm[8]
+    b2 = prm[3] + GRAVITY_MPS2 * prm[9]
+    x0, x1, x2 = x[0], x[1], x[2]
+    for i in range(3):
+        x[i] = (phi[i, 0] * x0 + phi[i, 1] * x1 + phi[i, 2] * x2) + (
+            gam[i, 0] * b0 + gam[i, 1] * b1 + gam[i, 2] * b2)
+    # F P F^T with F = blockdiag(Phi, I): Pvv <- Phi Pvv Phi^T, Pvm <- Phi Pvm
+    t = np.empty((3, 6))
+    for i in range(3):
+        for j in range(6):
+            t[i, j] = phi[i, 0] * P[0, j] + phi[i, 1] * P[1, j] + phi[i, 2] * P[2, j]
+    for i in range(3):
+        for j in range(3):
+            P[i, j] = t[i, 0] * phi[j, 0] + t[i, 1] * phi[j, 1] + t[i, 2] * phi[j, 2]
+        for j in range(3, 6):
+            P[i, j] = t[i, j]
+            P[j, i] = t[i, j]
+    u, v, w = x[0], x[1], x[2]
+    a1, a2, a3, g1, g2, g3, sc = prm[10], prm[11], prm[12], prm[13], prm[14], prm[15], prm[16]
+    P[0, 0] += (a1 + g2 * w * w + g3 * v * v) * sc
+    P[1, 1] += (a2 + g1 * w * w + g3 * u * u) * sc
+    P[2, 2] += (a3 + g1 * v * v + g2 * u * u) * sc
+    q01 = -g3 * u * v * sc
+    q02 = -g2 * u * w * sc
+    q12 = -g1 * v * w * sc
+    P[0, 1] += q01
+    P[1, 0] += q01
+    P[0, 2] += q02
+    P[2, 0] += q02
+    P[1, 2] += q12
+    P[2, 1] += q12
+    P[3, 3] += prm[17]
+    P[4, 4] += prm[18]
+    P[5, 5] += prm[19]
+
+
+def _update_nb(x, P, h, y, r, s_diag):  # pragma: no cover - compiled
+    m = h.shape[0]
+    pht = np.zeros((6, m))
+    for i in range(6):
+        for j in range(m):
+            acc = 0.0
+            for k in range(6):
+                acc += P[i, k] * h[j, k]
+            pht[i, j] = acc
+    s = np.zeros((m, m))
+    for i in range(m):
+        for j in range(m):
+            acc = 0.0
+            for k in range(6):
+                acc += h[i, k] * pht[k, j]
+            s[i, j] = acc
+        s[i, i] += r[i]
+        s_diag[i] = s[i, i]
+    # K^T = S^-1 (P H^T)^T: Cholesky S = L L^T (S is SPD) ...
+    kt = np.empty((m, 6))
+    for i in range(m):
+        for j in range(6):
+            kt[i, j] = pht[j, i]
+    lo = np.zeros((m, m))
+    spd = True
+    for j in range(m):
+        d = s[j, j]
+        for k in range(j):
+            d -= lo[j, k] * lo[j, k]
+        if not d > 0.0:
+            spd = False
+            break
+        ljj = math.sqrt(d)
+        lo[j, j] = ljj
+        for i in range(j + 1, m):
+            acc = s[i, j]
+            for k in range(j):
+                acc -= lo[i, k] * lo[j, k]
+            lo[i, j] = acc / ljj
+    if spd:
+        for c in range(6):
+            for i in range(m):  # L z = b
+                acc = kt[i, c]
+                for k in range(i):
+                    acc -= lo[i, k] * kt[k, c]
+                kt[i, c] = acc / lo[i, i]
+            for i in range(m - 1, -1, -1):  # L^T k = z
+                acc = kt[i, c]
+                for k in range(i + 1, m):
+                    acc -= lo[k, i] * kt[k, c]
+                kt[i, c] = acc / lo[i, i]
+    else:
+        # ... or LU with partial pivoting when round-off broke positive definiteness.
+        a = s.copy()
+        for col in range(m):
+            piv = col
+            big = abs(a[col, col])
+            for i in range(col + 1, m):
+                if abs(a[i, col]) > big:
+                    big = abs(a[i, col])
+                    piv = i
+            if a[piv, col] == 0.0:
+                return 1
+            if piv != col:
+                for k in range(m):
+                    a[col, k], a[piv, k] = a[piv, k], a[col, k]
+                for k in range(6):
+                    kt[col, k], kt[piv, k] = kt[piv, k], kt[col, k]
+            for i in range(col + 1, m):
+                f = a[i, col] / a[col, col]
+                for k in range(col, m):
+                    a[i, k] -= f * a[col, k]
+                for k in range(6):
+                    kt[i, k] -= f * kt[col, k]
+        for i in range(m - 1, -1, -1):
+            for c in range(6):
+                acc = kt[i, c]
+                for k in range(i + 1, m):
+                    acc -= a[i, k] * kt[k, c]
+                kt[i, c] = acc / a[i, i]
+    for i in range(6):
+        acc = 0.0
+        for j in range(m):
+            acc += kt[j, i] * y[j]
+        x[i] += acc
+    # Joseph form: A P A^T + K R K^T with A = I - K H
+    am = np.empty((6, 6))
+    for i in range(6):
+        for j in range(6):
+            acc = 0.0
+            for k in range(m):
+                acc += kt[k, i] * h[k, j]
+            am[i, j] = (1.0 if i == j else 0.0) - acc
+    ap = np.empty((6, 6))
+    for i in range(6):
+        for j in range(6):
+            acc = 0.0
+            for k in range(6):
+                acc += am[i, k] * P[k, j]
+            ap[i, j] = acc
+    pn = np.empty((6, 6))
+    for i in range(6):
+        for j in range(6):
+            acc = 0.0
+            for k in range(6):
+                acc += ap[i, k] * am[j, k]
+            acc2 = 0.0
+            for k in range(m):
+                acc2 += kt[k, i] * r[k] * kt[k, j]
+            pn[i, j] = acc + acc2
+    for i in range(6):
+        for j in range(6):
+            P[i, j] = 0.5 * (pn[i, j] + pn[j, i])
+    return 0
+
+
+def _quad_forms_nb(P, h, out):  # pragma: no cover - compiled
+    for i in range(h.shape[0]):
+        acc = 0.0
+        for j in range(6):
+            hj = h[i, j]
+            if hj != 0.0:
+                t = 0.0
+                for k in range(6):
+                    t += P[j, k] * h[i, k]
+                acc += hj * t
+        out[i] = acc
+
+
+def _all_finite_nb(x, P):  # pragma: no cover - compiled
+    for i in range(x.shape[0]):
+        if not math.isfinite(x[i]):
+            return False
+    for i in range(P.shape[0]):
+        for j in range(P.shape[1]):
+            if not math.isfinite(P[i, j]):
+                return False
+    return True
+
+
+try:  # numba is optional: the numpy path gives the same numbers, only slower
+    from numba import njit as _njit
+except ImportError:  # pragma: no cover - depends on the environment
+    _njit = None
+
+HAVE_NUMBA = _njit is not None
+if _njit is not None:
+    _ikk2 = _njit(cache=True, nogil=True)(_ikk2_nb)
+    # cache=True: compiled once per machine into __pycache__ (about 3 s), loaded after
+    predict_kernel = _njit(cache=True, nogil=True)(_predict_nb)
+    update_kernel = _njit(cache=True, nogil=True)(_update_nb)
+    quad_forms = _njit(cache=True, nogil=True)(_quad_forms_nb)
+    all_finite = _njit(cache=True, nogil=True)(_all_finite_nb)
+else:  # pragma: no cover - depends on the environment
+    predict_kernel = _predict_py
+    update_kernel = _update_py
+    quad_forms = _quad_forms_py
+    all_finite = _all_finite_py
