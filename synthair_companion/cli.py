@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "thresholds": ("thresholds", "calibrate detector thresholds from healthy flights"),
     "run": ("run", "the daemon: MAVLink in/out, estimator, monitors"),
     "schema": ("schema", "print the JSON Schema of each Zenoh payload"),
+    "evaluate": ("evaluate", "metrics and plots for one flight (against truth or the pitot)"),
     "fit": ("fit", "identify force-model coefficients from a flight with a healthy pitot"),
 }
 

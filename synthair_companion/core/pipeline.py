@@ -49,8 +49,38 @@ def _ok(values, limit: float) -> bool:
     return all(math.isfinite(v) and abs(v) <= limit for v in values)
 
 
+_ACC_LIM, _GYR_LIM, _VEL_LIM = _LIMITS["accel"], _LIMITS["gyro"], _LIMITS["vel"]
+_TAS_LIM, _RPM_LIM = _LIMITS["tas"], _LIMITS["rpm"]
+
+
 def _plausible(s) -> bool:
-    """Reject non-finite or physically impossible samples before they reach the state."""
+    """Reject non-finite or physically impossible samples before they reach the state.
+
+    ``abs(v) <= limit`` is False for NaN and infinities, so it is the whole test; the
+    sample types are told apart by exact type first (this runs for every sample)."""
+    t = type(s)
+    if t is S.ImuSample:
+        ax, ay, az = s.accel_frd_mps2
+        gx, gy, gz = s.gyro_frd_radps
+        return (abs(ax) <= _ACC_LIM and abs(ay) <= _ACC_LIM and abs(az) <= _ACC_LIM
+                and abs(gx) <= _GYR_LIM and abs(gy) <= _GYR_LIM and abs(gz) <= _GYR_LIM)
+    if t is S.AttitudeSample:
+        return abs(s.roll_rad) <= 10.0 and abs(s.pitch_rad) <= 10.0 and abs(s.yaw_rad) <= 10.0
+    if t is S.VelocitySample:
+        vn, ve, vd = s.vel_ned_mps
+        return (abs(vn) <= _VEL_LIM and abs(ve) <= _VEL_LIM
+                and (math.isnan(vd) or abs(vd) <= _VEL_LIM))
+    if t is S.PitotSample:
+        return abs(s.tas_mps) <= _TAS_LIM and abs(s.eas_mps) <= _TAS_LIM
+    if t is S.RpmSample:
+        return abs(s.rpm) <= _RPM_LIM
+    if t is S.SkewSample:
+        return abs(s.skew_rad) <= 10.0
+    return _plausible_any(s)
+
+
+def _plausible_any(s) -> bool:
+    """:func:`_plausible` for subclasses of the sample types (and everything else)."""
     if isinstance(s, S.ImuSample):
         return _ok(s.accel_frd_mps2, _LIMITS["accel"]) and _ok(s.gyro_frd_radps, _LIMITS["gyro"])
     if isinstance(s, S.AttitudeSample):
@@ -65,6 +95,10 @@ def _plausible(s) -> bool:
     if isinstance(s, S.SkewSample):
         return _ok((s.skew_rad,), 10.0)
     return math.isfinite(s.t_s)
+
+
+def _ignore(_s) -> None:
+    """Samples the pipeline does not use (static air state, the reference wind)."""
 
 
 def az_skew_gain(skew_rad: float) -> float:
@@ -158,12 +192,47 @@ class Pipeline:
         self._heading_change = 0.0
         self._last_yaw: float | None = None
         self._last_result: StepResult | None = None
+        sync = self.sync
+        self._handlers = {
+            S.AttitudeSample: sync.attitude_sample,
+            S.VelocitySample: self._velocity_sample,
+            S.PitotSample: sync.pitot_sample,
+            S.RpmSample: sync.rpm_sample,
+            S.SkewSample: sync.skew_sample,
+            S.LandedSample: self.takeoff.landed,
+            S.AltitudeSample: self.takeoff.altitude,
+            S.AirSample: _ignore,
+            S.ReferenceWindSample: _ignore,
+        }
 
     # ------------------------------------------------------------------ entry point
     def feed(self, s: S.Sample) -> StepResult | None:
         if not _plausible(s):
             self.counters.rejected_samples += 1
             return None
+        return self.feed_plausible(s)
+
+    def feed_plausible(self, s: S.Sample) -> StepResult | None:
+        """:meth:`feed` for a sample that already passed the plausibility check (the
+        monitored pipeline checks first): one dispatch on the exact sample type."""
+        t = type(s)
+        if t is S.ImuSample:
+            inputs = self.sync.imu_sample(s)
+            if inputs is None:
+                return None
+            return self._step(inputs)
+        h = self._handlers.get(t)
+        if h is not None:
+            h(s)
+            return None
+        return self._feed_any(s)
+
+    def _velocity_sample(self, s: S.VelocitySample) -> None:
+        self.sync.velocity_sample(s)
+        self.takeoff.velocity(s)
+
+    def _feed_any(self, s: S.Sample) -> StepResult | None:
+        """The isinstance dispatch, for subclasses of the sample types."""
         sync = self.sync
         if isinstance(s, S.ImuSample):
             inputs = sync.imu_sample(s)
@@ -173,8 +242,7 @@ class Pipeline:
         if isinstance(s, S.AttitudeSample):
             sync.attitude_sample(s)
         elif isinstance(s, S.VelocitySample):
-            sync.velocity_sample(s)
-            self.takeoff.velocity(s)
+            self._velocity_sample(s)
         elif isinstance(s, S.PitotSample):
             sync.pitot_sample(s)
         elif isinstance(s, S.RpmSample):

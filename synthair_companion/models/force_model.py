@@ -78,18 +78,25 @@ class ForceModel:
             parts.append(self.propeller.force(u, v, w, pusher_rpm))
         if self.wing is not None:
             parts.append(self.wing.force(u, v, w, fl, skew_rad))
-        f = [0.0, 0.0, 0.0]
-        j = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
-        for ff, jf in parts:
-            for i in range(3):
-                f[i] += ff[i]
-                ji, jfi = j[i], jf[i]
-                ji[0] += jfi[0]
-                ji[1] += jfi[1]
-                ji[2] += jfi[2]
-        inv_m = 1.0 / self.mass_kg
-        return ([fi * inv_m for fi in f],
-                [[jr[0] * inv_m, jr[1] * inv_m, jr[2] * inv_m] for jr in j])
+        fx = fy = fz = 0.0
+        j00 = j01 = j02 = j10 = j11 = j12 = j20 = j21 = j22 = 0.0
+        for (px, py, pz), ((a00, a01, a02), (a10, a11, a12), (a20, a21, a22)) in parts:
+            fx += px
+            fy += py
+            fz += pz
+            j00 += a00
+            j01 += a01
+            j02 += a02
+            j10 += a10
+            j11 += a11
+            j12 += a12
+            j20 += a20
+            j21 += a21
+            j22 += a22
+        k = 1.0 / self.mass_kg
+        return ([fx * k, fy * k, fz * k],
+                [[j00 * k, j01 * k, j02 * k], [j10 * k, j11 * k, j12 * k],
+                 [j20 * k, j21 * k, j22 * k]])
 
 
 def build_force_model(profile_model, mass_kg: float) -> ForceModel | None:

@@ -85,10 +85,11 @@ class MonitoredPipeline:
         if not _plausible(s):
             self.pipeline.counters.rejected_samples += 1
             return None
-        if isinstance(s, S.VelocitySample):
+        t = type(s)
+        if t is S.VelocitySample or (t is not S.ImuSample and isinstance(s, S.VelocitySample)):
             self._velocity(s)
-        res = self.pipeline.feed(s)
-        if isinstance(s, S.PitotSample):
+        res = self.pipeline.feed_plausible(s)
+        if t is S.PitotSample or (t is not S.ImuSample and isinstance(s, S.PitotSample)):
             self._pitot_sample(s)
         if res is not None:
             self._step(res)
