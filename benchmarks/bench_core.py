@@ -51,7 +51,7 @@ def step_times(log: Path, profile: str, estimator: str, monitored: bool) -> list
 def throughput(log: Path, profile: str, monitored: bool = True) -> tuple[int, float]:
     prof = load_profile(profile)
     t = time.perf_counter()
-    run = process_tlog(log, prof, pipeline=MonitoredPipeline(prof) if monitored else None,
+    process_tlog(log, prof, pipeline=MonitoredPipeline(prof) if monitored else None,
                        keep_results=False, on_result=_count)
     return _count.n, time.perf_counter() - t
 
@@ -81,8 +81,9 @@ def main(argv=None) -> int:
             a = sorted(step_times(log, prof, est, False))
             b = sorted(step_times(log, prof, est, True))
             rows.append((prof, est, statistics.median(a) * 1e6, statistics.median(b) * 1e6))
-            print(f"{prof:>10} {est:>12} {statistics.median(a) * 1e6:8.1f} ({a[int(.9 * len(a))] * 1e6:4.0f})"
-                  f" {statistics.median(b) * 1e6:9.1f} ({b[int(.9 * len(b))] * 1e6:4.0f})")
+            pa, pb = a[int(0.9 * len(a))] * 1e6, b[int(0.9 * len(b))] * 1e6
+            print(f"{prof:>10} {est:>12} {statistics.median(a) * 1e6:8.1f} ({pa:4.0f})"
+                  f" {statistics.median(b) * 1e6:9.1f} ({pb:4.0f})")
         print("\nend-to-end `process` (decode + synchronise + filter + monitors)")
         logs = [("SITL plane, 346 s, 25 Hz", DATA / "arduplane_sitl_plane_wind8.tlog", "kinematic"),
                 ("VSQP sim, 25 Hz", vsqp_log, "vsqp")]

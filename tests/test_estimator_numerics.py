@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from flightgen import constant_wind_flight
 from scipy.signal import butter
 
-from flightgen import constant_wind_flight
 from synthair_companion.core import samples as S
 from synthair_companion.core.butterworth import butter2_coefficients
 from synthair_companion.core.ekf import AirDataEkf, Noise

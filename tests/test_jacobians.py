@@ -56,7 +56,7 @@ def test_force_model_jacobian_matches_finite_differences(name):
             skew_rad=RNG.uniform(0.05, math.pi / 2) if prof.has_skew_input else math.pi / 2,
         )
         _, jac = model.specific_force(vel, inputs)
-        fd = _fd_jacobian(lambda x: model.specific_force(tuple(x), inputs)[0], vel)
+        fd = _fd_jacobian(lambda x, inp=inputs: model.specific_force(tuple(x), inp)[0], vel)
         np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-7)
 
 
@@ -100,7 +100,7 @@ def test_rotation_integrals_are_exact():
         phi, gam = rotation_integrals(gyro, dt)
         k = skew3(gyro)
         np.testing.assert_allclose(phi, expm(-k * dt), atol=1e-12)
-        sol = solve_ivp(lambda s, y: expm(-k * s).ravel(), (0, dt), np.zeros(9), rtol=1e-11,
+        sol = solve_ivp(lambda s, y, k=k: expm(-k * s).ravel(), (0, dt), np.zeros(9), rtol=1e-11,
                         atol=1e-13)
         np.testing.assert_allclose(gam, sol.y[:, -1].reshape(3, 3), atol=1e-9)
     # the small-angle series branch

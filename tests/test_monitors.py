@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import pytest
-
 from conftest import ALFA, ALFA_ENGINE_FAILURE_S, SITL_PLANE, SITL_QUADPLANE
+
 from synthair_companion.faults import parse_fault, rewrite_tlog
 from synthair_companion.mavlink.tlog import iter_tlog
 from synthair_companion.monitors.runner import MonitoredPipeline

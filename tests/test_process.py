@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import ALFA, ALFA_ENGINE_FAILURE_S, SITL_QUADPLANE, SITL_VTOL
+
 from synthair_companion.cli import main
 from synthair_companion.evaluation.metrics import error_stats, wind_triangle_airspeed
 from synthair_companion.mavlink.tlog import iter_tlog
@@ -35,7 +35,7 @@ def test_csv_contract_header_units_and_time_base(alfa_csv):
     header = list(rows[0].keys())
     assert tuple(header[: len(CONTRACT_COLUMNS)]) == CONTRACT_COLUMNS
     recs = list(iter_tlog(ALFA))
-    first, last = recs[0].rx_s, recs[-1].rx_s
+    first = recs[0].rx_s
     rx_times = {round(r.rx_s, 6) for r in recs}
     t = np.array([float(r["t_s"]) for r in rows])
     assert np.all(np.diff(t) > 0)

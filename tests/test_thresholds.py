@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-
 from conftest import ALFA
+
 from synthair_companion.cli import main
 from synthair_companion.monitors.calibration import (
     SignalSeries,

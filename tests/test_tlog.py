@@ -5,6 +5,7 @@ from __future__ import annotations
 import struct
 
 from conftest import ALFA, SITL_PLANE
+
 from synthair_companion.mavlink.decode import Decoder
 from synthair_companion.mavlink.dialect import mavlink
 from synthair_companion.mavlink.tlog import TlogStats, iter_tlog

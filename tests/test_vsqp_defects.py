@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
 from flightgen import constant_wind_flight
+
 from synthair_companion.core import samples as S
 from synthair_companion.core.ekf import AirDataEkf, Noise, rotation_integrals
 from synthair_companion.core.frames import dcm_body_to_ned

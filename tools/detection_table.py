@@ -57,6 +57,10 @@ def detect(log: Path, onset: float, t0: float) -> dict[str, float | None]:
             "ArduPilot*": rel[names[1]], "PX4": rel[names[2]]}
 
 
+def fmt(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--onsets", type=float, nargs="+", default=[30, 45, 60, 75, 90, 100])
@@ -64,7 +68,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     t0 = next(iter_tlog(ALFA)).rx_s
     cols = ("synthair", "ArduPilot", "ArduPilot*", "PX4")
-    fmt = (lambda x: "-" if x is None else f"{x:.2f}")
     with tempfile.TemporaryDirectory() as tmp:
         healthy = detect(ALFA, 0.0, t0)
         print("healthy log, false alarms: " + ", ".join(

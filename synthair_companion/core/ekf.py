@@ -34,9 +34,11 @@ import numpy as np
 from synthair_companion.core.ekf_kernels import (
     GRAVITY_MPS2,
     all_finite,
+    outputs_kernel,
     predict_kernel,
     quad_forms,
     update_kernel,
+    update_packed_kernel,
 )
 
 __all__ = ["GRAVITY_MPS2", "AirDataEkf", "Noise", "rotation_integrals", "skew3"]
@@ -160,6 +162,13 @@ class AirDataEkf:
             raise np.linalg.LinAlgError("singular innovation covariance")
         return s_diag
 
+    def update_packed(self, hyr: np.ndarray) -> np.ndarray:
+        """:meth:`update` with H, y and R diagonal packed as one m x 8 array [H | y | r]."""
+        s_diag = np.empty(len(hyr))
+        if update_packed_kernel(self.x, self.P, hyr, s_diag) != 0:
+            raise np.linalg.LinAlgError("singular innovation covariance")
+        return s_diag
+
     def innovation_variance(self, h_rows: np.ndarray, r_diag: np.ndarray) -> np.ndarray:
         """diag(H P H^T + R) without updating (for gated-out measurements)."""
         out = np.empty(len(h_rows))
@@ -175,16 +184,27 @@ class AirDataEkf:
     # -- outputs ----------------------------------------------------------------------------
     def airspeed(self) -> tuple[float, float]:
         """True airspeed |v| [m/s] and its 1-sigma from P (first-order)."""
-        u, v, w = self.x[:3].tolist()
-        va = math.sqrt(u * u + v * v + w * w)
-        p = self.P[:3, :3].tolist()
-        if va < 1e-3:
-            return va, math.sqrt(max((p[0][0] + p[1][1] + p[2][2]) / 3.0, 0.0))
-        g0, g1, g2 = u / va, v / va, w / va
-        var = ((g0 * p[0][0] + g1 * p[1][0] + g2 * p[2][0]) * g0
-               + (g0 * p[0][1] + g1 * p[1][1] + g2 * p[2][1]) * g1
-               + (g0 * p[0][2] + g1 * p[1][2] + g2 * p[2][2]) * g2)
-        return va, math.sqrt(max(var, 0.0))
+        return airspeed_of(self.x, self.P)
+
+    def outputs(self) -> list[float]:
+        """[|v|, sigma_|v|, finite (1.0/0.0), x (6), P_mu diagonal (3)] in one call."""
+        out = np.empty(12)
+        outputs_kernel(self.x, self.P, out)
+        return out.tolist()
 
     def is_finite(self) -> bool:
         return bool(all_finite(self.x, self.P))
+
+
+def airspeed_of(x: np.ndarray, P: np.ndarray) -> tuple[float, float]:
+    """|v| and its first-order 1-sigma sqrt(g^T P_vv g), g = v / |v| (trace/3 at rest)."""
+    u, v, w = x[:3].tolist()
+    va = math.sqrt(u * u + v * v + w * w)
+    p = P[:3, :3].tolist()
+    if va < 1e-3:
+        return va, math.sqrt(max((p[0][0] + p[1][1] + p[2][2]) / 3.0, 0.0))
+    g0, g1, g2 = u / va, v / va, w / va
+    var = ((g0 * p[0][0] + g1 * p[1][0] + g2 * p[2][0]) * g0
+           + (g0 * p[0][1] + g1 * p[1][1] + g2 * p[2][1]) * g1
+           + (g0 * p[0][2] + g1 * p[1][2] + g2 * p[2][2]) * g2)
+    return va, math.sqrt(max(var, 0.0))

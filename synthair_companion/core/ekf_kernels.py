@@ -12,6 +12,8 @@ compiled call each:
 * :func:`update_kernel` -- Eq. 53-57, Joseph form: S = H P H^T + R, K = P H^T S^-1
   (Cholesky; Gaussian elimination with partial pivoting if round-off made S
   indefinite), x <- x + K y, P <- (I - KH) P (I - KH)^T + K R K^T, symmetrised.
+* :func:`update_packed_kernel` -- the same with [H | y | r] packed in one m x 8 array.
+* :func:`outputs_kernel` -- airspeed |v| and its sigma, finiteness, x, wind variances.
 * :func:`quad_forms` -- diag(H P H^T) (innovation variances of rows not fused).
 
 They differ from the numpy path only by the order of floating-point summation
@@ -87,8 +89,21 @@ def _update_py(x: np.ndarray, P: np.ndarray, h_rows: np.ndarray, innov: np.ndarr
     return 0
 
 
+def _update_packed_py(x: np.ndarray, P: np.ndarray, hyr: np.ndarray, s_diag: np.ndarray) -> int:
+    return _update_py(x, P, hyr[:, :6], hyr[:, 6], hyr[:, 7], s_diag)
+
+
 def _quad_forms_py(P: np.ndarray, h_rows: np.ndarray, out: np.ndarray) -> None:
     out[: len(h_rows)] = np.einsum("ij,jk,ik->i", h_rows, P, h_rows)
+
+
+def _outputs_py(x: np.ndarray, P: np.ndarray, out: np.ndarray) -> None:
+    from synthair_companion.core.ekf import airspeed_of
+
+    va, sig = airspeed_of(x, P)
+    out[0], out[1], out[2] = va, sig, 1.0 if _all_finite_py(x, P) else 0.0
+    out[3:9] = x
+    out[9], out[10], out[11] = P[3, 3], P[4, 4], P[5, 5]
 
 
 def _all_finite_py(x: np.ndarray, P: np.ndarray) -> bool:
@@ -283,6 +298,10 @@ def _update_nb(x, P, h, y, r, s_diag):  # pragma: no cover - compiled
     return 0
 
 
+def _update_packed_nb(x, P, hyr, s_diag):  # pragma: no cover - compiled
+    return update_kernel(x, P, hyr[:, :6], hyr[:, 6], hyr[:, 7], s_diag)
+
+
 def _quad_forms_nb(P, h, out):  # pragma: no cover - compiled
     for i in range(h.shape[0]):
         acc = 0.0
@@ -294,6 +313,28 @@ def _quad_forms_nb(P, h, out):  # pragma: no cover - compiled
                     t += P[j, k] * h[i, k]
                 acc += hj * t
         out[i] = acc
+
+
+def _outputs_nb(x, P, out):  # pragma: no cover - compiled
+    """[|v|, sigma_|v|, finite, x (6), P_mu diagonal (3)] (AirDataEkf.airspeed)."""
+    u, v, w = x[0], x[1], x[2]
+    va = math.sqrt(u * u + v * v + w * w)
+    if va < 1e-3:
+        sig = math.sqrt(max((P[0, 0] + P[1, 1] + P[2, 2]) / 3.0, 0.0))
+    else:
+        g0, g1, g2 = u / va, v / va, w / va
+        var = ((g0 * P[0, 0] + g1 * P[1, 0] + g2 * P[2, 0]) * g0
+               + (g0 * P[0, 1] + g1 * P[1, 1] + g2 * P[2, 1]) * g1
+               + (g0 * P[0, 2] + g1 * P[1, 2] + g2 * P[2, 2]) * g2)
+        sig = math.sqrt(max(var, 0.0))
+    out[0] = va
+    out[1] = sig
+    out[2] = 1.0 if _all_finite(x, P) else 0.0
+    for i in range(6):
+        out[3 + i] = x[i]
+    out[9] = P[3, 3]
+    out[10] = P[4, 4]
+    out[11] = P[5, 5]
 
 
 def _all_finite_nb(x, P):  # pragma: no cover - compiled
@@ -318,10 +359,15 @@ if _njit is not None:
     # cache=True: compiled once per machine into __pycache__ (about 3 s), loaded after
     predict_kernel = _njit(cache=True, nogil=True)(_predict_nb)
     update_kernel = _njit(cache=True, nogil=True)(_update_nb)
+    update_packed_kernel = _njit(cache=True, nogil=True)(_update_packed_nb)
     quad_forms = _njit(cache=True, nogil=True)(_quad_forms_nb)
     all_finite = _njit(cache=True, nogil=True)(_all_finite_nb)
+    _all_finite = all_finite
+    outputs_kernel = _njit(cache=True, nogil=True)(_outputs_nb)
 else:  # pragma: no cover - depends on the environment
     predict_kernel = _predict_py
     update_kernel = _update_py
+    update_packed_kernel = _update_packed_py
     quad_forms = _quad_forms_py
     all_finite = _all_finite_py
+    outputs_kernel = _outputs_py

@@ -19,6 +19,7 @@ from synthair_companion.core.frames import dcm_rows, wrap_pi
 from synthair_companion.core.synchroniser import StepInputs, Synchroniser
 from synthair_companion.core.takeoff import TakeoffDetector
 from synthair_companion.models import build_force_model
+from synthair_companion.models.force_kernel import pack_params, specific_force_kernel
 from synthair_companion.settings.profile import Profile
 
 #: Zero-sideslip pseudo-measurement variance used by the kinematic estimator when the
@@ -172,6 +173,13 @@ class Pipeline:
             if self.estimator == "force-model"
             else None
         )
+        # the compiled force model (numba), else ForceModel.specific_force_values
+        self._fm_params = (
+            pack_params(self.model)
+            if self.model is not None and specific_force_kernel is not None
+            else None
+        )
+        self._fm_out = np.empty(12)
         r_ss = n.r_sideslip
         if self.estimator == "kinematic" and r_ss is None:
             r_ss = DEFAULT_R_SIDESLIP
@@ -411,7 +419,11 @@ class Pipeline:
             add("sideslip", [0.0, 1.0, 0.0, 0.0, 0.0, 0.0], -v, self.r_sideslip)
 
         if rows:
-            s_diag = ekf.update(np.array(rows), np.array(innov), np.array(rdiag)).tolist()
+            # one array [H | y | r] (m x 8): a single conversion instead of three
+            for i, hr in enumerate(rows):
+                hr.append(innov[i])
+                hr.append(rdiag[i])
+            s_diag = ekf.update_packed(np.array(rows)).tolist()
             for i, nm in enumerate(names):
                 diag[nm] = (innov[i], s_diag[i])
         if excluded_rows:
@@ -419,13 +431,14 @@ class Pipeline:
             for (nm, _, y, r), qi in zip(excluded_rows, q.tolist(), strict=True):
                 diag[nm] = (y, qi + r)
 
-        if not ekf.is_finite():
+        out = ekf.outputs()
+        if not out[2]:
             # Never let NaN out: restart from the measurements at the next step.
             self.counters.nonfinite_reset += 1
             self._started_t = None
             return None
 
-        res = self._result(inp, diag, tuple(names), converging)
+        res = self._result(inp, diag, tuple(names), converging, out)
         res.gnss_gated = gated
         res.heading_change_deg = math.degrees(self._heading_change)
         if self.model is None and res.heading_change_deg < f.kinematic_min_heading_change_deg:
@@ -448,7 +461,13 @@ class Pipeline:
                 c = self.counters.model_inputs_missing
                 c[nm] = c.get(nm, 0) + 1
             return
-        pred, jac = m.specific_force_values(*vel_body, rpm_p, rpm_h, skew)
+        if self._fm_params is not None:
+            out = self._fm_out
+            specific_force_kernel(self._fm_params, *vel_body, rpm_p, rpm_h, skew, out)
+            o = out.tolist()
+            pred, jac = o[:3], (o[3:6], o[6:9], o[9:12])
+        else:
+            pred, jac = m.specific_force_values(*vel_body, rpm_p, rpm_h, skew)
         r = self._r_accel_model
         scheduled = self.profile.filter.az_skew_schedule and self.has_skew_input
         gain_z = az_skew_gain(skew) if scheduled else 1.0
@@ -459,13 +478,12 @@ class Pipeline:
             add(nm, [j[0], j[1], j[2], 0.0, 0.0, 0.0], accel[i] - pred[i],
                 r[i] * (gain_z if i == 2 else 1.0))
 
-    def _result(self, inp: StepInputs, diag, used, converging) -> StepResult:
-        ekf = self.ekf
-        va, sig = ekf.airspeed()
-        u, v, w, mu_n, mu_e, mu_d = ekf.x.tolist()
+    def _result(self, inp: StepInputs, diag, used, converging, out=None) -> StepResult:
+        """``out``: ``AirDataEkf.outputs()`` of this step (computed if not given)."""
+        va, sig, _, u, v, w, mu_n, mu_e, mu_d, p33, p44, p55 = (
+            out if out is not None else self.ekf.outputs())
         alpha = math.degrees(math.atan2(w, u)) if (u * u + w * w) > 0.25 else 0.0
         beta = math.degrees(math.asin(max(-1.0, min(1.0, v / va)))) if va > 0.5 else 0.0
-        P = ekf.P
         res = StepResult(
             t_s=inp.t_s,
             rx_s=inp.rx_s,
@@ -474,7 +492,7 @@ class Pipeline:
             airspeed_sigma_mps=sig,
             pitot_tas_mps=inp.pitot.tas_mps if inp.pitot is not None else None,
             wind_ned_mps=(mu_n, mu_e, mu_d),
-            wind_var=(P.item(3, 3), P.item(4, 4), P.item(5, 5)),
+            wind_var=(p33, p44, p55),
             vel_body_mps=(u, v, w),
             alpha_deg=alpha,
             beta_deg=beta,

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
+from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.settings.profile import (
@@ -21,6 +22,128 @@ from synthair_companion.settings.profile import (
     load_profile,
     profile_from_dict,
 )
+from synthair_companion.settings.zenoh import ZenohSection
+
+_Pos = Annotated[float, Field(gt=0)]
+_NonNeg = Annotated[float, Field(ge=0)]
+
+#: Default stream requests [Hz]: what ArduPilot sends and the estimator reads (IMU and
+#: attitude at the filter rate, velocity and pitot at 10 Hz, VFR_HUD for throttle).
+DEFAULT_STREAM_RATES_HZ: dict[str, float] = {
+    "RAW_IMU": 25.0,
+    "ATTITUDE": 25.0,
+    "GLOBAL_POSITION_INT": 10.0,
+    "SCALED_PRESSURE": 10.0,
+    "VFR_HUD": 4.0,
+}
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class MavlinkSection(_Section):
+    """``[mavlink]``: the links and who we talk to."""
+
+    #: Link URLs (``udpin:HOST:PORT``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
+    #: ``tcpin:HOST:PORT``, ``serial:DEVICE:BAUD``). The first one is the autopilot's;
+    #: the others are mirrors (a GCS) that also receive everything we send.
+    links: list[str] = Field(default_factory=lambda: ["udpin:0.0.0.0:14550"], min_length=1)
+    #: Autopilot system id to follow; None: the first system that sends an autopilot
+    #: HEARTBEAT (autopilot != INVALID, type != GCS). Other systems are ignored.
+    system_id: int | None = Field(default=None, ge=1, le=255)
+    #: Forward raw frames both ways between the first link and every other link (we
+    #: act as a router: a GCS on a mirror link sees the autopilot and us).
+    mirror: bool = False
+    #: MAVLink2 signing key file (32 raw bytes, 64 hex digits or base64; see
+    #: links/signing.py). Set: every frame we send is signed.
+    signing_key_file: Path | None = None
+    #: With a signing key: drop unsigned incoming frames (RADIO_STATUS excepted).
+    reject_unsigned: bool = False
+    #: Our link id in outgoing signatures (0-255).
+    signing_link_id: int = Field(default=0, ge=0, le=255)
+    #: No autopilot HEARTBEAT for this long [s, wall clock]: the autopilot is lost
+    #: (reported; when it comes back the streams are requested again).
+    heartbeat_timeout_s: _Pos = 3.0
+    #: udpin: a peer not heard for this long [s] is no longer replied to.
+    peer_timeout_s: _Pos = 10.0
+
+    @field_validator("links")
+    @classmethod
+    def _urls(cls, v: list[str]) -> list[str]:
+        from synthair_companion.links import LinkUrlError, parse_link_url
+
+        for i, url in enumerate(v):
+            try:
+                parse_link_url(url)
+            except LinkUrlError as exc:
+                raise ValueError(f"link {i}: {exc}") from None
+        return v
+
+
+class OutputsSection(_Section):
+    """``[outputs]``: what we send to the autopilot/GCS and how often."""
+
+    #: AIRSPEED + NAMED_VALUE_FLOAT SYN_ASPD/SYN_ASIG/PITOT_RES(/PITOT_FLT) rate [Hz,
+    #: on the log/step time base]; 0 disables.
+    airspeed_hz: _NonNeg = 10.0
+    #: WIND_COV rate [Hz, step time base]; 0 disables.
+    wind_hz: _NonNeg = 2.0
+    #: Our HEARTBEAT rate [Hz, wall clock: sent even while the estimator is not
+    #: stepping, e.g. on the ground]; 0 disables.
+    heartbeat_hz: _NonNeg = 1.0
+    #: Send NAMED_VALUE_FLOAT PITOT_FLT (1.0 while the pitot is failed) for the Lua
+    #: airspeed script (tools/ardupilot/).
+    lua_fault_flag: bool = True
+    #: AIRSPEED.id of our synthetic sensor.
+    airspeed_sensor_id: int = Field(default=0, ge=0, le=255)
+    #: Serial device for MSPv2 MSP2_SENSOR_AIRSPEED (ArduPilot ARSPD_TYPE=14, INAV);
+    #: None: no MSP output. Sent at ``airspeed_hz`` while the estimate is valid.
+    msp_port: str | None = None
+    msp_baud: int = Field(default=115200, gt=0)
+    #: Pitot ratio used to turn our airspeed into the differential pressure MSP
+    #: carries; None: the autopilot's (AIRSPEED_AUTOCAL / ARSPD_RATIO seen in the
+    #: stream, else the profile's ``inputs.pitot_ratio``).
+    msp_ratio: float | None = Field(default=None, gt=0)
+
+
+class StreamsSection(_Section):
+    """``[streams]``: the message rates we ask the autopilot for, and the check."""
+
+    #: Ask for the streams (MAV_CMD_SET_MESSAGE_INTERVAL, falling back to
+    #: REQUEST_DATA_STREAM when the autopilot refuses it or does not answer).
+    request: bool = True
+    #: Message name -> requested rate [Hz].
+    rates: dict[str, _Pos] = Field(default_factory=lambda: dict(DEFAULT_STREAM_RATES_HZ))
+    #: Wait this long [s, wall] for a COMMAND_ACK before falling back.
+    ack_timeout_s: _Pos = 1.5
+    #: A stream received below ``min_fraction`` x its requested rate ...
+    min_fraction: Annotated[float, Field(gt=0, le=1)] = 0.5
+    #: ... over a ``window_s`` window, ``settle_s`` after the request, is reported.
+    window_s: _Pos = 5.0
+    settle_s: _NonNeg = 3.0
+
+    @field_validator("rates")
+    @classmethod
+    def _names(cls, v: dict[str, float]) -> dict[str, float]:
+        from synthair_companion.mavlink.dialect import mavlink
+
+        for name in v:
+            if not hasattr(mavlink, f"MAVLINK_MSG_ID_{name}"):
+                raise ValueError(f"{name}: not a MAVLink message name")
+        return v
+
+
+class HealthSection(_Section):
+    """``[health]``: the health line and the systemd watchdog."""
+
+    #: Log a health line every this many seconds (wall clock); 0 disables.
+    log_interval_s: _NonNeg = 10.0
+    #: Watchdog: once the estimator has been stepping, no step for this long [s] while
+    #: samples keep arriving means the pipeline is stuck: stop pinging WATCHDOG=1.
+    stall_s: _Pos = 5.0
+    #: An input (imu, attitude, velocity, pitot, ...) silent for this long [s] is stale.
+    stale_s: _Pos = 2.0
 
 
 class ServiceConfig(BaseModel):
@@ -28,8 +151,18 @@ class ServiceConfig(BaseModel):
 
     #: Shipped profile name (config/<name>.toml) or a path to a profile TOML.
     profile: str = "kinematic"
+    #: Estimator variant (default: the profile's).
     estimator: str | None = None
+    #: Monitor thresholds (monitors/config.py).
     monitors: MonitorsSection = Field(default_factory=MonitorsSection)
+    #: Vehicle id in Zenoh keys and payloads (``synthair/<vehicle_id>/...``).
+    vehicle_id: str = "vehicle1"
+    mavlink: MavlinkSection = Field(default_factory=MavlinkSection)
+    outputs: OutputsSection = Field(default_factory=OutputsSection)
+    streams: StreamsSection = Field(default_factory=StreamsSection)
+    health: HealthSection = Field(default_factory=HealthSection)
+    #: Zenoh republishing (settings/zenoh.py).
+    zenoh: ZenohSection = ZenohSection()
 
     def load_profile(self, base_dir: Path | None = None) -> Profile:
         p = Path(self.profile)

@@ -1,0 +1,826 @@
+"""The companion service behind ``synthair run``: MAVLink links in and out, the one
+monitored pipeline in between, STATUSTEXT alerts, health, stream requests, systemd
+notifications and (optionally) MSP and Zenoh outputs.
+
+Data path (the hot path, synchronous, no task switch)::
+
+    datagram -> Link (framing) -> Router -> Daemon._on_message
+        -> Decoder.decode -> MonitoredPipeline.feed -> pop_events -> STATUSTEXT now
+                                                     -> StepResult -> RateScheduler
+                                                        -> AIRSPEED/NVF/WIND_COV/MSP
+
+Every message of the followed autopilot is fed in arrival order, exactly as
+:func:`synthair_companion.offline.process_tlog` feeds a log (``ReferenceWindSample``
+skipped likewise), so identical bytes give identical estimates: the decoder's time
+base depends only on the autopilot's clock, not on when the bytes arrived.
+
+Times: the pipeline and the output schedule run on the step times (the autopilot's
+clock on the epoch). Wall-clock things (our HEARTBEAT, heartbeat loss, stream-rate
+checks, health, watchdog, stream-request timeouts) are in one housekeeping task.
+
+Never let one message kill the loop: an exception in the handler is logged (the first
+few), counted in ``counters["handler_errors"]`` and the next message is processed.
+
+Health and logs (journald-friendly): plain lines on stderr, each prefixed with a
+syslog level ``<N>`` (``<3>`` error, ``<4>`` warning, ``<5>`` notice, ``<6>`` info,
+``<7>`` debug) that journald turns into the PRIORITY field (``SyslogLevelPrefix=yes``
+is systemd's default); see :class:`JournalFormatter`.
+
+systemd notify (``Type=notify``): ``READY=1`` once the links are started and the
+autopilot's HEARTBEAT has been seen; ``WATCHDOG=1`` every half ``WatchdogSec`` while
+the pipeline is advancing, defined in :meth:`Daemon.advancing`; ``STOPPING=1`` when
+the shutdown begins (SIGTERM/SIGINT, ``--duration``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import gc
+import json
+import logging
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from synthair_companion.core import samples as S
+from synthair_companion.core.pipeline import StepResult
+from synthair_companion.links import (
+    Link,
+    LinkState,
+    Received,
+    Router,
+    SigningConfig,
+    key_file_warning,
+    open_link,
+)
+from synthair_companion.mavlink.decode import Decoder
+from synthair_companion.mavlink.dialect import mavlink
+from synthair_companion.monitors.events import Event
+from synthair_companion.monitors.runner import MonitoredPipeline
+from synthair_companion.outputs.csv_writer import CsvWriter
+from synthair_companion.outputs.mavlink_out import (
+    MAV_STATE_ACTIVE,
+    MAV_STATE_STANDBY,
+    NVF_PITOT_FLT,
+    OutputEncoder,
+    RateScheduler,
+    Severity,
+    StatusRateLimiter,
+)
+from synthair_companion.service.notify import Notifier, watchdog_interval
+from synthair_companion.settings.profile import Profile
+from synthair_companion.settings.service import ServiceConfig
+
+log = logging.getLogger("synthair.daemon")
+
+_MAV_CMD_SET_MESSAGE_INTERVAL = 511
+_MAV_RESULT_ACCEPTED = 0
+_MAV_AUTOPILOT_INVALID = mavlink.MAV_AUTOPILOT_INVALID
+_MAV_TYPE_GCS = mavlink.MAV_TYPE_GCS
+#: ArduPilot's legacy MAV_DATA_STREAM group of each message (GCS_Common.cpp
+#: STREAM_* tables), for REQUEST_DATA_STREAM.
+DATA_STREAM_OF: dict[str, int] = {
+    "RAW_IMU": 1, "SCALED_IMU2": 1, "SCALED_IMU3": 1, "SCALED_PRESSURE": 1,
+    "SCALED_PRESSURE2": 1, "HIGHRES_IMU": 1,
+    "GPS_RAW_INT": 2, "SYSTEM_TIME": 2,
+    "SERVO_OUTPUT_RAW": 3,
+    "GLOBAL_POSITION_INT": 6, "LOCAL_POSITION_NED": 6,
+    "ATTITUDE": 10, "ATTITUDE_QUATERNION": 10,
+    "VFR_HUD": 11,
+    "WIND": 12, "RPM": 12, "AIRSPEED_AUTOCAL": 12, "ESC_TELEMETRY_1_TO_4": 12,
+    "ESC_TELEMETRY_5_TO_8": 12, "EXTENDED_SYS_STATE": 12,
+}
+#: Sample class -> input name in the health report.
+_INPUT_OF: dict[type, str] = {
+    S.ImuSample: "imu",
+    S.AttitudeSample: "attitude",
+    S.VelocitySample: "velocity",
+    S.PitotSample: "pitot",
+    S.AltitudeSample: "altitude",
+    S.AirSample: "air",
+    S.RpmSample: "rpm",
+    S.SkewSample: "skew",
+    S.LandedSample: "landed",
+}
+#: Kinds of fault and how they are worded in STATUSTEXT.
+_SENSOR_OF = {"pitot_fault": "PITOT", "gnss_fault": "GNSS", "accel_fault": "ACCEL",
+              "rpm_fault": "RPM", "skew_fault": "SKEW"}
+#: Streams are not judged while the autopilot has been silent this long [s].
+_STREAM_CHECK_SILENCE_S = 0.5
+#: How many handler exceptions are logged with a traceback (all are counted).
+_LOGGED_ERRORS = 10
+
+
+class JournalFormatter(logging.Formatter):
+    """``<N>name: message``: the syslog level prefix journald understands."""
+
+    LEVELS = {logging.DEBUG: 7, logging.INFO: 6, 25: 5, logging.WARNING: 4,
+              logging.ERROR: 3, logging.CRITICAL: 2}
+
+    def format(self, record: logging.LogRecord) -> str:
+        pri = self.LEVELS.get(record.levelno, 6)
+        return f"<{pri}>{record.name}: {super().format(record)}"
+
+
+#: A NOTICE level between INFO and WARNING for journald (recoveries).
+NOTICE = 25
+logging.addLevelName(NOTICE, "NOTICE")
+
+
+def _fmt(x: float | None, nd: int = 1) -> str:
+    return "?" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
+
+
+def event_text(ev: Event, res: StepResult | None,
+               fault_s: float | None = None) -> tuple[int, str]:
+    """(severity, STATUSTEXT) for a fault transition: what happened (the criterion and
+    its values) and what we do about it. Pitot failure CRITICAL, another sensor
+    degraded WARNING, any recovery NOTICE. ``fault_s``: how long the fault lasted
+    (for a recovery whose event does not say)."""
+    d = ev.detail
+    name = _SENSOR_OF.get(ev.kind, ev.kind.upper())
+    syn = res.airspeed_mps if res is not None else d.get("synthetic_mps")
+    if ev.state == "cleared":
+        dur = d.get("fault_duration_s", fault_s)
+        text = f"{name} OK again after {_fmt(dur)} s" if dur is not None else f"{name} OK again"
+        if ev.kind == "pitot_fault":
+            text += f", healthy {_fmt(d.get('healthy_for_s'))} s"
+        else:
+            text += f", {ev.criterion}, re-admitted"
+        return int(Severity.NOTICE), text
+    if ev.kind == "pitot_fault":
+        res_ = d.get("residual_mps")
+        held = d.get("held_s", d.get("silent_s"))
+        why = f"res {_fmt(res_)} m/s {_fmt(held, 2)} s" if res_ is not None else (
+            f"{_fmt(held, 2)} s")
+        return int(Severity.CRITICAL), (f"PITOT FAIL: {why}, synth ASPD {_fmt(syn)} "
+                                        f"({ev.criterion}), using synthetic")
+    crit = ev.criterion
+    vals = ", ".join(f"{k} {_fmt(v, 2)}" for k, v in d.items()
+                     if isinstance(v, int | float) and not isinstance(v, bool))[:60]
+    action = "excluded, synth degraded"
+    return int(Severity.WARNING), f"{name} FAULT: {crit}{' ' + vals if vals else ''}; {action}"
+
+
+@dataclass
+class AutopilotInfo:
+    """The autopilot we follow, from its HEARTBEAT."""
+
+    system_id: int
+    component_id: int
+    autopilot: int
+    vehicle_type: int
+    link: str
+    first_seen: float  #: wall clock [s]
+    last_heartbeat: float = 0.0  #: wall clock [s]
+    last_rx: float = 0.0  #: wall clock of its last message [s]
+    lost: bool = False
+    losses: int = 0
+
+
+@dataclass
+class StreamState:
+    """A requested stream: what we asked, what arrives."""
+
+    name: str
+    msg_id: int
+    rate_hz: float
+    arrivals: deque = field(default_factory=lambda: deque(maxlen=4096))
+    slow: bool = False
+    slow_reports: int = 0
+
+    def rate(self, now: float, window_s: float) -> float:
+        while self.arrivals and now - self.arrivals[0] > window_s:
+            self.arrivals.popleft()
+        return len(self.arrivals) / window_s
+
+
+@dataclass
+class InputState:
+    last_rx: float | None = None
+    arrivals: deque = field(default_factory=lambda: deque(maxlen=8192))
+
+
+@dataclass
+class Trace:
+    """Latency instrumentation (:meth:`Daemon.enable_trace`), one entry per step that
+    sent AIRSPEED, all ``time.perf_counter_ns()`` (CLOCK_MONOTONIC):
+
+    - ``datagram_ns``: entry of the UDP link's datagram callback for the datagram that
+      carried the step's completing message (before its framing);
+    - ``arrive_ns``: when that message reached our listener (after framing);
+    - ``sent_ns``: right after the AIRSPEED datagram was handed to the kernel (its
+      NAMED_VALUE_FLOATs follow it).
+    """
+
+    datagram_ns: list[int] = field(default_factory=list)
+    arrive_ns: list[int] = field(default_factory=list)
+    sent_ns: list[int] = field(default_factory=list)
+    raw: list[bytes] = field(default_factory=list)
+    #: entry time of the datagram being processed now
+    edge_ns: int = 0
+
+
+class Daemon:
+    """The service. ``await start()``, ``await run(stop)``, ``await close()``.
+
+    Hooks for tests and tools (called synchronously from the hot path, exceptions
+    counted and ignored): ``on_step(res, rx)``, ``on_event(event, rx, sent_monotonic)``.
+    """
+
+    def __init__(
+        self,
+        profile: Profile,
+        cfg: ServiceConfig,
+        *,
+        estimator: str | None = None,
+        clock: Callable[[], float] = time.time,
+        notifier: Notifier | None = None,
+        record: IO[str] | None = None,
+        events_out: IO[str] | None = None,
+    ) -> None:
+        self.profile = profile
+        self.cfg = cfg
+        self.clock = clock
+        self.estimator = profile.estimator_name(estimator or cfg.estimator)
+        self.decoder = Decoder(profile.inputs, system_id=cfg.mavlink.system_id)
+        self.monitor = MonitoredPipeline(profile, self.estimator, cfg.monitors)
+        out = cfg.outputs
+        self.encoder = OutputEncoder(airspeed_sensor_id=out.airspeed_sensor_id)
+        self.scheduler = RateScheduler({"airspeed": out.airspeed_hz, "wind": out.wind_hz})
+        self.limiter = StatusRateLimiter()
+        self.notifier = notifier if notifier is not None else Notifier()
+        self.watchdog_s = watchdog_interval()
+        self.csv = CsvWriter(record) if record is not None else None
+        self.events_out = events_out
+        self.on_step: list[Callable[[StepResult, Received], None]] = []
+        self.on_event: list[Callable[[Event, Received, float], None]] = []
+        self.trace: Trace | None = None
+        self.autopilot: AutopilotInfo | None = None
+        self.streams: dict[str, StreamState] = {}
+        self.inputs: dict[str, InputState] = {}
+        self.counters: dict[str, int] = {
+            "messages": 0, "steps": 0, "events": 0, "handler_errors": 0, "hook_errors": 0,
+            "statustext_sent": 0, "airspeed_sent": 0, "wind_sent": 0, "heartbeat_sent": 0,
+            "msp_sent": 0, "stream_requests": 0, "stream_fallbacks": 0, "reboots": 0,
+            "heartbeat_losses": 0, "slow_stream_reports": 0,
+        }
+        #: service notices (what was logged as a warning/notice), for tests and health
+        self.notices: deque[tuple[float, str]] = deque(maxlen=200)
+        self.ready = False
+        self.last_step_wall: float | None = None
+        self.last_sample_wall: float | None = None
+        self.last_result: StepResult | None = None
+        self._started_wall = clock()
+        self._reboots_seen = 0
+        self._request_wall: float | None = None
+        self._ack_pending: set[int] = set()
+        self._acked: set[int] = set()
+        self._fallback_sent = False
+        self._next_heartbeat = 0.0
+        self._next_health = 0.0
+        self._next_watchdog = 0.0
+        self._next_zenoh_health = 0.0
+        self._fault_since: dict[str, float] = {}
+        self._links: list[Link] = []
+        self.router = Router(on_message=self._on_message)
+        self.msp: Link | None = None
+        self.zenoh = None
+        self._tasks: list[asyncio.Task] = []
+        self._build_links()
+
+    # ------------------------------------------------------------------ set-up
+    def _signing(self) -> SigningConfig | None:
+        m = self.cfg.mavlink
+        if m.signing_key_file is None:
+            return None
+        warn = key_file_warning(m.signing_key_file)
+        if warn:
+            log.warning("%s", warn)
+        return SigningConfig.from_file(m.signing_key_file, link_id=m.signing_link_id,
+                                       reject_unsigned=m.reject_unsigned, clock=self.clock)
+
+    def _build_links(self) -> None:
+        m = self.cfg.mavlink
+        signing = self._signing()
+        for i, url in enumerate(m.links):
+            kwargs: dict[str, Any] = {"name": f"link{i}:{url}", "clock": self.clock,
+                                      "signing": signing}
+            if url.startswith(("udpin:", "udpout:")):
+                kwargs["peer_timeout_s"] = m.peer_timeout_s
+            link = open_link(url, **kwargs)
+            link.add_state_listener(self._on_link_state)
+            self.router.add(link)
+            self._links.append(link)
+        if m.mirror and len(self._links) > 1:
+            for other in self._links[1:]:
+                self.router.mirror(self._links[0], other)
+        out = self.cfg.outputs
+        if out.msp_port:
+            self.msp = open_link(f"serial:{out.msp_port}:{out.msp_baud}", name="msp", raw=True,
+                                 clock=self.clock)
+
+    async def start(self) -> None:
+        """Open every link (a bind error propagates), start the housekeeping task and,
+        when enabled, the Zenoh publisher."""
+        await self.router.start()
+        if self.msp is not None:
+            await self.msp.start()
+        self._start_zenoh()
+        # a long-running service: move what start-up allocated out of the cyclic
+        # collector's sight, so full collections in flight stay short
+        gc.collect()
+        gc.freeze()
+        self._tasks.append(asyncio.create_task(self._housekeeping(), name="synthair-house"))
+        self._notice(logging.INFO, "started: links " + ", ".join(
+            f"{lk.name} ({lk.state})" for lk in self._links)
+            + f"; profile {self.profile.vehicle.name!r}, estimator {self.estimator!r}")
+        self.notifier.status("waiting for the autopilot HEARTBEAT")
+
+    def _start_zenoh(self) -> None:
+        z = self.cfg.zenoh
+        if not z.enabled:
+            return
+        try:
+            from synthair_companion.outputs.zenoh_pub import ZenohPublisher
+        except ImportError as exc:
+            self._notice(logging.WARNING, f"zenoh enabled but unavailable: {exc}")
+            return
+        try:
+            self.zenoh = ZenohPublisher(z, self.cfg.vehicle_id)
+            self.zenoh.start()
+        except Exception as exc:  # the MAVLink service runs on without zenoh
+            self._notice(logging.WARNING, f"zenoh failed to start: {exc}")
+            self.zenoh = None
+
+    async def run(self, stop: asyncio.Event | None = None, duration_s: float | None = None) -> None:
+        """Serve until ``stop`` is set or ``duration_s`` (wall) passed."""
+        stop = stop or asyncio.Event()
+        try:
+            await asyncio.wait_for(stop.wait(), duration_s)
+        except TimeoutError:
+            pass
+
+    async def close(self) -> None:
+        """STOPPING=1, stop the tasks, close links, publisher and files."""
+        self.notifier.stopping("shutting down")
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            try:
+                await t
+            except (asyncio.CancelledError, Exception):
+                pass
+        self._tasks.clear()
+        await self.router.close()
+        if self.msp is not None:
+            await self.msp.close()
+        if self.zenoh is not None:
+            try:
+                self.zenoh.close()
+            except Exception:
+                log.exception("closing zenoh")
+        for fh in (self.events_out,):
+            if fh is not None:
+                fh.flush()
+        self._notice(logging.INFO, "stopped: " + self.summary())
+        self.notifier.close()
+
+    async def __aenter__(self) -> Daemon:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    def enable_trace(self) -> Trace:
+        """Turn on latency tracing (benchmarks): stamps the entry of each UDP link's
+        datagram callback (wrapping the link instance's ``_on_datagram``; the links'
+        code is unchanged) and the hot path's edges. Off by default: it costs a few
+        clock reads per message."""
+        trace = self.trace = Trace()
+        for link in self._links:
+            inner = getattr(link, "_on_datagram", None)
+            if inner is None:
+                continue
+
+            def stamped(data: bytes, addr: tuple, _inner=inner) -> None:
+                trace.edge_ns = time.perf_counter_ns()
+                _inner(data, addr)
+
+            link._on_datagram = stamped  # type: ignore[attr-defined]
+        return trace
+
+    # ------------------------------------------------------------------ notices
+    def _notice(self, level: int, text: str) -> None:
+        self.notices.append((self.clock(), text))
+        log.log(level, "%s", text)
+
+    def _on_link_state(self, link: Link, old: LinkState, new: LinkState) -> None:
+        if new in (LinkState.DOWN,) or (old == LinkState.UP and new == LinkState.LISTENING):
+            self._notice(logging.WARNING, f"link {link.name} lost: {old} -> {new}")
+        elif new == LinkState.UP:
+            self._notice(NOTICE, f"link {link.name} up")
+
+    # ------------------------------------------------------------------ hot path
+    def _on_message(self, rx: Received) -> None:
+        """One received message (synchronously from the link's datagram callback)."""
+        t_in = time.perf_counter_ns() if self.trace is not None else 0
+        try:
+            self._handle(rx, t_in)
+        except Exception:
+            self.counters["handler_errors"] += 1
+            if self.counters["handler_errors"] <= _LOGGED_ERRORS:
+                log.exception("message %s from %s failed (counted, continuing)",
+                              rx.msg.get_type(), rx.link.name)
+
+    def _handle(self, rx: Received, t_in: int) -> None:
+        msg = rx.msg
+        mtype = msg.get_type()
+        self.counters["messages"] += 1
+        hdr = msg.get_header()
+        ap = self.autopilot
+        if mtype == "HEARTBEAT":
+            self._heartbeat(rx, hdr)
+            ap = self.autopilot
+        if ap is not None and hdr.srcSystem == ap.system_id:
+            ap.last_rx = rx.rx_time_s
+            if mtype == "COMMAND_ACK":
+                self._command_ack(msg)
+            st = self.streams.get(mtype)
+            if st is not None:
+                st.arrivals.append(rx.rx_time_s)
+        samples = self.decoder.decode(msg, rx.rx_time_s)
+        if self.decoder.stats.reboots != self._reboots_seen:
+            self._reboots_seen = self.decoder.stats.reboots
+            self.counters["reboots"] += 1
+            self._notice(logging.WARNING, "autopilot reboot (its clock went back): "
+                         "requesting the streams again")
+            self._request_streams()
+        for s in samples:
+            if isinstance(s, S.ReferenceWindSample):
+                continue  # as offline: ArduPilot's own wind is a reference, not an input
+            name = _INPUT_OF.get(type(s))
+            if name is not None:
+                inp = self.inputs.get(name)
+                if inp is None:
+                    inp = self.inputs[name] = InputState()
+                inp.last_rx = rx.rx_time_s
+                inp.arrivals.append(rx.rx_time_s)
+            self.last_sample_wall = rx.rx_time_s
+            res = self.monitor.feed(s)
+            events = self.monitor.pop_events()
+            if events:
+                for ev in events:
+                    self._event(ev, res or self.monitor.last_result, rx)
+            if res is not None:
+                self._step(res, rx, t_in)
+
+    def _heartbeat(self, rx: Received, hdr) -> None:
+        m = rx.msg
+        if m.autopilot == _MAV_AUTOPILOT_INVALID or m.type == _MAV_TYPE_GCS:
+            return
+        want = self.cfg.mavlink.system_id
+        ap = self.autopilot
+        now = rx.rx_time_s
+        if ap is None:
+            if want is not None and hdr.srcSystem != want:
+                return
+            self.autopilot = ap = AutopilotInfo(hdr.srcSystem, hdr.srcComponent, m.autopilot,
+                                                m.type, rx.link.name, now, now)
+            self.router.set_source(ap.system_id)
+            self._notice(NOTICE, f"autopilot found: system {ap.system_id} component "
+                         f"{ap.component_id} autopilot {ap.autopilot} type {ap.vehicle_type} "
+                         f"on {rx.link.name}")
+            self._request_streams()
+            if not self.ready:
+                self.ready = True
+                self.notifier.ready(f"following system {ap.system_id}")
+            return
+        if hdr.srcSystem != ap.system_id:
+            return
+        ap.last_heartbeat = now
+        if ap.lost:
+            ap.lost = False
+            self._notice(NOTICE, f"autopilot {ap.system_id} heartbeat back: requesting the "
+                         "streams again")
+            self._request_streams()
+
+    def _event(self, ev: Event, res: StepResult | None, rx: Received) -> None:
+        self.counters["events"] += 1
+        since = self._fault_since.pop(ev.kind, None)
+        if ev.state == "detected":
+            self._fault_since[ev.kind] = ev.t_s
+        sev, text = event_text(ev, res, None if since is None else ev.t_s - since)
+        for st in self.limiter.offer(ev.kind, ev.t_s, sev, text):
+            self._send_statustext(st.severity, st.text)
+        sent = time.monotonic()
+        level = logging.CRITICAL if sev <= Severity.CRITICAL else (
+            logging.WARNING if sev == Severity.WARNING else NOTICE)
+        self._notice(level, f"event {ev.kind} {ev.state} ({ev.criterion}): {text}")
+        if self.events_out is not None:
+            self.events_out.write(ev.to_json() + "\n")
+            self.events_out.flush()
+        if self.zenoh is not None:
+            try:
+                from synthair_companion.outputs.payloads import event_payload
+
+                self.zenoh.publish_event(event_payload(ev, self.cfg.vehicle_id))
+            except Exception:
+                self.counters["hook_errors"] += 1
+        for hook in self.on_event:
+            try:
+                hook(ev, rx, sent)
+            except Exception:
+                self.counters["hook_errors"] += 1
+
+    def _send_statustext(self, severity: int, text: str) -> None:
+        if self.autopilot is None:
+            return
+        if self.router.send_messages(self.encoder.statustext(severity, text)):
+            self.counters["statustext_sent"] += 1
+
+    def _step(self, res: StepResult, rx: Received, t_in: int) -> None:
+        self.counters["steps"] += 1
+        self.last_step_wall = rx.rx_time_s
+        self.last_result = res
+        for st in self.limiter.poll(res.t_s):  # suppressed alerts whose turn came
+            self._send_statustext(st.severity, st.text)
+        due = self.scheduler.due(res.t_s)
+        if due and self.autopilot is not None:
+            if "airspeed" in due:
+                sent_ns = self._send_airdata(res)
+                tr = self.trace
+                if tr is not None:
+                    tr.sent_ns.append(sent_ns)
+                    tr.arrive_ns.append(t_in)
+                    tr.datagram_ns.append(tr.edge_ns or t_in)
+                    tr.raw.append(rx.raw)
+            if "wind" in due:
+                msg = self.encoder.wind_cov(res.t_s, res.wind_ned_mps, res.wind_var)
+                if self.router.send_message(msg):
+                    self.counters["wind_sent"] += 1
+        if self.csv is not None:
+            self.csv.write(res)
+        if self.zenoh is not None and due and "airspeed" in due:
+            try:
+                from synthair_companion.outputs.payloads import airdata_from_result
+
+                self.zenoh.publish_airdata(airdata_from_result(res, self.cfg.vehicle_id))
+            except Exception:
+                self.counters["hook_errors"] += 1
+        for hook in self.on_step:
+            try:
+                hook(res, rx)
+            except Exception:
+                self.counters["hook_errors"] += 1
+
+    def _send_airdata(self, res: StepResult) -> int:
+        """AIRSPEED, then the NAMED_VALUE_FLOATs (and MSP); returns perf_counter_ns
+        right after AIRSPEED was handed to the kernel (0 when not tracing)."""
+        pitot_failed = bool(self.monitor.state.get("pitot_fault"))
+        resid = (res.pitot_tas_mps - res.airspeed_mps) if res.pitot_tas_mps is not None else None
+        msgs = self.encoder.airdata(res.t_s, res.airspeed_mps, res.airspeed_sigma_mps,
+                                    res.valid, resid, pitot_failed)
+        if not self.cfg.outputs.lua_fault_flag:
+            msgs = [m for m in msgs if getattr(m, "name", b"") not in (
+                NVF_PITOT_FLT.encode(), NVF_PITOT_FLT)]
+        if self.router.send_message(msgs[0]):
+            self.counters["airspeed_sent"] += 1
+        sent_ns = time.perf_counter_ns() if self.trace is not None else 0
+        self.router.send_messages(msgs[1:])
+        if self.msp is not None and res.valid:
+            self._send_msp(res)
+        return sent_ns
+
+    def _send_msp(self, res: StepResult) -> None:
+        from synthair_companion.outputs.msp import (
+            diff_pressure_for_airspeed,
+            encode_sensor_airspeed,
+        )
+
+        ratio = self.cfg.outputs.msp_ratio or self.decoder.pitot_ratio
+        # MSP carries a differential pressure; from our true airspeed (the EAS2TAS
+        # factor, a few per cent at low altitude, is not removed).
+        dp = diff_pressure_for_airspeed(max(res.airspeed_mps, 0.0), ratio)
+        ms = int(self.encoder.time_boot_ms(res.t_s))
+        assert self.msp is not None
+        if self.msp.send(encode_sensor_airspeed(dp, None, ms)):
+            self.counters["msp_sent"] += 1
+
+    # ------------------------------------------------------------------ streams
+    def _request_streams(self) -> None:
+        """SET_MESSAGE_INTERVAL for each configured stream; REQUEST_DATA_STREAM follows
+        from the housekeeping task if no COMMAND_ACK accepts them in time."""
+        sc = self.cfg.streams
+        ap = self.autopilot
+        if not sc.request or ap is None:
+            return
+        self.streams = {}
+        self._ack_pending = set()
+        self._acked = set()
+        self._fallback_sent = False
+        for name, hz in sc.rates.items():
+            mid = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+            self.streams[name] = StreamState(name, mid, hz)
+            self.router.send_message(self.encoder.set_message_interval(
+                ap.system_id, ap.component_id, mid, hz))
+            self._ack_pending.add(mid)
+        self._request_wall = self.clock()
+        self.counters["stream_requests"] += 1
+        log.info("requested streams from system %d: %s", ap.system_id,
+                 ", ".join(f"{n} {r:g} Hz" for n, r in sc.rates.items()))
+
+    def _command_ack(self, m) -> None:
+        if m.command != _MAV_CMD_SET_MESSAGE_INTERVAL:
+            return
+        # an ACK does not say which message id: count accepted ones
+        if m.result == _MAV_RESULT_ACCEPTED and self._ack_pending:
+            self._acked.add(self._ack_pending.pop())
+        elif m.result != _MAV_RESULT_ACCEPTED and not self._fallback_sent:
+            self._fallback(f"SET_MESSAGE_INTERVAL refused (result {m.result})")
+
+    def _fallback(self, why: str) -> None:
+        ap = self.autopilot
+        if ap is None:
+            return
+        self._fallback_sent = True
+        self.counters["stream_fallbacks"] += 1
+        groups: dict[int, float] = {}
+        for name, hz in self.cfg.streams.rates.items():
+            g = DATA_STREAM_OF.get(name)
+            if g is not None:
+                groups[g] = max(groups.get(g, 0.0), hz)
+        for g, hz in groups.items():
+            self.router.send_message(self.encoder.request_data_stream(
+                ap.system_id, ap.component_id, g, max(1, int(round(hz)))))
+        log.info("%s: REQUEST_DATA_STREAM for groups %s", why,
+                 ", ".join(f"{g} at {int(round(h))} Hz" for g, h in groups.items()))
+
+    def _check_streams(self, now: float) -> None:
+        sc = self.cfg.streams
+        if self._request_wall is None:
+            return
+        since = now - self._request_wall
+        if not self._fallback_sent and self._ack_pending and since >= sc.ack_timeout_s:
+            self._fallback(f"no COMMAND_ACK within {sc.ack_timeout_s:g} s")
+        if since < sc.settle_s + sc.window_s:
+            return
+        for st in self.streams.values():
+            got = st.rate(now, sc.window_s)
+            slow = got < sc.min_fraction * st.rate_hz
+            if slow and not st.slow:
+                st.slow_reports += 1
+                self.counters["slow_stream_reports"] += 1
+                self._notice(logging.WARNING, f"stream {st.name} too slow: {got:.1f} Hz "
+                             f"received, {st.rate_hz:g} Hz requested")
+            elif st.slow and not slow:
+                self._notice(NOTICE, f"stream {st.name} at {got:.1f} Hz again")
+            st.slow = slow
+
+    # ------------------------------------------------------------------ housekeeping
+    async def _housekeeping(self) -> None:
+        """Wall-clock duties, every 0.1 s: HEARTBEAT, heartbeat loss, stream checks,
+        health line, watchdog. Each duty guarded: a failure is counted, never fatal."""
+        while True:
+            try:
+                self._tick(self.clock())
+            except Exception:
+                self.counters["handler_errors"] += 1
+                if self.counters["handler_errors"] <= _LOGGED_ERRORS:
+                    log.exception("housekeeping failed (counted, continuing)")
+            await asyncio.sleep(0.1)
+
+    def _tick(self, now: float) -> None:
+        out = self.cfg.outputs
+        ap = self.autopilot
+        if ap is not None and out.heartbeat_hz > 0 and now >= self._next_heartbeat:
+            self._next_heartbeat = now + 1.0 / out.heartbeat_hz
+            valid = self.last_result is not None and self.last_result.valid
+            if self.router.send_message(self.encoder.heartbeat(
+                    MAV_STATE_ACTIVE if valid else MAV_STATE_STANDBY)):
+                self.counters["heartbeat_sent"] += 1
+        if ap is not None and not ap.lost and now - ap.last_heartbeat > (
+                self.cfg.mavlink.heartbeat_timeout_s):
+            ap.lost = True
+            ap.losses += 1
+            self.counters["heartbeat_losses"] += 1
+            self._notice(logging.WARNING, f"autopilot {ap.system_id} heartbeat lost "
+                         f"({now - ap.last_heartbeat:.1f} s silent)")
+        if ap is not None and not ap.lost and now - ap.last_rx <= _STREAM_CHECK_SILENCE_S:
+            # a source that just went silent is a heartbeat loss, not slow streams
+            self._check_streams(now)
+        hc = self.cfg.health
+        if hc.log_interval_s > 0 and now >= self._next_health:
+            if self._next_health > 0:
+                log.info("health %s", json.dumps(self.health_line(now), separators=(",", ":")))
+            self._next_health = now + hc.log_interval_s
+        if self.zenoh is not None and now >= self._next_zenoh_health:
+            self._next_zenoh_health = now + 1.0 / self.cfg.zenoh.health_hz
+            try:
+                self.zenoh.publish_health(self.health(now))
+            except Exception:
+                self.counters["hook_errors"] += 1
+        if self.watchdog_s is not None and now >= self._next_watchdog:
+            self._next_watchdog = now + self.watchdog_s / 2
+            if self.advancing(now):
+                self.notifier.watchdog()
+
+    def advancing(self, now: float) -> bool:
+        """Whether the service deserves a WATCHDOG=1 ping (the housekeeping task that
+        asks is itself proof the event loop runs). False only when the pipeline is
+        stuck: it has been stepping, samples keep arriving (within ``health.stale_s``),
+        but no step came for ``health.stall_s``. A link that is idle but alive (no
+        autopilot, or an autopilot on the ground with no filter steps yet) is not a
+        fault of ours: restarting us would not help, so the ping continues."""
+        hc = self.cfg.health
+        if self.last_step_wall is None or self.last_sample_wall is None:
+            return True
+        samples_arriving = now - self.last_sample_wall <= hc.stale_s
+        return not (samples_arriving and self.monitor.pipeline.running
+                    and now - self.last_step_wall > hc.stall_s)
+
+    # ------------------------------------------------------------------ health
+    def health(self, now: float | None = None) -> dict[str, Any]:
+        """Health as a JSON-ready dict (the Zenoh ``health`` payload shape)."""
+        now = self.clock() if now is None else now
+        window = self.cfg.streams.window_s
+        inputs = {}
+        for name, st in self.inputs.items():
+            while st.arrivals and now - st.arrivals[0] > window:
+                st.arrivals.popleft()
+            age = None if st.last_rx is None else now - st.last_rx
+            inputs[name] = {"age_s": age, "rate_hz": len(st.arrivals) / window,
+                            "stale": age is None or age > self.cfg.health.stale_s}
+        links = {}
+        bad = 0
+        for lk in self._links:
+            h = lk.health()
+            bad += int(h.get("bad_frames", 0) or 0)
+            links[lk.name] = {"state": h["state"], "counters": {
+                k: v for k, v in h.items() if isinstance(v, int | float) and not isinstance(
+                    v, bool)}}
+        res = self.last_result
+        ap = self.autopilot
+        return {
+            "t_s": now,
+            "vehicle_id": self.cfg.vehicle_id,
+            "uptime_s": now - self._started_wall,
+            "ready": self.ready,
+            "autopilot": None if ap is None else {
+                "system_id": ap.system_id, "component_id": ap.component_id,
+                "autopilot": ap.autopilot, "type": ap.vehicle_type,
+                "heartbeat_age_s": now - ap.last_heartbeat, "lost": ap.lost,
+                "losses": ap.losses, "reboots": self.decoder.stats.reboots},
+            "inputs": inputs,
+            "streams": {n: {"requested_hz": st.rate_hz, "rate_hz": st.rate(now, window),
+                            "slow": st.slow} for n, st in self.streams.items()},
+            "links": links,
+            "counters": {**self.counters, "bad_frames": bad,
+                         "rejected_samples": sum(self.decoder.stats.rejected.values()),
+                         "foreign_system": self.decoder.stats.foreign_system,
+                         "statustext_suppressed": self.limiter.suppressed},
+            "rejected": dict(self.decoder.stats.rejected),
+            "estimator": {
+                "running": bool(self.monitor.pipeline.running),
+                "converged": bool(res is not None and res.valid and not res.converging),
+                "steps": self.counters["steps"],
+                "airspeed_mps": None if res is None else res.airspeed_mps,
+                "airspeed_sigma_mps": None if res is None else res.airspeed_sigma_mps,
+                "faults": dict(self.monitor.state)},
+        }
+
+    def health_line(self, now: float) -> dict[str, Any]:
+        """The compact health logged every ``health.log_interval_s``."""
+        h = self.health(now)
+        c = h["counters"]
+        return {
+            "ap": None if h["autopilot"] is None else {
+                k: h["autopilot"][k] for k in ("system_id", "lost", "reboots")},
+            "links": {n: v["state"] for n, v in h["links"].items()},
+            "inputs": {n: [round(v["age_s"], 2) if v["age_s"] is not None else None,
+                           round(v["rate_hz"], 1)] for n, v in h["inputs"].items()},
+            "slow": [n for n, v in h["streams"].items() if v["slow"]],
+            "est": {k: h["estimator"][k] for k in ("running", "converged", "steps")},
+            "faults": [k for k, v in h["estimator"]["faults"].items() if v],
+            "counters": {k: c[k] for k in ("messages", "bad_frames", "rejected_samples",
+                                          "handler_errors", "statustext_sent")},
+        }
+
+    def summary(self) -> str:
+        c = self.counters
+        return (f"{c['messages']} messages, {c['steps']} steps, {c['events']} events, "
+                f"{c['statustext_sent']} STATUSTEXT, {c['airspeed_sent']} AIRSPEED, "
+                f"{c['handler_errors']} handler errors")
+
+
+def open_record(path: Path | None) -> IO[str] | None:
+    """A CSV file for ``--record`` (same columns as ``synthair process --out``)."""
+    if path is None:
+        return None
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path.open("w")
