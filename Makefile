@@ -12,6 +12,10 @@ $(STAMP): pyproject.toml
 	  { echo "installing a Lua interpreter (lua5.3, as embedded in ArduPilot) for the script tests"; \
 	    (apt-get update -qq && apt-get install -y -qq lua5.3) >/dev/null 2>&1 || \
 	    echo "warning: could not install lua5.3; tests/test_lua.py will fail"; }
+	@command -v systemd-analyze >/dev/null 2>&1 || \
+	  { echo "installing systemd-analyze (systemd) for the unit checks"; \
+	    (apt-get update -qq && apt-get install -y -qq systemd) >/dev/null 2>&1 || \
+	    echo "warning: could not install systemd; tests/test_systemd.py will fail"; }
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'

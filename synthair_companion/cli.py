@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("run", "the daemon: MAVLink in/out, estimator, monitors"),
     "schema": ("schema", "print the JSON Schema of each Zenoh payload"),
     "evaluate": ("evaluate", "metrics and plots for one flight (against truth or the pitot)"),
+    "check-config": ("check_config", "validate a config and print the effective settings"),
     "fit": ("fit", "identify force-model coefficients from a flight with a healthy pitot"),
 }
 
@@ -72,3 +73,6 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # output piped into `head` and closed: not an error
+        sys.stderr.close()
+        return 0

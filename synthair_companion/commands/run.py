@@ -24,7 +24,7 @@ from pathlib import Path
 
 from synthair_companion.cli import UsageError
 from synthair_companion.settings.profile import ESTIMATORS, format_validation_error, load_profile
-from synthair_companion.settings.service import ServiceConfig, load_config
+from synthair_companion.settings.service import ServiceConfig, load_service
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -54,11 +54,10 @@ def build_config(args: argparse.Namespace) -> tuple:
     from pydantic import ValidationError
 
     try:
-        if args.config is not None:
-            profile, cfg = load_config(args.config)
-            from_file = True
-        else:
-            profile, cfg, from_file = None, ServiceConfig(), False
+        # defaults <- file <- SYNTHAIR_* environment <- flags
+        loaded = load_service(args.config)
+        cfg, from_file = loaded.config, args.config is not None
+        profile = loaded.profile if from_file else None
         data = cfg.model_dump()
         if args.mavlink:
             data["mavlink"]["links"] = list(args.mavlink)

@@ -288,8 +288,10 @@ def _find_profile(name: str) -> Path | None:
 
 
 def shipped_profiles() -> list[str]:
-    names = {p.stem for d in PROFILE_DIRS if d.is_dir() for p in d.glob("*.toml")}
-    return sorted(n for n in names if not n.startswith("service"))
+    """Profile files by name (a profile has a [vehicle] table; service configs do not)."""
+    names = {p.stem for d in PROFILE_DIRS if d.is_dir() for p in d.glob("*.toml")
+             if "[vehicle]" in p.read_text(errors="replace")}
+    return sorted(names)
 
 
 def load_profile(name_or_path: str | Path) -> Profile:

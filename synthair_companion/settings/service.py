@@ -8,11 +8,16 @@ is (``--config``), with default monitors.
 
 from __future__ import annotations
 
+import json
+import os
 import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic_settings import BaseSettings, EnvSettingsSource, SettingsConfigDict
 
 from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.settings.profile import (
@@ -181,16 +186,141 @@ def read_toml(path: Path) -> dict:
         raise ValueError(f"{path}: invalid TOML: {exc}") from exc
 
 
-def load_config(path: Path) -> tuple[Profile, ServiceConfig]:
-    """(profile, service config) from a service config or a profile file."""
-    path = Path(path)
-    data = read_toml(path)
-    if "vehicle" in data:
-        return profile_from_dict(data, source=str(path)), ServiceConfig()
+#: Environment overrides: SYNTHAIR_<FIELD>, nested with "__", e.g.
+#: SYNTHAIR_MAVLINK__LINKS='["serial:/dev/ttyS1:921600"]', SYNTHAIR_ZENOH__ENABLED=false,
+#: SYNTHAIR_MONITORS__PITOT__HIGH__THRESHOLD=6. Complex values are JSON. They win over
+#: the file, which wins over the defaults; an unknown name is an error, as in the file.
+ENV_PREFIX = "SYNTHAIR_"
+ENV_NESTED_DELIMITER = "__"
+
+
+class _EnvView(BaseSettings):
+    """pydantic-settings reads the environment with our prefix and nesting; the values
+    are validated afterwards by ServiceConfig (so file and environment share one schema
+    and one set of error messages)."""
+
+    model_config = SettingsConfigDict(env_prefix=ENV_PREFIX,
+                                      env_nested_delimiter=ENV_NESTED_DELIMITER,
+                                      extra="ignore", case_sensitive=False)
+
+    profile: str | None = None
+    estimator: str | None = None
+    vehicle_id: str | None = None
+    monitors: dict[str, Any] | None = None
+    mavlink: dict[str, Any] | None = None
+    outputs: dict[str, Any] | None = None
+    streams: dict[str, Any] | None = None
+    health: dict[str, Any] | None = None
+    zenoh: dict[str, Any] | None = None
+
+
+def environment_overrides(environ: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """The SYNTHAIR_* variables as a nested dict (unknown top-level names rejected)."""
+    env = dict(os.environ if environ is None else environ)
+    known = {f.upper() for f in ServiceConfig.model_fields}
+    for k in env:
+        if k.upper().startswith(ENV_PREFIX):
+            top = k[len(ENV_PREFIX):].split(ENV_NESTED_DELIMITER)[0].upper()
+            if top not in known:
+                raise ValueError(f"environment {k}: unknown setting {top.lower()!r}")
+    old = os.environ.copy()
     try:
-        cfg = ServiceConfig.model_validate(data)
+        if environ is not None:  # the source reads os.environ when it is built
+            os.environ.clear()
+            os.environ.update(env)
+        source = EnvSettingsSource(_EnvView, env_prefix=ENV_PREFIX,
+                                   env_nested_delimiter=ENV_NESTED_DELIMITER,
+                                   case_sensitive=False)
+        data = source()
+    finally:
+        if environ is not None:
+            os.environ.clear()
+            os.environ.update(old)
+    return {k: _decode_leaves(v) for k, v in data.items() if v is not None}
+
+
+def _decode_leaves(v: Any) -> Any:
+    """Inside a section the variables arrive as text: JSON values (lists, numbers,
+    booleans) are decoded, anything else stays a string."""
+    if isinstance(v, dict):
+        return {k: _decode_leaves(x) for k, x in v.items()}
+    if isinstance(v, str):
+        try:
+            return json.loads(v)
+        except ValueError:
+            return v
+    return v
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    """Dotted leaves; an empty table has none (so it claims no setting)."""
+    if isinstance(d, dict):
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    return {prefix: d}
+
+
+@dataclass
+class LoadedConfig:
+    profile: Profile
+    config: ServiceConfig
+    #: dotted setting -> "default" | "file" | "environment"
+    sources: dict[str, str]
+    path: Path | None
+
+
+def load_service(path: Path | None = None,
+                 environ: Mapping[str, str] | None = None) -> LoadedConfig:
+    """Defaults <- file (service config, or a vehicle profile) <- environment."""
+    file_data: dict = {}
+    profile: Profile | None = None
+    if path is not None:
+        path = Path(path)
+        data = read_toml(path)
+        if "vehicle" in data:
+            profile = profile_from_dict(data, source=str(path))
+        else:
+            file_data = data
+    try:
+        env_data = environment_overrides(environ)
+    except ValueError as exc:
+        raise ValueError(str(exc)) from exc
+    # over the full defaults, so a partial table (one threshold of a criterion) keeps
+    # the other defaults of that table
+    merged = _merge(_merge(ServiceConfig().model_dump(mode="json"), file_data), env_data)
+    where = str(path) if path is not None else "defaults"
+    try:
+        cfg = ServiceConfig.model_validate(merged)
     except ValidationError as exc:
-        raise ValueError(f"{path}: {format_validation_error(exc)}") from exc
+        src = f"{where} + environment" if env_data else where
+        raise ValueError(f"{src}: {format_validation_error(exc)}") from exc
     if cfg.estimator is not None and cfg.estimator not in ESTIMATORS:
-        raise ValueError(f"{path}: estimator: unknown {cfg.estimator!r}")
-    return cfg.load_profile(path.parent), cfg
+        raise ValueError(f"{where}: estimator: unknown {cfg.estimator!r}")
+    if profile is None:
+        profile = cfg.load_profile(path.parent if path is not None else None)
+    flat_file, flat_env = _flatten(file_data), _flatten(env_data)
+    sources = {}
+    for key in _flatten(cfg.model_dump(mode="json")):
+        if any(key == k or key.startswith(k + ".") for k in flat_env):
+            sources[key] = "environment"
+        elif any(key == k or key.startswith(k + ".") for k in flat_file):
+            sources[key] = "file"
+        else:
+            sources[key] = "default"
+    return LoadedConfig(profile, cfg, sources, path)
+
+
+def load_config(path: Path) -> tuple[Profile, ServiceConfig]:
+    """(profile, service config) from a service config or a profile file, with the
+    environment overrides applied."""
+    loaded = load_service(path)
+    return loaded.profile, loaded.config

@@ -1,0 +1,55 @@
+"""Typed configuration: files, SYNTHAIR_* environment overrides, check-config."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from synthair_companion.cli import main
+from synthair_companion.settings.profile import load_profile, shipped_profiles
+from synthair_companion.settings.service import load_service
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+EXAMPLES = sorted(p for p in CONFIG.glob("*.toml") if "[vehicle]" not in p.read_text())
+
+
+def test_every_shipped_profile_loads():
+    assert {"vsqp", "quadplane", "fixedwing", "kinematic", "px4-vtol"} <= set(shipped_profiles())
+    for name in shipped_profiles():
+        load_profile(name)
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=[p.stem for p in EXAMPLES])
+def test_every_example_service_config_is_valid(path, capsys):
+    assert main(["check-config", str(path)]) == 0
+    assert f"{path}: valid" in capsys.readouterr().out
+
+
+def test_precedence_default_file_environment(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text('profile = "vsqp"\n[outputs]\nwind_hz = 4.0\n[monitors.pitot.high]\n'
+                 'threshold = 6.0\n')
+    env = {"SYNTHAIR_OUTPUTS__WIND_HZ": "5", "SYNTHAIR_ZENOH__ENABLED": "false",
+           "SYNTHAIR_MAVLINK__LINKS": '["udpin:127.0.0.1:15000"]'}
+    got = load_service(f, env)
+    c = got.config
+    assert c.outputs.wind_hz == 5.0 and got.sources["outputs.wind_hz"] == "environment"
+    assert c.monitors.pitot.high.threshold == 6.0
+    assert got.sources["monitors.pitot.high.threshold"] == "file"
+    # a partial table keeps the rest of that table's defaults
+    assert c.monitors.pitot.high.time_s == 0.25
+    assert got.sources["monitors.pitot.high.time_s"] == "default"
+    assert c.mavlink.links == ["udpin:127.0.0.1:15000"] and not c.zenoh.enabled
+    assert got.profile.vehicle.name == "vsqp"
+
+
+def test_unknown_names_are_rejected_with_their_path(tmp_path, capsys):
+    f = tmp_path / "s.toml"
+    f.write_text("[outputs]\nairspeed_hzz = 3\n")
+    assert main(["check-config", str(f)]) == 2
+    assert "outputs.airspeed_hzz" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="SYNTHAIR_MAVLNK__LINKS"):
+        load_service(None, {"SYNTHAIR_MAVLNK__LINKS": "x"})
+    with pytest.raises(ValueError, match="outputs.wind_hz"):
+        load_service(None, {"SYNTHAIR_OUTPUTS__WIND_HZ": "-1"})
