@@ -23,20 +23,11 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-SHARED_FLIGHT := ../shared/data/alfa_carbonz_2018-07-18_engine_failure.tlog
-
-# Until `synthair demo` (simulator live on UDP + daemon) lands: a built-in simulated VSQP
-# flight with a pitot blockage, processed end to end, then the shared real flight.
+# The whole product on a built-in simulated VSQP flight: the simulator streams as a live
+# autopilot on UDP loopback, the daemon runs against it (MAVLink in and out, Zenoh), a
+# pitot blockage is injected in forward flight; about a minute.
 demo: $(STAMP)
-	@mkdir -p out/demo
-	$(VENV)/bin/synthair sim vsqp-transition --out out/demo/flight.tlog \
-	    --truth out/demo/truth.csv --fault pitot-ramp@150:-2.5
-	$(VENV)/bin/synthair process out/demo/flight.tlog --profile vsqp \
-	    --out out/demo/estimate.csv --events out/demo/events.jsonl
-	@if [ -f $(SHARED_FLIGHT) ]; then \
-	  $(VENV)/bin/synthair process $(SHARED_FLIGHT) --end 116.3 \
-	    --out out/demo/real_flight.csv --events out/demo/real_flight.jsonl; fi
-	@echo "outputs in out/demo/ (estimate.csv, events.jsonl, truth.csv, real_flight.csv)"
+	$(VENV)/bin/synthair demo
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check synthair_companion tests tools benchmarks

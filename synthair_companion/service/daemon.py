@@ -161,7 +161,8 @@ def event_text(ev: Event, res: StepResult | None,
                                         f"({ev.criterion}), using synthetic")
     crit = ev.criterion
     vals = ", ".join(f"{k} {_fmt(v, 2)}" for k, v in d.items()
-                     if isinstance(v, int | float) and not isinstance(v, bool))[:60]
+                     if isinstance(v, int | float) and not isinstance(v, bool)
+                     and k != "t_sample_s")[:60]
     action = "excluded, synth degraded"
     return int(Severity.WARNING), f"{name} FAULT: {crit}{' ' + vals if vals else ''}; {action}"
 
@@ -512,11 +513,14 @@ class Daemon:
 
     def _event(self, ev: Event, res: StepResult | None, rx: Received) -> None:
         self.counters["events"] += 1
+        # Durations and the rate limiter run on the autopilot's sample clock, like the
+        # limiter's poll(); ev.t_s is the reception time (the process rows' time base).
+        t_ev = float(ev.detail.get("t_sample_s", ev.t_s))
         since = self._fault_since.pop(ev.kind, None)
         if ev.state == "detected":
-            self._fault_since[ev.kind] = ev.t_s
-        sev, text = event_text(ev, res, None if since is None else ev.t_s - since)
-        for st in self.limiter.offer(ev.kind, ev.t_s, sev, text):
+            self._fault_since[ev.kind] = t_ev
+        sev, text = event_text(ev, res, None if since is None else t_ev - since)
+        for st in self.limiter.offer(ev.kind, t_ev, sev, text):
             self._send_statustext(st.severity, st.text)
         sent = time.monotonic()
         level = logging.CRITICAL if sev <= Severity.CRITICAL else (
