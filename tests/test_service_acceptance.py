@@ -160,3 +160,44 @@ def test_blocking_zenoh_subscriber_does_not_slow_mavlink_output():
     # was lost on its side (zenoh's congestion control drops), not in our pipeline
     z = results["daemon"].zenoh.stats()
     assert z["published"]["airdata"] >= 0.9 * len(air)
+
+
+def test_zenoh_vehicle_id_defaults_to_the_autopilot_system_id():
+    import zenoh
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    zport = s.getsockname()[1]
+    s.close()
+    cfg = ServiceConfig.model_validate({
+        "mavlink": {"links": ["udpin:127.0.0.1:0"]},
+        "zenoh": {"enabled": True, "listen": [f"tcp/127.0.0.1:{zport}"]}})
+    keys: set[str] = set()
+
+    async def main():
+        d = Daemon(load_profile("kinematic"), cfg)
+        await d.start()
+        assert d.vehicle_id is None and d.zenoh is None  # not known before a heartbeat
+        link = open_link(f"udpout:127.0.0.1:{d._links[0].local_address[1]}")
+        await link.start()
+        session = None
+        try:
+            await replay(ALFA, speed=8.0, start_s=30.0, end_s=34.0, link=link)
+            assert d.vehicle_id == "sysid1" and d.zenoh is not None
+            conf = zenoh.Config.from_json5(json.dumps({
+                "mode": "peer", "connect": {"endpoints": [f"tcp/127.0.0.1:{zport}"]},
+                "listen": {"endpoints": []},
+                "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}))
+            session = zenoh.open(conf)
+            sub = session.declare_subscriber("synthair/**", lambda smp: keys.add(str(smp.key_expr)))
+            await asyncio.sleep(0.5)
+            await replay(ALFA, speed=8.0, start_s=34.0, end_s=40.0, link=link)
+            sub.undeclare()
+        finally:
+            await link.close()
+            await d.close()
+            if session is not None:
+                session.close()
+
+    asyncio.run(asyncio.wait_for(main(), 30))
+    assert "synthair/sysid1/airdata" in keys

@@ -246,6 +246,9 @@ class Daemon:
     ) -> None:
         self.profile = profile
         self.cfg = cfg
+        sysid = cfg.mavlink.system_id
+        #: Zenoh vehicle id: configured, or sysid<N> (known now, or at the first heartbeat)
+        self.vehicle_id: str | None = cfg.vehicle_id or (f"sysid{sysid}" if sysid else None)
         self.clock = clock
         self.estimator = profile.estimator_name(estimator or cfg.estimator)
         self.decoder = Decoder(profile.inputs, system_id=cfg.mavlink.system_id)
@@ -331,7 +334,8 @@ class Daemon:
         await self.router.start()
         if self.msp is not None:
             await self.msp.start()
-        self._start_zenoh()
+        if self.vehicle_id is not None:  # otherwise: once the autopilot identifies itself
+            self._start_zenoh()
         # a long-running service: move what start-up allocated out of the cyclic
         # collector's sight, so full collections in flight stay short
         gc.collect()
@@ -352,7 +356,7 @@ class Daemon:
             self._notice(logging.WARNING, f"zenoh enabled but unavailable: {exc}")
             return
         try:
-            self.zenoh = ZenohPublisher(z, self.cfg.vehicle_id)
+            self.zenoh = ZenohPublisher(z, self.vehicle_id)
             self.zenoh.start()
         except Exception as exc:  # the MAVLink service runs on without zenoh
             self._notice(logging.WARNING, f"zenoh failed to start: {exc}")
@@ -497,6 +501,9 @@ class Daemon:
             self._notice(NOTICE, f"autopilot found: system {ap.system_id} component "
                          f"{ap.component_id} autopilot {ap.autopilot} type {ap.vehicle_type} "
                          f"on {rx.link.name}")
+            if self.vehicle_id is None:
+                self.vehicle_id = f"sysid{ap.system_id}"
+                self._start_zenoh()
             self._request_streams()
             if not self.ready:
                 self.ready = True
@@ -533,7 +540,7 @@ class Daemon:
             try:
                 from synthair_companion.outputs.payloads import event_payload
 
-                self.zenoh.publish_event(event_payload(ev, self.cfg.vehicle_id))
+                self.zenoh.publish_event(event_payload(ev, self.vehicle_id))
             except Exception:
                 self.counters["hook_errors"] += 1
         for hook in self.on_event:
@@ -574,7 +581,7 @@ class Daemon:
             try:
                 from synthair_companion.outputs.payloads import airdata_from_result
 
-                self.zenoh.publish_airdata(airdata_from_result(res, self.cfg.vehicle_id))
+                self.zenoh.publish_airdata(airdata_from_result(res, self.vehicle_id))
             except Exception:
                 self.counters["hook_errors"] += 1
         for hook in self.on_step:
@@ -772,7 +779,7 @@ class Daemon:
         ap = self.autopilot
         return {
             "t_s": now,
-            "vehicle_id": self.cfg.vehicle_id,
+            "vehicle_id": self.vehicle_id,
             "uptime_s": now - self._started_wall,
             "ready": self.ready,
             "autopilot": None if ap is None else {

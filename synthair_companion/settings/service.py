@@ -160,8 +160,10 @@ class ServiceConfig(BaseModel):
     estimator: str | None = None
     #: Monitor thresholds (monitors/config.py).
     monitors: MonitorsSection = Field(default_factory=MonitorsSection)
-    #: Vehicle id in Zenoh keys and payloads (``synthair/<vehicle_id>/...``).
-    vehicle_id: str = "vehicle1"
+    #: Vehicle id in Zenoh keys and payloads (``synthair/<vehicle_id>/...``). Unset:
+    #: ``sysid<N>`` from the autopilot's system id (``mavlink.system_id`` when set,
+    #: otherwise the first autopilot heard; Zenoh then starts once it is heard).
+    vehicle_id: str | None = None
     mavlink: MavlinkSection = Field(default_factory=MavlinkSection)
     outputs: OutputsSection = Field(default_factory=OutputsSection)
     streams: StreamsSection = Field(default_factory=StreamsSection)
