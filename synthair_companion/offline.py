@@ -10,7 +10,7 @@ from pathlib import Path
 from synthair_companion.core import samples as S
 from synthair_companion.core.pipeline import Pipeline, StepResult
 from synthair_companion.mavlink.decode import Decoder
-from synthair_companion.mavlink.tlog import TlogStats, iter_tlog
+from synthair_companion.mavlink.tlog import TlogStats, iter_tlog_messages
 from synthair_companion.settings.profile import Profile
 
 
@@ -39,13 +39,14 @@ def iter_samples(
 ) -> Iterator[tuple[float, S.Sample]]:
     """(log-relative record time, sample) for every sample in [start_s, end_s]."""
     t0 = None
-    for rec in iter_tlog(path, stats, wanted_ids=Decoder.WANTED, fast=True):
+    decode = decoder.decode
+    for rx_s, msg in iter_tlog_messages(path, stats, wanted_ids=Decoder.WANTED, fast=True):
         if t0 is None:
-            t0 = rec.rx_s
-        rel = rec.rx_s - t0
+            t0 = rx_s
+        rel = rx_s - t0
         if end_s is not None and rel > end_s:
             break
-        samples = decoder.decode(rec.msg, rec.rx_s)
+        samples = decode(msg, rx_s)
         if start_s is not None and rel < start_s:
             continue
         for s in samples:

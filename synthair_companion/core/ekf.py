@@ -102,19 +102,28 @@ class Noise:
 class AirDataEkf:
     """6-state EKF. Owns only x and P; the pipeline decides what to fuse."""
 
-    __slots__ = ("x", "P", "noise", "_qa_diag", "_qg_diag", "_qw_diag", "_ref_hz",
+    __slots__ = ("x", "P", "_noise", "_qa_diag", "_qg_diag", "_qw_diag", "_ref_hz",
                  "accel_var_floor")
 
     def __init__(self, noise: Noise):
         self.noise = noise
-        self._qa_diag = tuple(float(q) for q in noise.q_accel)
-        self._qg_diag = tuple(float(q) for q in noise.q_gyro)
-        self._qw_diag = tuple(float(q) for q in noise.q_wind)
-        self._ref_hz = float(noise.reference_rate_hz)
         #: per-axis lower bound on the accelerometer variance (adaptive, see pipeline)
         self.accel_var_floor: np.ndarray | tuple[float, float, float] | None = None
         self.x = np.zeros(6)
         self.P = np.eye(6)
+
+    @property
+    def noise(self) -> Noise:
+        return self._noise
+
+    @noise.setter
+    def noise(self, noise: Noise) -> None:
+        # the diagonals as floats, once (the prediction reads them every step)
+        self._noise = noise
+        self._qa_diag = tuple(float(q) for q in noise.q_accel)
+        self._qg_diag = tuple(float(q) for q in noise.q_gyro)
+        self._qw_diag = tuple(float(q) for q in noise.q_wind)
+        self._ref_hz = float(noise.reference_rate_hz)
 
     # -- initial conditions (paper V.C) -------------------------------------------
     def initialise(self, vel_body_mps: np.ndarray, p0_velocity: float, wind_var: np.ndarray):

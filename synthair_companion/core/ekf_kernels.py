@@ -348,10 +348,27 @@ def _all_finite_nb(x, P):  # pragma: no cover - compiled
     return True
 
 
-try:  # numba is optional: the numpy path gives the same numbers, only slower
-    from numba import njit as _njit
-except ImportError:  # pragma: no cover - depends on the environment
-    _njit = None
+def _usable_njit():
+    """numba's njit if it can compile and run code here, else None. numba is optional:
+    the numpy path gives the same numbers, only slower. Importing it is not enough: a
+    sandbox that forbids writable-executable memory (systemd MemoryDenyWriteExecute=yes)
+    lets the import succeed and fails at the first compiled call, so a tiny kernel is
+    compiled and run here, and any failure selects the numpy path."""
+    try:
+        from numba import njit
+
+        @njit(cache=False)
+        def _probe(x):
+            return x + 1.0
+
+        if _probe(1.0) != 2.0:
+            return None
+        return njit
+    except Exception:  # ImportError, OSError/PermissionError from the JIT, numba errors
+        return None
+
+
+_njit = _usable_njit()
 
 HAVE_NUMBA = _njit is not None
 if _njit is not None:
@@ -371,3 +388,31 @@ else:  # pragma: no cover - depends on the environment
     quad_forms = _quad_forms_py
     all_finite = _all_finite_py
     outputs_kernel = _outputs_py
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Compile (first run on a machine, about 10 s) or load from the cache (about 0.3 s)
+    every kernel now, with the argument types the pipeline uses, so that a live
+    pipeline's first filter step does not stall. Once per process."""
+    global _warm
+    if _warm or not HAVE_NUMBA:
+        return
+    from synthair_companion.models.force_kernel import specific_force_kernel
+
+    x, P = np.zeros(6), np.eye(6)
+    predict_kernel(x, P, np.full(PREDICT_PARAMS, 0.01))
+    h = np.ones((2, 6))
+    s = np.empty(2)
+    update_kernel(x, P, h, np.zeros(2), np.ones(2), s)
+    update_packed_kernel(x, P, np.ones((2, 8)), s)
+    quad_forms(P, h, s)
+    outputs_kernel(x, P, np.empty(12))
+    all_finite(x, P)
+    if specific_force_kernel is not None:
+        prm = np.zeros(27)
+        prm[0] = 1.0
+        specific_force_kernel(prm, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.empty(12))
+    _warm = True

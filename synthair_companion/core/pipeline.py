@@ -15,6 +15,7 @@ import numpy as np
 from synthair_companion.core import samples as S
 from synthair_companion.core.butterworth import AdaptiveButter2
 from synthair_companion.core.ekf import AirDataEkf, Noise
+from synthair_companion.core.ekf_kernels import warm_up
 from synthair_companion.core.frames import dcm_rows, wrap_pi
 from synthair_companion.core.synchroniser import StepInputs, Synchroniser
 from synthair_companion.core.takeoff import TakeoffDetector
@@ -168,6 +169,7 @@ class Pipeline:
             r_sideslip=n.r_sideslip, reference_rate_hz=n.reference_rate_hz,
         )
         self.ekf = AirDataEkf(self.noise)
+        warm_up()  # compile/load the EKF kernels now, not at the first step in flight
         self.model = (
             build_force_model(profile.model, profile.vehicle.mass_kg)
             if self.estimator == "force-model"
@@ -179,6 +181,7 @@ class Pipeline:
             if self.model is not None and specific_force_kernel is not None
             else None
         )
+        self._fm_model = self.model  # the model the parameters were packed from
         self._fm_out = np.empty(12)
         r_ss = n.r_sideslip
         if self.estimator == "kinematic" and r_ss is None:
@@ -461,7 +464,7 @@ class Pipeline:
                 c = self.counters.model_inputs_missing
                 c[nm] = c.get(nm, 0) + 1
             return
-        if self._fm_params is not None:
+        if self._fm_params is not None and m is self._fm_model:
             out = self._fm_out
             specific_force_kernel(self._fm_params, *vel_body, rpm_p, rpm_h, skew, out)
             o = out.tolist()

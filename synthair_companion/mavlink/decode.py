@@ -42,7 +42,11 @@ class DecodeStats:
 
 
 def _finite(*xs: float) -> bool:
-    return all(math.isfinite(x) for x in xs)
+    isfinite = math.isfinite
+    for x in xs:
+        if not isfinite(x):
+            return False
+    return True
 
 
 class Decoder:
@@ -76,6 +80,7 @@ class Decoder:
         self._static_pa: float | None = None
         self._esc_rpm: dict[int, float] = {}
         self._servo: dict[int, float] = {}
+        self._groups_cache: dict[str, list[tuple[str, ChannelSource, list[str], str]]] = {}
         self._dispatch = {
             "HEARTBEAT": self._heartbeat,
             "ATTITUDE": self._attitude,
@@ -110,22 +115,29 @@ class Decoder:
     def decode(self, msg, rx_s: float) -> list[S.Sample]:
         """Samples carried by one message (often none). Never raises on bad content:
         non-finite or out-of-range fields are rejected and counted."""
-        handler = self._dispatch.get(msg.get_type())
+        mtype = msg.get_type()
+        handler = self._dispatch.get(mtype)
         if handler is None:
             return []
-        hdr = msg.get_header()
-        if msg.get_type() == "HEARTBEAT":
-            return handler(msg, rx_s, hdr)
-        if self.system_id is not None and hdr.srcSystem != self.system_id:
+        if mtype == "HEARTBEAT":
+            return handler(msg, rx_s, msg.get_header())
+        # fastdecode messages carry their header as a tuple (no object to build)
+        hdr = getattr(msg, "_hdr", None)
+        if hdr is not None:
+            src_sys, src_comp = hdr[1], hdr[2]
+        else:
+            h = msg.get_header()
+            src_sys, src_comp = h.srcSystem, h.srcComponent
+        if self.system_id is not None and src_sys != self.system_id:
             self.stats.foreign_system += 1
             return []
-        if self.system_id is None and hdr.srcComponent != 1:
+        if self.system_id is None and src_comp != 1:
             # Before the autopilot has identified itself, trust only component 1.
             return []
         try:
             return handler(msg, rx_s)
         except (ValueError, OverflowError, ZeroDivisionError, TypeError, AttributeError):
-            self.stats.reject(f"{msg.get_type()}: malformed")
+            self.stats.reject(f"{mtype}: malformed")
             return []
 
     # ------------------------------------------------------------------ time base
@@ -207,7 +219,8 @@ class Decoder:
             self.stats.reject(f"{mtype}: non-finite")
             return []
         # 16 g / 35 rad/s are beyond any airframe we fly; larger values are corruption.
-        if max(abs(a) for a in acc) > 16 * G0 or max(abs(g) for g in gyr) > 35.0:
+        if (max(abs(acc[0]), abs(acc[1]), abs(acc[2])) > 16 * G0
+                or max(abs(gyr[0]), abs(gyr[1]), abs(gyr[2])) > 35.0):
             self.stats.reject(f"{mtype}: out of range")
             return []
         return [S.ImuSample(t, rx_s, acc, gyr, mtype)]
@@ -357,16 +370,23 @@ class Decoder:
         f = min(max(f, 0.0), 1.0)
         return src.value_min + f * (src.value_max - src.value_min)
 
-    def _groups(self, kind: str):
-        """(group, source, priority key) for every configured source of ``kind``."""
-        for group, sources in (
-            ("pusher", self.inputs.pusher_rpm),
-            ("hover", self.inputs.hover_rpm),
-            ("skew", self.inputs.skew_deg),
-        ):
-            for i, src in enumerate(sources or ()):
-                if src.message == kind:
-                    yield group, src, [f"{group}{j}" for j in range(len(sources))], f"{group}{i}"
+    def _groups(self, kind: str) -> list[tuple[str, ChannelSource, list[str], str]]:
+        """(group, source, priority list, priority key) for every configured source of
+        ``kind`` (the profile is immutable: worked out once per kind)."""
+        got = self._groups_cache.get(kind)
+        if got is None:
+            got = []
+            for group, sources in (
+                ("pusher", self.inputs.pusher_rpm),
+                ("hover", self.inputs.hover_rpm),
+                ("skew", self.inputs.skew_deg),
+            ):
+                for i, src in enumerate(sources or ()):
+                    if src.message == kind:
+                        prio = [f"{group}{j}" for j in range(len(sources))]
+                        got.append((group, src, prio, f"{group}{i}"))
+            self._groups_cache[kind] = got
+        return got
 
     def _channel_samples(self, t, rx_s, kind: str, values: dict[int, float]) -> list[S.Sample]:
         """Emit RPM/skew samples for the sources that read ``kind`` messages."""

@@ -29,17 +29,23 @@ class Header:
 
 
 class FastMessage:
-    __slots__ = ("_header",)
+    #: ``_hdr``: (msgId, srcSystem, srcComponent, seq); the Header object is built only
+    #: when asked for (most messages never are: the decoder reads ``_hdr``).
+    __slots__ = ("_hdr", "_header")
     _type = ""
 
     def get_type(self) -> str:
         return self._type
 
     def get_header(self) -> Header:
-        return self._header
+        try:
+            return self._header
+        except AttributeError:
+            self._header = Header(*self._hdr)
+            return self._header
 
     def get_msgId(self) -> int:  # noqa: N802 (pymavlink's name)
-        return self._header.msgId
+        return self._hdr[0]
 
 
 def _str(b: bytes) -> str:
@@ -47,7 +53,8 @@ def _str(b: bytes) -> str:
 
 
 class _Spec:
-    __slots__ = ("cls", "unpacker", "size", "crc_extra", "reorder", "strings", "build")
+    __slots__ = ("cls", "unpacker", "size", "crc_extra", "extra", "reorder", "strings",
+                 "build")
 
     def __init__(self, mcls):
         fieldnames = list(mcls.fieldnames)
@@ -58,6 +65,7 @@ class _Spec:
         self.unpacker = mcls.unpacker
         self.size = mcls.unpacker.size
         self.crc_extra = mcls.crc_extra
+        self.extra = bytes((mcls.crc_extra,))
         order, lens = mcls.orders, mcls.lengths
         # wire position of each field (in field-name order) and its array length
         self.reorder = []
@@ -69,7 +77,7 @@ class _Spec:
         self.strings = {f for f, ch in zip(fieldnames, _field_chars(fmt, mcls), strict=False)
                         if ch == "s"}
         # A generated constructor: one attribute store per field, no loop at run time.
-        lines = ["def build(t, hdr):", "    m = C()", "    m._header = hdr"]
+        lines = ["def build(t, hdr):", "    m = C()", "    m._hdr = hdr"]
         for name, tip, n in self.reorder:
             if name in self.strings:
                 lines.append(f"    m.{name} = _str(t[{tip}])")
@@ -123,7 +131,7 @@ class FastDecoder:
         if len(frame) < end + 2:
             return None
         crc = frame[end] | (frame[end + 1] << 8)
-        if _crc(bytes(frame[1:end]) + bytes((spec.crc_extra,))) != crc:
+        if _crc(frame[1:end] + spec.extra) != crc:
             return None
         payload = frame[hlen:end]
         if mlen < spec.size:  # MAVLink 2 trailing-zero truncation
@@ -134,4 +142,23 @@ class FastDecoder:
             t = spec.unpacker.unpack(payload)
         except struct.error:
             return None
-        return spec.build(t, Header(mid, sysid, compid, seq))
+        return spec.build(t, (mid, sysid, compid, seq))
+
+    def decode_at(self, buf: bytes | bytearray, fp: int) -> FastMessage:
+        """Decode the frame at ``buf[fp:]`` that ``tlog_kernel`` already validated (an id
+        we decode, its length and CRC): what :meth:`decode` returns for it."""
+        if buf[fp] == MAGIC_V1:
+            hlen = 6
+            mlen, seq, sysid, compid, mid = (buf[fp + 1], buf[fp + 2], buf[fp + 3],
+                                             buf[fp + 4], buf[fp + 5])
+        else:
+            hlen = 10
+            mlen, seq, sysid, compid = buf[fp + 1], buf[fp + 4], buf[fp + 5], buf[fp + 6]
+            mid = buf[fp + 7] | (buf[fp + 8] << 8) | (buf[fp + 9] << 16)
+        spec = self.specs[mid]
+        start = fp + hlen
+        if mlen < spec.size:  # MAVLink 2 trailing-zero truncation
+            t = spec.unpacker.unpack(bytes(buf[start : start + mlen]) + bytes(spec.size - mlen))
+        else:
+            t = spec.unpacker.unpack_from(buf, start)
+        return spec.build(t, (mid, sysid, compid, seq))

@@ -15,7 +15,16 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from synthair_companion.mavlink.dialect import frame_length, mavlink, new_parser
+import numpy as np
+
+from synthair_companion.mavlink import tlog_kernel
+from synthair_companion.mavlink.dialect import (
+    MAGIC_V1,
+    MAGIC_V2,
+    frame_length,
+    mavlink,
+    new_parser,
+)
 
 _TS = struct.Struct(">Q")
 #: A record timestamp further than this from the previous good one is not believed
@@ -70,34 +79,115 @@ def iter_tlog(
     stepped over by their length without a CRC check. ``fast`` (with ``wanted_ids``):
     decode them with :mod:`fastdecode` light messages instead of pymavlink objects.
     """
-    fastdec = None
+    buf = _buffer(source)
+    for us, msg, pos, flen in _scan(buf, stats, keep_unknown, wanted_ids, fast):
+        yield TlogRecord(us * 1e-6, msg, buf[pos + 8 : pos + 8 + flen], pos)
+
+
+def iter_tlog_messages(
+    source: str | Path | bytes,
+    stats: TlogStats | None = None,
+    wanted_ids: frozenset[int] | None = None,
+    fast: bool = False,
+) -> Iterator[tuple[float, mavlink.MAVLink_message]]:
+    """(record time [s], message) of :func:`iter_tlog` without building a TlogRecord
+    (the offline hot path reads nothing else). With ``fast`` and numba installed the
+    record loop runs compiled (``tlog_kernel``), with the same records and statistics."""
+    buf = _buffer(source)
+    if (fast and wanted_ids is not None and tlog_kernel.scan_kernel is not None
+            and max(wanted_ids, default=0) < tlog_kernel.ID_TABLE):
+        yield from _scan_compiled(buf, stats if stats is not None else TlogStats(), wanted_ids)
+        return
+    for us, msg, _, _ in _scan(buf, stats, False, wanted_ids, fast):
+        yield us * 1e-6, msg
+
+
+def _scan_compiled(
+    buf: bytes | bytearray, stats: TlogStats, wanted_ids: frozenset[int]
+) -> Iterator[tuple[float, mavlink.MAVLink_message]]:
+    from synthair_companion.mavlink.fastdecode import FastDecoder
+
+    fd = FastDecoder(wanted_ids)
+    wanted = np.zeros(tlog_kernel.ID_TABLE, dtype=np.bool_)
+    wanted[list(wanted_ids)] = True
+    crc_extra = np.full(tlog_kernel.ID_TABLE, -1, dtype=np.int16)
+    for mid, spec in fd.specs.items():
+        crc_extra[mid] = spec.crc_extra
+    us_l, pos_l, _, cum = tlog_kernel.scan(buf, wanted, crc_extra, _MAX_TS_JUMP_US)
+    cum_l = cum.tolist()
+    r0, b0, s0, k0 = stats.records, stats.bad_frames, stats.resyncs, stats.skipped_bytes
+    by_type = stats.by_type
+    decode_at = fd.decode_at
+    for i, us in enumerate(us_l):
+        msg = decode_at(buf, pos_l[i] + 8)
+        # the counters as the Python loop has them when it yields this record
+        c = cum_l[i]
+        stats.records, stats.bad_frames = r0 + c[0], b0 + c[1]
+        stats.resyncs, stats.skipped_bytes = s0 + c[2], k0 + c[3]
+        stats.messages += 1
+        mtype = msg._type
+        by_type[mtype] = by_type.get(mtype, 0) + 1
+        yield us * 1e-6, msg
+    c = cum_l[-1]
+    stats.records, stats.bad_frames = r0 + c[0], b0 + c[1]
+    stats.resyncs, stats.skipped_bytes = s0 + c[2], k0 + c[3]
+
+
+def _buffer(source: str | Path | bytes) -> bytes | bytearray:
+    return source if isinstance(source, bytes | bytearray) else Path(source).read_bytes()
+
+
+def _scan(
+    buf: bytes | bytearray,
+    stats: TlogStats | None,
+    keep_unknown: bool,
+    wanted_ids: frozenset[int] | None,
+    fast: bool,
+) -> Iterator[tuple[int, mavlink.MAVLink_message, int, int]]:
+    """The record loop: (timestamp [us], message, record offset, frame length).
+
+    ``frame_length`` and the message id are inlined here (this runs for every record)."""
+    fdecode = None
     if fast and wanted_ids is not None:
         from synthair_companion.mavlink.fastdecode import FastDecoder
 
-        fastdec = FastDecoder(wanted_ids)
-    buf = source if isinstance(source, bytes | bytearray) else Path(source).read_bytes()
+        fdecode = FastDecoder(wanted_ids).decode
     stats = stats if stats is not None else TlogStats()
     mav = new_parser()
+    unpack_ts = _TS.unpack_from
     pos, n = 0, len(buf)
     last_us: int | None = None
     by_type = stats.by_type
     while pos + 8 < n:
-        (us,) = _TS.unpack_from(buf, pos)
-        flen = frame_length(buf, pos + 8)
+        (us,) = unpack_ts(buf, pos)
+        fp = pos + 8
+        flen = None  # frame_length(buf, fp), inlined
+        if fp + 3 <= n:
+            magic = buf[fp]
+            if magic == MAGIC_V2:
+                total = buf[fp + 1] + (25 if buf[fp + 2] & 0x01 else 12)
+                if fp + total <= n:
+                    flen = total
+            elif magic == MAGIC_V1:
+                total = buf[fp + 1] + 8
+                if fp + total <= n:
+                    flen = total
         ok_ts = last_us is None or abs(us - last_us) <= _MAX_TS_JUMP_US
         msg = None
-        if flen is not None and ok_ts and wanted_ids is not None:
-            if flen >= 8 and _msgid(buf, pos + 8) not in wanted_ids:
-                nxt = pos + 8 + flen
-                if nxt + 8 >= n or _plausible(buf, nxt, us):
-                    stats.records += 1
-                    last_us = us
-                    pos = nxt
-                    continue
         if flen is not None and ok_ts:
-            raw = buf[pos + 8 : pos + 8 + flen]
-            if fastdec is not None:
-                msg = fastdec.decode(raw)
+            if wanted_ids is not None and flen >= 8:
+                mid = (buf[fp + 7] | (buf[fp + 8] << 8) | (buf[fp + 9] << 16)
+                       if buf[fp] == MAGIC_V2 else buf[fp + 5])
+                if mid not in wanted_ids:
+                    nxt = fp + flen
+                    if nxt + 8 >= n or _plausible(buf, nxt, us):
+                        stats.records += 1
+                        last_us = us
+                        pos = nxt
+                        continue
+            raw = buf[fp : fp + flen]
+            if fdecode is not None:
+                msg = fdecode(raw)
             else:
                 try:
                     msg = mav.decode(bytearray(raw))
@@ -106,7 +196,7 @@ def iter_tlog(
         if msg is None:
             stats.bad_frames += 1
             # Does the next record line up after this damaged frame? Then skip just it.
-            nxt = pos + 8 + flen if (flen is not None and ok_ts) else None
+            nxt = fp + flen if (flen is not None and ok_ts) else None
             if nxt is not None and (nxt + 8 >= n or _plausible(buf, nxt, last_us)):
                 pos = nxt
                 continue
@@ -120,14 +210,15 @@ def iter_tlog(
             continue
         stats.records += 1
         last_us = us
-        pos += 8 + flen
+        start = pos
+        pos = fp + flen
         mtype = msg.get_type()
-        if mtype == "UNKNOWN" or (fastdec is None and isinstance(msg, mavlink.MAVLink_unknown)):
+        if mtype == "UNKNOWN" or (fdecode is None and isinstance(msg, mavlink.MAVLink_unknown)):
             if not keep_unknown:
                 continue
         stats.messages += 1
         by_type[mtype] = by_type.get(mtype, 0) + 1
-        yield TlogRecord(us * 1e-6, msg, raw, pos - 8 - flen)
+        yield us, msg, start, flen
 
 
 def write_record(fh, rx_s: float, frame: bytes) -> None:

@@ -17,7 +17,7 @@ import numpy as np
 
 from synthair_companion.core import samples as S
 from synthair_companion.core.ekf import GRAVITY_MPS2
-from synthair_companion.core.frames import dcm_body_to_ned
+from synthair_companion.core.frames import dcm_body_to_ned, dcm_rows
 from synthair_companion.core.pipeline import Pipeline, StepResult, _plausible
 from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.criteria import Persistence
@@ -192,10 +192,14 @@ class MonitoredPipeline:
         self._rx_shift = res.rx_s - res.t_s
         inp = res.inputs
         if inp is not None and inp.attitude is not None:
-            r_eb = dcm_body_to_ned(*inp.attitude)
-            a = r_eb @ np.array(inp.accel)
-            a[2] += GRAVITY_MPS2
-            self._dv_imu += a * res.dt_s
+            # velocity change the IMU explains: (R_Eb a + g) dt, on floats (every step)
+            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = dcm_rows(*inp.attitude)
+            ax, ay, az = inp.accel
+            dt = res.dt_s
+            dv = self._dv_imu
+            dv[0] += (r00 * ax + r01 * ay + r02 * az) * dt
+            dv[1] += (r10 * ax + r11 * ay + r12 * az) * dt
+            dv[2] += (r20 * ax + r21 * ay + r22 * az + GRAVITY_MPS2) * dt
         inn = res.innovations
         g = [inn[k] for k in ("gnss_n", "gnss_e", "gnss_d") if k in inn]
         if res.gnss_gated:
@@ -204,7 +208,10 @@ class MonitoredPipeline:
             self._degraded_until = max(self._degraded_until, res.t_s + 1.0)
         if g:
             self._gnss_sigma = math.sqrt(sum(sv for _, sv in g))
-        if g and not self.state["gnss_fault"]:
+        running_for = res.t_s - (self.pipeline._started_t or res.t_s)
+        # A filter that has just started (takeoff) has large innovations while it
+        # converges: like the pitot, the GNSS is judged after min_filter_time_s.
+        if g and not self.state["gnss_fault"] and running_for >= self.cfg.min_filter_time_s:
             norm = math.sqrt(sum(y * y for y, _ in g))
             sigma = self._gnss_sigma
             interval = res.t_s - self._last_fix_t if self._last_fix_t is not None else 0.0
