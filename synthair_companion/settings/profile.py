@@ -271,11 +271,12 @@ class Profile(_Strict):
 
 ESTIMATORS = ("kinematic", "force-model")
 
-#: Where shipped profiles are looked up by name: the checkout's ``config/`` (the venv
-#: install is editable) and the system configuration directory of a deployment.
+#: Where profiles are looked up by name: the deployment's configuration directory first
+#: (a site's own or edited profiles), then the ones shipped in the package
+#: (``synthair_companion/profiles``, the checkout's ``config/`` in the wheel).
 PROFILE_DIRS = (
-    Path(__file__).resolve().parents[2] / "config",
     Path("/etc/synthair-companion"),
+    Path(__file__).resolve().parent.parent / "profiles",
 )
 
 
