@@ -273,7 +273,7 @@ def _run(log, profile, estimator, reference, end_s):
 ])
 def test_pipeline_on_shared_log_matches_reference(log, profile, estimator):
     if not log.exists():
-        pytest.skip(f"{log} not available")
+        pytest.fail(f"{log} not available (shared/data is part of the test set-up)")
     fast, names_f, c_f = _run(log, profile, estimator, False, 150.0)
     ref, names_r, c_r = _run(log, profile, estimator, True, 150.0)
     assert len(fast) > 1000 and names_f == names_r
@@ -285,7 +285,7 @@ def test_pipeline_on_shared_log_matches_reference(log, profile, estimator):
 def test_numba_free_fallback_gives_the_same_numbers():
     """Without numba (import blocked) the pipeline takes the numpy/Python path."""
     if not QUAD.exists():
-        pytest.skip("shared log not available")
+        pytest.fail("shared log not available (shared/data is part of the test set-up)")
     code = (
         "import sys, json; sys.modules['numba'] = None\n"
         "from synthair_companion.core import ekf_kernels as K\n"
@@ -313,7 +313,7 @@ def test_message_iterator_matches_record_iterator():
     """iter_tlog_messages (offline hot path) yields iter_tlog's messages and stats, on
     a real log with damaged frames and garbage bytes put in (CRC failures, resyncs)."""
     if not ALFA.exists():
-        pytest.skip("shared log not available")
+        pytest.fail("shared log not available (shared/data is part of the test set-up)")
     buf = bytearray(ALFA.read_bytes())
     recs = list(iter_tlog(bytes(buf), wanted_ids=Decoder.WANTED, fast=True))
     for r in recs[100:5000:97]:
@@ -344,7 +344,7 @@ def test_message_iterator_matches_record_iterator():
 def test_message_iterator_on_randomly_damaged_logs():
     """Random byte damage, cuts and truncation: both record loops agree exactly."""
     if not PLANE.exists():
-        pytest.skip("shared log not available")
+        pytest.fail("shared log not available (shared/data is part of the test set-up)")
     buf = PLANE.read_bytes()[:400_000]
     rng = np.random.default_rng(21)
     for case in range(25):

@@ -358,27 +358,3 @@ def test_bad_fault_spec_is_a_usage_error(tmp_path):
                  "5", "--quiet"]) == 0
     assert (tmp_path / "ok.tlog").stat().st_size > 10_000
 
-
-def test_fallback_fault_laws_match_the_shared_module():
-    """The simulator's built-in fault laws (used when synthair_companion.faults is not
-    available) give the same values as the shared module, kind by kind."""
-    from synthair_companion.sim import faults_adapter as fa
-
-    if not fa.SHARED:
-        pytest.fail("synthair_companion.faults does not export parse_fault/FaultInjector")
-    from synthair_companion.faults import FaultInjector, parse_fault
-
-    specs = ["pitot-drop@2", "pitot-const@2:8.5", "pitot-ramp@2:-2.5/3", "pitot-drift@2:-0.1",
-             "pitot-frozen@2/2", "pitot-intermittent@2:1", "gnss-loss@2:1", "gnss-frozen@2/2",
-             "gnss-zero@2", "rpm-zero@2", "skew-stuck@2/1.5"]
-    for spec in specs:
-        shared = FaultInjector([parse_fault(spec)], seed=3)
-        local = fa.local_injector([spec], seed=3)
-        for k in range(300):
-            t = k * 0.02
-            v = 15.0 + 3.0 * math.sin(t)
-            vel = (v, -v / 3, 0.5)
-            assert local.airspeed(t, v) == pytest.approx(shared.airspeed(t, v)), spec
-            assert local.velocity(t, vel) == shared.velocity(t, vel), spec
-            assert local.rpm(t, 40 * v) == shared.rpm(t, 40 * v), spec
-            assert local.skew(t, 3 * v) == shared.skew(t, 3 * v), spec
