@@ -20,13 +20,13 @@ import asyncio
 import contextlib
 import json
 import math
-import signal
 import socket
 import sys
 import time
 from pathlib import Path
 
 from synthair_companion.cli import UsageError
+from synthair_companion.service.signals import STOP_SIGNALS, on_stop_signals
 
 #: The default flight: VSQP hover, transition, forward flight in 6 m/s wind with
 #: moderate turbulence (forward flight from about 70 s to 212 s).
@@ -159,28 +159,16 @@ def run(args: argparse.Namespace) -> int:
     async def main():
         stop = asyncio.Event()
         aio = asyncio.get_running_loop()
-        sigs = (signal.SIGINT, signal.SIGTERM)
 
         def on_signal() -> None:
             if stop.is_set():  # a second Ctrl-C: the default handler (KeyboardInterrupt)
-                for s in sigs:
+                for s in STOP_SIGNALS:
                     with contextlib.suppress(Exception):
                         aio.remove_signal_handler(s)
             stop.set()
 
-        installed = []
-        for s in sigs:
-            try:
-                aio.add_signal_handler(s, on_signal)
-                installed.append(s)
-            except (NotImplementedError, RuntimeError, ValueError):
-                pass
-        try:
+        with on_stop_signals(on_signal):
             return await run_demo(setup, stop, status)
-        finally:
-            for s in installed:
-                with contextlib.suppress(Exception):
-                    aio.remove_signal_handler(s)
 
     out.mkdir(parents=True, exist_ok=True)
     try:

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import signal
 import sys
 import time
 from collections.abc import Callable
@@ -281,6 +280,7 @@ class _ProgressPrinter:
 
 def run(args: argparse.Namespace) -> int:
     from synthair_companion.cli import UsageError
+    from synthair_companion.service.signals import on_stop_signals
 
     path = Path(args.log)
     if not path.is_file():
@@ -301,23 +301,10 @@ def run(args: argparse.Namespace) -> int:
 
     async def main() -> ReplayStats:
         stop = asyncio.Event()
-        aio = asyncio.get_running_loop()
-        sigs = (signal.SIGINT, signal.SIGTERM)
-        for s in sigs:
-            try:
-                aio.add_signal_handler(s, stop.set)
-            except (NotImplementedError, RuntimeError, ValueError):
-                pass
-        try:
+        with on_stop_signals(stop.set):
             return await replay(
                 path, args.url, args.speed, args.loop, args.start, args.end, stop, printer
             )
-        finally:
-            for s in sigs:
-                try:
-                    aio.remove_signal_handler(s)
-                except (NotImplementedError, RuntimeError, ValueError):
-                    pass
 
     t = time.monotonic()
     try:

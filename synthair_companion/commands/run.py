@@ -18,11 +18,11 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
-import signal
 import sys
 from pathlib import Path
 
 from synthair_companion.cli import UsageError
+from synthair_companion.service.signals import on_stop_signals
 from synthair_companion.settings.profile import ESTIMATORS, format_validation_error, load_profile
 from synthair_companion.settings.service import ServiceConfig, load_service
 
@@ -122,35 +122,26 @@ def run(args: argparse.Namespace) -> int:
             args.events.parent.mkdir(parents=True, exist_ok=True)
             events = args.events.open("w")
         stop = asyncio.Event()
-        aio = asyncio.get_running_loop()
-        sigs = (signal.SIGINT, signal.SIGTERM)
-        for s in sigs:  # before anything starts: a SIGTERM during start-up is clean too
+        # installed before anything starts: a SIGTERM during start-up is clean too
+        with on_stop_signals(stop.set):
             try:
-                aio.add_signal_handler(s, stop.set)
-            except (NotImplementedError, RuntimeError, ValueError):
-                pass
-        try:
-            daemon = Daemon(profile, cfg, estimator=args.estimator, record=record,
-                            events_out=events)
-            try:
-                await daemon.start()
-            except OSError as exc:
-                print(f"synthair run: error: cannot open the links: {exc}", file=sys.stderr)
-                await daemon.close()
-                return 1
-            try:
-                await daemon.run(stop, args.duration)
+                daemon = Daemon(profile, cfg, estimator=args.estimator, record=record,
+                                events_out=events)
+                try:
+                    await daemon.start()
+                except OSError as exc:
+                    print(f"synthair run: error: cannot open the links: {exc}",
+                          file=sys.stderr)
+                    await daemon.close()
+                    return 1
+                try:
+                    await daemon.run(stop, args.duration)
+                finally:
+                    await daemon.close()
+                return 0
             finally:
-                for s in sigs:
-                    try:
-                        aio.remove_signal_handler(s)
-                    except (NotImplementedError, RuntimeError, ValueError):
-                        pass
-                await daemon.close()
-            return 0
-        finally:
-            for fh in (record, events):
-                if fh is not None:
-                    fh.close()
+                for fh in (record, events):
+                    if fh is not None:
+                        fh.close()
 
     return asyncio.run(main())

@@ -87,6 +87,28 @@ class Butter2:
         return y
 
 
+class _LearntRate:
+    """The sample rate learnt from the intervals: a slow running mean of dt (so it is
+    deterministic and stable). ``update`` says when it has moved by more than 20 % since
+    the filter was designed, i.e. when the filter must be redesigned."""
+
+    __slots__ = ("rate_hz", "_dt")
+
+    def __init__(self):
+        self.rate_hz: float | None = None
+        self._dt: float | None = None
+
+    def update(self, dt: float) -> bool:
+        if dt > 0:
+            self._dt = dt if self._dt is None else 0.95 * self._dt + 0.05 * dt
+        if self.rate_hz is None or (
+            self._dt is not None and abs(1.0 / self._dt - self.rate_hz) > 0.2 * self.rate_hz
+        ):
+            self.rate_hz = 1.0 / self._dt if self._dt else 25.0
+            return True
+        return False
+
+
 class AdaptiveButter2:
     """A Butter2 whose sample rate is learnt from the sample intervals.
 
@@ -95,15 +117,18 @@ class AdaptiveButter2:
     ``max_fraction`` of the rate (a 5 Hz cutoff cannot run on a 10 Hz stream).
     """
 
-    __slots__ = ("n", "cutoff_hz", "max_fraction", "rate_hz", "_dt", "_f")
+    __slots__ = ("n", "cutoff_hz", "max_fraction", "_rate", "_f")
 
     def __init__(self, n: int, cutoff_hz: float | None, max_fraction: float = 0.4):
         self.n = n
         self.cutoff_hz = cutoff_hz
         self.max_fraction = max_fraction
-        self.rate_hz: float | None = None
-        self._dt: float | None = None
+        self._rate = _LearntRate()
         self._f: Butter2 | None = None
+
+    @property
+    def rate_hz(self) -> float | None:
+        return self._rate.rate_hz
 
     def reset(self) -> None:
         if self._f is not None:
@@ -117,17 +142,12 @@ class AdaptiveButter2:
         return self._filter(dt).filter_values(x)
 
     def _filter(self, dt: float) -> Butter2:
-        if dt > 0:
-            self._dt = dt if self._dt is None else 0.95 * self._dt + 0.05 * dt
-        if self._f is None or (
-            self._dt is not None and abs(1.0 / self._dt - self.rate_hz) > 0.2 * self.rate_hz
-        ):
-            rate = 1.0 / self._dt if self._dt else 25.0
+        if self._rate.update(dt):
+            rate = self._rate.rate_hz
             fc = self.cutoff_hz
             if fc is not None:
                 fc = min(fc, self.max_fraction * rate)
             self._f = Butter2(self.n, fc, rate)
-            self.rate_hz = rate
         return self._f
 
 
@@ -135,13 +155,12 @@ class ScalarButter2:
     """The same adaptive 2nd-order low-pass for one channel, on Python floats (numpy's
     per-call overhead dominates for a single value)."""
 
-    __slots__ = ("cutoff_hz", "max_fraction", "rate_hz", "_dt", "_c", "_z1", "_z2", "_primed")
+    __slots__ = ("cutoff_hz", "max_fraction", "_rate", "_c", "_z1", "_z2", "_primed")
 
     def __init__(self, cutoff_hz: float, max_fraction: float = 0.4):
         self.cutoff_hz = cutoff_hz
         self.max_fraction = max_fraction
-        self.rate_hz: float | None = None
-        self._dt: float | None = None
+        self._rate = _LearntRate()
         self._c: tuple[float, float, float, float, float] | None = None
         self._z1 = self._z2 = 0.0
         self._primed = False
@@ -149,16 +168,15 @@ class ScalarButter2:
     def reset(self) -> None:
         self._primed = False
 
+    @property
+    def rate_hz(self) -> float | None:
+        return self._rate.rate_hz
+
     def __call__(self, x: float, dt: float) -> float:
-        if dt > 0:
-            self._dt = dt if self._dt is None else 0.95 * self._dt + 0.05 * dt
-        if self._c is None or (
-            self._dt is not None and abs(1.0 / self._dt - self.rate_hz) > 0.2 * self.rate_hz
-        ):
-            rate = 1.0 / self._dt if self._dt else 25.0
+        if self._rate.update(dt):
+            rate = self._rate.rate_hz
             b, a = butter2_coefficients(min(self.cutoff_hz, self.max_fraction * rate), rate)
             self._c = (float(b[0]), float(b[1]), float(b[2]), float(a[1]), float(a[2]))
-            self.rate_hz = rate
         b0, b1, b2, a1, a2 = self._c
         if not self._primed:
             self._z1 = (b1 + b2 - a1 - a2) * x

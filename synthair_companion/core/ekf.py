@@ -37,6 +37,7 @@ from synthair_companion.core.ekf_kernels import (
     outputs_kernel,
     predict_kernel,
     quad_forms,
+    rodrigues_coefficients,
     update_kernel,
     update_packed_kernel,
 )
@@ -60,19 +61,7 @@ def rotation_integrals(
     for small th the Taylor series of a, b, c are used.
     """
     wx, wy, wz = gyro
-    wn2 = wx * wx + wy * wy + wz * wz
-    th2 = wn2 * dt * dt
-    if th2 < 1e-6:
-        a = dt * (1.0 - th2 / 6.0)
-        b = dt * dt * (0.5 - th2 / 24.0)
-        c = dt**3 * (1.0 / 6.0 - th2 / 120.0)
-    else:
-        wn = math.sqrt(wn2)
-        th = wn * dt
-        sn = math.sin(th)
-        a = sn / wn
-        b = (1.0 - math.cos(th)) / wn2
-        c = (dt - sn / wn) / wn2
+    a, b, c, wn2 = rodrigues_coefficients(wx, wy, wz, dt)
     return _i_k_k2(1.0, a, b, wx, wy, wz, wn2), _i_k_k2(dt, b, c, wx, wy, wz, wn2)
 
 

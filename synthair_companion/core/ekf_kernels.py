@@ -38,6 +38,48 @@ GRAVITY_MPS2 = 9.80665
 PREDICT_PARAMS = 20
 
 
+def rodrigues_coefficients(wx: float, wy: float, wz: float, dt: float
+                           ) -> tuple[float, float, float, float]:
+    """a, b, c and |w|^2 of ``ekf.rotation_integrals`` (Taylor series for small angles):
+    a = sin(th)/|w|, b = (1 - cos th)/|w|^2, c = (dt - sin(th)/|w|)/|w|^2, th = |w| dt.
+    Plain arithmetic, so the compiled predict uses this very function."""
+    wn2 = wx * wx + wy * wy + wz * wz
+    th2 = wn2 * dt * dt
+    if th2 < 1e-6:
+        a = dt * (1.0 - th2 / 6.0)
+        b = dt * dt * (0.5 - th2 / 24.0)
+        c = dt**3 * (1.0 / 6.0 - th2 / 120.0)
+    else:
+        wn = math.sqrt(wn2)
+        sn = math.sin(wn * dt)
+        a = sn / wn
+        b = (1.0 - math.cos(wn * dt)) / wn2
+        c = (dt - sn / wn) / wn2
+    return a, b, c, wn2
+
+
+def add_process_noise(P: np.ndarray, x: np.ndarray, prm: np.ndarray) -> None:
+    """P += Q (Eq. 36, 48): Q_v = Q_a + [v]x Q_g [v]x^T for diagonal Q_g, times the dt
+    scale, plus the wind random walk. Shared by the numpy and the compiled predict."""
+    u, v, w = x[0], x[1], x[2]
+    a1, a2, a3, g1, g2, g3, sc = prm[10], prm[11], prm[12], prm[13], prm[14], prm[15], prm[16]
+    P[0, 0] += (a1 + g2 * w * w + g3 * v * v) * sc
+    P[1, 1] += (a2 + g1 * w * w + g3 * u * u) * sc
+    P[2, 2] += (a3 + g1 * v * v + g2 * u * u) * sc
+    q01 = -g3 * u * v * sc
+    q02 = -g2 * u * w * sc
+    q12 = -g1 * v * w * sc
+    P[0, 1] += q01
+    P[1, 0] += q01
+    P[0, 2] += q02
+    P[2, 0] += q02
+    P[1, 2] += q12
+    P[2, 1] += q12
+    P[3, 3] += prm[17]
+    P[4, 4] += prm[18]
+    P[5, 5] += prm[19]
+
+
 def _predict_py(x: np.ndarray, P: np.ndarray, prm: np.ndarray) -> None:
     """Numpy reference of :func:`predict_kernel` (the EKF's original formulation)."""
     from synthair_companion.core.ekf import rotation_integrals
@@ -45,26 +87,10 @@ def _predict_py(x: np.ndarray, P: np.ndarray, prm: np.ndarray) -> None:
     dt = float(prm[0])
     phi, gam = rotation_integrals((float(prm[4]), float(prm[5]), float(prm[6])), dt)
     x[:3] = phi @ x[:3] + gam @ (prm[1:4] + GRAVITY_MPS2 * prm[7:10])
-    u, v, w = x[0], x[1], x[2]
-    a1, a2, a3, g1, g2, g3, sc = prm[10:17]
     f = np.eye(6)
     f[:3, :3] = phi
     Pn = f @ P @ f.T
-    Pn[0, 0] += (a1 + g2 * w * w + g3 * v * v) * sc
-    Pn[1, 1] += (a2 + g1 * w * w + g3 * u * u) * sc
-    Pn[2, 2] += (a3 + g1 * v * v + g2 * u * u) * sc
-    q01 = -g3 * u * v * sc
-    q02 = -g2 * u * w * sc
-    q12 = -g1 * v * w * sc
-    Pn[0, 1] += q01
-    Pn[1, 0] += q01
-    Pn[0, 2] += q02
-    Pn[2, 0] += q02
-    Pn[1, 2] += q12
-    Pn[2, 1] += q12
-    Pn[3, 3] += prm[17]
-    Pn[4, 4] += prm[18]
-    Pn[5, 5] += prm[19]
+    add_process_noise(Pn, x, prm)
     P[:, :] = Pn
 
 
@@ -128,18 +154,7 @@ def _ikk2_nb(out, d, a, b, wx, wy, wz, wn2):  # pragma: no cover - compiled
 def _predict_nb(x, P, prm):  # pragma: no cover - compiled
     dt = prm[0]
     wx, wy, wz = prm[4], prm[5], prm[6]
-    wn2 = wx * wx + wy * wy + wz * wz
-    th2 = wn2 * dt * dt
-    if th2 < 1e-6:
-        a = dt * (1.0 - th2 / 6.0)
-        b = dt * dt * (0.5 - th2 / 24.0)
-        c = dt**3 * (1.0 / 6.0 - th2 / 120.0)
-    else:
-        wn = math.sqrt(wn2)
-        sn = math.sin(wn * dt)
-        a = sn / wn
-        b = (1.0 - math.cos(wn * dt)) / wn2
-        c = (dt - sn / wn) / wn2
+    a, b, c, wn2 = _rodrigues(wx, wy, wz, dt)
     phi = np.empty((3, 3))
     gam = np.empty((3, 3))
     _ikk2(phi, 1.0, a, b, wx, wy, wz, wn2)
@@ -163,23 +178,7 @@ def _predict_nb(x, P, prm):  # pragma: no cover - compiled
         for j in range(3, 6):
             P[i, j] = t[i, j]
             P[j, i] = t[i, j]
-    u, v, w = x[0], x[1], x[2]
-    a1, a2, a3, g1, g2, g3, sc = prm[10], prm[11], prm[12], prm[13], prm[14], prm[15], prm[16]
-    P[0, 0] += (a1 + g2 * w * w + g3 * v * v) * sc
-    P[1, 1] += (a2 + g1 * w * w + g3 * u * u) * sc
-    P[2, 2] += (a3 + g1 * v * v + g2 * u * u) * sc
-    q01 = -g3 * u * v * sc
-    q02 = -g2 * u * w * sc
-    q12 = -g1 * v * w * sc
-    P[0, 1] += q01
-    P[1, 0] += q01
-    P[0, 2] += q02
-    P[2, 0] += q02
-    P[1, 2] += q12
-    P[2, 1] += q12
-    P[3, 3] += prm[17]
-    P[4, 4] += prm[18]
-    P[5, 5] += prm[19]
+    _add_q(P, x, prm)
 
 
 def _update_nb(x, P, h, y, r, s_diag):  # pragma: no cover - compiled
@@ -373,6 +372,8 @@ _njit = _usable_njit()
 HAVE_NUMBA = _njit is not None
 if _njit is not None:
     _ikk2 = _njit(cache=True, nogil=True)(_ikk2_nb)
+    _rodrigues = _njit(cache=True, nogil=True)(rodrigues_coefficients)
+    _add_q = _njit(cache=True, nogil=True)(add_process_noise)
     # cache=True: compiled once per machine into __pycache__ (about 3 s), loaded after
     predict_kernel = _njit(cache=True, nogil=True)(_predict_nb)
     update_kernel = _njit(cache=True, nogil=True)(_update_nb)
