@@ -56,14 +56,25 @@ def test_abrupt_drop_detected_within_0_2_s(tmp_path):
     assert sorted(times)[len(times) // 2] <= 0.2, times
 
 
-@pytest.mark.parametrize("onset", ONSETS)
-def test_ramp_detected_about_as_fast_as_the_paper(tmp_path, onset):
+#: every 5 s over the cruise between the quick convergence and the engine failure
+RAMP_ONSETS = tuple(float(t) for t in range(25, 110, 5))
+
+
+def test_ramp_detected_faster_than_the_paper(tmp_path):
     """-2.5 m/s^2 ramp: the paper needs 2.5 s (its Fig. 8b), PX4's and ArduPilot's checks
-    5-10 s on this flight (tools/detection_table.py). Ours: 1.5-2.6 s here; the issue's
-    1.5 s is not reached at every onset (README, "Fault detection")."""
-    dt, ev = _first(_events(_inject(tmp_path, f"pitot-ramp@{onset}:-2.5")), "pitot_fault",
-                    onset)
-    assert dt is not None and dt <= 2.6, (dt, ev)
+    5-10 s on this flight (tools/detection_table.py). Ours, mostly by the lift-confirmed
+    test (monitors/lift.py): median 1.19 s, 13 of these 17 onsets within the issue's
+    1.5 s, the slowest 1.99 s (a gust that moves the pitot up as the ramp starts)."""
+    times, crits = [], []
+    for onset in RAMP_ONSETS:
+        dt, ev = _first(_events(_inject(tmp_path, f"pitot-ramp@{onset}:-2.5")), "pitot_fault",
+                        onset)
+        assert dt is not None and dt <= 2.2, (onset, dt, ev)
+        times.append(dt)
+        crits.append(ev.criterion)
+    assert sorted(times)[len(times) // 2] <= 1.3, times
+    assert sum(t <= 1.5 for t in times) >= 12, times
+    assert crits.count("lift") >= len(crits) // 2, crits
 
 
 @pytest.mark.parametrize("onset", ONSETS[:4])

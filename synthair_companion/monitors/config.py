@@ -73,6 +73,41 @@ class CusumSection(_Strict):
     threshold: Pos = 15.0
 
 
+class LiftSection(_Strict):
+    """Lift-confirmed pitot drop (lift.py; Wenz & Johansen Eq. 8): the pitot reads low
+    against both the synthetic airspeed and the lift-implied airspeed. A gust moves
+    the pitot away from the synthetic airspeed but not from the lift-implied one (the
+    wing sees it too); a fault moves it away from both. Requiring both lets this test
+    believe a smaller drop than the residual alone allows (the GLR must wait out
+    gust-sized excursions).
+
+    Fires when ``-(r - baseline) >= max(min_mps, k_sigma dev_rms)`` and
+    ``gap >= max(min_mps, k_sigma gap_rms)`` hold together for ``time_s``, with the
+    healthy RMS of each learnt on this flight.
+    """
+
+    enabled: bool = True
+    lowpass_hz: Pos = 2.0
+    #: Forgetting time constant of the lift-coefficient fit [s].
+    tau_s: Pos = 20.0
+    #: Wing-borne: lift at least this load factor, and hover rotors (where the profile
+    #: has them) at or below max_hover_rpm.
+    min_load_g: Pos = 0.3
+    max_hover_rpm: NonNeg = 300.0
+    #: Healthy time before the reference is offered [s]: half to fit the lift
+    #: coefficients, half to learn the healthy gap RMS.
+    warmup_s: Pos = 20.0
+    #: No lift reference when its healthy gap RMS exceeds this [m/s]: the SITL logs'
+    #: accelerometers carry 25 m/s^2 of vibration (gap RMS 5-6 m/s); the real flight's
+    #: gap RMS is 0.8 m/s.
+    max_rms_mps: Pos = 1.5
+    #: The real flight's largest healthy joint score is 0.69 of the threshold with 2.5
+    #: (0.87 with 2.0, 0.58 with 3.0).
+    k_sigma: Pos = 2.5
+    min_mps: Pos = 1.5
+    time_s: NonNeg = 0.1
+
+
 class PitotSection(_Strict):
     lowpass_hz: Pos = 5.0
     #: Table 3: residual 5.5 m/s for 0.25 s.
@@ -83,6 +118,7 @@ class PitotSection(_Strict):
     derivative: Criterion = Criterion(threshold=25.0, time_s=0.12)
     glr: GlrSection = GlrSection()
     cusum: CusumSection = CusumSection()
+    lift: LiftSection = LiftSection()
     #: The derivative threshold is at least this many times the running RMS of the
     #: healthy residual derivative (pitot noise differs by airframe and sensor).
     noise_gain: Pos = 6.0

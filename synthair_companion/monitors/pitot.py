@@ -8,6 +8,8 @@ Criteria, each with a persistence time (defaults from Table 3 / vsqp_model.md):
 * ``low``: |r| >= max(3 m/s, k sigma) for 7 s, not during quick convergence (slow bias)
 * ``glr``: ramp GLR on r normalised by sqrt(sigma^2 + noise^2) (incipient: blockage,
   leak, icing), see glr.py
+* ``lift``: the pitot low against both the synthetic and the lift-implied airspeed
+  (lift.py): gusts move pitot and lift together, so a smaller drop is believed
 * ``cusum``: two-sided CUSUM on r minus its long-term baseline (slow drift), cusum.py
 * ``stuck``: identical readings for 2 s (PX4's check), ``missing``: no data for 1 s
 
@@ -27,10 +29,14 @@ from synthair_companion.monitors.criteria import FilteredSignal, Persistence
 from synthair_companion.monitors.cusum import Cusum
 from synthair_companion.monitors.events import Event
 from synthair_companion.monitors.glr import RampGlr
+from synthair_companion.monitors.lift import LiftReference
 
 #: Time constant and warm-up of the healthy residual-deviation RMS [s].
 DEV_RMS_TAU_S = 60.0
 DEV_RMS_WARMUP_S = 10.0
+#: Residual baseline of the lift test [s] (as the GLR's), and its longest hold [s].
+LIFT_BASELINE_TAU_S = 10.0
+LIFT_HOLD_S = 3.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,6 +49,10 @@ class SyntheticView:
     beta_deg: float
     converging: bool
     judgeable: bool  # running long enough, converged, no degrading sensor fault
+    #: body-z specific force of the step [m/s^2] and hover-rotor speed [rpm] (None:
+    #: the profile has no hover rotors), for the lift reference
+    fz_mps2: float | None = None
+    hover_rpm: float | None = None
 
 
 class PitotMonitor:
@@ -56,6 +66,13 @@ class PitotMonitor:
         self.p_low = Persistence(cfg.low.time_s)
         self.p_der = Persistence(cfg.derivative.time_s)
         self.p_stuck = Persistence(cfg.stuck_time_s)
+        lc = cfg.lift
+        self.lift = LiftReference(lc.lowpass_hz, lc.tau_s, lc.min_load_g, lc.warmup_s)
+        self.p_lift = Persistence(lc.time_s)
+        self._lift_c = 0.0
+        self._lift_t: float | None = None
+        self._lift_base: float | None = None
+        self._lift_hold_s = 0.0
         self.p_healthy = Persistence(cfg.recovery_s)
         self.faulty = False
         self.criterion = ""
@@ -101,6 +118,8 @@ class PitotMonitor:
                             or self.faulty or self.glr.last.statistic > cfg.glr.threshold / 3)
         cs = self.cusum.update(t_s, r, sigma_total, learn=reason is None and not self.faulty)
         if reason is not None and not self.faulty:
+            self._lift_update(t_s, pitot_tas, syn, learn=False)
+            self.p_lift.reset()
             for p in (self.p_high, self.p_low, self.p_der):
                 p.reset()
             # the change detectors start afresh when verdicts become possible: their
@@ -135,6 +154,7 @@ class PitotMonitor:
         )
         hit_cusum = (cfg.cusum.enabled and not syn.converging and self._noise_known
                      and cs >= cfg.cusum.threshold)
+        hit_lift, lift_detail = self._lift_test(t_s, pitot_tas, rf, syn)
         detail = {
             "residual_mps": rf, "residual_rate_mps2": drf, "rate_threshold_mps2": z_der,
             "pitot_mps": pitot_tas,
@@ -154,6 +174,9 @@ class PitotMonitor:
                 crit, held = "derivative", self.p_der.held_s
             elif hit_high:
                 crit, held = "high", self.p_high.held_s
+            elif hit_lift:
+                crit, held = "lift", self.p_lift.held_s
+                detail.update(lift_detail)
             elif hit_glr:
                 crit, held = "glr", -g.onset_s
                 detail.update(glr_statistic=g.statistic, glr_threshold=h_glr,
@@ -191,6 +214,57 @@ class PitotMonitor:
             return [self._detect(t_s, "missing", {"silent_s": silent})]
         return []
 
+    def _lift_update(self, t_s: float, pitot_tas: float, syn: SyntheticView,
+                     learn: bool) -> float | None:
+        lc = self.cfg.lift
+        if not lc.enabled or syn.fz_mps2 is None:
+            return None
+        wingborne = syn.hover_rpm is None or syn.hover_rpm <= lc.max_hover_rpm
+        return self.lift.update(t_s, pitot_tas, syn.fz_mps2, math.radians(syn.alpha_deg),
+                                wingborne, learn)
+
+    def _lift_test(self, t_s: float, pitot_tas: float, rf: float,
+                   syn: SyntheticView) -> tuple[bool, dict]:
+        """The ``lift`` criterion (LiftSection): both references say the pitot is low.
+
+        Its residual baseline (the estimator's slow bias, time constant
+        LIFT_BASELINE_TAU_S) and the lift fit hold still while a drop builds up, so a
+        fault is not absorbed into them, but for LIFT_HOLD_S at most: this test is for
+        fast faults, and a hold that never ends would make its own drop."""
+        lc = self.cfg.lift
+        dt = t_s - self._lift_t if self._lift_t is not None else 0.0
+        self._lift_t = t_s
+        if self._lift_base is None or not 0.0 < dt < 1.0:
+            self._lift_base = rf
+        dev = rf - self._lift_base
+        building = self._lift_c >= 0.5
+        if building:
+            self._lift_hold_s += dt
+        else:
+            self._lift_hold_s = 0.0
+        hold = building and self._lift_hold_s < LIFT_HOLD_S
+        if not hold and not self.faulty:
+            self._lift_base += min(dt / LIFT_BASELINE_TAU_S, 1.0) * (rf - self._lift_base)
+        learn = not self.faulty and not hold and abs(dev) < self.cfg.low.threshold
+        gap = self._lift_update(t_s, pitot_tas, syn, learn)
+        gap_rms = self.lift.gap_rms_mps
+        if (gap is None or gap_rms is None or gap_rms > lc.max_rms_mps
+                or not self._noise_known or syn.converging):
+            self._lift_c = 0.0
+            self.p_lift.update(t_s, False)
+            return False, {}
+        # each reference on its own: the pitot below the synthetic airspeed by z_dev
+        # (a gust does that too) and below the lift-implied airspeed by z_gap (a gust
+        # does not: the wing sees it). A fault is the one thing that does both.
+        z_dev = max(lc.min_mps, lc.k_sigma * self._dev_rms())
+        z_gap = max(lc.min_mps, lc.k_sigma * gap_rms)
+        c = min(-dev / z_dev, gap / z_gap)
+        self._lift_c = c
+        hit = self.p_lift.update(t_s, c >= 1.0)
+        return hit, {"lift_gap_mps": gap, "lift_gap_rms_mps": gap_rms, "lift_score": c,
+                     "lift_gap_threshold_mps": z_gap, "lift_residual_drop_mps": -dev,
+                     "lift_residual_threshold_mps": z_dev}
+
     @property
     def _noise_known(self) -> bool:
         """The statistical tests need the residual's noise: they wait for its warm-up."""
@@ -227,7 +301,7 @@ class PitotMonitor:
         self.faulty = False
         crit = self.criterion
         self.criterion = ""
-        for p in (self.p_high, self.p_low, self.p_der, self.p_stuck):
+        for p in (self.p_high, self.p_low, self.p_der, self.p_stuck, self.p_lift):
             p.reset()
         self.glr.reset()
         self.cusum.g_pos = self.cusum.g_neg = 0.0

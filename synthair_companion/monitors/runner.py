@@ -128,8 +128,11 @@ class MonitoredPipeline:
                 and not self._degrading_fault()
                 and s.t_s >= self._degraded_until
             )
+            inp = res.inputs
             syn = SyntheticView(res.airspeed_mps, res.airspeed_sigma_mps, res.alpha_deg,
-                                res.beta_deg, res.converging, judgeable)
+                                res.beta_deg, res.converging, judgeable,
+                                inp.accel[2] if inp is not None else None,
+                                inp.hover_rpm if inp is not None else None)
         for ev in self.pitot.sample(s.t_s, s.tas_mps, syn, s.rx_s):
             self._emit(ev)
 
