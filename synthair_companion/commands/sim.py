@@ -1,10 +1,12 @@
-"""``synthair sim``: the built-in simulator (issue 4).
+"""``synthair sim``: the built-in simulator and the JSBSim flights (issue 4).
 
     synthair sim SCENARIO --out LOG.tlog [--truth TRUTH.csv] [--fault KIND@T[:PARAM][/DUR]]...
                  [--seed N] [--duration S] [--udp URL] [--speed X]
 
 Writes a tlog with ArduPilot's message set and a truth CSV, or (``--udp``) streams
 the flight live like a SITL autopilot (``--out`` then records what was sent).
+``jsbsim-*`` scenarios fly JSBSim's Cessna 172 (``sim/jsbsim_flight.py``) with the
+same sensors, telemetry and truth.
 """
 
 from __future__ import annotations
@@ -18,10 +20,20 @@ from synthair_companion.cli import UsageError
 from synthair_companion.sim.atmosphere import TURBULENCE_W20_MPS
 from synthair_companion.sim.engine import SimConfig, Simulation
 from synthair_companion.sim.faults_adapter import fault_kinds_help, parse_fault
+from synthair_companion.sim.jsbsim_flight import (
+    JSBSIM_SCENARIOS,
+    JsbsimFlight,
+    is_jsbsim_scenario,
+    jsbsim_scenario_help,
+)
 from synthair_companion.sim.scenarios import SCENARIOS, scenario_help
+
+#: Every scenario this command flies: the built-in simulator's, then JSBSim's.
+ALL_SCENARIOS: tuple[str, ...] = (*SCENARIOS, *JSBSIM_SCENARIOS)
 
 EPILOG = f"""scenarios:
 {scenario_help()}
+{jsbsim_scenario_help()}
 
 fault kinds (--fault KIND@T[:PARAM][/DURATION], T seconds from the start of the flight;
 repeatable):
@@ -30,6 +42,7 @@ repeatable):
 examples:
   synthair sim vsqp-transition --out f.tlog --truth f.csv --fault pitot-drop@150
   synthair sim fixedwing-loiter --out f.tlog --duration 3600 --seed 7
+  synthair sim jsbsim-loiter --out f.tlog --truth f.csv --seed 3 --duration 300
   synthair sim vsqp-hover-wind --udp udpout:127.0.0.1:14550 --speed 2
 """
 
@@ -37,7 +50,7 @@ examples:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.epilog = EPILOG
-    p.add_argument("scenario", metavar="SCENARIO", help="one of: " + ", ".join(SCENARIOS))
+    p.add_argument("scenario", metavar="SCENARIO", help="one of: " + ", ".join(ALL_SCENARIOS))
     p.add_argument("--out", type=Path, help="output tlog (required without --udp)")
     p.add_argument("--truth", type=Path, help="output truth CSV (t_s, tas_true_mps, ...)")
     p.add_argument("--fault", action="append", default=[], metavar="KIND@T[:PARAM]",
@@ -52,7 +65,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--turbulence", choices=tuple(TURBULENCE_W20_MPS),
                    help="Dryden turbulence level (scenario default)")
     p.add_argument("--perturbation", type=float, default=0.15,
-                   help="truth coefficients = nominal x (1 + U(-p, p)) (default 0.15)")
+                   help="truth coefficients = nominal x (1 + U(-p, p)) (default 0.15; "
+                   "built-in scenarios only: JSBSim's aircraft is its own truth)")
     p.add_argument("--truth-wind", choices=("total", "mean"), default="total",
                    help="truth wind/airspeed: total = steady + turbulence (the true airspeed, "
                    "default) or mean = steady wind only (SITL truth convention)")
@@ -60,8 +74,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _config(args) -> SimConfig:
-    if args.scenario not in SCENARIOS:
-        raise UsageError(f"unknown scenario {args.scenario!r} (choose from {', '.join(SCENARIOS)})")
+    if args.scenario not in ALL_SCENARIOS:
+        raise UsageError(f"unknown scenario {args.scenario!r} (choose from "
+                         f"{', '.join(ALL_SCENARIOS)})")
     if args.out is None and args.udp is None:
         raise UsageError("--out LOG.tlog is required (or --udp URL to stream live)")
     if args.duration is not None and not args.duration > 0:
@@ -85,6 +100,16 @@ def _config(args) -> SimConfig:
                      truth_wind=args.truth_wind)
 
 
+def _simulation(cfg: SimConfig) -> Simulation | JsbsimFlight:
+    """The flight of ``cfg.scenario``: JSBSim's for ``jsbsim-*``, else the built-in."""
+    if is_jsbsim_scenario(cfg.scenario):
+        try:
+            return JsbsimFlight(cfg)
+        except RuntimeError as exc:  # jsbsim missing or the aircraft would not load
+            raise UsageError(str(exc)) from None
+    return Simulation(cfg)
+
+
 def run(args) -> int:
     cfg = _config(args)
     quiet = args.quiet
@@ -96,7 +121,7 @@ def run(args) -> int:
             parse_udp_url(args.udp)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
-        sim = Simulation(cfg, truth_sink=None)
+        sim = _simulation(cfg)
         truth_fh = None
         if args.truth is not None:
             from synthair_companion.sim.engine import format_truth_row, truth_header
@@ -129,7 +154,8 @@ def run(args) -> int:
             print(f"\rsynthair sim: {t:7.0f} / {total:.0f} s simulated ({el:5.1f} s)",
                   end="", file=sys.stderr, flush=True)
 
-    summary = simulate_to_files(cfg, args.out, args.truth, progress=progress)
+    summary = simulate_to_files(cfg, args.out, args.truth, progress=progress,
+                                sim=_simulation(cfg))
     if not quiet:
         el = time.monotonic() - t_wall
         faults = ", ".join(summary.faults) or "none"

@@ -13,6 +13,7 @@ from synthair_companion.sim.engine import (
     format_truth_row,
     truth_header,
 )
+from synthair_companion.sim.jsbsim_flight import JsbsimFlight, is_jsbsim_scenario
 
 _TS = struct.Struct(">Q")
 
@@ -32,7 +33,7 @@ def simulate_to_files(
     tlog_path: str | Path | None,
     truth_path: str | Path | None = None,
     progress: Callable[[float, float], None] | None = None,
-    sim: Simulation | None = None,
+    sim: Simulation | JsbsimFlight | None = None,
 ) -> SimSummary:
     """Run ``cfg`` and write the tlog (record = 8-byte big-endian epoch microseconds +
     frame, as mavlink/tlog.write_record) and the truth CSV (TRUTH_COLUMNS). Either
@@ -47,6 +48,8 @@ def simulate_to_files(
         truth_fh.write(format_truth_row(row))
         truth_fh.write("\n")
 
+    if sim is None and is_jsbsim_scenario(cfg.scenario):
+        sim = JsbsimFlight(cfg)  # JSBSim physics, the same sensors, telemetry and truth
     if sim is None:
         sim = Simulation(cfg, truth_sink=sink if truth_fh is not None else None)
     elif truth_fh is not None:
