@@ -314,7 +314,7 @@ def test_faults_in_truth_and_stream(tmp_path):
         elif ty == "GLOBAL_POSITION_INT":
             gpi.append(t)
         elif ty == "ESC_TELEMETRY_1_TO_4":
-            esc.append((t, r.msg.rpm[0]))
+            esc.append((t, r.msg.rpm[2]))  # ESC 3: ArduPlane's throttle motor
     assert all(v > 35.0 for t, v in asp if t < 9.9) and all(v == 0.0 for t, v in asp
                                                             if t >= 10.1)
     assert not any(15.05 < t < 19.95 for t in gpi) and any(20.0 <= t < 21.0 for t in gpi)

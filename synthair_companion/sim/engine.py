@@ -44,7 +44,7 @@ from synthair_companion.sim.atmosphere import Wind, isa_pressure_pa, isa_tempera
 from synthair_companion.sim.control import Autopilot, _clip, dcm, wrap_pi
 from synthair_companion.sim.faults_adapter import make_injector, parse_fault, targets_active
 from synthair_companion.sim.scenarios import Ctx, Ground, build_scenario
-from synthair_companion.sim.telemetry import Snapshot, Telemetry
+from synthair_companion.sim.telemetry import Snapshot, Telemetry, esc_layout, esc_rpm
 from synthair_companion.sim.vehicles import ForceParams, perturb_model, vehicle_spec
 
 G0 = 9.80665
@@ -145,8 +145,8 @@ class Simulation:
         self._esc_n = sens.NoiseBlock(r_esc, 6)
         self._misc_n = sens.NoiseBlock(r_misc, 2)
         self.ue = ue
-        has58 = any(i >= 4 for src in (spec.profile.inputs.pusher_rpm or [])
-                    for i in src.indices)
+        self.esc_pusher, self.esc_hover = esc_layout(spec.profile.inputs)
+        has58 = max((self.esc_pusher, *(self.esc_hover if spec.has_hover else ()))) >= 4
         self.telemetry = Telemetry(spec.mav_type, has58, spec.has_skew_actuator, dt)
         self.truth_sink = truth_sink
         if cfg.truth_wind not in ("total", "mean"):
@@ -513,11 +513,8 @@ class Simulation:
                     for i in range(4))
         prop = max(0.0, self.prop_rpm + 15.0 * n[4]) if self.prop_rpm > 100 else 0.0
         prop = self.injector.rpm(t, prop, "pusher")
-        if self.spec.has_hover:
-            s.hover_rpm, s.prop_rpm = hov, prop
-        else:
-            # Fixed wing: its one motor is ESC 1 (ESC_TELEMETRY_1_TO_4 slot 0).
-            s.hover_rpm, s.prop_rpm = (prop, 0.0, 0.0, 0.0), 0.0
+        s.esc_rpm = esc_rpm(self.esc_pusher, self.esc_hover, prop,
+                            hov if self.spec.has_hover else ())
         self._esc_hold = (self.k,)
 
     def _servos(self, hm: float) -> None:

@@ -113,7 +113,7 @@ from synthair_companion.sim.atmosphere import TURBULENCE_W20_MPS, Wind
 from synthair_companion.sim.control import _clip, dcm, wrap_pi
 from synthair_companion.sim.engine import EARTH_R, G0, SimConfig
 from synthair_companion.sim.faults_adapter import make_injector, parse_fault, targets_active
-from synthair_companion.sim.telemetry import Snapshot, Telemetry
+from synthair_companion.sim.telemetry import ARDUPLANE_PUSHER_ESC, Snapshot, Telemetry, esc_rpm
 
 # ---------------------------------------------------------------------- units
 FT_M = 0.3048
@@ -707,12 +707,12 @@ class JsbsimFlight:
         s.eas_mps = eas_f
 
     def _esc(self, t: float) -> None:
-        """The engine's RPM as ESC 1 (ESC_TELEMETRY_1_TO_4 slot 0), as the built-in
-        fixed wing reports its motor."""
+        """The engine's RPM as ESC 3 (ArduPlane's throttle output SERVO3), as the
+        built-in fixed wing reports its motor."""
         n = self._esc_n.next()
         rpm = max(0.0, self.rpm + 15.0 * n[0]) if self.rpm > 100 else 0.0
         rpm = self.injector.rpm(t, rpm, "pusher")
-        self.snap.hover_rpm, self.snap.prop_rpm = (rpm, 0.0, 0.0, 0.0), 0.0
+        self.snap.esc_rpm = esc_rpm(ARDUPLANE_PUSHER_ESC, (), rpm)
 
 
 def record_array(flight: JsbsimFlight) -> np.ndarray:

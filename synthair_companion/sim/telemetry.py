@@ -101,8 +101,8 @@ class Snapshot:
     temp_c: float = 15.0
     dp_pa: float = 0.0
     eas_mps: float = 0.0
-    hover_rpm: tuple = (0.0, 0.0, 0.0, 0.0)
-    prop_rpm: float = 0.0
+    #: RPM of ESC 1-8 (ESC_TELEMETRY_1_TO_4, _5_TO_8), laid out by :func:`esc_layout`
+    esc_rpm: tuple = (0.0,) * 8
     servo: tuple = (1500,) * 9
     skew_deg: float = 0.0
     landed_state: int = M.MAV_LANDED_STATE_ON_GROUND
@@ -112,6 +112,38 @@ class Snapshot:
     current_a: float = 0.0
     mah: float = 0.0
     extra: dict = field(default_factory=dict)
+
+
+#: ArduPlane's outputs: the forward motor is SERVO3 (ESC 3), the quad motors SERVO5-8.
+ARDUPLANE_PUSHER_ESC = 2
+ARDUPLANE_HOVER_ESCS = (4, 5, 6, 7)
+
+
+def esc_layout(inputs) -> tuple[int, tuple[int, ...]]:
+    """(pusher ESC index, hover-motor ESC indices) the vehicle profile reads: the
+    simulated autopilot reports each motor where the profile expects it, and where the
+    profile reads a motor from another message (servo PWM), where ArduPlane has it."""
+    def esc(sources) -> list[int] | None:
+        for src in sources or []:
+            if src.message == "ESC_TELEMETRY":
+                return list(src.indices)
+        return None
+
+    push = esc(inputs.pusher_rpm)
+    hover = esc(inputs.hover_rpm)
+    p = push[0] if push else ARDUPLANE_PUSHER_ESC
+    h = tuple(hover) if hover else tuple(i for i in ARDUPLANE_HOVER_ESCS if i != p)
+    return p, h
+
+
+def esc_rpm(pusher_slot: int, hover_slots: tuple[int, ...], pusher_rpm: float,
+            hover_rpm: tuple[float, ...] = ()) -> tuple[float, ...]:
+    """The 8 ESC RPM values for :class:`Snapshot`."""
+    out = [0.0] * 8
+    for i, r in zip(hover_slots, hover_rpm, strict=False):
+        out[i] = r
+    out[pusher_slot] = pusher_rpm
+    return tuple(out)
 
 
 def _i16(x: float) -> int:
@@ -253,7 +285,7 @@ class Telemetry:
             msg = mav.airspeed_encode(0, s.eas_mps, _i16(s.temp_c * 100.0), s.dp_pa,
                                       M.AIRSPEED_SENSOR_USING)
         elif name == "ESC_TELEMETRY_1_TO_4":
-            rpm = [_u16(r) for r in s.hover_rpm]
+            rpm = [_u16(r) for r in s.esc_rpm[:4]]
             cur = [_u16(s.current_a * 100.0 / 5.0)] * 4
             msg = mav.esc_telemetry_1_to_4_encode(
                 [40, 40, 40, 40], [_u16(s.battery_v * 100.0)] * 4, cur,
@@ -262,7 +294,7 @@ class Telemetry:
             msg = mav.esc_telemetry_5_to_8_encode(
                 [45, 0, 0, 0], [_u16(s.battery_v * 100.0), 0, 0, 0],
                 [_u16(s.current_a * 100.0 / 5.0), 0, 0, 0], [_u16(s.mah / 5.0), 0, 0, 0],
-                [_u16(s.prop_rpm), 0, 0, 0], [0, 0, 0, 0])
+                [_u16(r) for r in s.esc_rpm[4:8]], [0, 0, 0, 0])
         elif name == "NAMED_VALUE_FLOAT":
             msg = mav.named_value_float_encode(tb, b"SKEW", float(s.skew_deg))
         elif name == "SERVO_OUTPUT_RAW":
