@@ -646,21 +646,9 @@ class JsbsimFlight:
         e = self.ahrs_err.step()
         s.att = (att[0] + e[0], att[1] + e[1], wrap_pi(att[2] + e[2]))
         # Navigation filter (GLOBAL_POSITION_INT): IMU propagation + delayed fixes.
-        an = r[0] * a_meas[0] + r[1] * a_meas[1] + r[2] * a_meas[2]
-        ae = r[3] * a_meas[0] + r[4] * a_meas[1] + r[5] * a_meas[2]
-        ad = r[6] * a_meas[0] + r[7] * a_meas[1] + r[8] * a_meas[2] + G0
-        self.nav.predict(t, (an, ae, ad))
         pos = (int(round(self.lat * 1e7)), int(round(self.lon * 1e7)), self.alt)
-        fix = self.gnss.step(t, self.v, pos)
-        loss = any(f.kind == "gnss-loss" and f.active(t) for f in self.faults)
-        if fix is not None:
-            if not loss:
-                self.nav.correct(fix[0], fix[1])
-            gv = inj.velocity(t, fix[1], "GPS_RAW_INT")
-            s.gps = (fix[0], fix[1], fix[2], 3 if gv is not None else 1)
-            s.gps_vel = gv
-        nv = self.nav.v
-        s.nav_vel = inj.velocity(t, (nv[0], nv[1], nv[2]), "GLOBAL_POSITION_INT")
+        lost = any(f.kind == "gnss-loss" and f.active(t) for f in self.faults)
+        sens.navigation(s, r, a_meas, t, self.v, pos, self.gnss, self.nav, inj, lost, G0)
         s.lat_e7, s.lon_e7 = pos[0], pos[1]
         s.alt_amsl_m = self.alt
         s.rel_alt_m = self.h_agl

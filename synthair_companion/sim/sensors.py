@@ -192,3 +192,24 @@ def pitot_eas(u: float, v: float, w: float, eas2tas: float) -> float:
     climit = math.cos(math.radians(PITOT_FLOW_LIMIT_DEG))
     k = 1.0 if c >= climit else max(c / climit, 0.0)
     return va * k / eas2tas
+
+
+def navigation(snap, r, a_meas, t: float, v_true, pos, gnss: Gnss, nav: NavFilter,
+               injector, gnss_lost: bool, g0: float = 9.80665) -> None:
+    """The autopilot's velocity outputs at ``t`` into ``snap``: its navigation filter
+    (GLOBAL_POSITION_INT) propagated with the measured specific force rotated to NED
+    plus gravity, ``a_ned = R_Eb a_meas + g``, and corrected by the delayed GNSS fixes
+    (GPS_RAW_INT), both through the fault injector. ``r``: R_Eb row-major (9)."""
+    an = r[0] * a_meas[0] + r[1] * a_meas[1] + r[2] * a_meas[2]
+    ae = r[3] * a_meas[0] + r[4] * a_meas[1] + r[5] * a_meas[2]
+    ad = r[6] * a_meas[0] + r[7] * a_meas[1] + r[8] * a_meas[2] + g0
+    nav.predict(t, (an, ae, ad))
+    fix = gnss.step(t, v_true, pos)
+    if fix is not None:
+        if not gnss_lost:
+            nav.correct(fix[0], fix[1])
+        gv = injector.velocity(t, fix[1], "GPS_RAW_INT")
+        snap.gps = (fix[0], fix[1], fix[2], 3 if gv is not None else 1)
+        snap.gps_vel = gv
+    nv = nav.v
+    snap.nav_vel = injector.velocity(t, (nv[0], nv[1], nv[2]), "GLOBAL_POSITION_INT")
