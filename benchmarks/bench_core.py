@@ -7,11 +7,18 @@ under 12 s).
     .venv/bin/python benchmarks/bench_core.py [--hour]
 
 ``--hour`` also simulates a one-hour VSQP flight (about 40 s) and processes it.
+
+``process`` runs on two cores for a log this large (``offline.py``: the decoding and
+the pipeline's front in a worker process); each throughput is the best of
+``--repeat`` runs (the machine is shared), with the CPU time of this process and of
+the worker per step, and the load average, to tell contention from cost.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import resource
 import statistics
 import sys
 import tempfile
@@ -48,21 +55,35 @@ def step_times(log: Path, profile: str, estimator: str, monitored: bool) -> list
     return out
 
 
-def throughput(log: Path, profile: str, monitored: bool = True) -> tuple[int, float]:
+def throughput(log: Path, profile: str, monitored: bool = True,
+               parallel: bool | None = None) -> tuple[int, float, float, float]:
+    """(steps, wall [s], CPU of this process [s], CPU of the worker process [s])."""
     prof = load_profile(profile)
+    pipe = MonitoredPipeline(prof) if monitored else None
+    _count.n = 0
+    children = _children_cpu()
+    cpu = time.process_time()
     t = time.perf_counter()
-    process_tlog(log, prof, pipeline=MonitoredPipeline(prof) if monitored else None,
-                       keep_results=False, on_result=_count)
-    return _count.n, time.perf_counter() - t
+    process_tlog(log, prof, pipeline=pipe, keep_results=False, on_result=_count,
+                 parallel=parallel)
+    wall = time.perf_counter() - t
+    return _count.n, wall, time.process_time() - cpu, _children_cpu() - children
 
 
 def _count(_res) -> None:
     _count.n += 1
 
 
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--hour", action="store_true", help="also a one-hour simulated flight")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs per log, the best reported (default 3; the hour: 1)")
     args = ap.parse_args(argv)
     rows = []
     cases = [
@@ -92,10 +113,15 @@ def main(argv=None) -> int:
             print("  (simulating a one-hour VSQP flight...)", file=sys.stderr)
             simulate_to_files(SimConfig("vsqp-transition", seed=2, duration_s=3600.0), hour, None)
             logs.append(("VSQP sim, one hour", hour, "vsqp"))
+        print(f"  (load average before: {os.getloadavg()[0]:.2f})")
         for name, log, prof in logs:
-            _count.n = 0
-            n, wall = throughput(log, prof)
-            print(f"  {name:28s} {n:7d} steps in {wall:6.2f} s = {n / wall:7.0f} steps/s")
+            repeat = args.repeat if "hour" not in name else min(args.repeat, 1)
+            runs = [throughput(log, prof) for _ in range(max(repeat, 1))]
+            n, wall, cpu, worker = min(runs, key=lambda r: r[1])
+            print(f"  {name:28s} {n:7d} steps in {wall:6.2f} s = {n / wall:7.0f} steps/s"
+                  f"  (CPU per step: {cpu / n * 1e6:4.0f} us here,"
+                  f" {worker / n * 1e6:4.0f} us worker)")
+        print(f"  (load average after: {os.getloadavg()[0]:.2f})")
     return 0
 
 

@@ -1,17 +1,52 @@
 """Offline processing of a tlog through the one pipeline (what ``synthair process``,
-``evaluate``, the benchmarks and the tests share)."""
+``evaluate``, the benchmarks and the tests share).
+
+A long log is processed on two cores: a worker process reads and decodes the log and
+runs the pipeline's front (plausibility check, synchroniser, takeoff detector: a
+function of the sample stream alone, see ``SampleFront``) while this process runs the
+filter and the monitors on what it sends. The worker sends, in sample order, exactly
+what the filter side of ``feed`` sees (step inputs, velocity and pitot samples,
+rejections), so the results are those of feeding every sample here (the tests hold
+the two paths equal). Short logs, ``bytes`` input, pipelines of other types and
+systems other than Linux take the single-process path.
+"""
 
 from __future__ import annotations
 
+import gc
+import io
+import multiprocessing
+import pickle
+import sys
+import traceback
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from contextlib import contextmanager
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 from synthair_companion.core import samples as S
-from synthair_companion.core.pipeline import Pipeline, StepResult
+from synthair_companion.core.pipeline import Pipeline, SampleFront, StepResult, _plausible
+from synthair_companion.core.synchroniser import StepInputs
 from synthair_companion.mavlink.decode import Decoder
-from synthair_companion.mavlink.tlog import TlogStats, iter_tlog_messages
+from synthair_companion.mavlink.tlog import (
+    ScannedLog,
+    TlogStats,
+    can_scan_compiled,
+    iter_tlog_messages,
+    prepare_compiled,
+)
+from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.settings.profile import Profile
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not on this platform
+    fcntl = None
+
+#: Logs at least this large [bytes] go through the worker process (auto mode): below,
+#: starting it costs more than it saves (a 25 Hz flight logs about 10 kB/s).
+PARALLEL_MIN_BYTES = 1_500_000
 
 
 @dataclass
@@ -28,6 +63,8 @@ class OfflineRun:
     tlog: TlogStats = field(default_factory=TlogStats)
     decoder: Decoder | None = None
     pipeline: Pipeline | None = None
+    #: the log was decoded in a worker process (the two-process path)
+    parallel: bool = False
 
 
 def iter_samples(
@@ -37,20 +74,92 @@ def iter_samples(
     start_s: float | None = None,
     end_s: float | None = None,
 ) -> Iterator[tuple[float, S.Sample]]:
-    """(log-relative record time, sample) for every sample in [start_s, end_s]."""
+    """(log-relative record time, sample) for every sample in [start_s, end_s].
+    ``stats`` is complete when the iteration ends."""
+    for batch in iter_sample_batches(path, decoder, stats, start_s, end_s):
+        for rel, samples in batch:
+            for s in samples:
+                yield rel, s
+
+
+def iter_sample_batches(
+    path: str | Path | bytes,
+    decoder: Decoder,
+    stats: TlogStats,
+    start_s: float | None = None,
+    end_s: float | None = None,
+) -> Iterator[list[tuple[float, list[S.Sample]]]]:
+    """:func:`iter_samples` in lists of (log-relative record time, the samples of one
+    message): the offline loops iterate over lists, as a generator step per sample
+    costs more than some of the work per sample. ``stats`` is complete when the
+    iteration ends (exhausted, or closed after ``end_s``)."""
+    wanted = Decoder.WANTED
+    buf = path if isinstance(path, bytes | bytearray) else Path(path).read_bytes()
+    if not can_scan_compiled(wanted):
+        yield from _batches_of(iter_tlog_messages(buf, stats, wanted_ids=wanted, fast=True),
+                               decoder, start_s, end_s)
+        return
+    scanned = ScannedLog(buf, wanted)
+    used, exhausted = 0, False
+    t0 = 0.0
+    try:
+        for a, us_l, msgs, _ in scanned.chunks():
+            if a == 0:
+                t0 = us_l[0] * 1e-6
+            stop = False
+            batch, used = _decode_chunk(us_l, msgs, t0, decoder, start_s, end_s)
+            if used < len(msgs):
+                stop = True
+            used += a
+            yield batch
+            if stop:
+                return
+        exhausted = True
+    finally:
+        scanned.apply_stats(stats, used, exhausted)
+
+
+def _decode_chunk(us_l: list[int], msgs: list, t0: float, decoder: Decoder,
+                  start_s: float | None, end_s: float | None,
+                  ) -> tuple[list[tuple[float, list[S.Sample]]], int]:
+    """Decode one chunk of messages: (rel, samples) for each with samples in the
+    window, and how many records were taken (fewer than all: ``end_s`` reached; the
+    record past it counts, as in the record loop)."""
+    decode = decoder.decode
+    out = []
+    append = out.append
+    for j, msg in enumerate(msgs):
+        rx_s = us_l[j] * 1e-6
+        rel = rx_s - t0
+        if end_s is not None and rel > end_s:
+            return out, j + 1
+        samples = decode(msg, rx_s)
+        if samples and (start_s is None or rel >= start_s):
+            append((rel, samples))
+    return out, len(msgs)
+
+
+def _batches_of(messages: Iterator[tuple[float, object]], decoder: Decoder,
+                start_s: float | None, end_s: float | None,
+                size: int = 4096) -> Iterator[list[tuple[float, list[S.Sample]]]]:
+    """The same batches from a message iterator (without numba)."""
     t0 = None
     decode = decoder.decode
-    for rx_s, msg in iter_tlog_messages(path, stats, wanted_ids=Decoder.WANTED, fast=True):
+    batch: list[tuple[float, list[S.Sample]]] = []
+    for rx_s, msg in messages:
         if t0 is None:
             t0 = rx_s
         rel = rx_s - t0
         if end_s is not None and rel > end_s:
             break
         samples = decode(msg, rx_s)
-        if start_s is not None and rel < start_s:
-            continue
-        for s in samples:
-            yield rel, s
+        if samples and (start_s is None or rel >= start_s):
+            batch.append((rel, samples))
+            if len(batch) >= size:
+                yield batch
+                batch = []
+    if batch:
+        yield batch
 
 
 def process_tlog(
@@ -61,34 +170,326 @@ def process_tlog(
     end_s: float | None = None,
     on_result: Callable[[StepResult], None] | None = None,
     keep_results: bool = True,
-    pipeline: Pipeline | None = None,
+    pipeline: Pipeline | MonitoredPipeline | None = None,
+    parallel: bool | None = None,
 ) -> OfflineRun:
     """Run the pipeline over a tlog as fast as possible. ``on_result`` sees each step
     as it is produced (monitors, CSV writers, progress) so a long log need not be kept
-    in memory (``keep_results=False``)."""
+    in memory (``keep_results=False``).
+
+    ``parallel``: None decides by the log's size; False keeps one process; True uses
+    the worker process wherever it can (``bytes`` input and pipelines of other types
+    than Pipeline and MonitoredPipeline always take the single-process path)."""
     run = OfflineRun()
-    decoder = Decoder(profile.inputs)
-    pipe = pipeline if pipeline is not None else Pipeline(profile, estimator)
-    run.decoder, run.pipeline = decoder, pipe
-    ref_wind = None
+    run.decoder = Decoder(profile.inputs)
+    run.pipeline = pipeline if pipeline is not None else Pipeline(profile, estimator)
+    sink = _ResultSink(run, on_result, keep_results)
+    with _collector_paused():
+        if _use_worker(path, run.pipeline, parallel):
+            _process_parallel(Path(path), run, sink, start_s, end_s)
+        else:
+            _process_serial(path, run, sink, start_s, end_s)
+    return run
+
+
+@contextmanager
+def _collector_paused() -> Iterator[None]:
+    """Pause Python's cyclic garbage collector for the run. The offline loops make
+    millions of small objects (messages, samples, results) and no reference cycles;
+    the collector's passes over them and over a growing result list cost 5-20 % of
+    the run and free nothing. Reference counting still frees everything as usual."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
+class _ResultSink:
+    """Where each step result goes (callback, kept lists), for both paths."""
+
+    def __init__(self, run: OfflineRun, on_result: Callable[[StepResult], None] | None,
+                 keep: bool):
+        self.run = run
+        self.on_result = on_result
+        self.keep = keep
+        self.ref_wind: tuple[float, float, float] | None = None
+
+    def add(self, res: StepResult, last_velocity: S.VelocitySample | None) -> None:
+        if self.on_result is not None:
+            self.on_result(res)
+        if self.keep:
+            run = self.run
+            run.results.append(res)
+            run.reference_wind.append(self.ref_wind)
+            run.ground_velocity.append(
+                last_velocity.vel_ned_mps if last_velocity is not None else None)
+
+
+def _process_serial(path: str | Path | bytes, run: OfflineRun, sink: _ResultSink,
+                    start_s: float | None, end_s: float | None) -> None:
+    """Every sample through ``pipeline.feed`` in this process (the daemon's path)."""
+    pipe = run.pipeline
+    feed = pipe.feed
     first = None
     rel = 0.0
-    for rel, s in iter_samples(path, decoder, run.tlog, start_s, end_s):
+    for batch in iter_sample_batches(path, run.decoder, run.tlog, start_s, end_s):
+        if not batch:
+            continue
         if first is None:
-            first = s.rx_s - rel
-        if isinstance(s, S.ReferenceWindSample):
-            ref_wind = s.wind_ned_mps
-            continue
-        res = pipe.feed(s)
-        if res is None:
-            continue
-        if on_result is not None:
-            on_result(res)
-        if keep_results:
-            run.results.append(res)
-            run.reference_wind.append(ref_wind)
-            vel = pipe.sync.last_velocity
-            run.ground_velocity.append(vel.vel_ned_mps if vel is not None else None)
+            rel, samples = batch[0]
+            first = samples[0].rx_s - rel
+        for _, samples in batch:
+            for s in samples:
+                if isinstance(s, S.ReferenceWindSample):
+                    sink.ref_wind = s.wind_ned_mps
+                    continue
+                res = feed(s)
+                if res is not None:
+                    sink.add(res, pipe.sync.last_velocity)
+        rel = batch[-1][0]
     run.log_start_rx_s = first
     run.log_end_rx_s = (first + rel) if first is not None else None
-    return run
+
+
+# ---------------------------------------------------------------- the two-process path
+def _use_worker(path: str | Path | bytes, pipe: object, parallel: bool | None) -> bool:
+    if parallel is False or isinstance(path, bytes | bytearray):
+        return False
+    if type(pipe) not in (Pipeline, MonitoredPipeline) or "feed" in vars(pipe):
+        return False  # a pipeline we do not know to be front + filter side
+    # fork: the worker starts with this process's decoder and front, at no cost (on
+    # Linux only: macOS offers fork but its system libraries are not fork-safe)
+    if not sys.platform.startswith("linux") or (
+            "fork" not in multiprocessing.get_all_start_methods()):
+        return False
+    if parallel:
+        return True
+    try:
+        return Path(path).stat().st_size >= PARALLEL_MIN_BYTES
+    except OSError:
+        return False  # the single-process path reports it
+
+
+def _filter_side(pipe: Pipeline | MonitoredPipeline) -> Pipeline:
+    return pipe.pipeline if isinstance(pipe, MonitoredPipeline) else pipe
+
+
+#: Event tags (first item of each event tuple the worker sends).
+_STEP, _VELOCITY, _PITOT, _WIND, _REJECTED = range(5)
+
+
+class _FrontRun:
+    """The worker's loop: runs the front on every decoded sample and turns each batch
+    into the events the filter side of ``feed`` (and ``process_tlog``) needs, in
+    order. The common sample types take a direct path; any other object takes the
+    general one (the order of checks ``feed`` has)."""
+
+    #: sample types that only update the front (no event unless rejected)
+    _QUIET = frozenset((S.AttitudeSample, S.RpmSample, S.SkewSample, S.AirSample,
+                        S.AltitudeSample, S.LandedSample))
+
+    def __init__(self, front: SampleFront):
+        self.front = front
+        #: the first sample's record time minus its relative time; the last relative time
+        self.first: float | None = None
+        self.rel = 0.0
+
+    def events(self, batch: list[tuple[float, list[S.Sample]]]) -> list[tuple]:
+        out: list[tuple] = []
+        if not batch:
+            return out
+        if self.first is None:
+            rel, samples = batch[0]
+            self.first = samples[0].rx_s - rel
+        append = out.append
+        front = self.front
+        sync, takeoff = front.sync, front.takeoff
+        imu_sample, feed = sync.imu_sample, front.feed
+        quiet = self._QUIET
+        for _, samples in batch:
+            for s in samples:
+                t = type(s)
+                if t is S.ImuSample:
+                    if not _plausible(s):
+                        append(_REJECTED_EVENT)
+                        continue
+                    inputs = imu_sample(s)
+                    if inputs is not None:
+                        append((_STEP, inputs, takeoff.in_air, sync.last_velocity))
+                elif t in quiet:
+                    if _plausible(s):
+                        feed(s)
+                    else:
+                        append(_REJECTED_EVENT)
+                else:
+                    self._general(s, append)
+        self.rel = batch[-1][0]
+        return out
+
+    def _general(self, s: S.Sample, append: Callable[[tuple], None]) -> None:
+        if isinstance(s, S.ReferenceWindSample):
+            append((_WIND, s.wind_ned_mps))
+            return
+        if not _plausible(s):
+            append(_REJECTED_EVENT)
+            return
+        if isinstance(s, S.VelocitySample):
+            append((_VELOCITY, s))
+        inputs = self.front.feed(s)
+        if isinstance(s, S.PitotSample):
+            append((_PITOT, s))
+        if inputs is not None:
+            front = self.front
+            append((_STEP, inputs, front.takeoff.in_air, front.sync.last_velocity))
+
+
+_REJECTED_EVENT = (_REJECTED,)
+
+
+def _worker_main(conn, buf: bytes, decoder: Decoder, front: SampleFront,
+                 start_s: float | None, end_s: float | None) -> None:
+    """The worker process (forked: it starts with this process's decoder and front,
+    and with the collector paused). Sends one message per decoded batch."""
+    try:
+        stats = TlogStats()
+        loop = _FrontRun(front)
+        for batch in iter_sample_batches(buf, decoder, stats, start_s, end_s):
+            events = loop.events(batch)
+            if events:
+                conn.send_bytes(_dumps(events))
+        conn.send_bytes(_dumps(("end", decoder, stats, front, loop.first, loop.rel)))
+    except BaseException:  # noqa: BLE001 (reported to the parent, which raises)
+        try:
+            conn.send_bytes(_dumps(("error", traceback.format_exc())))
+        except Exception:  # noqa: BLE001, S110 (the parent then sees the pipe close)
+            pass
+    finally:
+        conn.close()
+
+
+def _process_parallel(path: Path, run: OfflineRun, sink: _ResultSink,
+                      start_s: float | None, end_s: float | None) -> None:
+    buf = path.read_bytes()  # here, so a missing file raises as on the other path
+    prepare_compiled(Decoder.WANTED)  # once per process, inherited by its workers
+    pipe = run.pipeline
+    filt = _filter_side(pipe)
+    ctx = multiprocessing.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+    _widen(recv)
+    proc = ctx.Process(target=_worker_main, name="synthair-decode", daemon=True,
+                       args=(send, buf, run.decoder, filt.front, start_s, end_s))
+    try:
+        proc.start()
+    except OSError:
+        recv.close()
+        send.close()
+        _process_serial(buf, run, sink, start_s, end_s)
+        return
+    send.close()
+    run.parallel = True
+    end = None
+    try:
+        end = _consume(recv, pipe, filt, sink)
+    finally:
+        recv.close()
+        if end is None:  # this side failed or stopped: the worker has no reader now
+            proc.kill()
+        proc.join(timeout=10.0)  # it exits once it has sent its last message
+        if proc.is_alive():
+            proc.kill()
+            proc.join()
+    _, run.decoder, run.tlog, filt.front, first, rel = end
+    run.log_start_rx_s = first
+    run.log_end_rx_s = (first + rel) if first is not None else None
+
+
+#: Pipe buffer for the worker's batches [bytes] (Linux; the default is 64 kB, one
+#: batch): where the filter is cheap (on the ground, before takeoff) or the decoding
+#: is (few messages), the side ahead can run on by some twenty batches.
+PIPE_BYTES = 1 << 20
+
+
+def _widen(conn) -> None:
+    """Ask for a ``PIPE_BYTES`` pipe buffer (best effort: the system may refuse)."""
+    setpipe = getattr(fcntl, "F_SETPIPE_SZ", None) if fcntl is not None else None
+    if setpipe is None:
+        return
+    try:
+        fcntl.fcntl(conn.fileno(), setpipe, PIPE_BYTES)
+    except OSError:
+        pass
+
+
+def _consume(recv, pipe: Pipeline | MonitoredPipeline, filt: Pipeline,
+             sink: _ResultSink) -> tuple:
+    """Replay the worker's events on the filter side until its final message."""
+    monitored = isinstance(pipe, MonitoredPipeline)
+    step = pipe.step
+    velocity_seen = pipe.velocity_seen if monitored else None
+    pitot_seen = pipe.pitot_seen if monitored else None
+    counters = filt.counters
+    add, on_result, keep = sink.add, sink.on_result, sink.keep
+    loads = pickle.loads
+    while True:
+        try:
+            msg = loads(recv.recv_bytes())
+        except EOFError:
+            raise RuntimeError("offline decode worker exited without a result") from None
+        if isinstance(msg, tuple):
+            if msg[0] == "error":
+                raise RuntimeError(f"offline decode worker failed:\n{msg[1]}")
+            return msg
+        for ev in msg:
+            tag = ev[0]
+            if tag == _STEP:
+                res = step(ev[1], ev[2], ev[3])
+                if res is not None:
+                    if keep:
+                        add(res, ev[3])
+                    elif on_result is not None:
+                        on_result(res)
+            elif tag == _VELOCITY:
+                if velocity_seen is not None:
+                    velocity_seen(ev[1])
+            elif tag == _PITOT:
+                if pitot_seen is not None:
+                    pitot_seen(ev[1])
+            elif tag == _WIND:
+                sink.ref_wind = ev[1]
+            else:
+                counters.rejected_samples += 1
+
+
+# ------------------------------------------------------------------- event pickling
+def _field_reducer(cls: type) -> Callable[[Any], tuple]:
+    """Pickle a (frozen, slotted) dataclass as ``cls(*fields)``: the default for
+    frozen slotted dataclasses (a state dict set field by field) costs about three
+    times as much to load, and loading is on the filter process's clock."""
+    getters = [f.name for f in fields(cls)]
+    src = "def reduce(o):\n    return cls, (" + "".join(f"o.{n}, " for n in getters) + ")\n"
+    ns: dict[str, Any] = {"cls": cls}
+    exec(src, ns)  # noqa: S102 (source built from the dataclass' own field names)
+    return ns["reduce"]
+
+
+_REDUCERS: dict[type, Callable[[Any], tuple]] = {
+    cls: _field_reducer(cls)
+    for cls in (S.ImuSample, S.AttitudeSample, S.VelocitySample, S.PitotSample,
+                S.RpmSample, S.SkewSample, S.AirSample, S.AltitudeSample, S.LandedSample,
+                S.ReferenceWindSample, StepInputs)
+}
+
+
+class _EventPickler(pickle.Pickler):
+    def reducer_override(self, obj: Any) -> Any:
+        r = _REDUCERS.get(type(obj))
+        return r(obj) if r is not None else NotImplemented
+
+
+def _dumps(obj: Any) -> bytes:
+    f = io.BytesIO()
+    _EventPickler(f, protocol=pickle.HIGHEST_PROTOCOL).dump(obj)
+    return f.getvalue()

@@ -278,8 +278,11 @@ def test_pipeline_on_shared_log_matches_reference(log, profile, estimator):
     ref, names_r, c_r = _run(log, profile, estimator, True, 150.0)
     assert len(fast) > 1000 and names_f == names_r
     assert c_f == c_r  # gating, resets and missing-input counts alike
+    # Summation-order differences (1e-16 a step) grow through 150 s of filter
+    # recursion: up to 1.2e-9 relative measured on the quadplane log; a wrong term in
+    # either formulation shows at 1e-4 or more.
     for a, b in zip(fast, ref, strict=True):
-        assert _close(a, b, 1e-9), (a, b)
+        assert _close(a, b, 1e-8), (a, b)
 
 
 def test_numba_free_fallback_gives_the_same_numbers():

@@ -133,7 +133,8 @@ def summary(run_, profile, estimator, args, wall_s, monitors=None) -> str:
     w = ~conv
     lines.append(f"  steps: {len(res)} over {t[-1] - t[0]:.1f} s of flight "
                  f"(filter at {len(res) / max(t[-1] - t[0], 1e-9):.1f} Hz), "
-                 f"{wall_s:.2f} s wall, {len(res) / max(wall_s, 1e-9):.0f} steps/s")
+                 f"{wall_s:.2f} s wall, {len(res) / max(wall_s, 1e-9):.0f} steps/s"
+                 + (" (decoding in a second process)" if run_.parallel else ""))
     if w.any():
         lines.append(f"  scored window: {t[w][0]:.1f} s to {t[w][-1]:.1f} s after the log start "
                      f"(after {profile.filter.quick_convergence_s:.0f} s quick convergence)")

@@ -33,7 +33,7 @@ class Butter2:
     initialises the state at steady state so the output does not start from zero.
     """
 
-    __slots__ = ("b", "a", "z1", "z2", "primed", "enabled", "_c")
+    __slots__ = ("b", "a", "z1", "z2", "primed", "enabled", "_c", "_own_arrays")
 
     def __init__(self, n: int, cutoff_hz: float | None, rate_hz: float):
         self.enabled = cutoff_hz is not None
@@ -43,6 +43,7 @@ class Butter2:
         self.z1 = np.zeros(n)
         self.z2 = np.zeros(n)
         self.primed = False
+        self._own_arrays = False  # z1, z2 are arrays state_arrays() made
 
     def reset(self) -> None:
         self.primed = False
@@ -60,6 +61,7 @@ class Butter2:
         y = b0 * x + self.z1
         self.z1 = b1 * x - a1 * y + self.z2
         self.z2 = b2 * x - a2 * y
+        self._own_arrays = False
         return y
 
     def filter_values(self, x: list[float]) -> list[float]:
@@ -74,7 +76,10 @@ class Butter2:
             self.z1 = [k1 * v for v in x]
             self.z2 = [k2 * v for v in x]
             self.primed = True
+            self._own_arrays = False
         z1, z2 = self.z1, self.z2
+        if type(z1) is np.ndarray:  # the state the compiled step (or __call__) left
+            z1, z2 = z1.tolist(), z2.tolist()
         y = [0.0] * len(x)
         n1 = [0.0] * len(x)
         n2 = [0.0] * len(x)
@@ -84,7 +89,19 @@ class Butter2:
             n1[i] = b1 * xi - a1 * yi + z2[i]
             n2[i] = b2 * xi - a2 * yi
         self.z1, self.z2 = n1, n2
+        self._own_arrays = False
         return y
+
+
+    def state_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The state as contiguous float64 arrays (the compiled filter step,
+        ``step_kernel``, updates them in place): the same filter as
+        :meth:`filter_values`, whose lists (or ``__call__``'s arrays) are copied once."""
+        if not self._own_arrays:
+            self.z1 = np.array(self.z1, dtype=np.float64).ravel()
+            self.z2 = np.array(self.z2, dtype=np.float64).ravel()
+            self._own_arrays = True
+        return self.z1, self.z2
 
 
 class _LearntRate:
@@ -135,13 +152,16 @@ class AdaptiveButter2:
             self._f.reset()
 
     def __call__(self, x: np.ndarray, dt: float) -> np.ndarray:
-        return self._filter(dt)(x)
+        return self.design(dt)(x)
 
     def filter_values(self, x: list[float], dt: float) -> list[float]:
         """``__call__`` on a list of floats (see Butter2.filter_values)."""
-        return self._filter(dt).filter_values(x)
+        return self.design(dt).filter_values(x)
 
-    def _filter(self, dt: float) -> Butter2:
+    def design(self, dt: float) -> Butter2:
+        """The filter for a sample ``dt`` after the previous one: the rate learnt and
+        the filter redesigned when it moved (what ``__call__`` runs; the compiled filter
+        step, ``step_kernel``, runs the filter itself)."""
         if self._rate.update(dt):
             rate = self._rate.rate_hz
             fc = self.cutoff_hz

@@ -12,11 +12,33 @@ Every sample carries two times:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import MISSING, dataclass, fields
 
 Vec3 = tuple[float, float, float]
 
 
+def _fast_init(cls: type) -> type:
+    """Give a frozen, slotted dataclass an ``__init__`` that stores each field through
+    its slot descriptor instead of ``object.__setattr__``: the same stores (the class
+    stays frozen against assignment after construction) at about 60 % of the cost.
+    Every filter step builds some ten samples, so this is on the offline hot path."""
+    fs = fields(cls)
+    params = ", ".join(f.name if f.default is MISSING else f"{f.name}=_d_{f.name}"
+                       for f in fs)
+    body = "".join(f"    _set_{f.name}(self, {f.name})\n" for f in fs)
+    ns: dict[str, object] = {f"_set_{f.name}": cls.__dict__[f.name].__set__ for f in fs}
+    ns.update({f"_d_{f.name}": f.default for f in fs if f.default is not MISSING})
+    exec(f"def __init__(self, {params}):\n{body}", ns)  # noqa: S102 (from field names)
+    init = ns["__init__"]
+    original = cls.__init__
+    init.__qualname__ = original.__qualname__
+    init.__annotations__ = original.__annotations__
+    init.__doc__ = original.__doc__
+    cls.__init__ = init
+    return cls
+
+
+@_fast_init
 @dataclass(frozen=True, slots=True)
 class ImuSample:
     """Specific force [m/s^2] and angular rate [rad/s], body FRD.
@@ -31,6 +53,7 @@ class ImuSample:
     source: str = ""
 
 
+@_fast_init
 @dataclass(frozen=True, slots=True)
 class AttitudeSample:
     """Euler angles ZYX (roll, pitch, yaw) [rad] of body FRD relative to NED."""
@@ -43,6 +66,7 @@ class AttitudeSample:
     source: str = ""
 
 
+@_fast_init
 @dataclass(frozen=True, slots=True)
 class VelocitySample:
     """Ground velocity in NED [m/s] (GNSS or the autopilot's navigation filter)."""
@@ -55,6 +79,7 @@ class VelocitySample:
     accuracy_mps: float | None = None
 
 
+@_fast_init
 @dataclass(frozen=True, slots=True)
 class PitotSample:
     """The pitot reading as true airspeed [m/s] (and the EAS it came from)."""
@@ -66,6 +91,7 @@ class PitotSample:
     source: str = ""
 
 
+@_fast_init
 @dataclass(frozen=True, slots=True)
 class RpmSample:
     """Motor speed [RPM] of one logical motor group: ``"pusher"`` or ``"hover"``."""
@@ -77,6 +103,7 @@ class RpmSample:
     source: str = ""
 
 
+@_fast_init
 @dataclass(frozen=True, slots=True)
 class SkewSample:
     """Wing skew angle [rad]: 0 wing over the fuselage (hover), pi/2 fully extended."""
@@ -87,6 +114,7 @@ class SkewSample:
     source: str = ""
 
 
+@_fast_init
 @dataclass(frozen=True, slots=True)
 class AirSample:
     """Static air state: pressure [Pa], temperature [K] (either may be None)."""
@@ -98,6 +126,7 @@ class AirSample:
     source: str = ""
 
 
+@_fast_init
 @dataclass(frozen=True, slots=True)
 class AltitudeSample:
     """Altitude above mean sea level and above home [m]."""
@@ -109,6 +138,7 @@ class AltitudeSample:
     source: str = ""
 
 
+@_fast_init
 @dataclass(frozen=True, slots=True)
 class LandedSample:
     """The autopilot's own landed state: True on ground, False in air."""
@@ -119,6 +149,7 @@ class LandedSample:
     source: str = ""
 
 
+@_fast_init
 @dataclass(frozen=True, slots=True)
 class ReferenceWindSample:
     """The autopilot's own wind estimate, NED [m/s] ("blowing towards"), for comparison."""

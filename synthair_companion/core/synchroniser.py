@@ -98,13 +98,14 @@ class Synchroniser:
         t = s.t_s
         a, g = s.accel_frd_mps2, s.gyro_frd_radps
         # attitude propagation with this gyro sample (before the step uses it)
-        if self._att is not None and t > self._prop_t:
+        att = self._att
+        if att is not None and t > self._prop_t:
             h = t - self._prop_t
             if h <= self.staleness_s:
-                dr, dp, dy = euler_rates(self._att[0], self._att[1], g)
-                self._att[0] += dr * h
-                self._att[1] += dp * h
-                self._att[2] += dy * h
+                dr, dp, dy = euler_rates(att[0], att[1], g)
+                att[0] += dr * h
+                att[1] += dp * h
+                att[2] += dy * h
             self._prop_t = t
         last = self._last_step_t
         if last is None:
@@ -124,41 +125,51 @@ class Synchroniser:
             self._last_step_t = t
             self._reset_accumulator()
             return None
-        self._acc[0] += a[0]
-        self._acc[1] += a[1]
-        self._acc[2] += a[2]
-        self._gyr[0] += g[0]
-        self._gyr[1] += g[1]
-        self._gyr[2] += g[2]
+        acc, gyr = self._acc, self._gyr
+        acc[0] += a[0]
+        acc[1] += a[1]
+        acc[2] += a[2]
+        gyr[0] += g[0]
+        gyr[1] += g[1]
+        gyr[2] += g[2]
         self._n += 1
         if dt < 0.75 * self.period_s:
             return None
+        return self._step_inputs(t, s.rx_s, dt)
+
+    def _step_inputs(self, t: float, rx_s: float, dt: float) -> StepInputs:
+        """The step the IMU sample at ``t`` completes: averaged IMU, held inputs."""
         n = self._n
-        accel = (self._acc[0] / n, self._acc[1] / n, self._acc[2] / n)
-        gyro = (self._gyr[0] / n, self._gyr[1] / n, self._gyr[2] / n)
+        acc, gyr = self._acc, self._gyr
+        accel = (acc[0] / n, acc[1] / n, acc[2] / n)
+        gyro = (gyr[0] / n, gyr[1] / n, gyr[2] / n)
         self._reset_accumulator()
         self._last_step_t = t
         self.counters.steps += 1
-        att = None
-        if self._att is not None and self._fresh(self._att_t, t):
-            att = (self._att[0], self._att[1], self._att[2])
+        staleness = self.staleness_s
+        att = self._att
+        if att is not None and t - self._att_t <= staleness:
+            att = (att[0], att[1], att[2])
         else:
+            att = None
             self.counters.stale_attitude += 1
         vel = self._vel_new
         self._vel_new = None
-        if vel is not None and not self._fresh(vel.t_s, t):
+        if vel is not None and not t - vel.t_s <= staleness:
             self.counters.stale("velocity")
             vel = None
         rpm_p = self._held_rpm("pusher", t)
         rpm_h = self._held_rpm("hover", t)
         skew = None
         if self._skew is not None:
-            if self._fresh(self._skew[0], t):
+            if t - self._skew[0] <= staleness:
                 skew = self._skew[1]
             else:
                 self.counters.stale("skew")
-        pitot = self._pitot if self._pitot is not None and self._fresh(self._pitot.t_s, t) else None
-        return StepInputs(t, s.rx_s, dt, accel, gyro, att, vel, rpm_p, rpm_h, skew, pitot)
+        pitot = self._pitot
+        if pitot is not None and not t - pitot.t_s <= staleness:
+            pitot = None
+        return StepInputs(t, rx_s, dt, accel, gyro, att, vel, rpm_p, rpm_h, skew, pitot)
 
     def _held_rpm(self, group: str, t: float) -> float | None:
         v = self._rpm.get(group)

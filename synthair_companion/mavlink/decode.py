@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from synthair_companion.core import samples as S
 from synthair_companion.core.airdata import eas2tas, pitot_eas
 from synthair_companion.mavlink.dialect import mavlink
+from synthair_companion.mavlink.fastdecode import TupleMessage
 from synthair_companion.settings.profile import ChannelSource, InputsSection
 
 G0 = 9.80665
@@ -29,6 +30,13 @@ _MAV_TYPE_GCS = mavlink.MAV_TYPE_GCS
 _REBOOT_STEP_S = 1.0
 #: EXTENDED_SYS_STATE.landed_state: 1 on ground, 2 in air, 3 takeoff, 4 landing.
 _LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
+#: Plausibility limits of the decoded inputs (see the handlers).
+_MAX_ACCEL = 16 * G0
+_MAX_GYRO = 35.0
+_MAX_VEL = 150.0
+_ESC_BASE = {"ESC_TELEMETRY_1_TO_4": 0, "ESC_TELEMETRY_5_TO_8": 4}
+_SERVO_FIELDS = tuple(f"servo{i}_raw" for i in range(1, 17))
+isfinite = math.isfinite
 
 
 @dataclass
@@ -81,6 +89,20 @@ class Decoder:
         self._esc_rpm: dict[int, float] = {}
         self._servo: dict[int, float] = {}
         self._groups_cache: dict[str, list[tuple[str, ChannelSource, list[str], str]]] = {}
+        self._bind()
+
+    def __getstate__(self) -> dict:
+        # the dispatch table holds bound methods: rebuilt on unpickling (offline.py
+        # ships a decoder's final state back from its worker process)
+        state = self.__dict__.copy()
+        del state["_dispatch"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind()
+
+    def _bind(self) -> None:
         self._dispatch = {
             "HEARTBEAT": self._heartbeat,
             "ATTITUDE": self._attitude,
@@ -115,19 +137,30 @@ class Decoder:
     def decode(self, msg, rx_s: float) -> list[S.Sample]:
         """Samples carried by one message (often none). Never raises on bad content:
         non-finite or out-of-range fields are rejected and counted."""
-        mtype = msg.get_type()
-        handler = self._dispatch.get(mtype)
-        if handler is None:
-            return []
-        if mtype == "HEARTBEAT":
-            return handler(msg, rx_s, msg.get_header())
-        # fastdecode messages carry their header as a tuple (no object to build)
-        hdr = getattr(msg, "_hdr", None)
-        if hdr is not None:
-            src_sys, src_comp = hdr[1], hdr[2]
+        if isinstance(msg, TupleMessage):
+            # the offline fast path (fastdecode.BatchDecoder): type and source are
+            # plain reads of the tuple
+            mtype = msg._type
+            handler = self._dispatch.get(mtype)
+            if handler is None:
+                return []
+            if mtype == "HEARTBEAT":
+                return handler(msg, rx_s, msg.get_header())
+            src_sys, src_comp = msg[-3], msg[-2]
         else:
-            h = msg.get_header()
-            src_sys, src_comp = h.srcSystem, h.srcComponent
+            mtype = msg.get_type()
+            handler = self._dispatch.get(mtype)
+            if handler is None:
+                return []
+            if mtype == "HEARTBEAT":
+                return handler(msg, rx_s, msg.get_header())
+            # fastdecode messages carry their header as a tuple (no object to build)
+            hdr = getattr(msg, "_hdr", None)
+            if hdr is not None:
+                src_sys, src_comp = hdr[1], hdr[2]
+            else:
+                h = msg.get_header()
+                src_sys, src_comp = h.srcSystem, h.srcComponent
         if self.system_id is not None and src_sys != self.system_id:
             self.stats.foreign_system += 1
             return []
@@ -162,6 +195,9 @@ class Decoder:
 
     def _use(self, kind: str, priority: list[str], mtype: str, t: float) -> bool:
         """Failover between sources of the same input (see InputsSection)."""
+        if priority and priority[0] == mtype:  # the preferred source: always used
+            self._last_seen[mtype] = t
+            return True
         if mtype not in priority:
             return False
         self._last_seen[mtype] = t
@@ -192,10 +228,11 @@ class Decoder:
         t = self._clock(m.time_boot_ms * 1e-3, rx_s)
         if not self._use("attitude", self.inputs.attitude, "ATTITUDE", t):
             return []
-        if not _finite(m.roll, m.pitch, m.yaw):
+        roll, pitch, yaw = m.roll, m.pitch, m.yaw
+        if not (isfinite(roll) and isfinite(pitch) and isfinite(yaw)):
             self.stats.reject("ATTITUDE: non-finite")
             return []
-        return [S.AttitudeSample(t, rx_s, m.roll, m.pitch, m.yaw, "ATTITUDE")]
+        return [S.AttitudeSample(t, rx_s, roll, pitch, yaw, "ATTITUDE")]
 
     def _attitude_q(self, m, rx_s):
         t = self._clock(m.time_boot_ms * 1e-3, rx_s)
@@ -215,12 +252,15 @@ class Decoder:
     def _imu(self, mtype, t, rx_s, acc, gyr):
         if not self._use("imu", self.inputs.imu, mtype, t):
             return []
-        if not _finite(*acc, *gyr):
+        a0, a1, a2 = acc
+        g0, g1, g2 = gyr
+        if not (isfinite(a0) and isfinite(a1) and isfinite(a2)
+                and isfinite(g0) and isfinite(g1) and isfinite(g2)):
             self.stats.reject(f"{mtype}: non-finite")
             return []
         # 16 g / 35 rad/s are beyond any airframe we fly; larger values are corruption.
-        if (max(abs(acc[0]), abs(acc[1]), abs(acc[2])) > 16 * G0
-                or max(abs(gyr[0]), abs(gyr[1]), abs(gyr[2])) > 35.0):
+        if (abs(a0) > _MAX_ACCEL or abs(a1) > _MAX_ACCEL or abs(a2) > _MAX_ACCEL
+                or abs(g0) > _MAX_GYRO or abs(g1) > _MAX_GYRO or abs(g2) > _MAX_GYRO):
             self.stats.reject(f"{mtype}: out of range")
             return []
         return [S.ImuSample(t, rx_s, acc, gyr, mtype)]
@@ -258,7 +298,9 @@ class Decoder:
     def _velocity(self, mtype, t, rx_s, vel, acc=None):
         if not self._use("velocity", self.inputs.velocity, mtype, t):
             return []
-        if not _finite(*vel) or max(abs(x) for x in vel) > 150.0:
+        v0, v1, v2 = vel
+        if not (isfinite(v0) and isfinite(v1) and isfinite(v2)) or (
+                abs(v0) > _MAX_VEL or abs(v1) > _MAX_VEL or abs(v2) > _MAX_VEL):
             self.stats.reject(f"{mtype}: invalid velocity")
             return []
         return [S.VelocitySample(t, rx_s, vel, mtype, acc)]
@@ -414,9 +456,10 @@ class Decoder:
         return out
 
     def _esc(self, m, rx_s):
-        base = {"ESC_TELEMETRY_1_TO_4": 0, "ESC_TELEMETRY_5_TO_8": 4}.get(m.get_type(), 8)
+        base = _ESC_BASE.get(m.get_type(), 8)
+        esc_rpm = self._esc_rpm
         for i, rpm in enumerate(m.rpm):
-            self._esc_rpm[base + i] = float(rpm)
+            esc_rpm[base + i] = float(rpm)
         return self._channel_samples(self._now(rx_s), rx_s, "ESC_TELEMETRY", self._esc_rpm)
 
     def _rpm(self, m, rx_s):
@@ -430,14 +473,17 @@ class Decoder:
 
     def _servo_raw(self, m, rx_s):
         base = 16 if m.port == 1 else 0
-        for i in range(1, 17):
-            v = getattr(m, f"servo{i}_raw", None)
+        servo = self._servo
+        for i, name in enumerate(_SERVO_FIELDS, start=1):
+            v = getattr(m, name, None)
             if v is not None:
-                self._servo[base + i] = float(v)
+                servo[base + i] = float(v)
         return self._channel_samples(self._now(rx_s), rx_s, "SERVO_OUTPUT_RAW", self._servo)
 
     def _named_float(self, m, rx_s):
-        name = m.name.decode(errors="replace") if isinstance(m.name, bytes) else m.name
+        name = m.name
+        if isinstance(name, bytes):
+            name = name.decode(errors="replace")
         name = name.rstrip("\x00")
         t = self._now(rx_s)
         out: list[S.Sample] = []

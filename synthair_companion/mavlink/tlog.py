@@ -94,8 +94,7 @@ def iter_tlog_messages(
     (the offline hot path reads nothing else). With ``fast`` and numba installed the
     record loop runs compiled (``tlog_kernel``), with the same records and statistics."""
     buf = _buffer(source)
-    if (fast and wanted_ids is not None and tlog_kernel.scan_kernel is not None
-            and max(wanted_ids, default=0) < tlog_kernel.ID_TABLE):
+    if fast and wanted_ids is not None and can_scan_compiled(wanted_ids):
         yield from _scan_compiled(buf, stats if stats is not None else TlogStats(), wanted_ids)
         return
     for us, msg, _, _ in _scan(buf, stats, False, wanted_ids, fast):
@@ -105,32 +104,150 @@ def iter_tlog_messages(
 def _scan_compiled(
     buf: bytes | bytearray, stats: TlogStats, wanted_ids: frozenset[int]
 ) -> Iterator[tuple[float, mavlink.MAVLink_message]]:
-    from synthair_companion.mavlink.fastdecode import FastDecoder
-
-    fd = FastDecoder(wanted_ids)
-    wanted = np.zeros(tlog_kernel.ID_TABLE, dtype=np.bool_)
-    wanted[list(wanted_ids)] = True
-    crc_extra = np.full(tlog_kernel.ID_TABLE, -1, dtype=np.int16)
-    for mid, spec in fd.specs.items():
-        crc_extra[mid] = spec.crc_extra
-    us_l, pos_l, _, cum = tlog_kernel.scan(buf, wanted, crc_extra, _MAX_TS_JUMP_US)
-    cum_l = cum.tolist()
+    scanned = ScannedLog(buf, wanted_ids)
     r0, b0, s0, k0 = stats.records, stats.bad_frames, stats.resyncs, stats.skipped_bytes
     by_type = stats.by_type
-    decode_at = fd.decode_at
-    for i, us in enumerate(us_l):
-        msg = decode_at(buf, pos_l[i] + 8)
-        # the counters as the Python loop has them when it yields this record
-        c = cum_l[i]
-        stats.records, stats.bad_frames = r0 + c[0], b0 + c[1]
-        stats.resyncs, stats.skipped_bytes = s0 + c[2], k0 + c[3]
-        stats.messages += 1
-        mtype = msg._type
-        by_type[mtype] = by_type.get(mtype, 0) + 1
-        yield us * 1e-6, msg
-    c = cum_l[-1]
-    stats.records, stats.bad_frames = r0 + c[0], b0 + c[1]
-    stats.resyncs, stats.skipped_bytes = s0 + c[2], k0 + c[3]
+    for _, us_l, msgs, cum in scanned.chunks():
+        cum_l = cum.tolist()
+        for j, msg in enumerate(msgs):
+            # the counters as the Python loop has them when it yields this record
+            c = cum_l[j]
+            stats.records, stats.bad_frames = r0 + c[0], b0 + c[1]
+            stats.resyncs, stats.skipped_bytes = s0 + c[2], k0 + c[3]
+            stats.messages += 1
+            mtype = msg._type
+            by_type[mtype] = by_type.get(mtype, 0) + 1
+            yield us_l[j] * 1e-6, msg
+    r, b, s, k = scanned.totals()
+    stats.records, stats.bad_frames = r0 + r, b0 + b
+    stats.resyncs, stats.skipped_bytes = s0 + s, k0 + k
+
+
+def can_scan_compiled(wanted_ids: frozenset[int]) -> bool:
+    """Whether :class:`ScannedLog` can read these ids (numba installed, ids in table)."""
+    return tlog_kernel.scan_kernel is not None and max(wanted_ids, default=0) < tlog_kernel.ID_TABLE
+
+
+class ScannedLog:
+    """The records of a tlog that ``_scan(..., fast=True)`` would yield, found by the
+    compiled record loop (``tlog_kernel``) a chunk at a time, each chunk's messages
+    decoded at once (``fastdecode.BatchDecoder``: numpy unpacks a chunk's frames of
+    one type together). For the offline path, which reads a whole log and needs the
+    statistics only at the end: :meth:`apply_stats` gives what the record loop would
+    have counted."""
+
+    #: records scanned and decoded at once: numpy's calls amortised, bounded memory
+    #: for long logs; the first chunk is smaller, so that the offline worker's first
+    #: batch is ready at once (the filter process waits for it)
+    CHUNK = 2048
+    FIRST_CHUNK = 256
+
+    def __init__(self, buf: bytes | bytearray, wanted_ids: frozenset[int]):
+        self.buf = buf
+        self.decoder = _batch_decoder(wanted_ids)
+        wanted = np.zeros(tlog_kernel.ID_TABLE, dtype=np.bool_)
+        wanted[list(wanted_ids)] = True
+        crc_extra = np.full(tlog_kernel.ID_TABLE, -1, dtype=np.int16)
+        for mid, extra in self.decoder.crc_extras.items():
+            crc_extra[mid] = extra
+        self._scanner = tlog_kernel.Scanner(buf, wanted, crc_extra, _MAX_TS_JUMP_US)
+        #: records per message id over the chunks before the latest, first seen first
+        self._counted: dict[int, int] = {}
+        #: the latest chunk: index of its first record, the counters before it, its
+        #: message ids and cumulative counters
+        self._latest = _Chunk(0, (0, 0, 0, 0), np.empty(0, dtype=np.int64),
+                              np.empty((0, 4), dtype=np.int64))
+
+    def chunks(self) -> Iterator[tuple[int, list[int], list, np.ndarray]]:
+        """(index of the first record, timestamps [us], messages, cumulative counters
+        per record) chunk by chunk, each scanned when asked for."""
+        size = self.FIRST_CHUNK
+        while True:
+            us, fp, ids, cum = self._next(size)
+            size = self.CHUNK
+            if not len(us):
+                return
+            yield self._latest.start, us.tolist(), self.decoder.decode(self.buf, fp, ids), cum
+
+    def _next(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        us, fp, ids, cum = self._scanner.next(n)
+        if len(us):
+            last = self._latest
+            _count(self._counted, last.ids)
+            before = tuple(last.cum[-1].tolist()) if len(last.cum) else last.before
+            self._latest = _Chunk(last.start + len(last.ids), before, ids, cum)
+        return us, fp, ids, cum
+
+    def totals(self) -> tuple[int, int, int, int]:
+        """(records, bad frames, resyncs, skipped bytes) of the whole buffer (scanned
+        to its end if it is not yet)."""
+        while not self._scanner.done:
+            self._next(1 << 16)
+        r, b, s, k = self._scanner.totals().tolist()
+        return r, b, s, k
+
+    def apply_stats(self, stats: TlogStats, n: int, exhausted: bool) -> None:
+        """Add to ``stats`` what ``iter_tlog_messages`` counts when its consumer has
+        taken ``n`` records, the last of them in the latest chunk (``exhausted``: all,
+        and it asked for more at the end)."""
+        if exhausted:
+            r, b, s, k = self.totals()
+        last = self._latest
+        if not last.start <= n <= last.start + len(last.ids):
+            raise ValueError(f"{n} records taken; the latest chunk holds records "
+                             f"{last.start} to {last.start + len(last.ids)}")
+        if not exhausted:
+            r, b, s, k = last.cum[n - last.start - 1].tolist() if n > last.start else last.before
+        stats.records += r
+        stats.bad_frames += b
+        stats.resyncs += s
+        stats.skipped_bytes += k
+        stats.messages += n
+        counted = dict(self._counted)
+        _count(counted, last.ids[: n - last.start])
+        names = self.decoder.type_names
+        by_type = stats.by_type
+        for mid, count in counted.items():
+            by_type[names[mid]] = by_type.get(names[mid], 0) + count
+
+
+@dataclass(frozen=True)
+class _Chunk:
+    start: int
+    before: tuple[int, int, int, int]
+    ids: np.ndarray
+    cum: np.ndarray
+
+
+def _count(counted: dict[int, int], ids: np.ndarray) -> None:
+    """Add the records per message id of ``ids`` to ``counted``, new ids in the order
+    they first appear (the order ``TlogStats.by_type`` has them in)."""
+    if len(ids):
+        types, first, counts = np.unique(ids, return_index=True, return_counts=True)
+        for i in np.argsort(first, kind="stable").tolist():
+            mid = int(types[i])
+            counted[mid] = counted.get(mid, 0) + int(counts[i])
+
+
+def prepare_compiled(wanted_ids: frozenset[int]) -> None:
+    """Load the compiled record loop and build the batch decoder for these ids now
+    (a process that forks workers does it once, and they start ready)."""
+    if can_scan_compiled(wanted_ids):
+        ScannedLog(b"\x00" * 32, wanted_ids)._scanner.next(1)
+
+
+_BATCH_DECODERS: dict[frozenset[int], object] = {}
+
+
+def _batch_decoder(wanted_ids: frozenset[int]):
+    """One ``BatchDecoder`` per set of ids and process (building its message classes
+    and layouts takes a few milliseconds; they hold no state)."""
+    from synthair_companion.mavlink.fastdecode import BatchDecoder
+
+    dec = _BATCH_DECODERS.get(wanted_ids)
+    if dec is None:
+        dec = _BATCH_DECODERS[wanted_ids] = BatchDecoder(wanted_ids)
+    return dec
 
 
 def _buffer(source: str | Path | bytes) -> bytes | bytearray:

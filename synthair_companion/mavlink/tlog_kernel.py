@@ -78,18 +78,29 @@ def _frame_ok(buf, fp, flen, crc_extra):  # pragma: no cover - compiled
     return crc == (int(buf[fp + end]) | (int(buf[fp + end + 1]) << 8))
 
 
-def _scan_nb(buf, wanted, crc_extra, max_jump, out_us, out_pos, out_flen,
+#: Resumable scan state (``scan_kernel``'s ``state``, uint64): where the next record
+#: starts, the last good timestamp and whether there is one, the counters.
+ST_POS, ST_LAST_US, ST_HAVE_LAST, ST_RECORDS, ST_BAD, ST_RESYNCS, ST_SKIPPED = range(7)
+N_STATE = 7
+
+
+def _scan_nb(buf, wanted, crc_extra, max_jump, state, out_us, out_pos, out_flen,
              out_cum):  # pragma: no cover - compiled
-    """Fill out_* for each record to yield; out_cum[k] = (records, bad frames,
-    resyncs, skipped bytes) after record k; out_cum[-1] (row ``len(out_us)``) the
-    totals. Returns the number of records to yield."""
+    """Fill out_* for each record to yield, from where ``state`` says and until the
+    buffer ends or the outputs are full; out_cum[k] = (records, bad frames, resyncs,
+    skipped bytes) after record k, counted from the start of the buffer. Returns the
+    number of records written; ``state`` then holds the totals so far (and where to
+    resume: fewer records than room means the buffer is done)."""
     n = buf.shape[0]
-    pos = 0
-    last_us = np.uint64(0)
-    have_last = False
+    cap = out_us.shape[0]
+    # int64 locals (uint64 with int64 arithmetic would be float64 in numba)
+    pos = np.int64(state[ST_POS])
+    last_us = state[ST_LAST_US]
+    have_last = state[ST_HAVE_LAST] != 0
+    records, bad = np.int64(state[ST_RECORDS]), np.int64(state[ST_BAD])
+    resyncs, skipped = np.int64(state[ST_RESYNCS]), np.int64(state[ST_SKIPPED])
     k = 0
-    records = bad = resyncs = skipped = 0
-    while pos + 8 < n:
+    while pos + 8 < n and k < cap:
         us = _ts(buf, pos)
         fp = pos + 8
         flen = _frame_len(buf, fp, n)
@@ -136,11 +147,11 @@ def _scan_nb(buf, wanted, crc_extra, max_jump, out_us, out_pos, out_flen,
         out_cum[k, 3] = skipped
         k += 1
         pos = fp + flen
-    m = out_us.shape[0]
-    out_cum[m, 0] = records
-    out_cum[m, 1] = bad
-    out_cum[m, 2] = resyncs
-    out_cum[m, 3] = skipped
+    state[ST_POS] = np.uint64(pos)
+    state[ST_LAST_US] = last_us
+    state[ST_HAVE_LAST] = np.uint64(1 if have_last else 0)
+    state[ST_RECORDS], state[ST_BAD] = np.uint64(records), np.uint64(bad)
+    state[ST_RESYNCS], state[ST_SKIPPED] = np.uint64(resyncs), np.uint64(skipped)
     return k
 
 
@@ -155,16 +166,44 @@ else:  # pragma: no cover - depends on the environment
     scan_kernel = None
 
 
-def scan(buf: bytes | bytearray, wanted: np.ndarray, crc_extra: np.ndarray,
-         max_jump_us: int) -> tuple[list[int], list[int], list[int], np.ndarray]:
-    """(timestamps [us], record offsets, frame lengths, cumulative counters): see
-    :func:`_scan_nb`. A record is at least 16 bytes, which bounds the output size."""
-    arr = np.frombuffer(buf, dtype=np.uint8)
-    cap = len(buf) // 16 + 1
-    us = np.empty(cap, dtype=np.uint64)
-    pos = np.empty(cap, dtype=np.int64)
-    flen = np.empty(cap, dtype=np.int64)
-    cum = np.zeros((cap + 1, 4), dtype=np.int64)
-    k = scan_kernel(arr, wanted, crc_extra, np.uint64(max_jump_us), us, pos, flen, cum)
-    cum = np.concatenate((cum[:k], cum[cap:]))
-    return us[:k].tolist(), pos[:k].tolist(), flen[:k].tolist(), cum
+class Scanner:
+    """The compiled record loop over one buffer, a batch of records at a time (the
+    offline path decodes the first records while the rest is still unscanned)."""
+
+    def __init__(self, buf: bytes | bytearray, wanted: np.ndarray, crc_extra: np.ndarray,
+                 max_jump_us: int):
+        self.arr = np.frombuffer(buf, dtype=np.uint8)
+        self.wanted, self.crc_extra = wanted, crc_extra
+        self.max_jump = np.uint64(max_jump_us)
+        self.state = np.zeros(N_STATE, dtype=np.uint64)
+        self.done = len(buf) <= 8
+
+    def next(self, max_records: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                               np.ndarray]:
+        """Up to ``max_records`` more records: (timestamps [us], frame offsets (record
+        offset + 8), message ids, cumulative counters per record). Fewer: the buffer
+        is done, and :meth:`totals` are final."""
+        if self.done:
+            e = np.empty(0, dtype=np.int64)
+            return np.empty(0, dtype=np.uint64), e, e, np.empty((0, 4), dtype=np.int64)
+        # a record is at least 16 bytes, which bounds what is left
+        cap = min(max_records, (len(self.arr) - int(self.state[ST_POS])) // 16 + 1)
+        us = np.empty(cap, dtype=np.uint64)
+        pos = np.empty(cap, dtype=np.int64)
+        flen = np.empty(cap, dtype=np.int64)
+        cum = np.empty((cap, 4), dtype=np.int64)
+        k = scan_kernel(self.arr, self.wanted, self.crc_extra, self.max_jump, self.state,
+                        us, pos, flen, cum)
+        self.done = k < cap
+        arr = self.arr
+        fp = pos[:k] + 8
+        v2 = arr[fp] == 0xFD
+        ids = np.where(v2, arr[fp + 7].astype(np.int64) | (arr[fp + 8].astype(np.int64) << 8)
+                       | (arr[fp + 9].astype(np.int64) << 16), arr[fp + 5].astype(np.int64))
+        return us[:k], fp, ids, cum[:k]
+
+    def totals(self) -> np.ndarray:
+        """(records, bad frames, resyncs, skipped bytes) so far."""
+        st = self.state
+        return np.array((st[ST_RECORDS], st[ST_BAD], st[ST_RESYNCS], st[ST_SKIPPED]),
+                        dtype=np.int64)

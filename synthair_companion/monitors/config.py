@@ -46,10 +46,14 @@ class GlrSection(_Strict):
     #: Healthy residual noise [m/s] beyond the estimate's own sigma: the pitot noise
     #: and the estimator's slow errors. `synthair thresholds` measures it.
     noise_mps: Pos = 1.2
-    #: Largest healthy values seen: 4.1 on the real flight, 6.3 on the SITL plane
-    #: (its pitot carries about 1.5 m/s of broadband turbulence noise), 0.9 on the
-    #: SITL quadplane; 8 keeps every healthy flight clear.
-    threshold: Pos = 8.0
+    #: With the other gates (rate, error, the residual's own drop) passing, a healthy
+    #: flight has reached 11.9: the real flight after a 5 s zeroed-GNSS fault, once the
+    #: estimate had re-converged (the raw statistic reaches 14.8 on the real flight and
+    #: 14.5 on the SITL plane, whose pitot carries about 1.5 m/s of broadband noise, with
+    #: the gates closed). Fast ramps are the lift test's (LiftSection); 12 leaves the
+    #: drift detection times unchanged but for one onset (24 -> 32.6 s, still before a
+    #: 4 m/s error).
+    threshold: Pos = 12.0
     min_rate_mps2: Pos = 1.5
     min_error_mps: Pos = 2.5
 
@@ -122,6 +126,12 @@ class PitotSection(_Strict):
     #: The derivative threshold is at least this many times the running RMS of the
     #: healthy residual derivative (pitot noise differs by airframe and sensor).
     noise_gain: Pos = 6.0
+    #: The high / low magnitude thresholds are at least these multiples of the flight's
+    #: healthy residual RMS (learnt around its baseline after 10 s): gusts the estimate
+    #: cannot follow stay in the residual. The real flight's 0.9 m/s leaves the paper's
+    #: 5.5 and 3 m/s in force; moderate Dryden turbulence (1.9-2.2 m/s) raises them.
+    high_noise_gain: Pos = 5.0
+    low_noise_gain: Pos = 3.0
     #: Magnitude thresholds are at least this many sigma of the synthetic estimate, so
     #: a poorly observed estimate cannot blame a healthy pitot.
     sigma_gain: Pos = 4.0

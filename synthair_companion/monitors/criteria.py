@@ -112,6 +112,12 @@ class FilteredSignal:
     def derivative_rms(self) -> float:
         return math.sqrt(self._ms)
 
+    def rms(self) -> tuple[float, float]:
+        """(:attr:`value_rms`, :attr:`derivative_rms`): the detectors read both per
+        sample."""
+        return (math.sqrt(self._vs) if self._learnt_s >= self.WARMUP_S else 0.0,
+                math.sqrt(self._ms))
+
     @property
     def value_rms(self) -> float:
         """RMS of the healthy filtered value (for innovations: their healthy size)."""

@@ -3,9 +3,10 @@
 Residual r = V_pitot - V_synthetic [m/s], low-passed (2nd-order Butterworth, 5 Hz).
 Criteria, each with a persistence time (defaults from Table 3 / vsqp_model.md):
 
-* ``high``: |r| >= max(5.5 m/s, k sigma) for 0.25 s            (abrupt faults)
+* ``high``: |r| >= max(5.5 m/s, k sigma, 5 rms) for 0.25 s      (abrupt faults)
 * ``derivative``: |dr/dt| >= 25 m/s^2 for 0.12 s               (abrupt faults, fastest)
-* ``low``: |r| >= max(3 m/s, k sigma) for 7 s, not during quick convergence (slow bias)
+* ``low``: |r| >= max(3 m/s, k sigma, 3 rms) for 7 s, not during quick convergence
+  (slow bias); rms: the flight's healthy residual RMS around its baseline (gusts)
 * ``glr``: ramp GLR on r normalised by sqrt(sigma^2 + noise^2) (incipient: blockage,
   leak, icing), see glr.py
 * ``lift``: the pitot low against both the synthetic and the lift-implied airspeed
@@ -130,8 +131,14 @@ class PitotMonitor:
                 self.res.learn_noise(t_s - self._prev_t if self._prev_t is not None else 0.0)
             self._prev_t = t_s
             return []
-        z_high = max(cfg.high.threshold, cfg.sigma_gain * syn.sigma_mps)
-        z_low = max(cfg.low.threshold, cfg.sigma_gain * syn.sigma_mps)
+        # Gusts: an estimator that cannot follow them (GNSS and inertia only) leaves the
+        # along-flow gust in the residual; where this flight's healthy residual is
+        # rougher than the paper's conditions, the magnitude thresholds rise with it.
+        dev_rms = self._dev_rms()
+        z_high = max(cfg.high.threshold, cfg.sigma_gain * syn.sigma_mps,
+                     cfg.high_noise_gain * dev_rms)
+        z_low = max(cfg.low.threshold, cfg.sigma_gain * syn.sigma_mps,
+                    cfg.low_noise_gain * dev_rms)
         hit_high = cfg.high.enabled and self.p_high.update(t_s, abs(rf) >= z_high)
         z_der = max(cfg.derivative.threshold, cfg.noise_gain * self.res.derivative_rms)
         hit_der = cfg.derivative.enabled and self.p_der.update(

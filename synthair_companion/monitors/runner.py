@@ -17,8 +17,9 @@ import numpy as np
 
 from synthair_companion.core import samples as S
 from synthair_companion.core.ekf import GRAVITY_MPS2
-from synthair_companion.core.frames import dcm_body_to_ned, dcm_rows
+from synthair_companion.core.frames import dcm_body_to_ned
 from synthair_companion.core.pipeline import Pipeline, StepResult, _plausible
+from synthair_companion.core.synchroniser import StepInputs
 from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.criteria import Persistence
 from synthair_companion.monitors.events import KINDS, Event
@@ -27,9 +28,31 @@ from synthair_companion.monitors.sensors import AxisMonitor, GnssMonitor
 from synthair_companion.settings.profile import Profile
 
 _AXES = ("accel_x", "accel_y", "accel_z")
+_GNSS = ("gnss_n", "gnss_e", "gnss_d")
 #: A GNSS velocity change that the IMU cannot explain by more than this [m/s] between
 #: two fixes is inconsistent (used to re-admit a GNSS after a fault).
 GNSS_CONSISTENCY_MPS = 1.0
+
+
+def _norm3(a: float, b: float, c: float) -> float:
+    """``np.linalg.norm`` of a 3-vector as numpy computes it (sqrt of the BLAS dot),
+    without its argument handling."""
+    x = np.array((a, b, c))
+    return math.sqrt(x.dot(x))
+
+
+def _norm3_below(a: float, b: float, c: float, limit: float) -> bool:
+    """``_norm3(a, b, c) < limit``, the same answer on every machine, with numpy's
+    norm computed only near the threshold (this runs for every GNSS fix). The plain
+    sum of the three squares and the BLAS dot differ by a few ulps at most, so a sum
+    clear of limit^2 by a relative 1e-9 decides; NaN and infinities fall through."""
+    ss = a * a + b * b + c * c
+    lim2 = limit * limit
+    if ss < lim2 * (1.0 - 1e-9):
+        return True
+    if ss > lim2 * (1.0 + 1e-9):
+        return False
+    return _norm3(a, b, c) < limit
 
 
 class MonitoredPipeline:
@@ -50,7 +73,8 @@ class MonitoredPipeline:
         self._degraded_until = -math.inf
         self._gnss_consistent = Persistence(self.cfg.gnss.recovery_s)
         self._gnss_prev: S.VelocitySample | None = None
-        self._dv_imu = np.zeros(3)
+        #: velocity change the IMU explains since the last fix [m/s], NED
+        self._dv_imu = [0.0, 0.0, 0.0]
         self._axis_fault_kind: dict[int, str] = {}
         self._gnss_sigma = 0.0
         self._rx_shift: float | None = None
@@ -95,6 +119,28 @@ class MonitoredPipeline:
             self._step(res)
         return res
 
+    # -- the filter side of feed, for a front run elsewhere (offline.py) ----------------
+    # The pipeline's front (plausibility, synchroniser, takeoff) reads nothing of the
+    # filter or the monitors, so the offline edge may run it in another process and
+    # replay here, in order, what ``feed`` does on this side for each sample.
+    def step(self, inputs: StepInputs, in_air: bool,
+             last_velocity: S.VelocitySample | None) -> StepResult | None:
+        """``feed`` of an IMU sample whose front produced ``inputs``."""
+        res = self.pipeline._step(inputs, in_air, last_velocity)  # Pipeline.step
+        if res is not None and self.cfg.enabled:
+            self._step(res)
+        return res
+
+    def velocity_seen(self, s: S.VelocitySample) -> None:
+        """``feed``'s monitor side of a plausible velocity sample."""
+        if self.cfg.enabled:
+            self._velocity(s)
+
+    def pitot_seen(self, s: S.PitotSample) -> None:
+        """``feed``'s monitor side of a plausible pitot sample."""
+        if self.cfg.enabled:
+            self._pitot_sample(s)
+
     # -- events -------------------------------------------------------------------
     def _emit(self, ev: Event) -> None:
         """Sensor events carry step times on the sample clock: restamp them on the
@@ -113,8 +159,9 @@ class MonitoredPipeline:
         self.all_events += 1
 
     def _degrading_fault(self) -> bool:
-        return any(self.state[k] for k in ("gnss_fault", "accel_fault", "rpm_fault",
-                                           "skew_fault"))
+        st = self.state
+        return bool(st["gnss_fault"] or st["accel_fault"] or st["rpm_fault"]
+                    or st["skew_fault"])
 
     # -- pitot -------------------------------------------------------------------
     def _pitot_sample(self, s: S.PitotSample) -> None:
@@ -146,18 +193,21 @@ class MonitoredPipeline:
         if self.state["gnss_fault"] and self.criteria.get("gnss_fault") == "frozen":
             moving = True
         frozen = self.gnss.velocity_sample(s.t_s, s.vel_ned_mps, moving)
-        if self._gnss_prev is not None:
-            dv = np.array(s.vel_ned_mps) - np.array(self._gnss_prev.vel_ned_mps)
-            if not np.isfinite(dv[2]):
-                dv[2] = self._dv_imu[2] = 0.0
-            mismatch = float(np.linalg.norm(dv - self._dv_imu))
+        if prev is not None:
+            # the fix-to-fix change the IMU cannot explain (numpy's norm where it decides)
+            (vn, ve, vd), (pn, pe, pd) = s.vel_ned_mps, prev.vel_ned_mps
+            dvi = self._dv_imu
+            dd = vd - pd
+            if not math.isfinite(dd):
+                dd = dvi[2] = 0.0
+            e0, e1, e2 = vn - pn - dvi[0], ve - pe - dvi[1], dd - dvi[2]
             # a noisy IMU (the innovation sigma says how noisy) explains less
             limit = max(GNSS_CONSISTENCY_MPS, 3.0 * self._gnss_sigma)
-            consistent = mismatch < limit and not frozen
+            consistent = _norm3_below(e0, e1, e2, limit) and not frozen
         else:
             consistent = not frozen
         self._gnss_prev = s
-        self._dv_imu[:] = 0.0
+        self._dv_imu = [0.0, 0.0, 0.0]
         ok = self._gnss_consistent.update(s.t_s, consistent)
         if frozen and not self.state["gnss_fault"]:
             self._gnss_detect(s.t_s, "frozen", {"velocity_ned_mps": list(s.vel_ned_mps)})
@@ -196,7 +246,7 @@ class MonitoredPipeline:
         inp = res.inputs
         if inp is not None and inp.attitude is not None:
             # velocity change the IMU explains: (R_Eb a + g) dt, on floats (every step)
-            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = dcm_rows(*inp.attitude)
+            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self.pipeline.rotation(inp)
             ax, ay, az = inp.accel
             dt = res.dt_s
             dv = self._dv_imu
@@ -204,7 +254,7 @@ class MonitoredPipeline:
             dv[1] += (r10 * ax + r11 * ay + r12 * az) * dt
             dv[2] += (r20 * ax + r21 * ay + r22 * az + GRAVITY_MPS2) * dt
         inn = res.innovations
-        g = [inn[k] for k in ("gnss_n", "gnss_e", "gnss_d") if k in inn]
+        g = [inn[k] for k in _GNSS if k in inn]
         if res.gnss_gated:
             # An outlier fix was kept out of the state; let the estimate prove itself
             # before the pitot is judged against it.
@@ -224,7 +274,8 @@ class MonitoredPipeline:
                 self._gnss_detect(res.t_s, f"innovation_{fired}",
                                   {"innovation_mps": self.gnss.innov.value,
                                    "innovation_sigma_mps": sigma})
-        self._model_axes(res)
+        if self.pipeline.model is not None:  # else no model-axis innovations
+            self._model_axes(res)
         self._skew(res)
         flying = res.airspeed_mps >= self.cfg.pitot.min_airspeed_mps
         for ev in self.pitot.check_timeout(res.t_s, flying):

@@ -18,25 +18,53 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from synthair_companion.core.butterworth import butter2_coefficients
+from synthair_companion.core.step_kernel import direct
+from synthair_companion.monitors import detector_kernel as K
 from synthair_companion.monitors.config import AccelSection, Criterion, GnssSection
 from synthair_companion.monitors.criteria import FilteredSignal, Persistence
 
 
+def _same_reading(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
+    """Equal component by component, NaN equal to NaN (a receiver's missing axis)."""
+    for x, y in zip(a, b, strict=True):
+        if x != y and not (math.isnan(x) and math.isnan(y)):
+            return False
+    return True
+
+
 class InnovationDetector:
     """One scalar innovation: |x_f| >= Z for T, or |dx_f/dt| >= Z' for T' (Table 3);
-    healthy again when both are below half their thresholds for ``recovery_s``."""
+    healthy again when both are below half their thresholds for ``recovery_s``.
+
+    With numba the state lives in one array and ``detector_kernel`` updates it (the
+    same operations as the objects below, in one call: this runs for every filter
+    step); ``sig`` then reads it. The criteria are fixed at construction."""
 
     def __init__(self, lowpass_hz: float, high: Criterion, derivative: Criterion,
                  recovery_s: float, noise_gain: float = 6.0):
-        self.sig = FilteredSignal(lowpass_hz)
         self.noise_gain = noise_gain
         self._t: float | None = None
         self.high, self.derivative = high, derivative
-        self.p_high = Persistence(high.time_s)
-        self.p_der = Persistence(derivative.time_s)
-        self.p_ok = Persistence(recovery_s)
+        self._state = None
+        if K.update_kernel is not None:
+            self._state = np.zeros(K.N_STATE)
+            self._config = _kernel_config(lowpass_hz, high, derivative, recovery_s,
+                                          noise_gain)
+            self.sig: FilteredSignal | _SignalView = _SignalView(self._state, self._config)
+        else:
+            self.sig = FilteredSignal(lowpass_hz)
+            self.p_high = Persistence(high.time_s)
+            self.p_der = Persistence(derivative.time_s)
+            self.p_ok = Persistence(recovery_s)
 
     def reset(self) -> None:
+        st = self._state
+        if st is not None:
+            _reset_state(st)
+            return
         self.sig.reset()
         for p in (self.p_high, self.p_der, self.p_ok):
             p.reset()
@@ -46,27 +74,98 @@ class InnovationDetector:
         """(criterion fired or None, healthy-for-recovery). ``floor`` and ``rate_floor``
         raise the magnitude and derivative thresholds (e.g. to k sigma of the
         innovation, and k sigma per sample interval)."""
-        y = self.sig.update(t_s, x)
-        dy = self.sig.derivative
-        z = max(self.high.threshold, floor, self.noise_gain * self.sig.value_rms)
-        zd = max(self.derivative.threshold, self.noise_gain * self.sig.derivative_rms,
-                 rate_floor)
+        st = self._state
+        if st is not None:
+            r = direct(K.update_kernel)(st, self._config, float(t_s), float(x), float(floor),
+                                        float(rate_floor))
+            if r < 0:
+                self._refused_cutoff()
+            return _FIRED[r >> 1], bool(r & 1)
+        sig = self.sig
+        y = sig.update(t_s, x)
+        dy = sig.derivative
+        value_rms, derivative_rms = sig.rms()
+        z = max(self.high.threshold, floor, self.noise_gain * value_rms)
+        zd = max(self.derivative.threshold, self.noise_gain * derivative_rms, rate_floor)
         fired = None
         if self.derivative.enabled and self.p_der.update(
-                t_s, abs(dy) >= zd and self.sig.noise_known):
+                t_s, abs(dy) >= zd and sig.noise_known):
             fired = "derivative"
         if self.high.enabled and self.p_high.update(t_s, abs(y) >= z):
             fired = fired or "high"
         quiet = abs(y) < z / 2 and abs(dy) < zd / 2
         healthy = self.p_ok.update(t_s, quiet)
         if fired is None and self._t is not None:
-            self.sig.learn_noise(t_s - self._t)
+            sig.learn_noise(t_s - self._t)
         self._t = t_s
         return fired, healthy
+
+    def _refused_cutoff(self) -> None:
+        """Raise what ``butter2_coefficients`` raises on the object path."""
+        c, st = self._config, self._state
+        rate = float(st[K.STATE["rate_hz"]])
+        cutoff = float(c[K.CONFIG["cutoff_hz"]])
+        butter2_coefficients(min(cutoff, float(c[K.CONFIG["max_fraction"]]) * rate), rate)
+        raise AssertionError("detector_kernel refused a cutoff butter2_coefficients takes")
 
     @property
     def value(self) -> float:
         return self.sig.value
+
+
+_FIRED = (None, "derivative", "high")
+
+
+def _kernel_config(lowpass_hz: float, high: Criterion, derivative: Criterion,
+                   recovery_s: float, noise_gain: float) -> np.ndarray:
+    cfg = np.zeros(K.N_CONFIG)
+    for name, value in (
+        ("cutoff_hz", lowpass_hz), ("max_fraction", 0.4), ("noise_gain", noise_gain),
+        ("high_threshold", high.threshold), ("high_time_s", high.time_s),
+        ("high_enabled", 1.0 if high.enabled else 0.0),
+        ("der_threshold", derivative.threshold), ("der_time_s", derivative.time_s),
+        ("der_enabled", 1.0 if derivative.enabled else 0.0), ("recovery_s", recovery_s),
+        ("rms_tau_s", FilteredSignal.RMS_TAU_S), ("warmup_s", FilteredSignal.WARMUP_S),
+    ):
+        cfg[K.CONFIG[name]] = value
+    return cfg
+
+
+def _reset_state(st: np.ndarray) -> None:
+    """``InnovationDetector.reset`` on the kernel state: the low-pass restarts from the
+    next value (FilteredSignal.reset) and the criteria start afresh."""
+    for name in ("primed", "have_prev", "have_prev_t", "derivative", "have_der_since",
+                 "have_high_since", "have_ok_since"):
+        st[K.STATE[name]] = 0.0
+
+
+class _SignalView:
+    """FilteredSignal's readings of a compiled detector's state (read-only)."""
+
+    __slots__ = ("_st", "_cfg")
+
+    def __init__(self, state: np.ndarray, config: np.ndarray):
+        self._st, self._cfg = state, config
+
+    @property
+    def value(self) -> float:
+        return float(self._st[K.STATE["value"]])
+
+    @property
+    def derivative(self) -> float:
+        return float(self._st[K.STATE["derivative"]])
+
+    @property
+    def noise_known(self) -> bool:
+        return bool(self._st[K.STATE["learnt_s"]] >= self._cfg[K.CONFIG["warmup_s"]])
+
+    @property
+    def derivative_rms(self) -> float:
+        return math.sqrt(self._st[K.STATE["ms"]])
+
+    @property
+    def value_rms(self) -> float:
+        return math.sqrt(self._st[K.STATE["vs"]]) if self.noise_known else 0.0
 
 
 class GnssMonitor:
@@ -85,10 +184,8 @@ class GnssMonitor:
         repeated to the last bit (GLOBAL_POSITION_INT is in cm/s; a zeroed receiver
         repeats 0, 0, 0). ``moving``: the vehicle is known to move (estimate or the
         last trusted ground speed). Returns whether the velocity is frozen."""
-        same = self._last_vel is not None and all(
-            a == b or (math.isnan(a) and math.isnan(b))
-            for a, b in zip(vel, self._last_vel, strict=True)
-        )
+        last = self._last_vel
+        same = last is not None and _same_reading(vel, last)
         self._last_vel = vel
         self.frozen = self.p_frozen.update(t_s, same and moving)
         return self.frozen

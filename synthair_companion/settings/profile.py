@@ -162,6 +162,14 @@ class NoiseSection(_Strict):
     #: estimator fuses beta = 0 the same way; without a lateral model, sideslip is
     #: otherwise unobservable.
     r_sideslip: Annotated[float, Field(gt=0)] | None = None
+    #: Zero-vertical-wind pseudo-measurement mu_d = 0 [(m/s)^2], fused where nothing
+    #: else separates w from mu_d (no a_z model, or one de-weighted by the skew
+    #: schedule: hover, paper V.D); None disables it. PX4's wind estimator and
+    #: ArduPilot's EKF3 carry horizontal wind only (vertical wind taken as zero).
+    #: GNSS only sees w + mu_d, and a model error walks the pair apart (a 7 m/s w
+    #: against a -7 m/s mu_d in a simulated VSQP hover); 1 (m/s)^2 is the size of
+    #: low-altitude vertical turbulence (Dryden sigma_w about 1 m/s, moderate).
+    r_vertical_wind: Annotated[float, Field(gt=0)] | None = 1.0
     #: The rate at which the per-step variances above were identified. The paper ran
     #: at 25 Hz; at another rate the process variances scale with dt / (1/25 s).
     reference_rate_hz: Positive = 25.0
@@ -195,9 +203,10 @@ class FilterSection(_Strict):
     gnss_gate_min_mps: Annotated[float, Field(gt=0)] = 3.0
     #: Without a force model the along-track wind is unobservable until the vehicle
     #: turns (Borup et al. V: persistence of excitation). The kinematic estimate is
-    #: marked not valid (and the pitot not judged against it) until the heading has
-    #: changed by this much in total since the filter started [deg].
-    kinematic_min_heading_change_deg: Annotated[float, Field(ge=0)] = 90.0
+    #: marked not valid (and the pitot not judged against it) until the ground course
+    #: has swept this much since the filter started [deg] (core/excitation.py: the
+    #: course, not the heading, which gusts and hover yaw turn too).
+    kinematic_min_course_change_deg: Annotated[float, Field(ge=0)] = 90.0
     #: Initial body-velocity variance [(m/s)^2] (paper: identity).
     p0_velocity: Positive = 1.0
     #: Initial wind variance [(m/s)^2]. The paper sets it to the wind Q, which claims

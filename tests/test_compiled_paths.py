@@ -1,0 +1,156 @@
+"""The compiled hot paths give the numbers of their Python versions to the last bit.
+
+* ``step_kernel``: the numeric body of a filter step (prefilter, vibration noise,
+  prediction, rows, gate, exclusions, update, outputs, flow angles) against
+  ``Pipeline._filter``, through whole logs with the monitors on (GNSS, RPM and pitot
+  faults: exclusions and gated fixes);
+* ``detector_kernel``: ``InnovationDetector.update`` against the object version on
+  random innovations with gaps, resets, NaN and rate changes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+
+import numpy as np
+import pytest
+from conftest import SITL_PLANE, SITL_QUADPLANE
+
+from synthair_companion.core import step_kernel
+from synthair_companion.monitors import detector_kernel, sensors
+from synthair_companion.monitors.config import Criterion
+from synthair_companion.monitors.runner import MonitoredPipeline
+from synthair_companion.offline import process_tlog
+from synthair_companion.settings.profile import load_profile
+from synthair_companion.sim import SimConfig, simulate_to_files
+
+pytestmark = pytest.mark.skipif(step_kernel.step_kernel is None, reason="needs numba")
+
+
+def _rep(x):
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return tuple((f.name, _rep(getattr(x, f.name))) for f in dataclasses.fields(x))
+    if isinstance(x, dict):
+        return tuple(sorted((k, _rep(v)) for k, v in x.items()))
+    if isinstance(x, list | tuple):
+        return tuple(_rep(v) for v in x)
+    if isinstance(x, float):
+        return "nan" if math.isnan(x) else x.hex()
+    return x
+
+
+def _run(log, profile: str, estimator: str | None, compiled: bool, **kw):
+    prof = load_profile(profile)
+    mp = MonitoredPipeline(prof, estimator)
+    if not compiled:
+        mp.pipeline._can_compile = lambda: False
+    run = process_tlog(log, prof, pipeline=mp, parallel=False, **kw)
+    assert mp.pipeline._can_compile() is compiled
+    p = mp.pipeline
+    return (_rep(run.results), _rep(mp.events), _rep(p.counters),
+            _rep((p.ekf.x.tolist(), p.ekf.P.tolist(), p.ekf.accel_var_floor)))
+
+
+@pytest.fixture(scope="module")
+def faulty_vsqp(tmp_path_factory):
+    log = tmp_path_factory.mktemp("compiled") / "vsqp.tlog"
+    simulate_to_files(SimConfig("vsqp-transition", seed=5, duration_s=140.0,
+                                faults=["gnss-zero@45/8", "rpm-zero@75/6",
+                                        "pitot-drop@100/8"]), log)
+    return log
+
+
+@pytest.mark.parametrize("log,profile,estimator,end_s", [
+    (SITL_PLANE, "kinematic", None, 200.0),
+    (SITL_QUADPLANE, "quadplane", "force-model", 200.0),
+    (SITL_QUADPLANE, "quadplane", "kinematic", 120.0),
+])
+def test_compiled_step_equals_the_python_step_on_shared_logs(log, profile, estimator, end_s):
+    fast = _run(log, profile, estimator, True, end_s=end_s)
+    slow = _run(log, profile, estimator, False, end_s=end_s)
+    assert len(fast[0]) > 1000
+    assert fast == slow
+
+
+def test_compiled_step_equals_the_python_step_through_faults(faulty_vsqp):
+    fast = _run(faulty_vsqp, "vsqp", None, True)
+    slow = _run(faulty_vsqp, "vsqp", None, False)
+    assert len(fast[1]) >= 2  # events: exclusions happened
+    assert fast == slow
+
+
+def test_exclusion_bits_follow_the_measurement_names():
+    from synthair_companion.core.pipeline import MEAS_NAMES, _exclusion_bits
+
+    assert _exclusion_bits({"gnss"}) == 0b111
+    assert _exclusion_bits({"accel_z", "sideslip"}) == (1 << MEAS_NAMES.index("accel_z")
+                                                        | 1 << MEAS_NAMES.index("sideslip"))
+
+
+# ------------------------------------------------------------------ detector kernel
+def _detector(compiled: bool, *args) -> sensors.InnovationDetector:
+    kernel = detector_kernel.update_kernel
+    try:
+        if not compiled:
+            detector_kernel.update_kernel = None
+        return sensors.InnovationDetector(*args)
+    finally:
+        detector_kernel.update_kernel = kernel
+
+
+def _same(a: float, b: float) -> bool:
+    return a == b or (a != a and b != b)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_compiled_detector_equals_the_object_detector(seed):
+    rng = random.Random(seed)
+    high = Criterion(threshold=rng.uniform(0.2, 3.0), time_s=rng.choice([0.0, 0.12, 2.0]),
+                     enabled=rng.random() > 0.2)
+    der = Criterion(threshold=rng.uniform(0.5, 30.0), time_s=rng.choice([0.0, 0.12, 0.5]),
+                    enabled=rng.random() > 0.2)
+    args = (rng.choice([0.1, 1.0, 5.0]), high, der, rng.choice([1.0, 5.0]),
+            rng.choice([3.0, 6.0]))
+    fast, slow = _detector(True, *args), _detector(False, *args)
+    assert fast._state is not None and slow._state is None
+    t = 1000.0
+    for _ in range(3000):
+        # mostly regular steps; sometimes a repeat, a step back or a gap (a reset)
+        t += (rng.choice([0.04, 0.1, 0.2]) if rng.random() < 0.97
+              else rng.choice([0.0, -0.5, 1.5, 3.0]))
+        x = rng.gauss(0.0, 1.0) * (10.0 if rng.random() < 0.02 else 1.0)
+        if rng.random() < 0.002:
+            x = math.nan
+        floors = (rng.uniform(0, 2), rng.uniform(0, 5)) if rng.random() < 0.5 else ()
+        assert fast.update(t, x, *floors) == slow.update(t, x, *floors)
+        assert _same(fast.value, slow.value)
+        for name in ("value", "derivative", "noise_known", "derivative_rms", "value_rms"):
+            assert _same(getattr(fast.sig, name), getattr(slow.sig, name)), name
+        if rng.random() < 0.003:
+            fast.reset()
+            slow.reset()
+
+
+def test_detector_state_layout_is_complete():
+    assert sorted(detector_kernel.STATE.values()) == list(range(detector_kernel.N_STATE))
+    assert sorted(detector_kernel.CONFIG.values()) == list(range(detector_kernel.N_CONFIG))
+    assert np.zeros(detector_kernel.N_STATE).shape == (len(detector_kernel.STATE),)
+
+
+def test_norm_threshold_shortcut_answers_as_numpy():
+    """The GNSS consistency check compares numpy's norm with a limit; the shortcut
+    decides from the plain sum of squares away from the threshold, numpy near it."""
+    from synthair_companion.monitors.runner import _norm3, _norm3_below
+
+    rng = np.random.default_rng(4)
+    cases = [tuple(v) + (lim,) for v, lim in zip(rng.normal(0, 2, (20000, 3)),
+                                                  rng.uniform(1.0, 6.0, 20000), strict=True)]
+    for a, b, c in rng.normal(0, 2, (2000, 3)).tolist():  # on the threshold itself
+        cases.append((a, b, c, _norm3(a, b, c)))
+        cases.append((a, b, c, math.nextafter(_norm3(a, b, c), math.inf)))
+    cases += [(math.nan, 0.0, 0.0, 1.0), (math.inf, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0, math.inf),
+              (1e-300, 0.0, 0.0, 1.0), (3.0, 4.0, 0.0, 5.0), (0.0, 0.0, 0.0, math.nan)]
+    for a, b, c, lim in cases:
+        assert _norm3_below(a, b, c, lim) == (_norm3(a, b, c) < lim), (a, b, c, lim)

@@ -1,0 +1,182 @@
+"""The two-process offline path gives exactly what the single-process path gives.
+
+``process_tlog`` runs the log reading, decoding and the pipeline's front in a worker
+process and the filter and monitors here (offline.py). Every output must be the same
+to the last bit as feeding every sample through ``MonitoredPipeline.feed`` in one
+process: step results (every field, inputs included), events and when they are
+popped, counters, statistics, the decoder's and the front's final state. Also: the
+fallbacks and that a failing or dying worker is reported, not waited for.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ALFA, SITL_PLANE, SITL_QUADPLANE, SITL_VTOL
+
+from synthair_companion import offline
+from synthair_companion.core.pipeline import Pipeline
+from synthair_companion.monitors.config import MonitorsSection
+from synthair_companion.monitors.runner import MonitoredPipeline
+from synthair_companion.offline import process_tlog
+from synthair_companion.settings.profile import load_profile
+from synthair_companion.sim import SimConfig, simulate_to_files
+
+
+def _rep(x):
+    """A comparable image of any result object: floats by their bits (NaN equal)."""
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return (type(x).__name__,) + tuple(
+            (f.name, _rep(getattr(x, f.name))) for f in dataclasses.fields(x))
+    if isinstance(x, dict):
+        return tuple(sorted((k, _rep(v)) for k, v in x.items()))
+    if isinstance(x, list | tuple):
+        return tuple(_rep(v) for v in x)
+    if isinstance(x, np.ndarray):
+        return _rep(x.tolist())
+    if isinstance(x, float):
+        return "nan" if math.isnan(x) else x.hex()
+    return x
+
+
+def _run(log, profile: str, parallel: bool, monitors: MonitorsSection | None = None,
+         **kw) -> dict:
+    prof = load_profile(profile)
+    mp = MonitoredPipeline(prof, None, monitors)
+    popped = []
+    run = process_tlog(log, prof, pipeline=mp, parallel=parallel,
+                       on_result=lambda r: popped.append(_rep(mp.pop_events())), **kw)
+    p = mp.pipeline
+    return {
+        "results": _rep(run.results), "reference_wind": _rep(run.reference_wind),
+        "ground_velocity": _rep(run.ground_velocity),
+        "log": _rep((run.log_start_rx_s, run.log_end_rx_s)), "tlog": _rep(run.tlog),
+        "decoder": _rep((run.decoder.stats, run.decoder.time_offset_s,
+                         run.decoder.pitot_ratio, run.decoder.system_id)),
+        "counters": _rep((p.counters, p.sync.counters, p.sync.gap_restarts,
+                          p.sync.last_velocity, p.takeoff.in_air)),
+        "events": _rep(mp.events), "popped": popped, "state": _rep(mp.state),
+        "ekf": _rep((p.ekf.x, p.ekf.P)),
+        "tlog_counts": (run.tlog.records, run.tlog.bad_frames, run.tlog.resyncs),
+    }
+
+
+def _assert_same(log, profile, **kw) -> dict:
+    one = _run(log, profile, False, **kw)
+    two = _run(log, profile, True, **kw)
+    for key in one:
+        assert one[key] == two[key], key
+    return one
+
+
+@pytest.fixture(scope="module")
+def faulty_vsqp(tmp_path_factory) -> Path:
+    """A simulated VSQP flight with GNSS, RPM and pitot faults (events, exclusions)."""
+    log = tmp_path_factory.mktemp("parallel") / "vsqp_faults.tlog"
+    simulate_to_files(SimConfig("vsqp-transition", seed=3, duration_s=150.0,
+                                faults=["gnss-frozen@50/10", "rpm-zero@80/5",
+                                        "pitot-drop@110/10"]), log)
+    return log
+
+
+@pytest.mark.parametrize("log,profile", [
+    (SITL_PLANE, "kinematic"),
+    (SITL_QUADPLANE, "quadplane"),
+    (ALFA, "kinematic"),
+    (SITL_VTOL, "quadplane"),
+])
+def test_shared_logs_give_the_same_outputs_on_both_paths(log, profile):
+    out = _assert_same(log, profile)
+    assert len(out["results"]) > 300
+
+
+def test_a_simulated_flight_with_faults_gives_the_same_outputs(faulty_vsqp):
+    out = _assert_same(faulty_vsqp, "vsqp")
+    assert len(out["events"]) >= 2 and len(out["results"]) > 3000
+
+
+def test_windows_and_disabled_monitors_give_the_same_outputs(faulty_vsqp):
+    _assert_same(faulty_vsqp, "vsqp", start_s=30.0, end_s=100.0)
+    _assert_same(SITL_PLANE, "kinematic", end_s=60.0)
+    _assert_same(faulty_vsqp, "vsqp", monitors=MonitorsSection(enabled=False))
+
+
+def test_a_damaged_log_gives_the_same_outputs(tmp_path):
+    """Bad CRCs, garbage (resyncs), non-finite fields and a cut-off end."""
+    buf = bytearray(SITL_PLANE.read_bytes()[:2_500_000])
+    rng = np.random.default_rng(7)
+    for i in rng.integers(0, len(buf), 400):
+        buf[int(i)] = int(rng.integers(256))
+    buf[1_000_000:1_000_000] = b"\x00\xfe\x13garbage" * 50
+    log = tmp_path / "damaged.tlog"
+    log.write_bytes(bytes(buf))
+    out = _assert_same(log, "kinematic")
+    records, bad_frames, resyncs = out["tlog_counts"]
+    assert records > 10_000 and bad_frames > 50 and resyncs > 0
+
+
+def test_plain_pipeline_and_kept_results_are_the_same(tmp_path):
+    prof = load_profile("quadplane")
+    a = process_tlog(SITL_QUADPLANE, prof, "force-model", end_s=90.0, parallel=False)
+    b = process_tlog(SITL_QUADPLANE, prof, "force-model", end_s=90.0, parallel=True)
+    assert _rep(a.results) == _rep(b.results) and len(a.results) > 1000
+    assert _rep(a.pipeline.counters) == _rep(b.pipeline.counters)
+    assert _rep(a.tlog) == _rep(b.tlog)
+
+
+def test_which_path_is_taken(monkeypatch, tmp_path):
+    prof = load_profile("kinematic")
+    assert offline._use_worker(SITL_PLANE, Pipeline(prof), None)  # large file: auto
+    assert not offline._use_worker(SITL_PLANE, Pipeline(prof), False)
+    assert not offline._use_worker(SITL_PLANE.read_bytes(), Pipeline(prof), True)
+    small = tmp_path / "small.tlog"
+    small.write_bytes(SITL_PLANE.read_bytes()[:200_000])
+    assert not offline._use_worker(small, Pipeline(prof), None)
+    assert offline._use_worker(small, Pipeline(prof), True)
+
+    class Custom(Pipeline):
+        pass
+
+    assert not offline._use_worker(SITL_PLANE, Custom(prof), True)
+    patched = Pipeline(prof)
+    patched.feed = lambda s: None
+    assert not offline._use_worker(SITL_PLANE, patched, True)
+    monkeypatch.setattr(offline.sys, "platform", "darwin")
+    assert not offline._use_worker(SITL_PLANE, Pipeline(prof), True)
+    monkeypatch.setattr(offline.sys, "platform", "linux")
+    monkeypatch.setattr(offline.multiprocessing, "get_all_start_methods", lambda: ["spawn"])
+    assert not offline._use_worker(SITL_PLANE, Pipeline(prof), True)
+
+
+def test_a_failing_worker_is_reported(monkeypatch):
+    def broken(*_a, **_k):
+        raise ValueError("decoder exploded")
+        yield
+
+    monkeypatch.setattr(offline, "iter_sample_batches", broken)
+    with pytest.raises(RuntimeError, match="decoder exploded"):
+        process_tlog(ALFA, load_profile("kinematic"), parallel=True)
+
+
+def test_a_dying_worker_is_reported(monkeypatch):
+    def dies(*_a, **_k):
+        os._exit(3)
+        yield
+
+    monkeypatch.setattr(offline, "iter_sample_batches", dies)
+    with pytest.raises(RuntimeError, match="exited without a result"):
+        process_tlog(ALFA, load_profile("kinematic"), parallel=True)
+
+
+def test_an_error_in_the_callback_stops_the_worker():
+    def on_result(_res):
+        raise KeyError("stop here")
+
+    with pytest.raises(KeyError, match="stop here"):
+        process_tlog(SITL_PLANE, load_profile("kinematic"), on_result=on_result,
+                     parallel=True)
