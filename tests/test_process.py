@@ -113,3 +113,35 @@ def test_bad_usage_exits_2_with_a_reason(tmp_path, capsys):
     assert main(["process", str(ALFA), "--config", str(bad), "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert "vehicle.mass_kg" in err
+
+
+def test_fast_csv_line_is_identical_to_the_general_row():
+    """CsvWriter formats most rows with one %-format; it must equal csv.writer(row())
+    on every row of a real flight and on rows with missing or non-finite fields."""
+    import dataclasses
+    import io
+
+    from synthair_companion.outputs.csv_writer import fast_line, row
+
+    run = process_tlog(SITL_QUADPLANE, load_profile("quadplane"), "force-model",
+                       parallel=False)
+    results = list(run.results[::3])
+    r0 = results[len(results) // 2]
+    results += [
+        dataclasses.replace(r0, pitot_tas_mps=None),
+        dataclasses.replace(r0, alpha_deg=float("nan")),
+        dataclasses.replace(r0, wind_var=(0.1, float("inf"), 0.2)),
+        dataclasses.replace(r0, inputs=dataclasses.replace(r0.inputs, skew_rad=None)),
+        dataclasses.replace(r0, inputs=None),
+        dataclasses.replace(r0, faults={"pitot_fault": 1, "gnss_fault": True}),
+        dataclasses.replace(r0, used=("a,b",)),
+    ]
+    fast = 0
+    for res in results:
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(row(res))
+        line = fast_line(res)
+        if line is not None:
+            fast += 1
+            assert line == buf.getvalue()
+    assert fast >= len(results) - 5  # only the non-finite, no-inputs and comma rows do not

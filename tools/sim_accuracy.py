@@ -11,6 +11,8 @@ flagged valid (after the quick-convergence window) count; "all" also counts the
 converging ones.
 
     .venv/bin/python tools/sim_accuracy.py [--seeds 1 2 3] [--scenario vsqp-transition]
+    .venv/bin/python tools/sim_accuracy.py --scenario jsbsim-loiter --profile c172 \
+        --estimator kinematic
 
 Issue 4 target: overall RMS <= 1.2 m/s, forward <= 0.9 m/s.
 """
@@ -81,12 +83,13 @@ def evaluate(tlog: Path, truth_csv: Path, profile_name: str = "vsqp", seed: int 
 
 
 def run_seed(scenario: str, seed: int, workdir: Path, duration: float | None = None,
-             perturbation: float = 0.15) -> Accuracy:
+             perturbation: float = 0.15, profile: str = "vsqp",
+             estimator: str = "force-model") -> Accuracy:
     tlog = workdir / f"{scenario}-{seed}.tlog"
     truth = workdir / f"{scenario}-{seed}.truth.csv"
     simulate_to_files(SimConfig(scenario, seed=seed, duration_s=duration,
                                 perturbation=perturbation), tlog, truth)
-    return evaluate(tlog, truth, seed=seed)
+    return evaluate(tlog, truth, profile, seed=seed, estimator=estimator)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -95,23 +98,30 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--perturbation", type=float, default=0.15)
+    ap.add_argument("--profile", default="vsqp", help="vehicle profile (default vsqp)")
+    ap.add_argument("--estimator", default="force-model",
+                    help="estimator variant (default force-model)")
     ap.add_argument("--keep", type=Path, help="directory to keep the tlogs and truth CSVs in")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         wd = args.keep or Path(tmp)
         wd.mkdir(parents=True, exist_ok=True)
         print(f"{args.scenario}, perturbation +-{100 * args.perturbation:g} %, estimator "
-              "force-model, profile vsqp; RMS (mean) of airspeed error [m/s], valid outputs")
+              f"{args.estimator}, profile {args.profile}; RMS (mean) of airspeed error [m/s],"
+              " valid outputs")
         print(f"{'seed':>4}  " + "  ".join(f"{p:>16}" for p in (*PHASES, "overall"))
               + f"  {'all outputs':>11}")
         ok = True
         for seed in args.seeds:
-            acc = run_seed(args.scenario, seed, wd, args.duration, args.perturbation)
+            acc = run_seed(args.scenario, seed, wd, args.duration, args.perturbation,
+                           args.profile, args.estimator)
             cells = [f"{acc.rms[p]:6.2f} ({acc.mean[p]:+5.2f})".rjust(16)
                      for p in (*PHASES, "overall")]
             print(f"{seed:>4}  " + "  ".join(cells) + f"  {acc.rms_all_outputs:11.2f}")
             ok &= acc.rms["overall"] <= TARGET_OVERALL_MPS
             ok &= not acc.rms["forward"] > TARGET_FORWARD_MPS
+        if (args.scenario, args.profile) != ("vsqp-transition", "vsqp"):
+            return 0  # the issue's targets are for the VSQP flight only
         print(f"target: overall <= {TARGET_OVERALL_MPS} m/s, forward <= {TARGET_FORWARD_MPS} m/s:"
               f" {'met' if ok else 'NOT met'}")
     return 0 if ok else 1

@@ -58,12 +58,66 @@ def row(res: StepResult) -> list[str]:
     ]
 
 
+# One %-format per row: the per-field f-strings and csv.writer of ``row`` cost
+# 35-40 us a row, as much as the filter step itself (benchmarks/bench_core.py).
+# Used when every float present is finite; anything else takes ``row``, which the
+# tests hold this line identical to.
+_LINE = (
+    "%.6f,%.4f,%.4f,%s,%.4f,%.4f,%.4f,%.3f,%.3f,%d,%d,%d,%d,"
+    "%.6f,%s,%s,%.6f,%.6f,%.6f,%.4f,%.4f,%.4f,%s,%s,%s,%s\n"
+)
+_CSV_SPECIAL = frozenset(',"\r\n')
+
+
+def fast_line(res: StepResult) -> str | None:
+    """The row as one CSV line, or None when a field needs the general path."""
+    inp = res.inputs
+    if inp is None:
+        return None
+    used = "|".join(res.used)
+    if _CSV_SPECIAL.intersection(used):
+        return None
+    meas, skew = res.pitot_tas_mps, inp.skew_rad
+    pusher, hover = inp.pusher_rpm, inp.hover_rpm
+    wn, we, wd = res.wind_ned_mps
+    vn, ve, vd = res.wind_var
+    u, v, w = res.vel_body_mps
+    a = res.airspeed_mps
+    total = (res.rx_s + a + res.airspeed_sigma_mps + wn + we + wd + res.alpha_deg
+             + res.beta_deg + res.t_s + vn + ve + vd + u + v + w)
+    for x in (meas, skew, pusher, hover):
+        if x is not None:
+            total += x
+    # A sum is finite only if every term is (an overflow just takes the slow path).
+    if not math.isfinite(total):
+        return None
+    f = res.faults
+    return _LINE % (
+        res.rx_s, a, res.airspeed_sigma_mps, "" if meas is None else f"{meas:.4f}",
+        wn, we, wd,
+        res.alpha_deg, res.beta_deg,
+        f.get("pitot_fault", 0), f.get("gnss_fault", 0),
+        f.get("accel_fault", 0), f.get("rpm_fault", 0),
+        res.t_s, "1" if res.valid else "0",
+        "" if meas is None else f"{meas - a:.4f}",
+        vn, ve, vd, u, v, w,
+        "" if skew is None else f"{math.degrees(skew):.2f}",
+        "" if pusher is None else f"{pusher:.1f}",
+        "" if hover is None else f"{hover:.1f}", used,
+    )
+
+
 class CsvWriter:
     def __init__(self, fh: IO[str]):
+        self._fh = fh
         self._w = csv.writer(fh, lineterminator="\n")
         self._w.writerow(COLUMNS)
         self.rows = 0
 
     def write(self, res: StepResult) -> None:
-        self._w.writerow(row(res))
+        line = fast_line(res)
+        if line is None:
+            self._w.writerow(row(res))
+        else:
+            self._fh.write(line)
         self.rows += 1
