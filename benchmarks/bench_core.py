@@ -20,6 +20,7 @@ import argparse
 import os
 import resource
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -122,6 +123,19 @@ def main(argv=None) -> int:
                   f"  (CPU per step: {cpu / n * 1e6:4.0f} us here,"
                   f" {worker / n * 1e6:4.0f} us worker)")
         print(f"  (load average after: {os.getloadavg()[0]:.2f})")
+        if args.hour:
+            # what a user types: the whole command, interpreter start and the CSV and
+            # events files included
+            cmd = [sys.executable, "-m", "synthair_companion", "process", str(hour),
+                   "--profile", "vsqp", "--out", str(Path(tmp) / "hour.csv"),
+                   "--events", str(Path(tmp) / "hour.jsonl"), "--quiet"]
+            t = time.perf_counter()
+            subprocess.run(cmd, check=True)
+            wall = time.perf_counter() - t
+            with open(Path(tmp) / "hour.csv") as fh:
+                n = sum(1 for _ in fh) - 1
+            print(f"  `synthair process --out CSV --events JSONL`, one hour: {n} rows in"
+                  f" {wall:.2f} s = {n / wall:.0f} steps/s")
     return 0
 
 
