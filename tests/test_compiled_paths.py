@@ -154,3 +154,57 @@ def test_norm_threshold_shortcut_answers_as_numpy():
               (1e-300, 0.0, 0.0, 1.0), (3.0, 4.0, 0.0, 5.0), (0.0, 0.0, 0.0, math.nan)]
     for a, b, c, lim in cases:
         assert _norm3_below(a, b, c, lim) == (_norm3(a, b, c) < lim), (a, b, c, lim)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_glr_equals_the_numpy_glr(seed):
+    """The ramp GLR's compiled evaluation adds in numpy's cumsum order: same numbers,
+    first maximum included (ties, windows too young for any onset, constant data)."""
+    from synthair_companion.core.ekf_kernels import HAVE_NUMBA
+    from synthair_companion.monitors.glr import glr_evaluate, glr_evaluate_py
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba cannot run here: only the numpy path exists")
+    rng = np.random.default_rng(seed)
+    for _ in range(400):
+        n = int(rng.integers(0, 200))
+        w = rng.choice([0.05, 0.1, 0.126], n) * rng.uniform(0.9, 1.1, n)
+        w[:1] = 0.0
+        t = 1000.0 + np.cumsum(w)
+        kind = rng.integers(0, 3)
+        d = (rng.normal(0, 1, n) if kind == 0 else np.zeros(n) if kind == 1
+             else -2.5 * np.maximum(t - t[n // 2], 0) if n else np.zeros(0))
+        sigma = float(rng.uniform(0.3, 3.0))
+        md = float(rng.choice([0.0, 1.2, 50.0]))
+        assert glr_evaluate(t, d, w, md, sigma) == glr_evaluate_py(t, d, w, md, sigma)
+
+
+def test_glr_window_buffer_matches_a_plain_window():
+    """RampGlr keeps its window in growing, compacted arrays; it must hold exactly the
+    samples of the last window_s seconds, as a plain list would."""
+    from synthair_companion.monitors.glr import RampGlr, glr_evaluate_py
+
+    rng = np.random.default_rng(7)
+    g = RampGlr(6.0)
+    ts, ds, ws = [], [], []
+    t = 0.0
+    for k in range(5000):
+        t += float(rng.choice([0.02, 0.05, 0.1])) if k % 997 else 1.5  # a gap resets
+        r = float(rng.normal())
+        base = g.baseline
+        g.update(t, r, 1.0, freeze_baseline=True)
+        if k % 997 == 0 or base is None:
+            ts, ds, ws = [], [], []
+            base = r
+        ws.append(t - ts[-1] if ts else 0.0)
+        ts.append(t)
+        ds.append(r - base)
+        while ts[0] < t - 6.0:
+            del ts[0], ds[0], ws[0]
+        i0, i1 = g._i0, g._i1
+        assert g._buf[0, i0:i1].tolist() == ts and g._buf[1, i0:i1].tolist() == ds
+        assert g._buf[2, i0:i1].tolist() == ws
+        if k % 10 == 0:
+            st = g._evaluate(1.0)
+            assert (st.statistic, st.slope_mps2, st.error_mps, st.onset_s) == glr_evaluate_py(
+                np.array(ts), np.array(ds), np.array(ws), g.min_duration_s, 1.0)

@@ -19,10 +19,11 @@ while the statistic is elevated so a slow fault is not absorbed into it.
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+
+from synthair_companion.core.ekf_kernels import _njit
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,10 +34,86 @@ class GlrState:
     onset_s: float
 
 
+def glr_evaluate_py(t_abs: np.ndarray, d: np.ndarray, w: np.ndarray,
+                    min_duration_s: float, sigma: float) -> tuple[float, float, float, float]:
+    """max over onsets of L(t0), with its slope, error and onset (see the module text);
+    numpy. ``t_abs`` [s], ``d`` [m/s], ``w`` the sample intervals [s]."""
+    n = t_abs.shape[0]
+    if n < 3:
+        return 0.0, 0.0, 0.0, 0.0
+    t = t_abs - t_abs[-1]  # relative times (<= 0) for numerical conditioning
+    # suffix sums S_x[j] = sum_{i >= j} x_i of five series at once
+    dw, tw = d * w, t * w
+    a, b, c, e, f = np.cumsum(np.stack((dw * t, dw, tw * t, tw, w))[:, ::-1], axis=1)[:, ::-1]
+    tj = t
+    num = a - tj * b                     # sum d (t - tj) dt
+    den = c - 2.0 * tj * e + tj * tj * f  # sum (t - tj)^2 dt
+    # onsets at least min_duration_s old: a ramp fitted to a few samples is noise
+    ok = (den > 1e-9) & (-tj >= min_duration_s)
+    if not ok.any():
+        return 0.0, 0.0, 0.0, 0.0
+    lam = np.where(ok, num * num / np.where(ok, den, 1.0), 0.0) / (sigma * sigma)
+    j = int(np.argmax(lam))
+    slope = num[j] / den[j] if ok[j] else 0.0
+    return float(lam[j]), float(slope), float(slope * -tj[j]), float(tj[j])
+
+
+def _glr_evaluate_nb(t_abs, d, w, min_duration_s, sigma):
+    """``glr_evaluate_py`` as one loop (compiled): the same additions in the same order
+    (numpy's cumsum is sequential), so the same numbers (tests/test_compiled_paths.py)."""
+    n = t_abs.shape[0]
+    if n < 3:
+        return 0.0, 0.0, 0.0, 0.0
+    t_last = t_abs[n - 1]
+    a = b = c = e = f = 0.0
+    best, best_j, best_num, best_den, best_ok, any_ok = 0.0, 0, 0.0, 0.0, False, False
+    lam_j = np.empty(n)
+    num_j = np.empty(n)
+    den_j = np.empty(n)
+    ok_j = np.zeros(n, dtype=np.bool_)
+    for j in range(n - 1, -1, -1):
+        tj = t_abs[j] - t_last
+        dw = d[j] * w[j]
+        tw = tj * w[j]
+        a += dw * tj
+        b += dw
+        c += tw * tj
+        e += tw
+        f += w[j]
+        num = a - tj * b
+        den = c - 2.0 * tj * e + tj * tj * f
+        ok = (den > 1e-9) and (-tj >= min_duration_s)
+        num_j[j] = num
+        den_j[j] = den
+        ok_j[j] = ok
+        lam_j[j] = (num * num / den) / (sigma * sigma) if ok else 0.0
+        any_ok = any_ok or ok
+    if not any_ok:
+        return 0.0, 0.0, 0.0, 0.0
+    best, best_j = lam_j[0], 0
+    for j in range(1, n):
+        if lam_j[j] > best:  # the first maximum, as np.argmax
+            best, best_j = lam_j[j], j
+    best_ok = ok_j[best_j]
+    best_num, best_den = num_j[best_j], den_j[best_j]
+    tj = t_abs[best_j] - t_last
+    slope = best_num / best_den if best_ok else 0.0
+    return best, slope, slope * -tj, tj
+
+
+glr_evaluate = (_njit(cache=True, nogil=True)(_glr_evaluate_nb) if _njit is not None
+                else glr_evaluate_py)
+
+
 class RampGlr:
     """``eval_period_s``: the statistic is re-evaluated at most this often (10 Hz); a
     ramp test needs no more, and it keeps the cost per pitot sample small.
-    ``min_duration_s``: only onsets at least this old are candidates."""
+    ``min_duration_s``: only onsets at least this old are candidates.
+
+    The window lives in three preallocated arrays (start/end indices, compacted when
+    the start passes half the capacity), so an evaluation is one compiled call on
+    array views instead of a conversion of deques (140 us a call, most of the pitot
+    monitor's cost)."""
 
     def __init__(self, window_s: float, baseline_tau_s: float = 10.0,
                  eval_period_s: float = 0.1, min_duration_s: float = 1.2):
@@ -45,36 +122,49 @@ class RampGlr:
         self.eval_period_s = eval_period_s
         self._next_eval = -float("inf")
         self.baseline_tau_s = baseline_tau_s
-        self._t: deque[float] = deque()
-        self._d: deque[float] = deque()
-        self._dt: deque[float] = deque()
+        self._buf = np.empty((3, 256))  # rows: t [s], d [m/s], dt [s]
+        self._i0 = 0
+        self._i1 = 0
         self.baseline: float | None = None
         self.last = GlrState(0.0, 0.0, 0.0, 0.0)
 
     def reset(self) -> None:
-        self._t.clear()
-        self._d.clear()
-        self._dt.clear()
+        self._i0 = self._i1 = 0
         self.baseline = None
         self.last = GlrState(0.0, 0.0, 0.0, 0.0)
         self._next_eval = -float("inf")
 
+    def _append(self, t_s: float, d: float, dt: float) -> None:
+        buf = self._buf
+        if self._i1 == buf.shape[1]:
+            live = self._i1 - self._i0
+            if self._i0 < buf.shape[1] // 2:  # more than half live: grow
+                grown = np.empty((3, 2 * buf.shape[1]))
+                grown[:, :live] = buf[:, self._i0:self._i1]
+                self._buf = buf = grown
+            else:
+                buf[:, :live] = buf[:, self._i0:self._i1].copy()
+            self._i0, self._i1 = 0, live
+        i = self._i1
+        buf[0, i] = t_s
+        buf[1, i] = d
+        buf[2, i] = dt
+        self._i1 = i + 1
+
     def update(self, t_s: float, residual: float, sigma: float, freeze_baseline: bool) -> GlrState:
         if self.baseline is None:
             self.baseline = residual
-        prev_t = self._t[-1] if self._t else None
+        prev_t = self._buf[0, self._i1 - 1] if self._i1 > self._i0 else None
         dt = t_s - prev_t if prev_t is not None else 0.0
         if prev_t is not None and not 0.0 < dt < 1.0:
             self.reset()
             self.baseline = residual
             dt = 0.0
-        self._t.append(t_s)
-        self._d.append(residual - self.baseline)
-        self._dt.append(dt)
-        while self._t and self._t[0] < t_s - self.window_s:
-            self._t.popleft()
-            self._d.popleft()
-            self._dt.popleft()
+        self._append(t_s, residual - self.baseline, dt)
+        t_row = self._buf[0]
+        lo = t_s - self.window_s
+        while self._i0 < self._i1 and t_row[self._i0] < lo:
+            self._i0 += 1
         if t_s >= self._next_eval - 1e-9:
             self._next_eval = t_s + self.eval_period_s
             self.last = self._evaluate(sigma)
@@ -85,24 +175,6 @@ class RampGlr:
         return st
 
     def _evaluate(self, sigma: float) -> GlrState:
-        n = len(self._t)
-        if n < 3:
-            return GlrState(0.0, 0.0, 0.0, 0.0)
-        t = np.fromiter(self._t, float, n)
-        t = t - t[-1]  # relative times (<= 0) for numerical conditioning
-        d = np.fromiter(self._d, float, n)
-        w = np.fromiter(self._dt, float, n)
-        # suffix sums S_x[j] = sum_{i >= j} x_i of five series at once
-        dw, tw = d * w, t * w
-        a, b, c, e, f = np.cumsum(np.stack((dw * t, dw, tw * t, tw, w))[:, ::-1], axis=1)[:, ::-1]
-        tj = t
-        num = a - tj * b                     # sum d (t - tj) dt
-        den = c - 2.0 * tj * e + tj * tj * f  # sum (t - tj)^2 dt
-        # onsets at least min_duration_s old: a ramp fitted to a few samples is noise
-        ok = (den > 1e-9) & (-tj >= self.min_duration_s)
-        if not ok.any():
-            return GlrState(0.0, 0.0, 0.0, 0.0)
-        lam = np.where(ok, num * num / np.where(ok, den, 1.0), 0.0) / (sigma * sigma)
-        j = int(np.argmax(lam))
-        slope = num[j] / den[j] if ok[j] else 0.0
-        return GlrState(float(lam[j]), float(slope), float(slope * -tj[j]), float(tj[j]))
+        i0, i1, buf = self._i0, self._i1, self._buf
+        return GlrState(*glr_evaluate(buf[0, i0:i1], buf[1, i0:i1], buf[2, i0:i1],
+                                      self.min_duration_s, sigma))
