@@ -2,10 +2,12 @@
 
 The issue's targets (force-model estimator, ``vsqp`` profile, ``vsqp-transition``,
 6 m/s wind, moderate turbulence, truth coefficients perturbed +-15 %: RMS at most
-1.2 m/s overall and 0.9 m/s in forward flight) are NOT met yet: 1.15-1.64 m/s overall
-and 0.78-1.86 m/s forward over seeds 1-4 (tools/sim_accuracy.py prints the table; the
-README has it). What is tested here is what holds: the model earns its place (it beats
-the kinematic estimator on the same flights in every phase it is designed for).
+1.2 m/s overall and 0.9 m/s in forward flight) are NOT met yet: 0.76-1.73 m/s overall
+and 0.56-2.05 m/s forward over seeds 1-12 (tools/sim_accuracy.py prints the table; the
+README has it). The opt-in model-bias state (test_model_bias.py) does not change that
+under this scenario's moderate turbulence. What is tested here is what holds: the
+model earns its place (it beats the kinematic estimator on the same flights in every
+phase it is designed for).
 
 ``test_simulator_is_consistent_with_the_estimator``: with the truth equal to the
 estimator's own model, no unmodelled effects and no turbulence, the estimator must

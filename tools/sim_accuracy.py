@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from synthair_companion.offline import process_tlog
-from synthair_companion.settings.profile import load_profile
+from synthair_companion.settings.profile import Profile, load_profile
 from synthair_companion.sim import SimConfig, simulate_to_files
 from synthair_companion.sim.engine import TRUTH_COLUMNS
 
@@ -57,10 +57,12 @@ def read_truth(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
-def evaluate(tlog: Path, truth_csv: Path, profile_name: str = "vsqp", seed: int = 0,
+def evaluate(tlog: Path, truth_csv: Path, profile_name: str | Profile = "vsqp", seed: int = 0,
              estimator: str = "force-model") -> Accuracy:
+    """``profile_name``: a profile's name, or the Profile itself (a modified one)."""
     truth = read_truth(truth_csv)
-    run = process_tlog(tlog, load_profile(profile_name), estimator)
+    prof = load_profile(profile_name) if isinstance(profile_name, str) else profile_name
+    run = process_tlog(tlog, prof, estimator)
     t_truth = truth["t_s"]
     rx = np.array([r.rx_s for r in run.results])
     est = np.array([r.airspeed_mps for r in run.results])

@@ -1,11 +1,15 @@
 """The synthetic air data EKF (paper Section V and Appendix B, Eq. 42-57).
 
-State  x = [u, v, w, mu_n, mu_e, mu_d]  (body FRD air velocity [m/s], NED wind [m/s])
+State  x = [u, v, w, mu_n, mu_e, mu_d]  (body FRD air velocity [m/s], NED wind [m/s]),
+       optionally followed by model-bias states b_i [m/s^2], one per body axis i listed
+       in ``bias_axes`` (opt-in per profile, ``NoiseSection.q_model_bias``)
 Inputs   accelerometer a (specific force, FRD) [m/s^2], gyro omega [rad/s], attitude
          R_Eb, and the force model's actuator inputs.
 Measurements (any subset per step)
   * GNSS NED velocity, Eq. 2:  V^E = R_Eb [u v w]^T + mu
-  * model specific force, Eq. 30-32:  a_m = F(u, v, w, inputs) / m, per body axis
+  * model specific force, Eq. 30-32:  a_m = F(u, v, w, inputs) / m, per body axis;
+    with a bias state on axis i:  a_i = F_i(u, v, w, inputs) / m + g(Lambda) b_i,
+    g = sin^2(Lambda) (``pipeline.model_bias_gain``; Lambda the wing skew)
   * zero sideslip pseudo-measurement (kinematic variant):  v = 0
 
 Prediction, Eq. 3-4 with constant omega and b = R_bE g + a over the step, solved
@@ -13,8 +17,30 @@ exactly rather than by the Euler step of Eq. 51:
 
   v(t + dt) = exp(-[omega]x dt) v(t) + Gamma b,   Gamma = int_0^dt exp(-[omega]x s) ds
   mu(t + dt) = mu(t)
+  b_i(t + dt) = b_i(t)      (random walk: E[(b_i(t + dt) - b_i(t))^2] = q_b,i dt)
 
 so the state transition Jacobian F = blockdiag(exp(-[omega]x dt), I) is exact.
+
+The model-bias states (opt-in, off in every shipped profile). The force model's
+coefficients are identified on one airframe and flight; on another they are wrong by
+some percent, and a coefficient error is a specific-force error: with the VSQP's
+coefficients perturbed +-15 % the pusher's K1 RPM^2 term alone is off by up to 5 N at
+cruise (0.7 m/s^2 on a_x), which the filter, trusting a_x = F_x(u)/m, turns into an
+airspeed error of that over |dF_x/du|/m = 0.35 1/s. b_i carries that error as a slowly
+varying offset of the model. It is observable only through the kinematics: GNSS
+velocity V = R_Eb v + mu over changes of heading (turns) separates the air velocity
+from a slowly varying wind, and then a_i - F_i(v)/m is g b_i; in straight flight
+(v, mu, b) share one unobserved direction. That holds while the wind is what the
+random walk says it is. In turbulence it is not: a gust is a change of mu that only
+the model sees, and a bias absorbs gusts the way the wind state would. On simulated
+VSQP flights (``vsqp-transition``, +-15 % coefficients, q_b = 1e-6 (m/s^2)^2/s on
+a_x) it cuts the forward-flight RMS error of the worst seeds from 2.0 to 0.3 m/s
+without turbulence and from 1.7-2.1 to 0.6-0.7 m/s in light Dryden turbulence (a seed
+whose model was nearly right gets worse, 0.45 to 0.8 m/s), but makes every seed
+worse in moderate turbulence (sigma_u 2.2 m/s, L_u 200 m): there the gusts alone put
+an ideal batch fit of a constant airspeed offset over a whole forward-flight phase
+off by about 0.75 m/s RMS (up to 1.35 m/s), and the filter's bias wanders further.
+
 Process noise (Eq. 36, Eq. 48): accelerometer noise enters v directly; gyro noise
 enters as v x w_omega, i.e. L_omega = [v]x. The update uses the Joseph form
 P = (I - KH) P (I - KH)^T + K R K^T, then symmetrises (the public C++ port's plain
@@ -33,6 +59,7 @@ import numpy as np
 
 from synthair_companion.core.ekf_kernels import (
     GRAVITY_MPS2,
+    MAX_BIAS_STATES,
     all_finite,
     outputs_kernel,
     predict_kernel,
@@ -86,20 +113,34 @@ class Noise:
     r_accel_model: np.ndarray
     r_sideslip: float | None
     reference_rate_hz: float
+    #: model-bias random-walk density per body axis [(m/s^2)^2/s] (``bias_axes`` only)
+    q_model_bias: np.ndarray | None = None
 
 
 class AirDataEkf:
-    """6-state EKF. Owns only x and P; the pipeline decides what to fuse."""
+    """6-state EKF (plus one model-bias state per axis in ``bias_axes``, body axis
+    indices 0-2 for x, y, z, in state order after the wind). Owns only x and P; the
+    pipeline decides what to fuse."""
 
-    __slots__ = ("x", "P", "_noise", "_qa_diag", "_qg_diag", "_qw_diag", "_ref_hz",
-                 "accel_var_floor")
+    __slots__ = ("x", "P", "_noise", "_qa_diag", "_qg_diag", "_qw_diag", "_qb_diag",
+                 "_ref_hz", "accel_var_floor", "bias_axes", "n")
 
-    def __init__(self, noise: Noise):
+    def __init__(self, noise: Noise, bias_axes: tuple[int, ...] = ()):
+        if len(bias_axes) > MAX_BIAS_STATES or any(a not in (0, 1, 2) for a in bias_axes):
+            raise ValueError(f"bias_axes must be up to 3 body axes 0-2, not {bias_axes}")
+        #: body axis of each model-bias state x[6 + k] (0 x, 1 y, 2 z)
+        self.bias_axes = tuple(int(a) for a in bias_axes)
+        #: state dimension
+        self.n = 6 + len(self.bias_axes)
         self.noise = noise
         #: per-axis lower bound on the accelerometer variance (adaptive, see pipeline)
         self.accel_var_floor: np.ndarray | tuple[float, float, float] | None = None
-        self.x = np.zeros(6)
-        self.P = np.eye(6)
+        self.x = np.zeros(self.n)
+        self.P = np.eye(self.n)
+
+    def bias_state(self, axis: int) -> int:
+        """Index in x of the model-bias state of body axis ``axis``, or -1."""
+        return 6 + self.bias_axes.index(axis) if axis in self.bias_axes else -1
 
     @property
     def noise(self) -> Noise:
@@ -112,15 +153,24 @@ class AirDataEkf:
         self._qa_diag = tuple(float(q) for q in noise.q_accel)
         self._qg_diag = tuple(float(q) for q in noise.q_gyro)
         self._qw_diag = tuple(float(q) for q in noise.q_wind)
+        qb = noise.q_model_bias
+        if self.bias_axes and qb is None:
+            raise ValueError("a filter with model-bias states needs noise.q_model_bias")
+        # per bias state, padded with zeros to MAX_BIAS_STATES (predict's layout)
+        qbs = [float(qb[a]) for a in self.bias_axes]
+        self._qb_diag = tuple(qbs + [0.0] * (MAX_BIAS_STATES - len(qbs)))
         self._ref_hz = float(noise.reference_rate_hz)
 
     # -- initial conditions (paper V.C) -------------------------------------------
-    def initialise(self, vel_body_mps: np.ndarray, p0_velocity: float, wind_var: np.ndarray):
+    def initialise(self, vel_body_mps: np.ndarray, p0_velocity: float, wind_var: np.ndarray,
+                   bias_var: float = 0.0):
         """Body velocity as given (zero in the paper), wind zero; P0 identity-like with
-        the wind variances set to their process noise value (paper V.C)."""
-        self.x = np.zeros(6)
+        the wind variances set to their process noise value (paper V.C). Model biases
+        zero with variance ``bias_var`` [(m/s^2)^2]."""
+        self.x = np.zeros(self.n)
         self.x[:3] = vel_body_mps
-        self.P = np.diag(np.concatenate((np.full(3, p0_velocity), wind_var)))
+        self.P = np.diag(np.concatenate((np.full(3, p0_velocity), wind_var,
+                                         np.full(self.n - 6, bias_var))))
 
     # -- prediction ------------------------------------------------------------------
     def predict(
@@ -135,7 +185,8 @@ class AirDataEkf:
 
         ``accel``, ``gyro``: FRD vectors (any sequence of 3 floats); ``r_eb``: R_Eb as a
         3x3 array or nested sequence (only its third row, R_bE's gravity column, is
-        read). Q_v = Q_a + [v]x Q_g [v]x^T for diagonal Q_g (Eq. 36, 48), Q_mu = q_wind dt.
+        read). Q_v = Q_a + [v]x Q_g [v]x^T for diagonal Q_g (Eq. 36, 48), Q_mu = q_wind dt,
+        Q_b = q_model_bias dt (the model-bias random walk, not scaled by ``wind_q_gain``).
         """
         a1, a2, a3 = self._qa_diag
         fl = self.accel_var_floor
@@ -143,11 +194,13 @@ class AirDataEkf:
             a1, a2, a3 = max(a1, fl[0]), max(a2, fl[1]), max(a3, fl[2])
         g1, g2, g3 = self._qg_diag
         qw1, qw2, qw3 = self._qw_diag
+        qb1, qb2, qb3 = self._qb_diag
         kw = dt * wind_q_gain
         r2 = r_eb[2]
         prm = np.array((
             dt, accel[0], accel[1], accel[2], gyro[0], gyro[1], gyro[2], r2[0], r2[1], r2[2],
             a1, a2, a3, g1, g2, g3, dt * self._ref_hz, qw1 * kw, qw2 * kw, qw3 * kw,
+            qb1 * dt, qb2 * dt, qb3 * dt,
         ), dtype=float)
         predict_kernel(self.x, self.P, prm)
 
@@ -161,7 +214,8 @@ class AirDataEkf:
         return s_diag
 
     def update_packed(self, hyr: np.ndarray) -> np.ndarray:
-        """:meth:`update` with H, y and R diagonal packed as one m x 8 array [H | y | r]."""
+        """:meth:`update` with H, y and R diagonal packed as one m x (n + 2) array
+        [H | y | r]."""
         s_diag = np.empty(len(hyr))
         if update_packed_kernel(self.x, self.P, hyr, s_diag) != 0:
             raise np.linalg.LinAlgError("singular innovation covariance")
@@ -175,9 +229,13 @@ class AirDataEkf:
 
     # -- measurement models --------------------------------------------------------------
     def gnss_model(self, r_eb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Eq. 2: predicted NED ground velocity and its 3x6 Jacobian [R_Eb, I]."""
-        h = r_eb @ self.x[:3] + self.x[3:]
-        return h, np.hstack((r_eb, np.eye(3)))
+        """Eq. 2: predicted NED ground velocity and its 3 x n Jacobian [R_Eb, I, 0]."""
+        h = r_eb @ self.x[:3] + self.x[3:6]
+        return h, np.hstack((r_eb, np.eye(3), np.zeros((3, self.n - 6))))
+
+    def model_bias(self) -> tuple[float, ...]:
+        """The model-bias states [m/s^2], in ``bias_axes`` order (empty without)."""
+        return tuple(self.x[6:].tolist())
 
     # -- outputs ----------------------------------------------------------------------------
     def airspeed(self) -> tuple[float, float]:

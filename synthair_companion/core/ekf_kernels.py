@@ -7,8 +7,12 @@ compiled call each:
 
 * :func:`predict_kernel` -- Eq. 3-4 and Eq. 52: Phi = exp(-[omega]x dt) and Gamma by
   Rodrigues' formula (see ``ekf.rotation_integrals``), v <- Phi v + Gamma b,
-  P <- F P F^T + Q with F = blockdiag(Phi, I) exploited (the wind block is unchanged
-  by F), Q_v = Q_a + [v]x Q_g [v]x^T (Eq. 36, 48) and Q_mu = q_wind dt.
+  P <- F P F^T + Q with F = blockdiag(Phi, I) exploited (the wind block, and the
+  model-bias block of a filter that has one, are unchanged by F),
+  Q_v = Q_a + [v]x Q_g [v]x^T (Eq. 36, 48), Q_mu = q_wind dt and Q_b = q_b dt.
+
+Every kernel takes the state dimension from x (6, or 6 plus the model-bias states of
+``ekf.AirDataEkf``); with 6 states the operations are those of the 6-state filter.
 * :func:`update_kernel` -- Eq. 53-57, Joseph form: S = H P H^T + R, K = P H^T S^-1
   (Cholesky; Gaussian elimination with partial pivoting if round-off made S
   indefinite), x <- x + K y, P <- (I - KH) P (I - KH)^T + K R K^T, symmetrised.
@@ -34,8 +38,11 @@ GRAVITY_MPS2 = 9.80665
 
 #: Layout of the predict parameter vector (one array so the call checks one argument).
 #: dt, accel (3), gyro (3), third row of R_Eb (3), accel variance (3, floor applied),
-#: gyro variance (3), the dt * reference-rate scale, wind variance * dt * gain (3).
-PREDICT_PARAMS = 20
+#: gyro variance (3), the dt * reference-rate scale, wind variance * dt * gain (3),
+#: then the model-bias random-walk variance q_b * dt of each bias state (x[6:], at most
+#: ``MAX_BIAS_STATES``; read only for a filter that has them).
+MAX_BIAS_STATES = 3
+PREDICT_PARAMS = 20 + MAX_BIAS_STATES
 
 
 def rodrigues_coefficients(wx: float, wy: float, wz: float, dt: float
@@ -78,6 +85,8 @@ def add_process_noise(P: np.ndarray, x: np.ndarray, prm: np.ndarray) -> None:
     P[3, 3] += prm[17]
     P[4, 4] += prm[18]
     P[5, 5] += prm[19]
+    for i in range(6, x.shape[0]):  # model-bias random walk, E[(b_k+1 - b_k)^2] = q_b dt
+        P[i, i] += prm[14 + i]
 
 
 def _predict_py(x: np.ndarray, P: np.ndarray, prm: np.ndarray) -> None:
@@ -87,7 +96,7 @@ def _predict_py(x: np.ndarray, P: np.ndarray, prm: np.ndarray) -> None:
     dt = float(prm[0])
     phi, gam = rotation_integrals((float(prm[4]), float(prm[5]), float(prm[6])), dt)
     x[:3] = phi @ x[:3] + gam @ (prm[1:4] + GRAVITY_MPS2 * prm[7:10])
-    f = np.eye(6)
+    f = np.eye(len(x))
     f[:3, :3] = phi
     Pn = f @ P @ f.T
     add_process_noise(Pn, x, prm)
@@ -109,14 +118,15 @@ def _update_py(x: np.ndarray, P: np.ndarray, h_rows: np.ndarray, innov: np.ndarr
             return 1
     k = kt.T
     x += k @ innov
-    a = np.eye(6) - k @ h_rows
+    a = np.eye(len(x)) - k @ h_rows
     Pn = a @ P @ a.T + (k * r_diag) @ kt
     P[:, :] = 0.5 * (Pn + Pn.T)
     return 0
 
 
 def _update_packed_py(x: np.ndarray, P: np.ndarray, hyr: np.ndarray, s_diag: np.ndarray) -> int:
-    return _update_py(x, P, hyr[:, :6], hyr[:, 6], hyr[:, 7], s_diag)
+    n = len(x)
+    return _update_py(x, P, hyr[:, :n], hyr[:, n], hyr[:, n + 1], s_diag)
 
 
 def _quad_forms_py(P: np.ndarray, h_rows: np.ndarray, out: np.ndarray) -> None:
@@ -128,7 +138,7 @@ def _outputs_py(x: np.ndarray, P: np.ndarray, out: np.ndarray) -> None:
 
     va, sig = airspeed_of(x, P)
     out[0], out[1], out[2] = va, sig, 1.0 if _all_finite_py(x, P) else 0.0
-    out[3:9] = x
+    out[3:9] = x[:6]
     out[9], out[10], out[11] = P[3, 3], P[4, 4], P[5, 5]
 
 
@@ -167,15 +177,17 @@ def _predict_nb(x, P, prm):  # pragma: no cover - compiled
     for i in range(3):
         x[i] = (phi[i, 0] * x0 + phi[i, 1] * x1 + phi[i, 2] * x2) + (
             gam[i, 0] * b0 + gam[i, 1] * b1 + gam[i, 2] * b2)
-    # F P F^T with F = blockdiag(Phi, I): Pvv <- Phi Pvv Phi^T, Pvm <- Phi Pvm
-    t = np.empty((3, 6))
+    # F P F^T with F = blockdiag(Phi, I): Pvv <- Phi Pvv Phi^T, Pvm <- Phi Pvm (m: the
+    # wind and any model-bias states, both random walks)
+    n = x.shape[0]
+    t = np.empty((3, n))
     for i in range(3):
-        for j in range(6):
+        for j in range(n):
             t[i, j] = phi[i, 0] * P[0, j] + phi[i, 1] * P[1, j] + phi[i, 2] * P[2, j]
     for i in range(3):
         for j in range(3):
             P[i, j] = t[i, 0] * phi[j, 0] + t[i, 1] * phi[j, 1] + t[i, 2] * phi[j, 2]
-        for j in range(3, 6):
+        for j in range(3, n):
             P[i, j] = t[i, j]
             P[j, i] = t[i, j]
     _add_q(P, x, prm)
@@ -183,26 +195,27 @@ def _predict_nb(x, P, prm):  # pragma: no cover - compiled
 
 def _update_nb(x, P, h, y, r, s_diag):  # pragma: no cover - compiled
     m = h.shape[0]
-    pht = np.zeros((6, m))
-    for i in range(6):
+    n = x.shape[0]
+    pht = np.zeros((n, m))
+    for i in range(n):
         for j in range(m):
             acc = 0.0
-            for k in range(6):
+            for k in range(n):
                 acc += P[i, k] * h[j, k]
             pht[i, j] = acc
     s = np.zeros((m, m))
     for i in range(m):
         for j in range(m):
             acc = 0.0
-            for k in range(6):
+            for k in range(n):
                 acc += h[i, k] * pht[k, j]
             s[i, j] = acc
         s[i, i] += r[i]
         s_diag[i] = s[i, i]
     # K^T = S^-1 (P H^T)^T: Cholesky S = L L^T (S is SPD) ...
-    kt = np.empty((m, 6))
+    kt = np.empty((m, n))
     for i in range(m):
-        for j in range(6):
+        for j in range(n):
             kt[i, j] = pht[j, i]
     lo = np.zeros((m, m))
     spd = True
@@ -221,7 +234,7 @@ def _update_nb(x, P, h, y, r, s_diag):  # pragma: no cover - compiled
                 acc -= lo[i, k] * lo[j, k]
             lo[i, j] = acc / ljj
     if spd:
-        for c in range(6):
+        for c in range(n):
             for i in range(m):  # L z = b
                 acc = kt[i, c]
                 for k in range(i):
@@ -247,68 +260,70 @@ def _update_nb(x, P, h, y, r, s_diag):  # pragma: no cover - compiled
             if piv != col:
                 for k in range(m):
                     a[col, k], a[piv, k] = a[piv, k], a[col, k]
-                for k in range(6):
+                for k in range(n):
                     kt[col, k], kt[piv, k] = kt[piv, k], kt[col, k]
             for i in range(col + 1, m):
                 f = a[i, col] / a[col, col]
                 for k in range(col, m):
                     a[i, k] -= f * a[col, k]
-                for k in range(6):
+                for k in range(n):
                     kt[i, k] -= f * kt[col, k]
         for i in range(m - 1, -1, -1):
-            for c in range(6):
+            for c in range(n):
                 acc = kt[i, c]
                 for k in range(i + 1, m):
                     acc -= a[i, k] * kt[k, c]
                 kt[i, c] = acc / a[i, i]
-    for i in range(6):
+    for i in range(n):
         acc = 0.0
         for j in range(m):
             acc += kt[j, i] * y[j]
         x[i] += acc
     # Joseph form: A P A^T + K R K^T with A = I - K H
-    am = np.empty((6, 6))
-    for i in range(6):
-        for j in range(6):
+    am = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
             acc = 0.0
             for k in range(m):
                 acc += kt[k, i] * h[k, j]
             am[i, j] = (1.0 if i == j else 0.0) - acc
-    ap = np.empty((6, 6))
-    for i in range(6):
-        for j in range(6):
+    ap = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
             acc = 0.0
-            for k in range(6):
+            for k in range(n):
                 acc += am[i, k] * P[k, j]
             ap[i, j] = acc
-    pn = np.empty((6, 6))
-    for i in range(6):
-        for j in range(6):
+    pn = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
             acc = 0.0
-            for k in range(6):
+            for k in range(n):
                 acc += ap[i, k] * am[j, k]
             acc2 = 0.0
             for k in range(m):
                 acc2 += kt[k, i] * r[k] * kt[k, j]
             pn[i, j] = acc + acc2
-    for i in range(6):
-        for j in range(6):
+    for i in range(n):
+        for j in range(n):
             P[i, j] = 0.5 * (pn[i, j] + pn[j, i])
     return 0
 
 
 def _update_packed_nb(x, P, hyr, s_diag):  # pragma: no cover - compiled
-    return update_kernel(x, P, hyr[:, :6], hyr[:, 6], hyr[:, 7], s_diag)
+    n = x.shape[0]
+    return update_kernel(x, P, hyr[:, :n], hyr[:, n], hyr[:, n + 1], s_diag)
 
 
 def _quad_forms_nb(P, h, out):  # pragma: no cover - compiled
+    n = P.shape[0]
     for i in range(h.shape[0]):
         acc = 0.0
-        for j in range(6):
+        for j in range(n):
             hj = h[i, j]
             if hj != 0.0:
                 t = 0.0
-                for k in range(6):
+                for k in range(n):
                     t += P[j, k] * h[i, k]
                 acc += hj * t
         out[i] = acc

@@ -148,6 +148,19 @@ def az_skew_gain(skew_rad: float) -> float:
     return 1.0
 
 
+def model_bias_gain(skew_rad: float) -> float:
+    """g(Lambda) = sin^2(Lambda): how much of the model-bias state b_i [m/s^2] enters
+    a_i = F_i / m + g b_i. The bias stands for the error of the forward-flight terms
+    (pusher thrust, wing and fuselage drag, Eq. 7, 13, 27-29), so it is scaled like the
+    wing terms' own skew factor sin^2(Lambda): full in forward flight (90 deg), zero in
+    hover (0 deg), where the hover rotors' terms (Eq. 14-16), with errors of their own
+    and a weak airspeed sensitivity (dF_x/du = K_hover,x / m = -0.12 1/s on the VSQP),
+    would make a bias and the airspeed indistinguishable. Vehicles without a skew input
+    have a fixed 90 deg: g = 1. (The compiled step computes the same s * s.)"""
+    s = math.sin(skew_rad)
+    return s * s
+
+
 class SampleFront:
     """The sample side of the pipeline: routes each plausible sample to the
     synchroniser or the takeoff detector and returns the inputs of a filter step when
@@ -250,6 +263,8 @@ class StepResult:
     course_change_deg: float = 0.0
     #: the estimate is observable: a force model, or enough course change (kinematic)
     excited: bool = True
+    #: the model-bias states [m/s^2] (Pipeline.bias_axes order; empty without them)
+    model_bias_mps2: tuple[float, ...] = ()
 
 
 @dataclass
@@ -275,14 +290,21 @@ class Pipeline:
             q_accel=np.array(n.q_accel), q_gyro=np.array(n.q_gyro), q_wind=np.array(n.q_wind),
             r_gnss=np.array(n.r_gnss), r_accel_model=np.array(n.r_accel_model),
             r_sideslip=n.r_sideslip, reference_rate_hz=n.reference_rate_hz,
+            q_model_bias=None if n.q_model_bias is None else np.array(n.q_model_bias),
         )
-        self.ekf = AirDataEkf(self.noise)
-        warm_up()  # compile/load the EKF kernels now, not at the first step in flight
         self.model = (
             build_force_model(profile.model, profile.vehicle.mass_kg)
             if self.estimator == "force-model"
             else None
         )
+        # model-bias states (opt-in per profile): the fused model axes with a nonzero
+        # q_model_bias; none for the kinematic estimator
+        self.bias_axes: tuple[int, ...] = ()
+        if self.model is not None and n.q_model_bias is not None:
+            self.bias_axes = tuple(i for i in range(3)
+                                   if self.model.axes[i] and n.q_model_bias[i] > 0.0)
+        self.ekf = AirDataEkf(self.noise, self.bias_axes)
+        warm_up()  # compile/load the EKF kernels now, not at the first step in flight
         # the compiled force model (numba), else ForceModel.specific_force_values
         self._fm_params = (
             pack_params(self.model)
@@ -300,14 +322,15 @@ class Pipeline:
         # zero-vertical-wind pseudo-measurement mu_d = 0 (NoiseSection.r_vertical_wind),
         # fused as its own scalar update at the start of each step
         self._vw = (
-            (np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0]]), np.zeros(1),
-             np.array([n.r_vertical_wind]))
+            (np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0] + [0.0] * len(self.bias_axes)]),
+             np.zeros(1), np.array([n.r_vertical_wind]))
             if n.r_vertical_wind is not None else None
         )
         self._r_vw = n.r_vertical_wind
         self.fixed_skew = profile.fixed_skew_rad()
         self.has_skew_input = profile.has_skew_input
         self.counters = PipelineCounters()
+        self._bias_zeros = (0.0,) * len(self.bias_axes)  # H entries of the bias states
         #: Measurement names a monitor has excluded (see MEAS_NAMES; "gnss" = all 3).
         self.exclude: set[str] = set()
         self._started_t: float | None = None
@@ -389,7 +412,7 @@ class Pipeline:
         else:  # paper V.C: the wind's process noise value
             gain = f.quick_convergence_gain if f.quick_convergence_s else 1.0
             wind_var = np.maximum(self.noise.q_wind * gain, 1e-6)
-        self.ekf.initialise(v0, f.p0_velocity, wind_var)
+        self.ekf.initialise(v0, f.p0_velocity, wind_var, f.p0_model_bias)
         if self._started_t is not None:
             self.counters.reinitialisations += 1
         self._started_t = inp.t_s
@@ -489,7 +512,7 @@ class Pipeline:
         outputs. Returns (fused names, name -> (innovation, its variance), GNSS fix
         gated, ``AirDataEkf.outputs()``)."""
         ekf = self.ekf
-        u, v, w, mu_n, mu_e, mu_d = ekf.x.tolist()
+        u, v, w, mu_n, mu_e, mu_d = ekf.x[:6].tolist()
         # candidate rows (name, H row, innovation, R), in fusion order; rows of a gated
         # GNSS fix go straight to ``excluded``
         rows: list[tuple[str, list[float], float, float]] = []
@@ -503,7 +526,8 @@ class Pipeline:
             self._model_rows(inp, rpm_p, rpm_h, skew, (ax, ay, az), (u, v, w), rows)
         # Zero-sideslip pseudo-measurement.
         if self.r_sideslip is not None:
-            rows.append(("sideslip", [0.0, 1.0, 0.0, 0.0, 0.0, 0.0], -v, self.r_sideslip))
+            rows.append(("sideslip", [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, *self._bias_zeros], -v,
+                         self.r_sideslip))
         names, diag = self._update(rows, excluded)
         return names, diag, gated, ekf.outputs()
 
@@ -589,7 +613,8 @@ class Pipeline:
                 *(1.0 if a else 0.0 for a in axes),
                 -1.0 if self.r_sideslip is None else self.r_sideslip, EXCLUDED_R_GAIN,
                 *ekf._qa_diag, *ekf._qg_diag, *ekf._qw_diag, ekf._ref_hz,
-                self.noise.reference_rate_hz, ACCEL_NOISE_TAU_S), dtype=float)
+                self.noise.reference_rate_hz, ACCEL_NOISE_TAU_S,
+                *(float(ekf.bias_state(i)) for i in range(3)), *ekf._qb_diag), dtype=float)
             assert len(self._consts) == N_CONSTS
             self._consts_key = (ekf, ekf.noise, self.r_sideslip, axes)
         return self._consts
@@ -657,7 +682,7 @@ class Pipeline:
             acc_i = r0 * ax + r1 * ay + r2 * az
             if i == 2:
                 acc_i += 9.80665
-            h_row = [r0, r1, r2, 0.0, 0.0, 0.0]
+            h_row = [r0, r1, r2, 0.0, 0.0, 0.0, *self._bias_zeros]
             h_row[3 + i] = 1.0
             g_rows.append((axis, h_row, z + acc_i * age - (r0 * u + r1 * v + r2 * w + mu[i]),
                            r))
@@ -721,7 +746,9 @@ class Pipeline:
         return False
 
     def _model_rows(self, inp, rpm_p, rpm_h, skew, accel, vel_body, rows) -> None:
-        """Eq. 30-32: a_m = F(u, v, w, inputs) / m per fused body axis, H = [dF/dv / m, 0]."""
+        """Eq. 30-32: a_m = F(u, v, w, inputs) / m per fused body axis, H = [dF/dv / m, 0];
+        with a model-bias state b_i on the axis (``bias_axes``)
+        a_m = F_i / m + g(Lambda) b_i and H has g at b_i (:func:`model_bias_gain`)."""
         m = self.model
         if _model_inputs_missing(m, inp, self.has_skew_input):
             self._count_missing_inputs(inp)
@@ -737,12 +764,20 @@ class Pipeline:
         scheduled = self.profile.filter.az_skew_schedule and self.has_skew_input
         gain_z = az_skew_gain(skew) if scheduled else 1.0
         axes = m.axes
+        x = self.ekf.x
         for i, nm in enumerate(_MODEL_AXES):
             if not axes[i]:
                 continue
             j = jac[i]
-            rows.append((nm, [j[0], j[1], j[2], 0.0, 0.0, 0.0], accel[i] - pred[i],
-                         r[i] * (gain_z if i == 2 else 1.0)))
+            h_row = [j[0], j[1], j[2], 0.0, 0.0, 0.0, *self._bias_zeros]
+            y = accel[i] - pred[i]
+            if self.bias_axes:
+                bi = self.ekf.bias_state(i)
+                if bi >= 0:  # a_i = F_i / m + g b_i, dh/db_i = g
+                    g = model_bias_gain(skew)
+                    h_row[bi] = g
+                    y -= g * float(x[bi])
+            rows.append((nm, h_row, y, r[i] * (gain_z if i == 2 else 1.0)))
 
     def _count_missing_inputs(self, inp: StepInputs) -> None:
         m = self.model
@@ -773,5 +808,7 @@ class Pipeline:
             (mu_n, mu_e, mu_d), (p33, p44, p55), (u, v, w), alpha, beta,
             converging, not converging, diag, used, inp,
         )
+        if self.bias_axes:
+            res.model_bias_mps2 = self.ekf.model_bias()
         self._last_result = res
         return res

@@ -28,7 +28,8 @@ result objects from ``res``:
   [deg] as ``Pipeline._result`` computes them, then the accelerometer variance floor
   (3) the vibration tracking set.
 
-``consts`` (see ``CONSTS``) holds what is fixed for a pipeline and its EKF.
+``consts`` (see ``CONSTS``) holds what is fixed for a pipeline and its EKF. The state
+dimension is that of ``x`` (6, or more with model-bias states, ``ekf.AirDataEkf``).
 """
 
 from __future__ import annotations
@@ -56,6 +57,10 @@ CONSTS = {name: i for i, name in enumerate((
     "excluded_r_gain", "q_accel_x", "q_accel_y", "q_accel_z", "q_gyro_x", "q_gyro_y",
     "q_gyro_z", "q_wind_n", "q_wind_e", "q_wind_d", "ekf_reference_hz",
     "noise_reference_hz", "accel_noise_tau_s",
+    # the state index of each body axis's model bias (-1: none), AirDataEkf.bias_state
+    "bias_state_x", "bias_state_y", "bias_state_z",
+    # the model-bias random-walk density of each bias state x[6 + k] [(m/s^2)^2/s]
+    "q_bias_0", "q_bias_1", "q_bias_2",
 ))}
 N_CONSTS = len(CONSTS)
 #: Most rows a step has: three GNSS axes, three model axes, the sideslip.
@@ -107,7 +112,7 @@ def _step_nb(x, P, consts, fm_prm, fm_out, res,  # pragma: no cover - compiled
              do_model, scheduled, excluded):
     # -- the zero-vertical-wind prior mu_d = 0 (AirDataEkf.update of H = e_5, y = -mu_d)
     if vertical_wind:
-        h = np.zeros((1, 6))
+        h = np.zeros((1, x.shape[0]))
         h[0, 5] = 1.0
         y = np.empty(1)
         y[0] = -x[5]
@@ -152,6 +157,7 @@ def _step_nb(x, P, consts, fm_prm, fm_out, res,  # pragma: no cover - compiled
     prm[13], prm[14], prm[15] = consts[16], consts[17], consts[18]
     prm[16] = dt * consts[22]
     prm[17], prm[18], prm[19] = consts[19] * kw, consts[20] * kw, consts[21] * kw
+    prm[20], prm[21], prm[22] = consts[28] * dt, consts[29] * dt, consts[30] * dt
     predict_kernel(x, P, prm)
     gain_z = _az_skew_gain(filt[8]) if do_model and scheduled else 1.0
     _measure(x, P, consts, fm_prm, fm_out, res, filt, r00, r01, r02, r10, r11, r12,
@@ -179,20 +185,21 @@ def _measure_nb(x, P, consts, fm_prm, fm_out, res, filt,  # pragma: no cover - c
     """``Pipeline._measure`` after the prediction (rows, gate, exclusion, update)."""
     ax, ay, az = filt[0], filt[1], filt[2]
     u, v, w = x[0], x[1], x[2]
+    nx = x.shape[0]
     code = np.empty(MAX_ROWS, dtype=np.int64)
-    hrows = np.zeros((MAX_ROWS, 6))
+    hrows = np.zeros((MAX_ROWS, nx))
     ys = np.empty(MAX_ROWS)
     rs = np.empty(MAX_ROWS)
     n = 0  # candidate rows
     ecode = np.empty(MAX_ROWS, dtype=np.int64)
-    eh = np.zeros((MAX_ROWS, 6))
+    eh = np.zeros((MAX_ROWS, nx))
     ey = np.empty(MAX_ROWS)
     er = np.empty(MAX_ROWS)
     ne = 0  # rows reported, not fused
     gated = False
     if has_vel:
         ng = 0
-        gh = np.zeros((3, 6))
+        gh = np.zeros((3, nx))
         gy = np.empty(3)
         gr = np.empty(3)
         gc = np.empty(3, dtype=np.int64)
@@ -251,6 +258,12 @@ def _measure_nb(x, P, consts, fm_prm, fm_out, res, filt,  # pragma: no cover - c
             code[n] = 3 + i
             hrows[n, 0], hrows[n, 1], hrows[n, 2] = fm[3 + 3 * i], fm[4 + 3 * i], fm[5 + 3 * i]
             ys[n] = filt[i] - fm[i]
+            bi = int(consts[25 + i])
+            if bi >= 0:  # a_i = F_i / m + sin^2(skew) b_i (pipeline.model_bias_gain)
+                g = math.sin(filt[8])
+                g = g * g
+                hrows[n, bi] = g
+                ys[n] -= g * x[bi]
             rs[n] = consts[5 + i] * (gain_z if i == 2 else 1.0)
             n += 1
     if consts[11] >= 0.0:
@@ -275,12 +288,12 @@ def _measure_nb(x, P, consts, fm_prm, fm_out, res, filt,  # pragma: no cover - c
     res[2] = nf
     res[3] = ne
     if nf:
-        hyr = np.empty((nf, 8))
+        hyr = np.empty((nf, nx + 2))
         for k in range(nf):
-            for j in range(6):
+            for j in range(nx):
                 hyr[k, j] = hrows[k, j]
-            hyr[k, 6] = ys[k]
-            hyr[k, 7] = rs[k]
+            hyr[k, nx] = ys[k]
+            hyr[k, nx + 1] = rs[k]
         s_diag = np.empty(nf)
         if update_packed_kernel(x, P, hyr, s_diag) != 0:
             res[0] = 1.0

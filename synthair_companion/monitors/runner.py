@@ -231,7 +231,7 @@ class MonitoredPipeline:
             if not np.isfinite(vn[2]):
                 vn[2] = float(dcm_body_to_ned(*res.inputs.attitude)[2] @ ekf.x[:3] + ekf.x[5])
             r_eb = dcm_body_to_ned(*res.inputs.attitude)
-            ekf.x[:3] = r_eb.T @ (vn - ekf.x[3:])
+            ekf.x[:3] = r_eb.T @ (vn - ekf.x[3:6])
             ekf.P[:3, 3:] = 0.0
             ekf.P[3:, :3] = 0.0
             ekf.P[:3, :3] = np.eye(3) * self.pipeline.profile.filter.p0_velocity

@@ -16,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 Positive = Annotated[float, Field(gt=0)]
 Var3 = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=3, max_length=3)]
+NonNegative3 = Annotated[list[Annotated[float, Field(ge=0)]], Field(min_length=3, max_length=3)]
 
 
 class _Strict(BaseModel):
@@ -170,6 +171,15 @@ class NoiseSection(_Strict):
     #: against a -7 m/s mu_d in a simulated VSQP hover); 1 (m/s)^2 is the size of
     #: low-altitude vertical turbulence (Dryden sigma_w about 1 m/s, moderate).
     r_vertical_wind: Annotated[float, Field(gt=0)] | None = 1.0
+    #: Model-bias random-walk density per body axis x, y, z [(m/s^2)^2/s], or None. A
+    #: nonzero entry on a fused model axis adds a state b_i, the force model's
+    #: specific-force error on that axis (a_i = F_i / m + sin^2(skew) b_i, core/ekf.py):
+    #: a model whose coefficients are off by some percent is biased, and the bias,
+    #: pinned down by the kinematics (GNSS over turns), is then learnt instead of turned
+    #: into an airspeed error. It needs calm or lightly turbulent air: gusts look like
+    #: a bias to it (core/ekf.py has the numbers). Only for the force-model estimator;
+    #: None (the default, every shipped profile) keeps the 6-state filter.
+    q_model_bias: NonNegative3 | None = None
     #: The rate at which the per-step variances above were identified. The paper ran
     #: at 25 Hz; at another rate the process variances scale with dt / (1/25 s).
     reference_rate_hz: Positive = 25.0
@@ -214,6 +224,9 @@ class FilterSection(_Strict):
     #: estimate reports itself unconverged until turns or the model pin the wind down.
     #: None: the paper's value.
     p0_wind: Positive | None = 25.0
+    #: Initial variance of each model-bias state [(m/s^2)^2] (NoiseSection.q_model_bias):
+    #: the specific-force error a model good to +-15 % has, about 0.5 m/s^2 (1 sigma).
+    p0_model_bias: Positive = 0.25
     #: Initial body velocity from the first GNSS velocity assuming zero wind (True), or
     #: zero as in the paper (False).
     init_from_gnss: bool = True

@@ -1,0 +1,270 @@
+"""The opt-in model-bias states (``NoiseSection.q_model_bias``, core/ekf.py).
+
+State x = [u, v, w, mu_n, mu_e, mu_d, b_i ...]; the model rows become
+a_i = F_i(u, v, w, inputs) / m + sin^2(Lambda) b_i, and each b_i is a random walk
+(b_i(t + dt) = b_i(t), variance growth q_b,i dt). Checked here: the measurement and
+prediction Jacobians against finite differences, the kernels against plain numpy on
+the larger state, SPD covariance, the compiled step against the Python step to the
+last bit, that nothing changes for profiles that do not opt in, and what the states
+are for: a +-15 % coefficient error learnt in calm air.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from synthair_companion.core import ekf_kernels as K
+from synthair_companion.core import step_kernel
+from synthair_companion.core.ekf import AirDataEkf, Noise, rotation_integrals
+from synthair_companion.core.frames import dcm_body_to_ned
+from synthair_companion.core.pipeline import Pipeline, model_bias_gain
+from synthair_companion.core.synchroniser import StepInputs
+from synthair_companion.monitors.runner import MonitoredPipeline
+from synthair_companion.offline import process_tlog
+from synthair_companion.settings.profile import Profile, load_profile
+from synthair_companion.sim import SimConfig, simulate_to_files
+
+_TOOL = Path(__file__).resolve().parents[1] / "tools" / "sim_accuracy.py"
+_spec = importlib.util.spec_from_file_location("sim_accuracy", _TOOL)
+sim_accuracy = importlib.util.module_from_spec(_spec)
+sys.modules["sim_accuracy"] = sim_accuracy
+_spec.loader.exec_module(sim_accuracy)
+
+RNG = np.random.default_rng(21)
+
+
+def _biased_profile(name: str = "vsqp", q=(1e-6, 0.0, 1e-6)) -> Profile:
+    prof = load_profile(name)
+    d = prof.model_dump()
+    d["noise"]["q_model_bias"] = list(q)
+    return Profile.model_validate(d)
+
+
+def _noise(q_bias=(1e-4, 2e-4, 3e-4)) -> Noise:
+    n = load_profile("vsqp").noise
+    return Noise(np.array(n.q_accel), np.array(n.q_gyro), np.array(n.q_wind),
+                 np.array(n.r_gnss), np.array(n.r_accel_model), None, 25.0,
+                 np.array(q_bias))
+
+
+def _fd_jacobian(f, x, h=1e-6):
+    x = np.asarray(x, float)
+    f0 = np.asarray(f(x))
+    j = np.zeros((f0.size, x.size))
+    for i in range(x.size):
+        dx = np.zeros_like(x)
+        dx[i] = h
+        j[:, i] = (np.asarray(f(x + dx)) - np.asarray(f(x - dx))) / (2 * h)
+    return j
+
+
+# ------------------------------------------------------------------ configuration
+def test_profiles_that_do_not_opt_in_keep_the_six_state_filter():
+    for name in ("vsqp", "quadplane", "fixedwing", "kinematic"):
+        assert Pipeline(load_profile(name)).ekf.n == 6
+    # the kinematic estimator has no model to be biased
+    assert Pipeline(_biased_profile(), "kinematic").ekf.n == 6
+    p = Pipeline(_biased_profile())
+    assert p.bias_axes == (0, 2) and p.ekf.n == 8
+    assert p.ekf.bias_state(0) == 6 and p.ekf.bias_state(1) == -1 and p.ekf.bias_state(2) == 7
+    with pytest.raises(ValueError):
+        AirDataEkf(_noise(), (0, 3))
+    with pytest.raises(ValueError):
+        AirDataEkf(_noise_without_q(), (0,))
+
+
+def _noise_without_q() -> Noise:
+    n = _noise()
+    return Noise(n.q_accel, n.q_gyro, n.q_wind, n.r_gnss, n.r_accel_model, None, 25.0)
+
+
+def test_model_bias_gain_is_the_wing_skew_factor():
+    assert model_bias_gain(0.0) == 0.0
+    assert model_bias_gain(math.pi / 2) == 1.0
+    assert model_bias_gain(math.radians(30.0)) == pytest.approx(0.25)
+
+
+# ------------------------------------------------------------------ Jacobians
+def test_model_rows_with_bias_match_finite_differences():
+    """H of a_i = F_i(u, v, w) / m + sin^2(Lambda) b_i over the whole 8-state vector."""
+    p = Pipeline(_biased_profile())
+    inp = StepInputs(t_s=0.0, rx_s=0.0, dt_s=0.04, accel=(0.0, 0.0, -9.8), gyro=(0.0, 0.0, 0.0),
+                     attitude=(0.0, 0.0, 0.0), velocity=None, pitot=None, pusher_rpm=6000.0,
+                     hover_rpm=0.0, skew_rad=1.2)
+    accel = (0.3, -0.1, -9.6)
+
+    def h(x):
+        p.ekf.x = np.array(x, float)
+        rows = []
+        p._model_rows(inp, 6000.0, 0.0, 1.2, accel, tuple(x[:3]), rows)
+        return [a - y for (_, _, y, _), a in zip(rows, accel, strict=True)]
+
+    for _ in range(30):
+        x0 = np.concatenate((RNG.uniform(8, 25, 1), RNG.uniform(-2, 2, 1), RNG.uniform(-1, 2, 1),
+                             RNG.normal(0, 5, 3), RNG.normal(0, 0.5, 2)))
+        p.ekf.x = x0.copy()
+        rows = []
+        p._model_rows(inp, 6000.0, 0.0, 1.2, accel, tuple(x0[:3]), rows)
+        hj = np.array([r[1] for r in rows])
+        assert hj.shape == (3, 8)
+        np.testing.assert_allclose(hj, _fd_jacobian(h, x0), rtol=1e-5, atol=1e-7)
+        assert hj[0, 6] == pytest.approx(math.sin(1.2) ** 2) and hj[0, 7] == 0.0
+        assert hj[1, 6] == hj[1, 7] == 0.0  # no bias on the lateral axis
+        assert hj[2, 7] == pytest.approx(math.sin(1.2) ** 2) and hj[2, 6] == 0.0
+
+
+def test_prediction_jacobian_and_bias_random_walk():
+    """F = blockdiag(Phi, I3, I_nb) is d x_{k+1} / d x_k; Q adds q_b dt to each bias."""
+    ekf = AirDataEkf(_noise(), (0, 1, 2))
+    r_eb = dcm_body_to_ned(0.3, -0.1, 2.0)
+    accel, gyro, dt = np.array((0.4, -0.2, -9.5)), (0.5, -0.3, 0.8), 0.04
+
+    def step(x):
+        ekf.x = np.array(x, float)
+        ekf.P = np.zeros((9, 9))
+        ekf.predict(dt, accel, gyro, r_eb)
+        return ekf.x.copy()
+
+    x0 = np.array((20.0, 1.0, 2.0, 3.0, -4.0, 0.2, 0.3, -0.1, 0.5))
+    phi, _ = rotation_integrals(gyro, dt)
+    f = np.eye(9)
+    f[:3, :3] = phi
+    np.testing.assert_allclose(_fd_jacobian(step, x0), f, atol=1e-8)
+    ekf.x, ekf.P = x0.copy(), np.zeros((9, 9))
+    ekf.predict(dt, accel, gyro, r_eb, wind_q_gain=100.0)  # the gain is the wind's only
+    np.testing.assert_allclose(np.diag(ekf.P)[6:], np.array((1e-4, 2e-4, 3e-4)) * dt)
+    assert (ekf.x[6:] == x0[6:]).all()
+
+
+def test_gnss_jacobian_has_no_bias_terms():
+    ekf = AirDataEkf(_noise(), (0,))
+    r_eb = dcm_body_to_ned(-0.2, 0.1, -1.0)
+
+    def h(x):
+        ekf.x = np.array(x, float)
+        return ekf.gnss_model(r_eb)[0]
+
+    x0 = np.array((18.0, -1.0, 1.5, 2.0, 1.0, 0.0, 0.4))
+    ekf.x = x0.copy()
+    np.testing.assert_allclose(ekf.gnss_model(r_eb)[1], _fd_jacobian(h, x0), atol=1e-8)
+
+
+# ------------------------------------------------------------------ kernels, numerics
+def _ref_update(x, P, h, y, r):
+    n = len(x)
+    s = h @ P @ h.T + np.diag(r)
+    k = P @ h.T @ np.linalg.inv(s)
+    a = np.eye(n) - k @ h
+    Pn = a @ P @ a.T + k @ np.diag(r) @ k.T
+    return x + k @ y, 0.5 * (Pn + Pn.T), np.diag(s)
+
+
+@pytest.mark.parametrize("n", [7, 8, 9])
+def test_kernels_on_the_larger_state_match_numpy(n):
+    for _ in range(200):
+        a = RNG.normal(size=(n, n))
+        P = a @ a.T + 0.1 * np.eye(n)
+        x = RNG.normal(0, 5, n)
+        prm = np.concatenate(([0.04], RNG.normal(0, 3, 3), RNG.normal(0, 1, 3),
+                              RNG.uniform(-1, 1, 3), RNG.uniform(1e-5, 1e-1, 13)))
+        x1, p1, x2, p2 = x.copy(), P.copy(), x.copy(), P.copy()
+        K._predict_py(x1, p1, prm)
+        K.predict_kernel(x2, p2, prm)
+        # numpy: F P F^T + Q with the bias block's Q = prm[20:] (q_b dt)
+        phi, gam = rotation_integrals(tuple(prm[4:7]), 0.04)
+        f = np.eye(n)
+        f[:3, :3] = phi
+        pr = f @ P @ f.T
+        assert np.allclose(np.diag(p1 - pr)[6:], prm[20:20 + n - 6], rtol=1e-9, atol=1e-14)
+        np.testing.assert_allclose(p1, p2, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(x1, x2, rtol=1e-12, atol=1e-12)
+        m = int(RNG.integers(1, 8))
+        h, y, r = RNG.normal(size=(m, n)), RNG.normal(size=m), RNG.uniform(1e-4, 1, m)
+        xr, pref, sref = _ref_update(x1, p1, h, y, r)
+        s1, s2 = np.empty(m), np.empty(m)
+        xa, pa = x1.copy(), p1.copy()
+        assert K._update_py(x1, p1, h, y, r, s1) == 0
+        assert K.update_packed_kernel(xa, pa, np.column_stack((h, y, r)), s2) == 0
+        scale = max(1.0, float(np.abs(pref).max()))
+        for xx, pp, ss in ((x1, p1, s1), (xa, pa, s2)):
+            np.testing.assert_allclose(xx, xr, rtol=1e-8, atol=1e-8 * scale)
+            np.testing.assert_allclose(pp, pref, rtol=1e-8, atol=1e-8 * scale)
+            np.testing.assert_allclose(ss, sref, rtol=1e-10)
+        q1, q2 = np.empty(m), np.empty(m)
+        K._quad_forms_py(p1, h, q1)
+        K.quad_forms(p1, h, q2)
+        np.testing.assert_allclose(q1, q2, rtol=1e-12, atol=1e-12 * scale)
+        o1, o2 = np.empty(12), np.empty(12)
+        K._outputs_py(x1, p1, o1)
+        K.outputs_kernel(x1, p1, o2)
+        np.testing.assert_allclose(o1, o2, rtol=1e-12)
+
+
+def test_covariance_with_bias_states_stays_symmetric_positive_definite():
+    rng = np.random.default_rng(4)
+    ekf = AirDataEkf(_noise(), (0, 2))
+    ekf.initialise(np.array((15.0, 0.0, 1.0)), 1.0, np.array((25.0, 25.0, 1.0)), 0.25)
+    for k in range(20_000):
+        r_eb = dcm_body_to_ned(*rng.uniform((-1.0, -0.5, -math.pi), (1.0, 0.5, math.pi)))
+        ekf.predict(rng.choice([0.004, 0.04, 0.1, 0.4]), rng.normal(0, 3, 3) + (0, 0, -9.8),
+                    tuple(rng.normal(0, 1.0, 3)), r_eb, rng.choice([1.0, 100.0]))
+        m = rng.integers(1, 8)
+        h = rng.normal(0, 1, (m, 8))
+        h[:, :3] *= rng.choice([1e-3, 1.0, 30.0])
+        ekf.update(h, rng.normal(0, 2, m), rng.choice([4e-5, 1e-2, 1.0, 100.0], m))
+        if k % 10 == 0:
+            P = ekf.P
+            assert np.isfinite(P).all() and np.array_equal(P, P.T)
+            assert np.linalg.eigvalsh(P)[0] > 0, f"P lost positive definiteness at step {k}"
+
+
+# ------------------------------------------------------------------ pipeline paths
+@pytest.fixture(scope="module")
+def faulty_vsqp(tmp_path_factory):
+    log = tmp_path_factory.mktemp("bias") / "vsqp.tlog"
+    simulate_to_files(SimConfig("vsqp-transition", seed=5, duration_s=140.0,
+                                faults=["gnss-zero@45/8", "rpm-zero@75/6"]), log)
+    return log
+
+
+@pytest.mark.skipif(step_kernel.step_kernel is None, reason="needs numba")
+def test_compiled_step_equals_the_python_step_with_bias_states(faulty_vsqp):
+    """The same numbers to the last bit, through GNSS and RPM faults (exclusions, the
+    GNSS re-admission that restarts the velocity, gated fixes) with the monitors on."""
+    prof = _biased_profile()
+
+    def run(compiled):
+        mp = MonitoredPipeline(prof, None)
+        if not compiled:
+            mp.pipeline._can_compile = lambda: False
+        r = process_tlog(faulty_vsqp, prof, pipeline=mp, parallel=False)
+        assert mp.pipeline._can_compile() is compiled and mp.pipeline.ekf.n == 8
+        out = [(x.airspeed_mps, x.wind_ned_mps, x.model_bias_mps2, sorted(x.innovations.items()))
+               for x in r.results]
+        return out, [(e.kind, e.state, e.t_s) for e in mp.events], mp.pipeline.ekf.P.tolist()
+
+    fast, slow = run(True), run(False)
+    assert len(fast[0]) > 2000
+    assert any(b[0] != 0.0 for _, _, b, _ in fast[0])
+    assert fast == slow
+
+
+def test_bias_state_learns_a_coefficient_error_in_calm_air(tmp_path):
+    """+-15 % coefficients (seed 2: the pusher's K1 RPM^2 term dominates, a 2 m/s
+    forward-flight airspeed bias) without turbulence: the bias state takes the model
+    error out of the airspeed."""
+    tlog, truth = tmp_path / "c.tlog", tmp_path / "c.csv"
+    simulate_to_files(SimConfig("vsqp-transition", seed=2, turbulence="none",
+                                unmodelled_effects=False), tlog, truth)
+    base = sim_accuracy.evaluate(tlog, truth)
+    biased = sim_accuracy.evaluate(tlog, truth, _biased_profile(q=(1e-6, 0.0, 0.0)))
+    assert base.rms["forward"] > 1.5 and base.mean["forward"] > 1.5
+    assert biased.rms["forward"] < 0.6, biased
+    assert abs(biased.mean["forward"]) < 0.4
+    assert biased.rms["overall"] < 0.6 < base.rms["overall"]
