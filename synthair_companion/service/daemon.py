@@ -72,6 +72,7 @@ from synthair_companion.outputs.mavlink_out import (
     StatusRateLimiter,
 )
 from synthair_companion.service.notify import Notifier, watchdog_interval
+from synthair_companion.service.warmup import prime_compiled_paths
 from synthair_companion.settings.profile import Profile
 from synthair_companion.settings.service import ServiceConfig
 
@@ -330,7 +331,11 @@ class Daemon:
 
     async def start(self) -> None:
         """Open every link (a bind error propagates), start the housekeeping task and,
-        when enabled, the Zenoh publisher."""
+        when enabled, the Zenoh publisher. The compiled kernels are compiled (or loaded
+        from numba's cache) first, before any link delivers a message (warmup.py)."""
+        primed_s = prime_compiled_paths()
+        if primed_s > 0.0:
+            log.info("compiled kernels ready in %.1f s", primed_s)
         await self.router.start()
         if self.msp is not None:
             await self.msp.start()
