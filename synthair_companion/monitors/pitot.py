@@ -162,11 +162,6 @@ class PitotMonitor:
         hit_cusum = (cfg.cusum.enabled and not syn.converging and self._noise_known
                      and cs >= cfg.cusum.threshold)
         hit_lift, lift_detail = self._lift_test(t_s, pitot_tas, rf, syn)
-        detail = {
-            "residual_mps": rf, "residual_rate_mps2": drf, "rate_threshold_mps2": z_der,
-            "pitot_mps": pitot_tas,
-            "synthetic_mps": syn.airspeed_mps, "synthetic_sigma_mps": syn.sigma_mps,
-        }
         if not self.faulty and not hit_der and not hit_high:
             dtl = t_s - self._prev_t if self._prev_t is not None else 0.0
             self.res.learn_noise(dtl)
@@ -177,27 +172,29 @@ class PitotMonitor:
         self._prev_t = t_s
         if not self.faulty:
             crit = None
+            extra: dict = {}
             if hit_der:
                 crit, held = "derivative", self.p_der.held_s
             elif hit_high:
                 crit, held = "high", self.p_high.held_s
             elif hit_lift:
                 crit, held = "lift", self.p_lift.held_s
-                detail.update(lift_detail)
+                extra = lift_detail
             elif hit_glr:
                 crit, held = "glr", -g.onset_s
-                detail.update(glr_statistic=g.statistic, glr_threshold=h_glr,
-                              ramp_rate_mps2=g.slope_mps2,
-                              ramp_error_mps=g.error_mps)
+                extra = dict(glr_statistic=g.statistic, glr_threshold=h_glr,
+                             ramp_rate_mps2=g.slope_mps2,
+                             ramp_error_mps=g.error_mps)
             elif hit_low:
                 crit, held = "low", self.p_low.held_s
             elif hit_cusum:
                 crit, held = "cusum", 0.0
-                detail.update(cusum_statistic=cs, baseline_mps=self.cusum.baseline)
+                extra = dict(cusum_statistic=cs, baseline_mps=self.cusum.baseline)
             elif stuck:
                 crit, held = "stuck", self.p_stuck.held_s
             if crit is None:
                 return []
+            detail = dict(self._detail(rf, drf, z_der, pitot_tas, syn), **extra)
             detail["held_s"] = held
             return [self._detect(t_s, crit, detail)]
         # latched: recover after a sustained healthy period
@@ -208,8 +205,18 @@ class PitotMonitor:
             and abs(drf) < z_der / 2 and not stuck and reason is None
         )
         if self.p_healthy.update(t_s, healthy):
-            return [self._clear(t_s, detail)]
+            return [self._clear(t_s, self._detail(rf, drf, z_der, pitot_tas, syn))]
         return []
+
+    @staticmethod
+    def _detail(rf: float, drf: float, z_der: float, pitot_tas: float,
+                syn: SyntheticView) -> dict:
+        """What every pitot event reports (built only when an event is made)."""
+        return {
+            "residual_mps": rf, "residual_rate_mps2": drf, "rate_threshold_mps2": z_der,
+            "pitot_mps": pitot_tas,
+            "synthetic_mps": syn.airspeed_mps, "synthetic_sigma_mps": syn.sigma_mps,
+        }
 
     def check_timeout(self, t_s: float, flying: bool) -> list[Event]:
         """Called every filter step: a pitot that stopped reporting is a fault."""
@@ -268,6 +275,8 @@ class PitotMonitor:
         c = min(-dev / z_dev, gap / z_gap)
         self._lift_c = c
         hit = self.p_lift.update(t_s, c >= 1.0)
+        if not hit:  # the event's numbers are wanted only with an event
+            return False, {}
         return hit, {"lift_gap_mps": gap, "lift_gap_rms_mps": gap_rms, "lift_score": c,
                      "lift_gap_threshold_mps": z_gap, "lift_residual_drop_mps": -dev,
                      "lift_residual_threshold_mps": z_dev}
