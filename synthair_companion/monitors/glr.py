@@ -66,7 +66,7 @@ def _glr_evaluate_nb(t_abs, d, w, min_duration_s, sigma):
         return 0.0, 0.0, 0.0, 0.0
     t_last = t_abs[n - 1]
     a = b = c = e = f = 0.0
-    best, best_j, best_num, best_den, best_ok, any_ok = 0.0, 0, 0.0, 0.0, False, False
+    any_ok = False
     lam_j = np.empty(n)
     num_j = np.empty(n)
     den_j = np.empty(n)
