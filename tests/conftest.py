@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -18,3 +19,16 @@ ALFA_ENGINE_FAILURE_S = 116.3
 def pytest_configure(config):
     if not ALFA.exists():
         raise pytest.UsageError(f"shared flight logs not found at {DATA}")
+
+
+def fd_jacobian(f, x, h=1e-6):
+    """Central finite-difference Jacobian of f at x (the tests' check on every analytic
+    Jacobian)."""
+    x = np.asarray(x, float)
+    f0 = np.asarray(f(x))
+    j = np.zeros((f0.size, x.size))
+    for i in range(x.size):
+        dx = np.zeros_like(x)
+        dx[i] = h
+        j[:, i] = (np.asarray(f(x + dx)) - np.asarray(f(x - dx))) / (2 * h)
+    return j

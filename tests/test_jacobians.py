@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import sympy as sp
+from conftest import fd_jacobian
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
@@ -18,17 +19,6 @@ from synthair_companion.models.components import Wing
 from synthair_companion.settings.profile import load_profile
 
 RNG = np.random.default_rng(7)
-
-
-def _fd_jacobian(f, x, h=1e-6):
-    x = np.asarray(x, float)
-    f0 = np.asarray(f(x))
-    j = np.zeros((f0.size, x.size))
-    for i in range(x.size):
-        dx = np.zeros_like(x)
-        dx[i] = h
-        j[:, i] = (np.asarray(f(x + dx)) - np.asarray(f(x - dx))) / (2 * h)
-    return j
 
 
 def _states(n):
@@ -56,15 +46,15 @@ def test_force_model_jacobian_matches_finite_differences(name):
             skew_rad=RNG.uniform(0.05, math.pi / 2) if prof.has_skew_input else math.pi / 2,
         )
         _, jac = model.specific_force(vel, inputs)
-        fd = _fd_jacobian(lambda x, inp=inputs: model.specific_force(tuple(x), inp)[0], vel)
+        fd = fd_jacobian(lambda x, inp=inputs: model.specific_force(tuple(x), inp)[0], vel)
         np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-7)
 
 
 def test_flow_angle_gradients():
     for u, v, w in _states(50):
         fl = flow(u, v, w, math.radians(15))
-        fd_a = _fd_jacobian(lambda x: [flow(*x, math.radians(15)).alpha_rad], (u, v, w))[0]
-        fd_b = _fd_jacobian(lambda x: [flow(*x, math.radians(15)).beta_rad], (u, v, w))[0]
+        fd_a = fd_jacobian(lambda x: [flow(*x, math.radians(15)).alpha_rad], (u, v, w))[0]
+        fd_b = fd_jacobian(lambda x: [flow(*x, math.radians(15)).beta_rad], (u, v, w))[0]
         np.testing.assert_allclose(fl.dalpha, fd_a, atol=1e-8)
         np.testing.assert_allclose(fl.dbeta, fd_b, atol=1e-8)
 
@@ -129,7 +119,7 @@ def test_prediction_jacobian_is_the_state_transition():
         return ekf.x.copy()
 
     x0 = np.array((20.0, 1.0, 2.0, 3.0, -4.0, 0.2))
-    fd = _fd_jacobian(step, x0)
+    fd = fd_jacobian(step, x0)
     phi, _ = rotation_integrals(gyro, 0.04)
     f = np.eye(6)
     f[:3, :3] = phi
@@ -147,4 +137,4 @@ def test_gnss_measurement_jacobian():
     x0 = np.array((18.0, -1.0, 1.5, 2.0, 1.0, 0.0))
     ekf.x = x0.copy()
     _, hj = ekf.gnss_model(r_eb)
-    np.testing.assert_allclose(hj, _fd_jacobian(h, x0), atol=1e-8)
+    np.testing.assert_allclose(hj, fd_jacobian(h, x0), atol=1e-8)

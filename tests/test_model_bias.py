@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import fd_jacobian
 
 from synthair_companion.core import ekf_kernels as K
 from synthair_companion.core import step_kernel
@@ -51,17 +52,6 @@ def _noise(q_bias=(1e-4, 2e-4, 3e-4)) -> Noise:
     return Noise(np.array(n.q_accel), np.array(n.q_gyro), np.array(n.q_wind),
                  np.array(n.r_gnss), np.array(n.r_accel_model), None, 25.0,
                  np.array(q_bias))
-
-
-def _fd_jacobian(f, x, h=1e-6):
-    x = np.asarray(x, float)
-    f0 = np.asarray(f(x))
-    j = np.zeros((f0.size, x.size))
-    for i in range(x.size):
-        dx = np.zeros_like(x)
-        dx[i] = h
-        j[:, i] = (np.asarray(f(x + dx)) - np.asarray(f(x - dx))) / (2 * h)
-    return j
 
 
 # ------------------------------------------------------------------ configuration
@@ -113,7 +103,7 @@ def test_model_rows_with_bias_match_finite_differences():
         p._model_rows(inp, 6000.0, 0.0, 1.2, accel, tuple(x0[:3]), rows)
         hj = np.array([r[1] for r in rows])
         assert hj.shape == (3, 8)
-        np.testing.assert_allclose(hj, _fd_jacobian(h, x0), rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(hj, fd_jacobian(h, x0), rtol=1e-5, atol=1e-7)
         assert hj[0, 6] == pytest.approx(math.sin(1.2) ** 2) and hj[0, 7] == 0.0
         assert hj[1, 6] == hj[1, 7] == 0.0  # no bias on the lateral axis
         assert hj[2, 7] == pytest.approx(math.sin(1.2) ** 2) and hj[2, 6] == 0.0
@@ -135,7 +125,7 @@ def test_prediction_jacobian_and_bias_random_walk():
     phi, _ = rotation_integrals(gyro, dt)
     f = np.eye(9)
     f[:3, :3] = phi
-    np.testing.assert_allclose(_fd_jacobian(step, x0), f, atol=1e-8)
+    np.testing.assert_allclose(fd_jacobian(step, x0), f, atol=1e-8)
     ekf.x, ekf.P = x0.copy(), np.zeros((9, 9))
     ekf.predict(dt, accel, gyro, r_eb, wind_q_gain=100.0)  # the gain is the wind's only
     np.testing.assert_allclose(np.diag(ekf.P)[6:], np.array((1e-4, 2e-4, 3e-4)) * dt)
@@ -152,7 +142,7 @@ def test_gnss_jacobian_has_no_bias_terms():
 
     x0 = np.array((18.0, -1.0, 1.5, 2.0, 1.0, 0.0, 0.4))
     ekf.x = x0.copy()
-    np.testing.assert_allclose(ekf.gnss_model(r_eb)[1], _fd_jacobian(h, x0), atol=1e-8)
+    np.testing.assert_allclose(ekf.gnss_model(r_eb)[1], fd_jacobian(h, x0), atol=1e-8)
 
 
 # ------------------------------------------------------------------ kernels, numerics

@@ -427,9 +427,6 @@ def warm_up() -> None:
     quad_forms(P, h, s)
     outputs_kernel(x, P, np.empty(12))
     all_finite(x, P)
-    from synthair_companion.monitors.glr import glr_evaluate
-
-    glr_evaluate(np.arange(4.0), np.zeros(4), np.ones(4), 1.0, 1.0)
     if specific_force_kernel is not None:
         prm = np.zeros(27)
         prm[0] = 1.0

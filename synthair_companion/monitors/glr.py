@@ -125,11 +125,13 @@ class RampGlr:
         self._buf = np.empty((3, 256))  # rows: t [s], d [m/s], dt [s]
         self._i0 = 0
         self._i1 = 0
+        self._last_t: float | None = None
         self.baseline: float | None = None
         self.last = GlrState(0.0, 0.0, 0.0, 0.0)
 
     def reset(self) -> None:
         self._i0 = self._i1 = 0
+        self._last_t = None
         self.baseline = None
         self.last = GlrState(0.0, 0.0, 0.0, 0.0)
         self._next_eval = -float("inf")
@@ -150,11 +152,12 @@ class RampGlr:
         buf[1, i] = d
         buf[2, i] = dt
         self._i1 = i + 1
+        self._last_t = t_s
 
     def update(self, t_s: float, residual: float, sigma: float, freeze_baseline: bool) -> GlrState:
         if self.baseline is None:
             self.baseline = residual
-        prev_t = self._buf[0, self._i1 - 1] if self._i1 > self._i0 else None
+        prev_t = self._last_t
         dt = t_s - prev_t if prev_t is not None else 0.0
         if prev_t is not None and not 0.0 < dt < 1.0:
             self.reset()
