@@ -93,7 +93,7 @@ def iter_sample_batches(
     message): the offline loops iterate over lists, as a generator step per sample
     costs more than some of the work per sample. ``stats`` is complete when the
     iteration ends (exhausted, or closed after ``end_s``)."""
-    wanted = Decoder.WANTED
+    wanted = decoder.wanted_ids
     buf = path if isinstance(path, bytes | bytearray) else Path(path).read_bytes()
     if not can_scan_compiled(wanted):
         yield from _batches_of(iter_tlog_messages(buf, stats, wanted_ids=wanted, fast=True),
@@ -373,7 +373,7 @@ def _worker_main(conn, buf: bytes, decoder: Decoder, front: SampleFront,
 def _process_parallel(path: Path, run: OfflineRun, sink: _ResultSink,
                       start_s: float | None, end_s: float | None) -> None:
     buf = path.read_bytes()  # here, so a missing file raises as on the other path
-    prepare_compiled(Decoder.WANTED)  # once per process, inherited by its workers
+    prepare_compiled(run.decoder.wanted_ids)  # once per process, inherited by its workers
     pipe = run.pipeline
     filt = _filter_side(pipe)
     ctx = multiprocessing.get_context("fork")

@@ -103,7 +103,7 @@ def _reference_samples(buf, profile, start_s=None, end_s=None):
     """The straightforward loop: every message of the record iterator, decoded."""
     dec, stats = Decoder(load_profile(profile).inputs), TlogStats()
     out, t0 = [], None
-    for rx, msg in iter_tlog_messages(buf, stats, wanted_ids=Decoder.WANTED, fast=True):
+    for rx, msg in iter_tlog_messages(buf, stats, wanted_ids=dec.wanted_ids, fast=True):
         t0 = rx if t0 is None else t0
         rel = rx - t0
         if end_s is not None and rel > end_s:
@@ -163,3 +163,21 @@ def test_samples_are_still_frozen_dataclasses(cls):
     assert dataclasses.replace(a, t_s=5.0).t_s == 5.0
     with pytest.raises(TypeError):
         cls()
+
+
+@pytest.mark.parametrize("profile", ["kinematic", "quadplane", "vsqp", "fixedwing"])
+@pytest.mark.parametrize("log", [SITL_QUADPLANE, SITL_VTOL, ALFA])
+def test_the_messages_a_profile_does_not_read_would_give_it_nothing(log, profile, monkeypatch):
+    """A decoder skips the time-less message types none of its inputs names
+    (Decoder._OPTIONAL): reading them all gives the very same samples and counters."""
+    buf = log.read_bytes()[:3_000_000]
+    inputs = load_profile(profile).inputs
+    dec = Decoder(inputs)
+    monkeypatch.setattr(Decoder, "_OPTIONAL", ())
+    every = Decoder(inputs)
+    assert every.wanted_ids == Decoder.WANTED
+    msgs = list(iter_tlog_messages(buf, TlogStats(), wanted_ids=Decoder.WANTED, fast=True))
+    got = [s for rx, m in msgs for s in dec.decode(m, rx)]
+    ref = [s for rx, m in msgs for s in every.decode(m, rx)]
+    assert got == ref and len(got) > 1000
+    assert dec.stats == every.stats

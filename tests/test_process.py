@@ -115,13 +115,16 @@ def test_bad_usage_exits_2_with_a_reason(tmp_path, capsys):
     assert "vehicle.mass_kg" in err
 
 
-def test_fast_csv_line_is_identical_to_the_general_row():
-    """CsvWriter formats most rows with one %-format; it must equal csv.writer(row())
-    on every row of a real flight and on rows with missing or non-finite fields."""
+def test_csv_blocks_are_identical_to_the_general_row():
+    """CsvWriter writes blocks of rows with one compiled call; the text must equal
+    csv.writer(row()) on every row of a real flight and on rows with missing,
+    non-finite, out-of-range or comma fields, in blocks of any size, and on the
+    Python path it falls back to."""
     import dataclasses
     import io
 
-    from synthair_companion.outputs.csv_writer import fast_line, row
+    from synthair_companion.outputs import csv_writer
+    from synthair_companion.outputs.csv_writer import CsvWriter, row
 
     run = process_tlog(SITL_QUADPLANE, load_profile("quadplane"), "force-model",
                        parallel=False)
@@ -135,13 +138,22 @@ def test_fast_csv_line_is_identical_to_the_general_row():
         dataclasses.replace(r0, inputs=None),
         dataclasses.replace(r0, faults={"pitot_fault": 1, "gnss_fault": True}),
         dataclasses.replace(r0, used=("a,b",)),
+        dataclasses.replace(r0, used=()),
+        dataclasses.replace(r0, airspeed_mps=-0.0, beta_deg=-1e-9),
     ]
-    fast = 0
+    expected = io.StringIO()
+    ref = csv.writer(expected, lineterminator="\n")
+    ref.writerow(csv_writer.COLUMNS)
     for res in results:
+        ref.writerow(row(res))
+    # a value the compiled formatter does not take (|x| 10^d >= 2^52): Python's block
+    big = [dataclasses.replace(r0, wind_var=(1e12, 0.1, 0.2))]
+    ref.writerow(row(big[0]))
+    for block in (1, 7, 512):
         buf = io.StringIO()
-        csv.writer(buf, lineterminator="\n").writerow(row(res))
-        line = fast_line(res)
-        if line is not None:
-            fast += 1
-            assert line == buf.getvalue()
-    assert fast >= len(results) - 5  # only the non-finite, no-inputs and comma rows do not
+        w = CsvWriter(buf, block_rows=block)
+        for res in results + big:
+            w.write(res)
+        w.flush()
+        assert w.rows == len(results) + 1
+        assert buf.getvalue() == expected.getvalue(), block

@@ -100,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
 
         run_ = process_tlog(args.log, profile, estimator, args.start, args.end, on_result,
                             pipeline=monitors)
+        writer.flush()
         for ev in monitors.pop_events():
             if events_fh is not None:
                 events_fh.write(ev.to_json() + "\n")

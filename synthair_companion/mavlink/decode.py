@@ -57,24 +57,53 @@ def _finite(*xs: float) -> bool:
     return True
 
 
+#: Every message type a decoder can read.
+_ALL_TYPES = (
+    "HEARTBEAT", "ATTITUDE", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "SCALED_IMU",
+    "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU", "GLOBAL_POSITION_INT",
+    "LOCAL_POSITION_NED", "GPS_RAW_INT", "SCALED_PRESSURE", "SCALED_PRESSURE2",
+    "AIRSPEED", "VFR_HUD", "AIRSPEED_AUTOCAL", "PARAM_VALUE", "ESC_TELEMETRY_1_TO_4",
+    "ESC_TELEMETRY_5_TO_8", "ESC_TELEMETRY_9_TO_12", "RPM", "RAW_RPM",
+    "SERVO_OUTPUT_RAW", "NAMED_VALUE_FLOAT", "EXTENDED_SYS_STATE", "WIND", "SYSTEM_TIME",
+)
+
+
+def _used_types(inputs: InputsSection) -> set[str]:
+    """Message types the profile names as a source of some input."""
+    used = {*inputs.imu, *inputs.attitude, *inputs.velocity, *inputs.pitot}
+    for sources in (inputs.pusher_rpm, inputs.hover_rpm, inputs.skew_deg):
+        for src in sources or ():
+            if src.message == "ESC_TELEMETRY":
+                used.update(("ESC_TELEMETRY_1_TO_4", "ESC_TELEMETRY_5_TO_8",
+                             "ESC_TELEMETRY_9_TO_12"))
+            elif src.message == "THROTTLE":
+                used.add("VFR_HUD")
+            else:
+                used.add(src.message)
+    return used
+
+
 class Decoder:
     """Stateful decoder for one autopilot (the first one that sends a HEARTBEAT)."""
 
-    #: Message ids this decoder reads (the tlog reader decodes only these).
-    WANTED = frozenset(
-        getattr(mavlink, f"MAVLINK_MSG_ID_{n}")
-        for n in (
-            "HEARTBEAT", "ATTITUDE", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "SCALED_IMU",
-            "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU", "GLOBAL_POSITION_INT",
-            "LOCAL_POSITION_NED", "GPS_RAW_INT", "SCALED_PRESSURE", "SCALED_PRESSURE2",
-            "AIRSPEED", "VFR_HUD", "AIRSPEED_AUTOCAL", "PARAM_VALUE", "ESC_TELEMETRY_1_TO_4",
-            "ESC_TELEMETRY_5_TO_8", "ESC_TELEMETRY_9_TO_12", "RPM", "RAW_RPM",
-            "SERVO_OUTPUT_RAW", "NAMED_VALUE_FLOAT", "EXTENDED_SYS_STATE", "WIND", "SYSTEM_TIME",
-        )
-    )
+    #: Message ids any decoder reads (an instance reads ``wanted_ids``, a subset).
+    WANTED = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in _ALL_TYPES)
+
+    #: Messages without a time field whose only effect is samples of the inputs that
+    #: name them (``_used_types``): where the profile names none of their inputs, they
+    #: can have none and are not read at all (SERVO_OUTPUT_RAW, 16 channels, is a tenth
+    #: of the offline decoding where the profile reads ESC telemetry).
+    _OPTIONAL = ("AIRSPEED", "VFR_HUD", "GPS_RAW_INT", "ESC_TELEMETRY_1_TO_4",
+                 "ESC_TELEMETRY_5_TO_8", "ESC_TELEMETRY_9_TO_12", "RPM", "RAW_RPM",
+                 "SERVO_OUTPUT_RAW", "NAMED_VALUE_FLOAT")
 
     def __init__(self, inputs: InputsSection, system_id: int | None = None):
         self.inputs = inputs
+        used = _used_types(inputs)
+        #: the message types this decoder reads (the rest decode to nothing) and their
+        #: ids, which the offline reader scans for
+        self.types = frozenset(n for n in _ALL_TYPES if n not in self._OPTIONAL or n in used)
+        self.wanted_ids = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in self.types)
         self.system_id = system_id
         self.stats = DecodeStats()
         self._offset_s: float | None = None
@@ -103,7 +132,7 @@ class Decoder:
         self._bind()
 
     def _bind(self) -> None:
-        self._dispatch = {
+        handlers = {
             "HEARTBEAT": self._heartbeat,
             "ATTITUDE": self._attitude,
             "ATTITUDE_QUATERNION": self._attitude_q,
@@ -132,6 +161,7 @@ class Decoder:
             "WIND": self._wind,
             "SYSTEM_TIME": self._system_time,
         }
+        self._dispatch = {n: h for n, h in handlers.items() if n in self.types}
 
     # ------------------------------------------------------------------ entry point
     def decode(self, msg, rx_s: float) -> list[S.Sample]:
@@ -141,7 +171,7 @@ class Decoder:
             # the offline fast path (fastdecode.BatchDecoder): type and source are
             # plain reads of the tuple
             mtype = msg._type
-            handler = self._dispatch.get(mtype)
+            handler = self._dispatch.get(mtype)  # (only the types read: see _bind)
             if handler is None:
                 return []
             if mtype == "HEARTBEAT":

@@ -260,7 +260,7 @@ class Daemon:
         self.limiter = StatusRateLimiter()
         self.notifier = notifier if notifier is not None else Notifier()
         self.watchdog_s = watchdog_interval()
-        self.csv = CsvWriter(record) if record is not None else None
+        self.csv = CsvWriter(record, block_rows=1) if record is not None else None
         self.events_out = events_out
         self.on_step: list[Callable[[StepResult, Received], None]] = []
         self.on_event: list[Callable[[Event, Received, float], None]] = []

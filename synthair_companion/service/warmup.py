@@ -6,7 +6,7 @@ seconds per kernel (tens of seconds in all on a small companion computer), and a
 daemon that compiled on its first filter steps would fall that far behind the
 autopilot in flight. ``ekf_kernels.warm_up`` covers the EKF kernels with hand-made
 arguments; this runs the whole offline path (tlog scan, decode, synchroniser, the
-compiled step, force model, innovation detectors, the pitot monitor's GLR) once on a
+compiled step, force model, innovation detectors, the pitot monitor's GLR, the CSV rows) once on a
 few seconds of the built-in simulated VSQP flight, so every kernel the live path can
 reach is compiled, with the argument types it will see, before the daemon reports
 ready. About 1 s when the cache is warm. Once per process.
@@ -33,8 +33,11 @@ def prime_compiled_paths() -> float:
 
     if _done or not HAVE_NUMBA:
         return 0.0
+    import io
+
     from synthair_companion.monitors.runner import MonitoredPipeline
     from synthair_companion.offline import process_tlog
+    from synthair_companion.outputs.csv_writer import CsvWriter
     from synthair_companion.settings.profile import load_profile
     from synthair_companion.sim import SimConfig, simulate_to_files
 
@@ -44,7 +47,8 @@ def prime_compiled_paths() -> float:
         simulate_to_files(SimConfig("vsqp-transition", seed=1, duration_s=PRIME_FLIGHT_S),
                           log, None)
         prof = load_profile("vsqp")
+        csv = CsvWriter(io.StringIO(), block_rows=1)  # the daemon's --record rows
         process_tlog(log, prof, "force-model", pipeline=MonitoredPipeline(prof, "force-model"),
-                     keep_results=False, parallel=False)
+                     keep_results=False, parallel=False, on_result=csv.write)
     _done = True
     return time.perf_counter() - t0
