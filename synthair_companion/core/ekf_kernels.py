@@ -31,8 +31,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg.lapack import dgesv as _dgesv
-from scipy.linalg.lapack import dposv as _dposv
 
 GRAVITY_MPS2 = 9.80665
 
@@ -106,6 +104,11 @@ def _predict_py(x: np.ndarray, P: np.ndarray, prm: np.ndarray) -> None:
 def _update_py(x: np.ndarray, P: np.ndarray, h_rows: np.ndarray, innov: np.ndarray,
                r_diag: np.ndarray, s_diag: np.ndarray) -> int:
     """Numpy reference of :func:`update_kernel`: 0, or 1 if S is singular."""
+    # imported here: scipy.linalg costs 0.3-0.4 s at start-up, and the compiled
+    # kernels, which every command runs where numba can, do not need it
+    from scipy.linalg.lapack import dgesv as _dgesv
+    from scipy.linalg.lapack import dposv as _dposv
+
     pht = P @ h_rows.T
     s = h_rows @ pht
     m = len(r_diag)
