@@ -64,7 +64,7 @@ def test_ramp_detected_faster_than_the_paper(tmp_path):
     """-2.5 m/s^2 ramp: the paper needs 2.5 s (its Fig. 8b), PX4's and ArduPilot's checks
     5-10 s on this flight (tools/detection_table.py). Ours, mostly by the lift-confirmed
     test (monitors/lift.py): median 1.21 s, 14 of these 17 onsets within the issue's
-    1.5 s, the slowest 2.08 s (a gust that moves the pitot up as the ramp starts)."""
+    1.5 s, the slowest 1.83 s (a gust that moves the pitot up as the ramp starts)."""
     times, crits = [], []
     for onset in RAMP_ONSETS:
         dt, ev = _first(_events(_inject(tmp_path, f"pitot-ramp@{onset}:-2.5")), "pitot_fault",

@@ -52,7 +52,7 @@ class GlrSection(_Strict):
     #: 14.5 on the SITL plane, whose pitot carries about 1.5 m/s of broadband noise, with
     #: the gates closed). Fast ramps are the lift test's (LiftSection); 12 leaves the
     #: drift detection times unchanged but for one onset (24 -> 32.6 s, still before a
-    #: 4 m/s error).
+    #: 4 m/s error; the lift test now takes that onset at 24.0 s).
     threshold: Pos = 12.0
     min_rate_mps2: Pos = 1.5
     min_error_mps: Pos = 2.5
@@ -87,7 +87,8 @@ class LiftSection(_Strict):
 
     Fires when ``-(r - baseline) >= max(min_mps, k_sigma dev_rms)`` and
     ``gap >= max(min_mps, k_sigma gap_rms)`` hold together for ``time_s``, with the
-    healthy RMS of each learnt on this flight.
+    healthy RMS of each learnt on this flight: ``dev_rms`` of ``r - baseline`` itself
+    (the baseline a 10 s mean of the residual), ``gap_rms`` of the gap.
     """
 
     enabled: bool = True
@@ -105,8 +106,9 @@ class LiftSection(_Strict):
     #: accelerometers carry 25 m/s^2 of vibration (gap RMS 5-6 m/s); the real flight's
     #: gap RMS is 0.8 m/s.
     max_rms_mps: Pos = 1.5
-    #: The real flight's largest healthy joint score is 0.69 of the threshold with 2.5
-    #: (0.87 with 2.0, 0.58 with 3.0).
+    #: The real flight's largest healthy joint score is 0.70 of the threshold with 2.5
+    #: (0.69 before dev_rms was the RMS of the tested drop itself; 0.87 with 2.0, 0.58
+    #: with 3.0, measured then); with a 5 s GNSS fault injected, up to 0.86.
     k_sigma: Pos = 2.5
     min_mps: Pos = 1.5
     time_s: NonNeg = 0.1

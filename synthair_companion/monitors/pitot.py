@@ -74,6 +74,10 @@ class PitotMonitor:
         self._lift_t: float | None = None
         self._lift_base: float | None = None
         self._lift_hold_s = 0.0
+        # healthy mean square of the lift test's residual drop (around its own baseline)
+        # [m^2/s^2], and the healthy time it has learnt from [s]
+        self._lift_dev_ms = 0.0
+        self._lift_dev_n = 0.0
         self.p_healthy = Persistence(cfg.recovery_s)
         self.faulty = False
         self.criterion = ""
@@ -244,7 +248,9 @@ class PitotMonitor:
         Its residual baseline (the estimator's slow bias, time constant
         LIFT_BASELINE_TAU_S) and the lift fit hold still while a drop builds up, so a
         fault is not absorbed into them, but for LIFT_HOLD_S at most: this test is for
-        fast faults, and a hold that never ends would make its own drop."""
+        fast faults, and a hold that never ends would make its own drop. The drop's
+        threshold is ``k_sigma`` times the healthy RMS of the drop itself (residual
+        minus this baseline), learnt on the samples the lift fit learns from."""
         lc = self.cfg.lift
         dt = t_s - self._lift_t if self._lift_t is not None else 0.0
         self._lift_t = t_s
@@ -260,17 +266,30 @@ class PitotMonitor:
         if not hold and not self.faulty:
             self._lift_base += min(dt / LIFT_BASELINE_TAU_S, 1.0) * (rf - self._lift_base)
         learn = not self.faulty and not hold and abs(dev) < self.cfg.low.threshold
+        if learn and 0.0 < dt < 1.0:
+            # the spread of the very quantity the test thresholds (dev, around the 10 s
+            # baseline), learnt on the samples the lift fit learns from, as gap_rms is
+            self._lift_dev_n += dt
+            w = dt / min(self._lift_dev_n, DEV_RMS_TAU_S)
+            self._lift_dev_ms += w * (dev * dev - self._lift_dev_ms)
         gap = self._lift_update(t_s, pitot_tas, syn, learn)
         gap_rms = self.lift.gap_rms_mps
         if (gap is None or gap_rms is None or gap_rms > lc.max_rms_mps
-                or not self._noise_known or syn.converging):
+                or not self._noise_known or self._lift_dev_n < DEV_RMS_WARMUP_S
+                or syn.converging):
             self._lift_c = 0.0
             self.p_lift.update(t_s, False)
             return False, {}
         # each reference on its own: the pitot below the synthetic airspeed by z_dev
         # (a gust does that too) and below the lift-implied airspeed by z_gap (a gust
         # does not: the wing sees it). A fault is the one thing that does both.
-        z_dev = max(lc.min_mps, lc.k_sigma * self._dev_rms())
+        # Each threshold is k_sigma times the healthy RMS of the quantity it is compared
+        # with: dev is taken around a 10 s baseline, so its spread is that of the
+        # residual around a 10 s mean, not _dev_rms() (around the CUSUM's 60 s
+        # baseline, which also holds the 10-60 s wander that the 10 s baseline takes out:
+        # 0.93 against 1.20 m/s at 105 s of the real flight).
+        dev_rms = math.sqrt(self._lift_dev_ms)
+        z_dev = max(lc.min_mps, lc.k_sigma * dev_rms)
         z_gap = max(lc.min_mps, lc.k_sigma * gap_rms)
         c = min(-dev / z_dev, gap / z_gap)
         self._lift_c = c
@@ -279,7 +298,7 @@ class PitotMonitor:
             return False, {}
         return hit, {"lift_gap_mps": gap, "lift_gap_rms_mps": gap_rms, "lift_score": c,
                      "lift_gap_threshold_mps": z_gap, "lift_residual_drop_mps": -dev,
-                     "lift_residual_threshold_mps": z_dev}
+                     "lift_residual_threshold_mps": z_dev, "lift_residual_rms_mps": dev_rms}
 
     @property
     def _noise_known(self) -> bool:
