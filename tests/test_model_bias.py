@@ -41,9 +41,12 @@ RNG = np.random.default_rng(21)
 
 
 def _biased_profile(name: str = "vsqp", q=(1e-6, 0.0, 1e-6)) -> Profile:
+    """``name`` with model-bias states and without gust states (tests/test_gust_states.py
+    has the two together), so the layout is x = [v, mu, b]."""
     prof = load_profile(name)
     d = prof.model_dump()
     d["noise"]["q_model_bias"] = list(q)
+    d["noise"]["gust_sigma_mps"] = None
     return Profile.model_validate(d)
 
 
@@ -56,8 +59,11 @@ def _noise(q_bias=(1e-4, 2e-4, 3e-4)) -> Noise:
 
 # ------------------------------------------------------------------ configuration
 def test_profiles_that_do_not_opt_in_keep_the_six_state_filter():
-    for name in ("vsqp", "quadplane", "fixedwing", "kinematic"):
+    for name in ("quadplane", "fixedwing", "kinematic"):
         assert Pipeline(load_profile(name)).ekf.n == 6
+    # vsqp has the gust states (g_n, g_e), no model-bias state
+    vsqp = Pipeline(load_profile("vsqp"))
+    assert vsqp.ekf.n == 8 and vsqp.bias_axes == () and vsqp.gust_axes == (0, 1)
     # the kinematic estimator has no model to be biased
     assert Pipeline(_biased_profile(), "kinematic").ekf.n == 6
     p = Pipeline(_biased_profile())

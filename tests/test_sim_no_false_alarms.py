@@ -20,15 +20,17 @@ kinematic excitation counted heading (gusts, hover yaw) instead of the ground co
 (core/excitation.py); the zero-sideslip pseudo-measurement trusted to 1 m/s against
 lateral gusts of 2 m/s (config/kinematic.toml); the magnitude thresholds did not rise
 with a gusty residual (monitors/pitot.py); the GLR threshold sat below healthy values
-(monitors/config.py). What remains:
+(monitors/config.py); the force-model filter had no wind state fast enough for
+Dryden gusts, so its GNSS innovations carried them (vsqp-skewed seed 1 alarmed low at
+161.9 s; the gust states, core/ekf.py). What remains:
 
 * ``_GUSTS``: the kinematic estimator cannot follow the along-flow gust, so in
   moderate turbulence the residual carries it (1.9-2.2 m/s RMS with an ideal
   mean-wind airspeed on fixedwing-loiter), correlated over tens of seconds: the
   CUSUM and GLR, which assume a residual white at their time scale, accumulate it.
-* ``_TRANSITION_END``: the VSQP force model steps the estimate by 4 m/s as the wing
-  reaches 90 deg (the truth's perturbed coefficients against the nominal model), a
-  GNSS innovation of 3.6 m/s against a sigma of 0.2 m/s.
+* ``_TRANSITION_END``: the VSQP force model steps the estimate as the wing reaches
+  90 deg (the truth's perturbed coefficients against the nominal model), a GNSS
+  innovation of 2.6 m/s against a sigma of 0.4 m/s.
 """
 
 from __future__ import annotations
@@ -77,10 +79,9 @@ KNOWN_ALARMS = {
     ("quadplane-mission", 1): f"{_GUSTS}: cusum 165.2 s",
     ("quadplane-mission", 2): f"{_GUSTS}: cusum 161.6 s",
     ("vsqp-transition", 1): (
-        "force-model estimator: the model steps the estimate by 4 m/s as the wing "
-        "reaches 90 deg (perturbed truth), GNSS innovation 3.6 m/s against sigma "
-        "0.2 m/s at 71.2 s"),
-    ("vsqp-skewed", 1): "force-model estimator in moderate turbulence: low at 161.9 s",
+        "force-model estimator: the model steps the estimate as the wing reaches "
+        "90 deg (perturbed truth), GNSS innovation 2.6 m/s against sigma 0.4 m/s at "
+        "76.4 s (4.2 against 0.2 m/s at 71.2 s without the gust states)"),
 }
 KNOWN_INACCURATE = {
     ("fixedwing-loiter", 1): f"{_GUSTS}: forward RMS 3.3 m/s",

@@ -2,11 +2,14 @@
 
 State  x = [u, v, w, mu_n, mu_e, mu_d]  (body FRD air velocity [m/s], NED wind [m/s]),
        optionally followed by model-bias states b_i [m/s^2], one per body axis i listed
-       in ``bias_axes`` (opt-in per profile, ``NoiseSection.q_model_bias``)
+       in ``bias_axes`` (opt-in per profile, ``NoiseSection.q_model_bias``), then
+       optionally by north and east gust states g_n, g_e [m/s] (``gust_axes`` (0, 1),
+       opt-in, ``NoiseSection.gust_sigma_mps``): the wind is then mu + (g_n, g_e, 0),
+       a slowly varying mean plus a Gauss-Markov gust
 Inputs   accelerometer a (specific force, FRD) [m/s^2], gyro omega [rad/s], attitude
          R_Eb, and the force model's actuator inputs.
 Measurements (any subset per step)
-  * GNSS NED velocity, Eq. 2:  V^E = R_Eb [u v w]^T + mu
+  * GNSS NED velocity, Eq. 2:  V^E = R_Eb [u v w]^T + mu  (+ g_j on a gust axis j)
   * model specific force, Eq. 30-32:  a_m = F(u, v, w, inputs) / m, per body axis;
     with a bias state on axis i:  a_i = F_i(u, v, w, inputs) / m + g(Lambda) b_i,
     g = sin^2(Lambda) (``pipeline.model_bias_gain``; Lambda the wing skew)
@@ -18,8 +21,32 @@ exactly rather than by the Euler step of Eq. 51:
   v(t + dt) = exp(-[omega]x dt) v(t) + Gamma b,   Gamma = int_0^dt exp(-[omega]x s) ds
   mu(t + dt) = mu(t)
   b_i(t + dt) = b_i(t)      (random walk: E[(b_i(t + dt) - b_i(t))^2] = q_b,i dt)
+  with gust states g = (g_n, g_e): the wind is mu + E g (E = [e_n e_e]), and
 
-so the state transition Jacobian F = blockdiag(exp(-[omega]x dt), I) is exact.
+  g(t + dt) = phi_g g(t) + n,   phi_g = exp(-V dt / L_g),   E[n n^T] = q_g I,
+                                q_g = sigma_g^2 (1 - phi_g^2)
+  v(t + dt) = ... + (1 - phi_g) C g(t) - C n,   C = R_Eb^T E
+
+so the state transition Jacobian F = blockdiag(exp(-[omega]x dt), I) is exact without
+gust states. With them F has the rows v: [Phi - (C g) (d phi_g/dv)^T, 0, 0, (1 - phi_g) C]
+and g: [g (d phi_g/dv)^T, 0, 0, phi_g I] (d phi_g / dv = -phi_g dt v / (L_g |v|),
+zero where V = max(|v|, V_min) is floored) and Q the noise n on g and -C n on v.
+
+The gust states (opt-in, ``NoiseSection.gust_sigma_mps``). The wind random walk
+q_wind is sized for a mean wind that drifts over minutes. Dryden turbulence (Wenz &
+Johansen Eq. 11-15, MIL-F-8785C low altitude) is a first-order Gauss-Markov process
+per axis with standard deviation sigma_g (about 2.2 m/s horizontally in moderate
+turbulence at 50 m) and correlation time L_g / V (L_g = 200 m: 10 s at 20 m/s), and
+the discrete form above is exact for any step. As a random walk that is
+2 sigma_g^2 / tau = 1 (m/s)^2/s, four orders above q_wind. A gust changes the air
+velocity, not the ground velocity: the accelerometer does not see it, only the
+force model does. Hence the coupling: when the gust decays or is driven, the air
+velocity takes the opposite change, and R_Eb v + mu + E g, what GNSS measures, is
+left as the accelerometer integrated it. Without it a wind state fast enough for
+gusts would make every gust a ground-velocity error between fixes (on a simulated
+moderate-turbulence VSQP flight with the true model, the 6-state filter's horizontal
+GNSS innovations have 1.4-2.3 m/s standard deviation and 0.6-0.9 m/s mean; with gust
+states 0.09 m/s, the calm-air value).
 
 The model-bias states (opt-in, off in every shipped profile). The force model's
 coefficients are identified on one airframe and flight; on another they are wrong by
@@ -115,23 +142,34 @@ class Noise:
     reference_rate_hz: float
     #: model-bias random-walk density per body axis [(m/s^2)^2/s] (``bias_axes`` only)
     q_model_bias: np.ndarray | None = None
+    #: gust standard deviation sigma_g [m/s] and length scale L_g [m] of the gust
+    #: states (``gust_axes`` only), and the least speed V_min [m/s] of their decay
+    gust_sigma_mps: float = 0.0
+    gust_length_m: float = 200.0
+    gust_min_speed_mps: float = 1.0
 
 
 class AirDataEkf:
     """6-state EKF (plus one model-bias state per axis in ``bias_axes``, body axis
-    indices 0-2 for x, y, z, in state order after the wind). Owns only x and P; the
-    pipeline decides what to fuse."""
+    indices 0-2 for x, y, z, in state order after the wind, then with ``gust_axes``
+    (0, 1) the north and east gust states). Owns only x and P; the pipeline
+    decides what to fuse."""
 
     __slots__ = ("x", "P", "_noise", "_qa_diag", "_qg_diag", "_qw_diag", "_qb_diag",
-                 "_ref_hz", "accel_var_floor", "bias_axes", "n")
+                 "_gust_prm", "_ref_hz", "accel_var_floor", "bias_axes", "gust_axes", "n")
 
-    def __init__(self, noise: Noise, bias_axes: tuple[int, ...] = ()):
+    def __init__(self, noise: Noise, bias_axes: tuple[int, ...] = (),
+                 gust_axes: tuple[int, ...] = ()):
         if len(bias_axes) > MAX_BIAS_STATES or any(a not in (0, 1, 2) for a in bias_axes):
             raise ValueError(f"bias_axes must be up to 3 body axes 0-2, not {bias_axes}")
+        if tuple(gust_axes) not in ((), (0, 1)):
+            raise ValueError(f"gust_axes must be () or the horizontal (0, 1), not {gust_axes}")
         #: body axis of each model-bias state x[6 + k] (0 x, 1 y, 2 z)
         self.bias_axes = tuple(int(a) for a in bias_axes)
+        #: NED axis of each gust state x[6 + len(bias_axes) + k] (0 n, 1 e): () or (0, 1)
+        self.gust_axes = tuple(int(a) for a in gust_axes)
         #: state dimension
-        self.n = 6 + len(self.bias_axes)
+        self.n = 6 + len(self.bias_axes) + len(self.gust_axes)
         self.noise = noise
         #: per-axis lower bound on the accelerometer variance (adaptive, see pipeline)
         self.accel_var_floor: np.ndarray | tuple[float, float, float] | None = None
@@ -141,6 +179,12 @@ class AirDataEkf:
     def bias_state(self, axis: int) -> int:
         """Index in x of the model-bias state of body axis ``axis``, or -1."""
         return 6 + self.bias_axes.index(axis) if axis in self.bias_axes else -1
+
+    def gust_state(self, axis: int) -> int:
+        """Index in x of the gust state of NED axis ``axis``, or -1."""
+        if axis not in self.gust_axes:
+            return -1
+        return 6 + len(self.bias_axes) + self.gust_axes.index(axis)
 
     @property
     def noise(self) -> Noise:
@@ -159,6 +203,13 @@ class AirDataEkf:
         # per bias state, padded with zeros to MAX_BIAS_STATES (predict's layout)
         qbs = [float(qb[a]) for a in self.bias_axes]
         self._qb_diag = tuple(qbs + [0.0] * (MAX_BIAS_STATES - len(qbs)))
+        if self.gust_axes and not (noise.gust_sigma_mps > 0.0 and noise.gust_length_m > 0.0):
+            raise ValueError("a filter with gust states needs noise.gust_sigma_mps and "
+                             "gust_length_m > 0")
+        # ekf_kernels.PREDICT_PARAMS from GUST_AT: n_g, 1 / L_g, sigma_g^2, V_min
+        self._gust_prm = ((float(len(self.gust_axes)), 1.0 / float(noise.gust_length_m),
+                           float(noise.gust_sigma_mps) ** 2, float(noise.gust_min_speed_mps))
+                          if self.gust_axes else (0.0, 0.0, 0.0, 1.0))
         self._ref_hz = float(noise.reference_rate_hz)
 
     # -- initial conditions (paper V.C) -------------------------------------------
@@ -166,11 +217,13 @@ class AirDataEkf:
                    bias_var: float = 0.0):
         """Body velocity as given (zero in the paper), wind zero; P0 identity-like with
         the wind variances set to their process noise value (paper V.C). Model biases
-        zero with variance ``bias_var`` [(m/s^2)^2]."""
+        zero with variance ``bias_var`` [(m/s^2)^2]; gusts zero with their stationary
+        variance sigma_g^2."""
         self.x = np.zeros(self.n)
         self.x[:3] = vel_body_mps
         self.P = np.diag(np.concatenate((np.full(3, p0_velocity), wind_var,
-                                         np.full(self.n - 6, bias_var))))
+                                         np.full(len(self.bias_axes), bias_var),
+                                         np.full(len(self.gust_axes), self._gust_prm[2]))))
 
     # -- prediction ------------------------------------------------------------------
     def predict(
@@ -184,9 +237,11 @@ class AirDataEkf:
         """Eq. 3-4 over dt [s]; Eq. 52 with F exact and Q scaled with dt.
 
         ``accel``, ``gyro``: FRD vectors (any sequence of 3 floats); ``r_eb``: R_Eb as a
-        3x3 array or nested sequence (only its third row, R_bE's gravity column, is
-        read). Q_v = Q_a + [v]x Q_g [v]x^T for diagonal Q_g (Eq. 36, 48), Q_mu = q_wind dt,
-        Q_b = q_model_bias dt (the model-bias random walk, not scaled by ``wind_q_gain``).
+        3x3 array or nested sequence (its third row is R_bE's gravity column; the first
+        two are read by the gust model only). Q_v = Q_a + [v]x Q_g [v]x^T for diagonal
+        Q_g (Eq. 36, 48), Q_mu = q_wind dt, Q_b = q_model_bias dt (the model-bias random
+        walk, not scaled by ``wind_q_gain``), and the gust model's Q (module docstring;
+        not scaled either).
         """
         a1, a2, a3 = self._qa_diag
         fl = self.accel_var_floor
@@ -200,7 +255,7 @@ class AirDataEkf:
         prm = np.array((
             dt, accel[0], accel[1], accel[2], gyro[0], gyro[1], gyro[2], r2[0], r2[1], r2[2],
             a1, a2, a3, g1, g2, g3, dt * self._ref_hz, qw1 * kw, qw2 * kw, qw3 * kw,
-            qb1 * dt, qb2 * dt, qb3 * dt,
+            qb1 * dt, qb2 * dt, qb3 * dt, *self._gust_prm, *r_eb[0], *r_eb[1],
         ), dtype=float)
         predict_kernel(self.x, self.P, prm)
 
@@ -229,13 +284,24 @@ class AirDataEkf:
 
     # -- measurement models --------------------------------------------------------------
     def gnss_model(self, r_eb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Eq. 2: predicted NED ground velocity and its 3 x n Jacobian [R_Eb, I, 0]."""
+        """Eq. 2: predicted NED ground velocity R_Eb v + mu (+ g on the gust axes) and
+        its 3 x n Jacobian [R_Eb, I, 0, E_g] (E_g: 1 where a row's axis has a gust)."""
         h = r_eb @ self.x[:3] + self.x[3:6]
-        return h, np.hstack((r_eb, np.eye(3), np.zeros((3, self.n - 6))))
+        jac = np.hstack((r_eb, np.eye(3), np.zeros((3, self.n - 6))))
+        for j in self.gust_axes:
+            k = self.gust_state(j)
+            h[j] += self.x[k]
+            jac[j, k] = 1.0
+        return h, jac
+
+    def gust(self) -> tuple[float, ...]:
+        """The gust states [m/s], in ``gust_axes`` order (empty without)."""
+        k = 6 + len(self.bias_axes)
+        return tuple(self.x[k:].tolist())
 
     def model_bias(self) -> tuple[float, ...]:
         """The model-bias states [m/s^2], in ``bias_axes`` order (empty without)."""
-        return tuple(self.x[6:].tolist())
+        return tuple(self.x[6:6 + len(self.bias_axes)].tolist())
 
     # -- outputs ----------------------------------------------------------------------------
     def airspeed(self) -> tuple[float, float]:

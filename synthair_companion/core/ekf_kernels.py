@@ -9,10 +9,14 @@ compiled call each:
   Rodrigues' formula (see ``ekf.rotation_integrals``), v <- Phi v + Gamma b,
   P <- F P F^T + Q with F = blockdiag(Phi, I) exploited (the wind block, and the
   model-bias block of a filter that has one, are unchanged by F),
-  Q_v = Q_a + [v]x Q_g [v]x^T (Eq. 36, 48), Q_mu = q_wind dt and Q_b = q_b dt.
+  Q_v = Q_a + [v]x Q_g [v]x^T (Eq. 36, 48), Q_mu = q_wind dt and Q_b = q_b dt. A filter
+  with (horizontal) gust states g has the F and Q of ``ekf``'s gust model instead:
+  v <- Phi v + Gamma b + (1 - phi_g) C g, g <- phi_g g, C = R_Eb^T [e_n e_e], with
+  the gust's driving noise entering v as -C n (the ground velocity does not see it).
 
-Every kernel takes the state dimension from x (6, or 6 plus the model-bias states of
-``ekf.AirDataEkf``); with 6 states the operations are those of the 6-state filter.
+Every kernel takes the state dimension from x (6, or 6 plus the model-bias and gust
+states of ``ekf.AirDataEkf``); with 6 states the operations are those of the 6-state
+filter.
 * :func:`update_kernel` -- Eq. 53-57, Joseph form: S = H P H^T + R, K = P H^T S^-1
   (Cholesky; Gaussian elimination with partial pivoting if round-off made S
   indefinite), x <- x + K y, P <- (I - KH) P (I - KH)^T + K R K^T, symmetrised.
@@ -40,9 +44,15 @@ GRAVITY_MPS2 = 9.80665
 #: dt, accel (3), gyro (3), third row of R_Eb (3), accel variance (3, floor applied),
 #: gyro variance (3), the dt * reference-rate scale, wind variance * dt * gain (3),
 #: then the model-bias random-walk variance q_b * dt of each bias state (x[6:], at most
-#: ``MAX_BIAS_STATES``; read only for a filter that has them).
+#: ``MAX_BIAS_STATES``; read only for a filter that has them), then the gust states'
+#: count n_g (0, or 2: the last two entries of x are g_n, g_e), 1 / L_g [1/m],
+#: sigma_g^2 [(m/s)^2], the least speed V_min [m/s] of
+#: phi_g = exp(-max(|v|, V_min) dt / L_g), and the first two rows of R_Eb (the
+#: columns of C = R_Eb^T [e_n e_e]). A vector that ends before GUST_AT (the 6-state
+#: and model-bias layouts) has no gust states.
 MAX_BIAS_STATES = 3
-PREDICT_PARAMS = 20 + MAX_BIAS_STATES
+GUST_AT = 20 + MAX_BIAS_STATES
+PREDICT_PARAMS = GUST_AT + 10
 
 
 def rodrigues_coefficients(wx: float, wy: float, wz: float, dt: float
@@ -65,9 +75,11 @@ def rodrigues_coefficients(wx: float, wy: float, wz: float, dt: float
     return a, b, c, wn2
 
 
-def add_process_noise(P: np.ndarray, x: np.ndarray, prm: np.ndarray) -> None:
+def add_process_noise(P: np.ndarray, x: np.ndarray, prm: np.ndarray, phig: float) -> None:
     """P += Q (Eq. 36, 48): Q_v = Q_a + [v]x Q_g [v]x^T for diagonal Q_g, times the dt
-    scale, plus the wind random walk. Shared by the numpy and the compiled predict."""
+    scale, plus the wind and model-bias random walks and, with gust states decaying by
+    ``phig`` this step, their driving noise. Shared by the numpy and the compiled
+    predict."""
     u, v, w = x[0], x[1], x[2]
     a1, a2, a3, g1, g2, g3, sc = prm[10], prm[11], prm[12], prm[13], prm[14], prm[15], prm[16]
     P[0, 0] += (a1 + g2 * w * w + g3 * v * v) * sc
@@ -85,8 +97,39 @@ def add_process_noise(P: np.ndarray, x: np.ndarray, prm: np.ndarray) -> None:
     P[3, 3] += prm[17]
     P[4, 4] += prm[18]
     P[5, 5] += prm[19]
-    for i in range(6, x.shape[0]):  # model-bias random walk, E[(b_k+1 - b_k)^2] = q_b dt
+    n = x.shape[0]
+    ng = int(prm[GUST_AT]) if prm.shape[0] > GUST_AT else 0
+    for i in range(6, n - ng):  # model-bias random walk, E[(b_k+1 - b_k)^2] = q_b dt
         P[i, i] += prm[14 + i]
+    if ng:
+        # Gauss-Markov gusts, driving noise n of variance q_g = sigma_g^2 (1 - phi_g^2)
+        # (stationary variance sigma_g^2) on g and -C n on v: Q_gg = q_g I,
+        # Q_vg = -q_g C, Q_vv += q_g C C^T
+        qg = prm[GUST_AT + 2] * (1.0 - phig * phig)
+        o = GUST_AT + 4
+        for i in range(3):
+            ci0, ci1 = prm[o + i], prm[o + 3 + i]
+            for j in range(3):
+                P[i, j] += qg * (ci0 * prm[o + j] + ci1 * prm[o + 3 + j])
+            P[i, n - 2] -= qg * ci0
+            P[n - 2, i] -= qg * ci0
+            P[i, n - 1] -= qg * ci1
+            P[n - 1, i] -= qg * ci1
+        P[n - 2, n - 2] += qg
+        P[n - 1, n - 1] += qg
+
+
+def gust_decay(u: float, v: float, w: float, prm: np.ndarray) -> tuple[float, float]:
+    """phi_g = exp(-V dt / L_g), V = max(|v|, V_min): the one-step decay of a
+    first-order Gauss-Markov gust whose correlation time is the time L_g / V the
+    vehicle takes to fly through a gust of length scale L_g (Dryden, frozen
+    turbulence; Wenz & Johansen Eq. 11-13), and s with d phi_g / d v = s v
+    (s = -phi_g dt / (L_g |v|), 0 where V is floored). 1/L_g = 0 gives (1, 0)."""
+    sp = math.sqrt(u * u + v * v + w * w)
+    if sp < prm[GUST_AT + 3]:
+        return math.exp(-prm[GUST_AT + 3] * prm[0] * prm[GUST_AT + 1]), 0.0
+    phig = math.exp(-sp * prm[0] * prm[GUST_AT + 1])
+    return phig, -phig * prm[0] * prm[GUST_AT + 1] / sp
 
 
 def _predict_py(x: np.ndarray, P: np.ndarray, prm: np.ndarray) -> None:
@@ -95,11 +138,27 @@ def _predict_py(x: np.ndarray, P: np.ndarray, prm: np.ndarray) -> None:
 
     dt = float(prm[0])
     phi, gam = rotation_integrals((float(prm[4]), float(prm[5]), float(prm[6])), dt)
-    x[:3] = phi @ x[:3] + gam @ (prm[1:4] + GRAVITY_MPS2 * prm[7:10])
-    f = np.eye(len(x))
+    n = len(x)
+    f = np.eye(n)
     f[:3, :3] = phi
-    Pn = f @ P @ f.T
-    add_process_noise(Pn, x, prm)
+    phig = 1.0
+    if len(prm) > GUST_AT and int(prm[GUST_AT]):  # the gust model (ekf), decay at prior |v|
+        phig, sg = gust_decay(float(x[0]), float(x[1]), float(x[2]), prm)
+        c = prm[GUST_AT + 4:GUST_AT + 10].reshape(2, 3).T  # C = R_Eb^T [e_n e_e]
+        g = x[n - 2:].copy()
+        dphi = sg * x[:3]  # d phi_g / d v
+        f[:3, n - 2:] = (1.0 - phig) * c
+        f[n - 2:, n - 2:] *= phig
+        x[:] = f @ x
+        x[:3] += gam @ (prm[1:4] + GRAVITY_MPS2 * prm[7:10])
+        f[:3, :3] -= np.outer(c @ g, dphi)
+        f[n - 2:, :3] = np.outer(g, dphi)
+        Pn = f @ P @ f.T
+        Pn = 0.5 * (Pn + Pn.T)
+    else:
+        x[:3] = phi @ x[:3] + gam @ (prm[1:4] + GRAVITY_MPS2 * prm[7:10])
+        Pn = f @ P @ f.T
+    add_process_noise(Pn, x, prm, phig)
     P[:, :] = Pn
 
 
@@ -173,13 +232,16 @@ def _predict_nb(x, P, prm):  # pragma: no cover - compiled
     b0 = prm[1] + GRAVITY_MPS2 * prm[7]
     b1 = prm[2] + GRAVITY_MPS2 * prm[8]
     b2 = prm[3] + GRAVITY_MPS2 * prm[9]
+    n = x.shape[0]
+    if prm.shape[0] > GUST_AT and int(prm[GUST_AT]) != 0:
+        _predict_gust(x, P, prm, phi, gam, b0, b1, b2)
+        return
     x0, x1, x2 = x[0], x[1], x[2]
     for i in range(3):
         x[i] = (phi[i, 0] * x0 + phi[i, 1] * x1 + phi[i, 2] * x2) + (
             gam[i, 0] * b0 + gam[i, 1] * b1 + gam[i, 2] * b2)
     # F P F^T with F = blockdiag(Phi, I): Pvv <- Phi Pvv Phi^T, Pvm <- Phi Pvm (m: the
     # wind and any model-bias states, both random walks)
-    n = x.shape[0]
     t = np.empty((3, n))
     for i in range(3):
         for j in range(n):
@@ -190,7 +252,62 @@ def _predict_nb(x, P, prm):  # pragma: no cover - compiled
         for j in range(3, n):
             P[i, j] = t[i, j]
             P[j, i] = t[i, j]
-    _add_q(P, x, prm)
+    _add_q(P, x, prm, 1.0)
+
+
+def _gust_rows_nb(out, m, fvv, fgv, c, k, phig):  # pragma: no cover - compiled
+    """out = F m for the gust model's F (ekf; the gusts are the last two states):
+    rows v: [F_vv, 0, k C], rows g: [F_gv, 0, phi_g I], the rest unchanged."""
+    n = m.shape[0]
+    for j in range(n):
+        m0, m1, m2, gn, ge = m[0, j], m[1, j], m[2, j], m[n - 2, j], m[n - 1, j]
+        for i in range(3):
+            out[i, j] = (fvv[i, 0] * m0 + fvv[i, 1] * m1 + fvv[i, 2] * m2
+                         + k * (c[i, 0] * gn + c[i, 1] * ge))
+        for i in range(3, n - 2):
+            out[i, j] = m[i, j]
+        out[n - 2, j] = phig * gn + (fgv[0, 0] * m0 + fgv[0, 1] * m1 + fgv[0, 2] * m2)
+        out[n - 1, j] = phig * ge + (fgv[1, 0] * m0 + fgv[1, 1] * m1 + fgv[1, 2] * m2)
+
+
+def _predict_gust_nb(x, P, prm, phi, gam, b0, b1, b2):  # pragma: no cover - compiled
+    """The prediction of a filter with gust states (ekf: the gust model)."""
+    n = x.shape[0]
+    x0, x1, x2 = x[0], x[1], x[2]
+    phig, sg = _gust_decay(x0, x1, x2, prm)
+    k = 1.0 - phig
+    o = GUST_AT + 4
+    c = np.empty((3, 2))
+    for i in range(3):
+        c[i, 0] = prm[o + i]
+        c[i, 1] = prm[o + 3 + i]
+    gn, ge = x[n - 2], x[n - 1]
+    # F_vv = Phi - (C g) (d phi_g / dv)^T, F_gv = g (d phi_g / dv)^T, d phi_g / dv = sg v
+    fvv = np.empty((3, 3))
+    fgv = np.empty((2, 3))
+    for j in range(3):
+        dj = sg * x[j]
+        for i in range(3):
+            fvv[i, j] = phi[i, j] - (c[i, 0] * gn + c[i, 1] * ge) * dj
+        fgv[0, j] = gn * dj
+        fgv[1, j] = ge * dj
+    for i in range(3):
+        x[i] = (phi[i, 0] * x0 + phi[i, 1] * x1 + phi[i, 2] * x2
+                + k * (c[i, 0] * gn + c[i, 1] * ge)) + (
+            gam[i, 0] * b0 + gam[i, 1] * b1 + gam[i, 2] * b2)
+    x[n - 2] = phig * gn
+    x[n - 1] = phig * ge
+    # F P F^T = F (F P)^T (P symmetric)
+    t = np.empty((n, n))
+    _gust_rows(t, P, fvv, fgv, c, k, phig)
+    tt = t.T.copy()
+    _gust_rows(P, tt, fvv, fgv, c, k, phig)
+    for i in range(n):  # symmetric to the last bit, as F P F^T is
+        for j in range(i + 1, n):
+            s = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = s
+            P[j, i] = s
+    _add_q(P, x, prm, phig)
 
 
 def _update_nb(x, P, h, y, r, s_diag):  # pragma: no cover - compiled
@@ -388,7 +505,10 @@ HAVE_NUMBA = _njit is not None
 if _njit is not None:
     _ikk2 = _njit(cache=True, nogil=True)(_ikk2_nb)
     _rodrigues = _njit(cache=True, nogil=True)(rodrigues_coefficients)
+    _gust_decay = _njit(cache=True, nogil=True)(gust_decay)
     _add_q = _njit(cache=True, nogil=True)(add_process_noise)
+    _gust_rows = _njit(cache=True, nogil=True)(_gust_rows_nb)
+    _predict_gust = _njit(cache=True, nogil=True)(_predict_gust_nb)
     # cache=True: compiled once per machine into __pycache__ (about 3 s), loaded after
     predict_kernel = _njit(cache=True, nogil=True)(_predict_nb)
     update_kernel = _njit(cache=True, nogil=True)(_update_nb)
@@ -419,7 +539,9 @@ def warm_up() -> None:
     from synthair_companion.models.force_kernel import specific_force_kernel
 
     x, P = np.zeros(6), np.eye(6)
-    predict_kernel(x, P, np.full(PREDICT_PARAMS, 0.01))
+    prm = np.full(PREDICT_PARAMS, 0.01)
+    prm[GUST_AT] = 0.0
+    predict_kernel(x, P, prm)
     h = np.ones((2, 6))
     s = np.empty(2)
     update_kernel(x, P, h, np.zeros(2), np.ones(2), s)

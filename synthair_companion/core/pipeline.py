@@ -265,6 +265,9 @@ class StepResult:
     excited: bool = True
     #: the model-bias states [m/s^2] (Pipeline.bias_axes order; empty without them)
     model_bias_mps2: tuple[float, ...] = ()
+    #: the gust states [m/s] (Pipeline.gust_axes order; empty without them); the
+    #: wind is wind_ned_mps (the mean) plus these
+    gust_ned_mps: tuple[float, ...] = ()
 
 
 @dataclass
@@ -291,6 +294,8 @@ class Pipeline:
             r_gnss=np.array(n.r_gnss), r_accel_model=np.array(n.r_accel_model),
             r_sideslip=n.r_sideslip, reference_rate_hz=n.reference_rate_hz,
             q_model_bias=None if n.q_model_bias is None else np.array(n.q_model_bias),
+            gust_sigma_mps=n.gust_sigma_mps or 0.0, gust_length_m=n.gust_length_m,
+            gust_min_speed_mps=n.gust_min_speed_mps,
         )
         self.model = (
             build_force_model(profile.model, profile.vehicle.mass_kg)
@@ -303,7 +308,11 @@ class Pipeline:
         if self.model is not None and n.q_model_bias is not None:
             self.bias_axes = tuple(i for i in range(3)
                                    if self.model.axes[i] and n.q_model_bias[i] > 0.0)
-        self.ekf = AirDataEkf(self.noise, self.bias_axes)
+        # horizontal gust states (opt-in, NoiseSection.gust_sigma_mps): only the force
+        # model sees a gust, so none for the kinematic estimator
+        self.gust_axes: tuple[int, ...] = (
+            (0, 1) if self.model is not None and n.gust_sigma_mps is not None else ())
+        self.ekf = AirDataEkf(self.noise, self.bias_axes, self.gust_axes)
         warm_up()  # compile/load the EKF kernels now, not at the first step in flight
         # the compiled force model (numba), else ForceModel.specific_force_values
         self._fm_params = (
@@ -322,7 +331,7 @@ class Pipeline:
         # zero-vertical-wind pseudo-measurement mu_d = 0 (NoiseSection.r_vertical_wind),
         # fused as its own scalar update at the start of each step
         self._vw = (
-            (np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0] + [0.0] * len(self.bias_axes)]),
+            (np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0] + [0.0] * (self.ekf.n - 6)]),
              np.zeros(1), np.array([n.r_vertical_wind]))
             if n.r_vertical_wind is not None else None
         )
@@ -330,7 +339,9 @@ class Pipeline:
         self.fixed_skew = profile.fixed_skew_rad()
         self.has_skew_input = profile.has_skew_input
         self.counters = PipelineCounters()
-        self._bias_zeros = (0.0,) * len(self.bias_axes)  # H entries of the bias states
+        # H entries of the model-bias and gust states, and each GNSS axis's gust state
+        self._extra_zeros = (0.0,) * (self.ekf.n - 6)
+        self._gust_states = tuple(self.ekf.gust_state(i) for i in range(3))
         #: Measurement names a monitor has excluded (see MEAS_NAMES; "gnss" = all 3).
         self.exclude: set[str] = set()
         self._started_t: float | None = None
@@ -526,7 +537,7 @@ class Pipeline:
             self._model_rows(inp, rpm_p, rpm_h, skew, (ax, ay, az), (u, v, w), rows)
         # Zero-sideslip pseudo-measurement.
         if self.r_sideslip is not None:
-            rows.append(("sideslip", [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, *self._bias_zeros], -v,
+            rows.append(("sideslip", [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, *self._extra_zeros], -v,
                          self.r_sideslip))
         names, diag = self._update(rows, excluded)
         return names, diag, gated, ekf.outputs()
@@ -614,7 +625,8 @@ class Pipeline:
                 -1.0 if self.r_sideslip is None else self.r_sideslip, EXCLUDED_R_GAIN,
                 *ekf._qa_diag, *ekf._qg_diag, *ekf._qw_diag, ekf._ref_hz,
                 self.noise.reference_rate_hz, ACCEL_NOISE_TAU_S,
-                *(float(ekf.bias_state(i)) for i in range(3)), *ekf._qb_diag), dtype=float)
+                *(float(ekf.bias_state(i)) for i in range(3)), *ekf._qb_diag,
+                *(float(ekf.gust_state(i)) for i in range(3)), *ekf._gust_prm), dtype=float)
             assert len(self._consts) == N_CONSTS
             self._consts_key = (ekf, ekf.noise, self.r_sideslip, axes)
         return self._consts
@@ -662,7 +674,8 @@ class Pipeline:
     def _gnss_rows(self, inp: StepInputs, r_eb, ax: float, ay: float, az: float,
                    u: float, v: float, w: float, mu: tuple[float, float, float],
                    rows: list, excluded: list) -> bool:
-        """GNSS velocity (Eq. 2): h = R_Eb [u v w]^T + mu, H = [R_Eb, I]; each fix fused
+        """GNSS velocity (Eq. 2): h = R_Eb [u v w]^T + mu (+ g_i with a gust state on
+        the axis, H 1 there), H = [R_Eb, I]; each fix fused
         once, carried from its own time to the step time with the measured kinematic
         acceleration a_ned = R_Eb a + g. A fix whose innovation fails the outlier gate
         is reported, not fused (its rows go to ``excluded``); returns whether it did."""
@@ -682,9 +695,14 @@ class Pipeline:
             acc_i = r0 * ax + r1 * ay + r2 * az
             if i == 2:
                 acc_i += 9.80665
-            h_row = [r0, r1, r2, 0.0, 0.0, 0.0, *self._bias_zeros]
+            h_row = [r0, r1, r2, 0.0, 0.0, 0.0, *self._extra_zeros]
             h_row[3 + i] = 1.0
-            g_rows.append((axis, h_row, z + acc_i * age - (r0 * u + r1 * v + r2 * w + mu[i]),
+            wind_i = mu[i]
+            gi = self._gust_states[i]
+            if gi >= 0:  # the wind is mean + gust
+                h_row[gi] = 1.0
+                wind_i += float(self.ekf.x[gi])
+            g_rows.append((axis, h_row, z + acc_i * age - (r0 * u + r1 * v + r2 * w + wind_i),
                            r))
         if not g_rows:
             return False
@@ -769,7 +787,7 @@ class Pipeline:
             if not axes[i]:
                 continue
             j = jac[i]
-            h_row = [j[0], j[1], j[2], 0.0, 0.0, 0.0, *self._bias_zeros]
+            h_row = [j[0], j[1], j[2], 0.0, 0.0, 0.0, *self._extra_zeros]
             y = accel[i] - pred[i]
             if self.bias_axes:
                 bi = self.ekf.bias_state(i)
@@ -810,5 +828,7 @@ class Pipeline:
         )
         if self.bias_axes:
             res.model_bias_mps2 = self.ekf.model_bias()
+        if self.gust_axes:
+            res.gust_ned_mps = self.ekf.gust()
         self._last_result = res
         return res

@@ -29,7 +29,8 @@ result objects from ``res``:
   (3) the vibration tracking set.
 
 ``consts`` (see ``CONSTS``) holds what is fixed for a pipeline and its EKF. The state
-dimension is that of ``x`` (6, or more with model-bias states, ``ekf.AirDataEkf``).
+dimension is that of ``x`` (6, or more with model-bias and gust states,
+``ekf.AirDataEkf``).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ import math
 import numpy as np
 
 from synthair_companion.core.ekf_kernels import (
+    GUST_AT,
     HAVE_NUMBA,
     PREDICT_PARAMS,
     _njit,
@@ -61,6 +63,10 @@ CONSTS = {name: i for i, name in enumerate((
     "bias_state_x", "bias_state_y", "bias_state_z",
     # the model-bias random-walk density of each bias state x[6 + k] [(m/s^2)^2/s]
     "q_bias_0", "q_bias_1", "q_bias_2",
+    # the state index of each NED axis's gust (-1: none), AirDataEkf.gust_state, and
+    # the gust entries of the predict parameters (n_g, 1 / L_g, sigma_g^2, V_min)
+    "gust_state_n", "gust_state_e", "gust_state_d",
+    "gust_count", "gust_inv_length", "gust_var", "gust_min_speed",
 ))}
 N_CONSTS = len(CONSTS)
 #: Most rows a step has: three GNSS axes, three model axes, the sideslip.
@@ -158,6 +164,10 @@ def _step_nb(x, P, consts, fm_prm, fm_out, res,  # pragma: no cover - compiled
     prm[16] = dt * consts[22]
     prm[17], prm[18], prm[19] = consts[19] * kw, consts[20] * kw, consts[21] * kw
     prm[20], prm[21], prm[22] = consts[28] * dt, consts[29] * dt, consts[30] * dt
+    prm[GUST_AT], prm[GUST_AT + 1] = consts[34], consts[35]
+    prm[GUST_AT + 2], prm[GUST_AT + 3] = consts[36], consts[37]
+    prm[GUST_AT + 4], prm[GUST_AT + 5], prm[GUST_AT + 6] = r00, r01, r02
+    prm[GUST_AT + 7], prm[GUST_AT + 8], prm[GUST_AT + 9] = r10, r11, r12
     predict_kernel(x, P, prm)
     gain_z = _az_skew_gain(filt[8]) if do_model and scheduled else 1.0
     _measure(x, P, consts, fm_prm, fm_out, res, filt, r00, r01, r02, r10, r11, r12,
@@ -220,7 +230,12 @@ def _measure_nb(x, P, consts, fm_prm, fm_out, res, filt,  # pragma: no cover - c
                 acc_i += 9.80665
             gh[ng, 0], gh[ng, 1], gh[ng, 2] = q0, q1, q2
             gh[ng, 3 + i] = 1.0
-            gy[ng] = z + acc_i * age - (q0 * u + q1 * v + q2 * w + x[3 + i])
+            wind_i = x[3 + i]
+            gi = int(consts[31 + i])
+            if gi >= 0:  # the wind is mean + gust
+                gh[ng, gi] = 1.0
+                wind_i += x[gi]
+            gy[ng] = z + acc_i * age - (q0 * u + q1 * v + q2 * w + wind_i)
             gr[ng] = r
             gc[ng] = i
             ng += 1

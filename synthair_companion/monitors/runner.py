@@ -227,11 +227,14 @@ class MonitoredPipeline:
         res = self.pipeline.last_result
         ekf = self.pipeline.ekf
         if res is not None and res.inputs is not None and res.inputs.attitude is not None:
+            wind = ekf.x[3:6].copy()
+            for j in ekf.gust_axes:  # the wind is the mean plus any gust state
+                wind[j] += ekf.x[ekf.gust_state(j)]
             vn = np.array(vel.vel_ned_mps)
             if not np.isfinite(vn[2]):
-                vn[2] = float(dcm_body_to_ned(*res.inputs.attitude)[2] @ ekf.x[:3] + ekf.x[5])
+                vn[2] = float(dcm_body_to_ned(*res.inputs.attitude)[2] @ ekf.x[:3] + wind[2])
             r_eb = dcm_body_to_ned(*res.inputs.attitude)
-            ekf.x[:3] = r_eb.T @ (vn - ekf.x[3:6])
+            ekf.x[:3] = r_eb.T @ (vn - wind)
             ekf.P[:3, 3:] = 0.0
             ekf.P[3:, :3] = 0.0
             ekf.P[:3, :3] = np.eye(3) * self.pipeline.profile.filter.p0_velocity

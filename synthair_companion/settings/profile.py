@@ -180,6 +180,18 @@ class NoiseSection(_Strict):
     #: a bias to it (core/ekf.py has the numbers). Only for the force-model estimator;
     #: None (the default, every shipped profile) keeps the 6-state filter.
     q_model_bias: NonNegative3 | None = None
+    #: Horizontal gust standard deviation sigma_g [m/s], or None. Set, the force-model
+    #: estimator's wind is a slow mean (q_wind) plus north and east gust states, each a
+    #: first-order Gauss-Markov process of stationary standard deviation sigma_g and
+    #: correlation time gust_length_m / airspeed (Dryden, Wenz & Johansen Eq. 11-15;
+    #: core/ekf.py). Moderate low-altitude turbulence is about 2.2 m/s at 50 m
+    #: (MIL-F-8785C, W20 = 14 m/s); None (the default) keeps the wind a random walk.
+    gust_sigma_mps: Annotated[float, Field(gt=0)] | None = None
+    #: Gust length scale L_g [m] (Dryden L_u = L_v: about 200 m at 50 m height).
+    gust_length_m: Positive = 200.0
+    #: The least speed [m/s] in the gust correlation time L_g / V (a hovering vehicle
+    #: still sees gusts change; the simulator floors V the same way).
+    gust_min_speed_mps: Positive = 1.0
     #: The rate at which the per-step variances above were identified. The paper ran
     #: at 25 Hz; at another rate the process variances scale with dt / (1/25 s).
     reference_rate_hz: Positive = 25.0
