@@ -42,11 +42,14 @@ the discrete form above is exact for any step. As a random walk that is
 velocity, not the ground velocity: the accelerometer does not see it, only the
 force model does. Hence the coupling: when the gust decays or is driven, the air
 velocity takes the opposite change, and R_Eb v + mu + E g, what GNSS measures, is
-left as the accelerometer integrated it. Without it a wind state fast enough for
-gusts would make every gust a ground-velocity error between fixes (on a simulated
-moderate-turbulence VSQP flight with the true model, the 6-state filter's horizontal
-GNSS innovations have 1.4-2.3 m/s standard deviation and 0.6-0.9 m/s mean; with gust
-states 0.09 m/s, the calm-air value).
+left as the accelerometer integrated it. With only the slow wind the force model's
+view of each gust moves the air velocity and, with it, the ground velocity between
+fixes (on a simulated moderate-turbulence VSQP flight with the true model the
+6-state filter's horizontal GNSS innovations have 1.4-2.3 m/s standard deviation and
+0.6-0.9 m/s mean; with the gust states 0.09 m/s, the calm-air value). There is no
+vertical gust state: the vertical-wind prior (``NoiseSection.r_vertical_wind``) stands
+for vertical gusts, and a vertical wind random walk fast enough for them
+(q_wind_d = 0.04 (m/s)^2/s) left the simulated VSQP airspeed error as it was.
 
 The model-bias states (opt-in, off in every shipped profile). The force model's
 coefficients are identified on one airframe and flight; on another they are wrong by
@@ -67,6 +70,10 @@ whose model was nearly right gets worse, 0.45 to 0.8 m/s), but makes every seed
 worse in moderate turbulence (sigma_u 2.2 m/s, L_u 200 m): there the gusts alone put
 an ideal batch fit of a constant airspeed offset over a whole forward-flight phase
 off by about 0.75 m/s RMS (up to 1.35 m/s), and the filter's bias wanders further.
+With the gust states as well it is worse still (forward 3.6-5.7 m/s over seeds 1-12;
+even with the true model, seed 2, the bias leaves zero in the transition, where the
+a_z innovation reaches 4.8 m/s^2 as the skew passes 60-76 deg, and the gusts, which
+share its along-track direction in straight flight, then hold it there).
 
 Process noise (Eq. 36, Eq. 48): accelerometer noise enters v directly; gyro noise
 enters as v x w_omega, i.e. L_omega = [v]x. The update uses the Joseph form
