@@ -234,7 +234,7 @@ def test_compiled_fixed_point_text_is_pythons(nd):
         [0.5, 1.5, 2.5, 0.125, -0.125, 0.375, 2.675, 1.0005, -2.5],
         [0.0, -0.0, -1e-12, 1e-300, -1e-300, np.nan, np.inf, -np.inf],
     ])
-    xs = xs[np.abs(np.nan_to_num(xs)) * 10.0**nd < SCALED_LIMIT]
+    xs = xs[np.where(np.isfinite(xs), np.abs(xs), 0.0) * 10.0**nd < SCALED_LIMIT]
     book = np.frombuffer(b"x", np.uint8)
     out = format_block(xs.reshape(-1, 1), np.array([nd]), np.zeros(len(xs), np.int64),
                        book, np.array([0, 1]))
