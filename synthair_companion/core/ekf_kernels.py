@@ -482,6 +482,10 @@ def _all_finite_nb(x, P):  # pragma: no cover - compiled
     return True
 
 
+def _probe_nb(x):  # pragma: no cover - compiled
+    return x + 1.0
+
+
 def _usable_njit():
     """numba's njit if it can compile and run code here, else None. numba is optional:
     the numpy path gives the same numbers, only slower. Importing it is not enough: a
@@ -491,11 +495,9 @@ def _usable_njit():
     try:
         from numba import njit
 
-        @njit(cache=False)
-        def _probe(x):
-            return x + 1.0
-
-        if _probe(1.0) != 2.0:
+        # cached like the kernels (compiling it afresh cost 0.3-0.6 s at every start);
+        # loading cached machine code needs executable memory too, so it still probes
+        if njit(cache=True)(_probe_nb)(1.0) != 2.0:
             return None
         return njit
     except Exception:  # ImportError, OSError/PermissionError from the JIT, numba errors
