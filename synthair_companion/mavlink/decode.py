@@ -118,6 +118,7 @@ class Decoder:
         self._esc_rpm: dict[int, float] = {}
         self._servo: dict[int, float] = {}
         self._groups_cache: dict[str, list[tuple[str, ChannelSource, list[str], str]]] = {}
+        self._channel_cache: dict[str, list] = {}
         self._bind()
 
     def __getstate__(self) -> dict:
@@ -270,7 +271,7 @@ class Decoder:
             return []
         qw, qx, qy, qz = m.q1, m.q2, m.q3, m.q4
         n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        if not _finite(n) or n < 0.5:
+        if not isfinite(n) or n < 0.5:
             self.stats.reject("ATTITUDE_QUATERNION: invalid")
             return []
         qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
@@ -373,7 +374,7 @@ class Decoder:
         return 1.0
 
     def _pitot_from_dp(self, t, rx_s, dp_pa, src):
-        if not _finite(dp_pa) or abs(dp_pa) > 20_000.0:
+        if not isfinite(dp_pa) or abs(dp_pa) > 20_000.0:
             self.stats.reject(f"{src}: invalid differential pressure")
             return []
         eas = pitot_eas(dp_pa, self._ratio)
@@ -383,7 +384,7 @@ class Decoder:
         t = self._clock(m.time_boot_ms * 1e-3, rx_s)
         mtype = m.get_type()
         out: list[S.Sample] = []
-        if _finite(m.press_abs) and m.press_abs > 10.0:
+        if isfinite(m.press_abs) and m.press_abs > 10.0:
             self._static_pa = m.press_abs * 100.0
             out.append(S.AirSample(t, rx_s, self._static_pa, None, mtype))
         if self._use("pitot", self.inputs.pitot, mtype, t):
@@ -391,7 +392,7 @@ class Decoder:
         return out
 
     def _reported_airspeed(self, t, rx_s, value, src):
-        if not _finite(value) or not 0.0 <= value < 150.0:
+        if not isfinite(value) or not 0.0 <= value < 150.0:
             self.stats.reject(f"{src}: invalid airspeed")
             return []
         k = self._current_eas2tas(t)
@@ -427,7 +428,7 @@ class Decoder:
     def _param(self, m, rx_s):
         name = m.param_id.decode() if isinstance(m.param_id, bytes) else m.param_id
         if name in ("ARSPD_RATIO", "ARSPD1_RATIO") and not self._ratio_from_autocal:
-            if _finite(m.param_value) and 0.5 < m.param_value < 10.0:
+            if isfinite(m.param_value) and 0.5 < m.param_value < 10.0:
                 self._ratio = m.param_value
         return []
 
@@ -463,18 +464,24 @@ class Decoder:
     def _channel_samples(self, t, rx_s, kind: str, values: dict[int, float]) -> list[S.Sample]:
         """Emit RPM/skew samples for the sources that read ``kind`` messages."""
         out: list[S.Sample] = []
-        for group, src, prio, key in self._groups(kind):
-            got = [values[i] for i in src.indices if i in values]
-            if not got:
-                continue
-            v = sum(got) / len(got)
-            if kind == "SERVO_OUTPUT_RAW":
+        servo = kind == "SERVO_OUTPUT_RAW"
+        for group, src, prio, key, idx in self._channel_groups(kind):
+            if len(idx) == 1:  # the mean of one value is that value
+                v = values.get(idx[0])
+                if v is None:
+                    continue
+            else:
+                got = [values[i] for i in idx if i in values]
+                if not got:
+                    continue
+                v = sum(got) / len(got)
+            if servo:
                 if v <= 0:  # channel not driven
                     continue
                 v = self._linear(src, v)
             else:
                 v *= src.scale
-            if not _finite(v):
+            if not isfinite(v):
                 self.stats.reject(f"{kind}: non-finite")
                 continue
             if not self._use(group, prio, key, t):
@@ -485,19 +492,33 @@ class Decoder:
                 out.append(S.RpmSample(t, rx_s, group, max(v, 0.0), kind))
         return out
 
+    def _channel_groups(self, kind: str) -> list[tuple[str, ChannelSource, list[str], str,
+                                                        tuple[int, ...]]]:
+        """``_groups`` with each source's indices as a tuple (ESC telemetry runs this
+        at 20 Hz: the per-message work is kept to the arithmetic)."""
+        got = self._channel_cache.get(kind)
+        if got is None:
+            got = [(g, src, prio, key, tuple(src.indices))
+                   for g, src, prio, key in self._groups(kind)]
+            self._channel_cache[kind] = got
+        return got
+
     def _esc(self, m, rx_s):
         base = _ESC_BASE.get(m.get_type(), 8)
         esc_rpm = self._esc_rpm
-        for i, rpm in enumerate(m.rpm):
-            esc_rpm[base + i] = float(rpm)
+        r0, r1, r2, r3 = m.rpm
+        esc_rpm[base] = float(r0)
+        esc_rpm[base + 1] = float(r1)
+        esc_rpm[base + 2] = float(r2)
+        esc_rpm[base + 3] = float(r3)
         return self._channel_samples(self._now(rx_s), rx_s, "ESC_TELEMETRY", self._esc_rpm)
 
     def _rpm(self, m, rx_s):
-        vals = {i: v for i, v in enumerate((m.rpm1, m.rpm2)) if v >= 0 and _finite(v)}
+        vals = {i: v for i, v in enumerate((m.rpm1, m.rpm2)) if v >= 0 and isfinite(v)}
         return self._channel_samples(self._now(rx_s), rx_s, "RPM", vals)
 
     def _raw_rpm(self, m, rx_s):
-        if m.frequency < 0 or not _finite(m.frequency):
+        if m.frequency < 0 or not isfinite(m.frequency):
             return []
         return self._channel_samples(self._now(rx_s), rx_s, "RAW_RPM", {m.index: m.frequency})
 
@@ -521,7 +542,7 @@ class Decoder:
             if src.name != name:
                 continue
             v = m.value * src.scale
-            if not _finite(v):
+            if not isfinite(v):
                 self.stats.reject("NAMED_VALUE_FLOAT: non-finite")
                 continue
             if not self._use(group, prio, key, t):
