@@ -172,10 +172,14 @@ def process_tlog(
     keep_results: bool = True,
     pipeline: Pipeline | MonitoredPipeline | None = None,
     parallel: bool | None = None,
+    on_reference: Callable[[StepResult, S.Vec3 | None, S.Vec3 | None], None] | None = None,
 ) -> OfflineRun:
     """Run the pipeline over a tlog as fast as possible. ``on_result`` sees each step
     as it is produced (monitors, CSV writers, progress) so a long log need not be kept
-    in memory (``keep_results=False``).
+    in memory (``keep_results=False``). ``on_reference``, if given, sees each step
+    after ``on_result`` with what ``keep_results`` would store beside it: the
+    autopilot's latest WIND (NED, None before the first) and the ground velocity of
+    the step's fix (None without one).
 
     ``parallel``: None decides by the log's size; False keeps one process; True uses
     the worker process wherever it can (``bytes`` input and pipelines of other types
@@ -183,7 +187,7 @@ def process_tlog(
     run = OfflineRun()
     run.decoder = Decoder(profile.inputs)
     run.pipeline = pipeline if pipeline is not None else Pipeline(profile, estimator)
-    sink = _ResultSink(run, on_result, keep_results)
+    sink = _ResultSink(run, on_result, keep_results, on_reference)
     with _collector_paused():
         if _use_worker(path, run.pipeline, parallel):
             _process_parallel(Path(path), run, sink, start_s, end_s)
@@ -211,15 +215,21 @@ class _ResultSink:
     """Where each step result goes (callback, kept lists), for both paths."""
 
     def __init__(self, run: OfflineRun, on_result: Callable[[StepResult], None] | None,
-                 keep: bool):
+                 keep: bool, on_reference: Callable[..., None] | None = None):
         self.run = run
         self.on_result = on_result
+        self.on_reference = on_reference
+        #: ``add`` must see every result (else the parallel path calls on_result alone)
+        self.full = keep or on_reference is not None
         self.keep = keep
         self.ref_wind: tuple[float, float, float] | None = None
 
     def add(self, res: StepResult, last_velocity: S.VelocitySample | None) -> None:
         if self.on_result is not None:
             self.on_result(res)
+        if self.on_reference is not None:
+            self.on_reference(res, self.ref_wind,
+                              last_velocity.vel_ned_mps if last_velocity is not None else None)
         if self.keep:
             run = self.run
             run.results.append(res)
@@ -431,7 +441,7 @@ def _consume(recv, pipe: Pipeline | MonitoredPipeline, filt: Pipeline,
     velocity_seen = pipe.velocity_seen if monitored else None
     pitot_seen = pipe.pitot_seen if monitored else None
     counters = filt.counters
-    add, on_result, keep = sink.add, sink.on_result, sink.keep
+    add, on_result, full = sink.add, sink.on_result, sink.full
     loads = pickle.loads
     while True:
         try:
@@ -447,7 +457,7 @@ def _consume(recv, pipe: Pipeline | MonitoredPipeline, filt: Pipeline,
             if tag == _STEP:
                 res = step(ev[1], ev[2], ev[3])
                 if res is not None:
-                    if keep:
+                    if full:
                         add(res, ev[3])
                     elif on_result is not None:
                         on_result(res)

@@ -180,3 +180,20 @@ def test_an_error_in_the_callback_stops_the_worker():
     with pytest.raises(KeyError, match="stop here"):
         process_tlog(SITL_PLANE, load_profile("kinematic"), on_result=on_result,
                      parallel=True)
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_on_reference_sees_what_kept_results_store(parallel):
+    """``on_reference`` (what ``synthair process`` scores from, without keeping the
+    results) gets, step by step, the result, the autopilot's wind and the ground
+    velocity that ``keep_results`` stores, on both paths."""
+    prof = load_profile("kinematic")
+    kept = process_tlog(ALFA, prof, parallel=parallel)
+    seen = []
+    streamed = process_tlog(ALFA, prof, parallel=parallel, keep_results=False,
+                            on_reference=lambda r, w, g: seen.append((r, w, g)))
+    assert not streamed.results and len(seen) == len(kept.results) > 1000
+    assert _rep([r for r, _, _ in seen]) == _rep(kept.results)
+    assert [w for _, w, _ in seen] == kept.reference_wind
+    assert [g for _, _, g in seen] == kept.ground_velocity
+    assert any(w is not None for _, w, _ in seen)

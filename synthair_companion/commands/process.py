@@ -14,12 +14,13 @@ import argparse
 import math
 import sys
 import time
+from array import array
 from pathlib import Path
 
 import numpy as np
 
 from synthair_companion.cli import UsageError
-from synthair_companion.evaluation.metrics import error_stats, wind_triangle_airspeed
+from synthair_companion.evaluation.metrics import error_stats
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.outputs.csv_writer import CsvWriter
@@ -87,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     events_fh = args.events.open("w") if args.events else None
     progress = _Progress(not args.quiet)
+    scores = Scores()
     wall0 = time.perf_counter()
     with args.out.open("w") as fh:
         writer = CsvWriter(fh)
@@ -98,8 +100,9 @@ def run(args: argparse.Namespace) -> int:
             writer.write(res)
             progress(res)
 
+        # the summary's numbers are gathered as the steps go: a long log is not kept
         run_ = process_tlog(args.log, profile, estimator, args.start, args.end, on_result,
-                            pipeline=monitors)
+                            keep_results=False, pipeline=monitors, on_reference=scores.add)
         writer.flush()
         for ev in monitors.pop_events():
             if events_fh is not None:
@@ -110,53 +113,72 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         if sys.stderr.isatty():
             print(" " * 60, end="\r", file=sys.stderr)
-        print(summary(run_, profile, estimator, args, wall, monitors))
+        print(summary(run_, scores, profile, estimator, args, wall, monitors))
     return 0
 
 
-def summary(run_, profile, estimator, args, wall_s, monitors=None) -> str:
-    res = run_.results
+class Scores:
+    """What the summary needs of each step, kept as floats: record time, our airspeed,
+    the pitot TAS (NaN without one), converging, and ArduPilot's |v_gps - wind| (NaN
+    before its first WIND or without a 3-D fix)."""
+
+    def __init__(self):
+        self.t = array("d")
+        self.ours = array("d")
+        self.pitot = array("d")
+        self.converging = array("b")
+        self.ap = array("d")
+        self.last = None
+
+    def add(self, res, ref_wind, ground_velocity) -> None:
+        self.t.append(res.rx_s)
+        self.ours.append(res.airspeed_mps)
+        p = res.pitot_tas_mps
+        self.pitot.append(math.nan if p is None else p)
+        self.converging.append(res.converging)
+        ap = math.nan
+        if ref_wind is not None and ground_velocity is not None:
+            gn, ge, gd = ground_velocity
+            if math.isfinite(gd):
+                wn, we, wd = ref_wind
+                ap = math.sqrt((gn - wn) ** 2 + (ge - we) ** 2 + (gd - wd) ** 2)
+        self.ap.append(ap)
+        self.last = res
+
+
+def summary(run_, scores: Scores, profile, estimator, args, wall_s, monitors=None) -> str:
     lines = [f"synthair process: {args.log.name} with profile {profile.vehicle.name!r}, "
              f"estimator {estimator!r}"]
     st = run_.tlog
     lines.append(f"  log: {st.records} records, {st.bad_frames} bad frames skipped, "
                  f"{st.resyncs} resyncs")
-    if not res:
+    n = len(scores.t)
+    if not n:
         lines.append("  no filter step: the vehicle never took off, or the log lacks IMU, "
                      "attitude or velocity messages")
         return "\n".join(lines)
-    t_first = run_.log_start_rx_s
-    t = np.array([r.rx_s for r in res]) - t_first
-    ours = np.array([r.airspeed_mps for r in res])
-    pitot = np.array([np.nan if r.pitot_tas_mps is None else r.pitot_tas_mps for r in res])
+    t = np.frombuffer(scores.t, dtype=float) - run_.log_start_rx_s
+    ours = np.frombuffer(scores.ours, dtype=float)
+    pitot = np.frombuffer(scores.pitot, dtype=float)
     # Score from the end of quick convergence (filter start + quick_convergence_s).
-    conv = np.array([r.converging for r in res])
-    w = ~conv
-    lines.append(f"  steps: {len(res)} over {t[-1] - t[0]:.1f} s of flight "
-                 f"(filter at {len(res) / max(t[-1] - t[0], 1e-9):.1f} Hz), "
-                 f"{wall_s:.2f} s wall, {len(res) / max(wall_s, 1e-9):.0f} steps/s"
+    w = np.frombuffer(scores.converging, dtype=np.int8) == 0
+    lines.append(f"  steps: {n} over {t[-1] - t[0]:.1f} s of flight "
+                 f"(filter at {n / max(t[-1] - t[0], 1e-9):.1f} Hz), "
+                 f"{wall_s:.2f} s wall, {n / max(wall_s, 1e-9):.0f} steps/s"
                  + (" (decoding in a second process)" if run_.parallel else ""))
     if w.any():
         lines.append(f"  scored window: {t[w][0]:.1f} s to {t[w][-1]:.1f} s after the log start "
                      f"(after {profile.filter.quick_convergence_s:.0f} s quick convergence)")
     if np.isfinite(pitot[w]).any():
         lines.append(f"  synthetic airspeed vs pitot TAS: {error_stats(ours[w], pitot[w])}")
-        ref = [rw is not None and gv is not None and math.isfinite(gv[2])
-               for rw, gv in zip(run_.reference_wind, run_.ground_velocity, strict=True)]
-        ref = np.array(ref)
-        if (ref & w).any():
-            gv = np.array([g if ok else (np.nan,) * 3 for g, ok in zip(run_.ground_velocity, ref,
-                                                                        strict=True)])
-            wd = np.array([rw if ok else (np.nan,) * 3
-                           for rw, ok in zip(run_.reference_wind, ref, strict=True)])
-            ap = wind_triangle_airspeed(gv, wd)
-            m = w & ref
+        ap = np.frombuffer(scores.ap, dtype=float)
+        m = w & np.isfinite(ap)
+        if m.any():
             lines.append(f"  ArduPilot |v_gps - wind| vs pitot (same window): "
                          f"{error_stats(ap[m], pitot[m])}")
     else:
         lines.append("  no pitot in the log: no accuracy figure")
-    last = res[-1]
-    wn, we, wd_ = last.wind_ned_mps
+    wn, we, wd_ = scores.last.wind_ned_mps
     lines.append(f"  final wind: {math.hypot(wn, we):.1f} m/s from "
                  f"{(math.degrees(math.atan2(-we, -wn)) % 360):.0f} deg, vertical {wd_:+.2f} m/s")
     if monitors is not None:
