@@ -5,7 +5,10 @@
   ``Pipeline._filter``, through whole logs with the monitors on (GNSS, RPM and pitot
   faults: exclusions and gated fixes);
 * ``detector_kernel``: ``InnovationDetector.update`` against the object version on
-  random innovations with gaps, resets, NaN and rate changes.
+  random innovations with gaps, resets, NaN and rate changes;
+* ``pitot_kernel``: ``PitotMonitor.sample`` against the object monitor, state and
+  events after every call, on logs with injected pitot faults and configurations that
+  make every criterion fire.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import random
 
 import numpy as np
 import pytest
-from conftest import SITL_PLANE, SITL_QUADPLANE
+from conftest import ALFA, SITL_PLANE, SITL_QUADPLANE
 
 from synthair_companion.core import step_kernel
 from synthair_companion.monitors import detector_kernel, sensors
@@ -248,3 +251,263 @@ def test_compiled_fixed_point_text_is_pythons(nd):
     big = np.array([[SCALED_LIMIT / 10.0**nd]])
     assert format_block(big, np.array([nd]), np.zeros(1, np.int64), book,
                         np.array([0, 1])).size == 0
+
+
+# ------------------------------------------------------------------ pitot kernel
+def _pitot_monitor(cfg, compiled: bool):
+    from synthair_companion.monitors import pitot_kernel
+    from synthair_companion.monitors.pitot import PitotMonitor
+
+    kernel = pitot_kernel.sample_kernel
+    try:
+        if not compiled:
+            pitot_kernel.sample_kernel = None
+        return PitotMonitor(cfg)
+    finally:
+        pitot_kernel.sample_kernel = kernel
+
+
+def _lowpass_state(f):
+    return (f._rate._dt, f._rate.rate_hz, f._c, f._z1, f._z2, f._primed)
+
+
+def _persistence_state(p):
+    return (p._since, p._last_t)
+
+
+def _object_pitot_state(pm) -> dict:
+    """Everything a PitotMonitor's objects hold (None where they hold None)."""
+    res, g, c, lift = pm.res, pm.glr, pm.cusum, pm.lift
+    i0, i1 = g._i0, g._i1
+    return {
+        "faulty": pm.faulty, "last_reading": pm._last_reading, "prev_t": pm._prev_t,
+        "dev": (pm._dev_ms, pm._dev_n),
+        "lift_test": (pm._lift_c, pm._lift_t, pm._lift_base, pm._lift_hold_s,
+                      pm._lift_dev_ms, pm._lift_dev_n),
+        **{name: _persistence_state(getattr(pm, name))
+           for name in ("p_stuck", "p_high", "p_low", "p_der", "p_lift", "p_healthy")},
+        "res": (res.value, res.derivative, res._prev, res._prev_t, res._ms, res._vs,
+                float(res._n), res._learnt_s),
+        "res_lp": _lowpass_state(res._lp),
+        "cusum": (c.baseline, c.g_pos, c.g_neg, c._t, c._learnt),
+        "glr": (g._last_t, g.baseline, g.last.statistic, g.last.slope_mps2,
+                g.last.error_mps, g.last.onset_s, g._next_eval),
+        "glr_window": g._buf[:, i0:i1].tolist(),
+        "lift": (lift._prev_t, lift._th0, lift._th1, lift._p00, lift._p01, lift._p11,
+                 lift._learnt_s, lift._ms, lift._ms_n, lift.gap_mps),
+        **{name: _lowpass_state(getattr(lift, name)) for name in ("_lp_fz", "_lp_v", "_lp_a")},
+    }
+
+
+def _compiled_pitot_state(pm) -> dict:
+    """The same from the kernel's arrays (a value whose HAVE_ flag is 0.0 is None)."""
+    from synthair_companion.monitors import pitot_compiled as PC
+    from synthair_companion.monitors import pitot_kernel as K
+
+    st = pm._state.tolist()
+
+    def opt(slot, have):
+        return st[slot] if st[have] else None
+
+    def lp(o):
+        designed = bool(st[o + K.LP_HAVE_RATE])
+        return (opt(o + K.LP_DT, o + K.LP_HAVE_DT), opt(o + K.LP_RATE, o + K.LP_HAVE_RATE),
+                tuple(st[o + K.LP_B0:o + K.LP_A2 + 1]) if designed else None,
+                st[o + K.LP_Z1], st[o + K.LP_Z2], bool(st[o + K.LP_PRIMED]))
+
+    def persistence(o):
+        return (opt(o + K.PS_SINCE, o + K.PS_HAVE_SINCE), opt(o + K.PS_LAST, o + K.PS_HAVE_LAST))
+
+    have_base = K.C_HAVE_BASELINE
+    return {
+        "faulty": bool(st[K.M_FAULTY]),
+        "last_reading": opt(K.M_LAST_READING, K.M_HAVE_LAST_READING),
+        "prev_t": opt(K.M_PREV_T, K.M_HAVE_PREV_T), "dev": (st[K.M_DEV_MS], st[K.M_DEV_N]),
+        "lift_test": (st[K.M_LIFT_C], opt(K.M_LIFT_T, K.M_HAVE_LIFT_T),
+                      opt(K.M_LIFT_BASE, K.M_HAVE_LIFT_BASE), st[K.M_LIFT_HOLD_S],
+                      st[K.M_LIFT_DEV_MS], st[K.M_LIFT_DEV_N]),
+        **{name: persistence(o) for name, o in (
+            ("p_stuck", K.P_STUCK), ("p_high", K.P_HIGH), ("p_low", K.P_LOW),
+            ("p_der", K.P_DER), ("p_lift", K.P_LIFT), ("p_healthy", K.P_HEALTHY))},
+        "res": (st[K.R_VALUE], st[K.R_DERIVATIVE], opt(K.R_PREV, K.R_HAVE_PREV),
+                opt(K.R_PREV_T, K.R_HAVE_PREV_T), st[K.R_MS], st[K.R_VS], st[K.R_N],
+                st[K.R_LEARNT_S]),
+        "res_lp": lp(K.R_LP),
+        "cusum": (opt(K.C_BASELINE, have_base), st[K.C_G_POS], st[K.C_G_NEG],
+                  opt(K.C_T, have_base), st[K.C_LEARNT]),
+        "glr": (opt(K.G_LAST_T, K.G_HAVE_LAST_T), opt(K.G_BASELINE, K.G_HAVE_BASELINE),
+                st[K.G_STATISTIC], st[K.G_SLOPE], st[K.G_ERROR], st[K.G_ONSET],
+                st[K.G_NEXT_EVAL]),
+        "glr_window": PC.window(pm._state, pm._buf).tolist(),
+        "lift": (opt(K.L_PREV_T, K.L_HAVE_PREV_T), st[K.L_TH0], st[K.L_TH1], st[K.L_P00],
+                 st[K.L_P01], st[K.L_P11], st[K.L_LEARNT_S], st[K.L_MS], st[K.L_MS_N],
+                 opt(K.L_GAP, K.L_HAVE_GAP)),
+        "_lp_fz": lp(K.L_LP_FZ), "_lp_v": lp(K.L_LP_V), "_lp_a": lp(K.L_LP_A),
+    }
+
+
+def _python_side(pm) -> tuple:
+    return (pm.faulty, pm.criterion, pm.detected_at, pm.detections, pm.residual_mps,
+            pm.suspended_reason, pm._rx, pm._last_sample_t, pm.res.value,
+            pm.res.derivative, pm.cusum.baseline, pm.lift.gap_mps, pm.lift.gap_rms_mps,
+            pm.glr.baseline, pm.glr.last)
+
+
+def _bits(state: dict) -> tuple:
+    """``state`` compared to the bit, fast: the floats' bytes and where the Nones and
+    booleans are (``_rep`` of every sample's GLR window would take minutes)."""
+    floats, marks = [], []
+    for v in state.values():
+        for x in (v if isinstance(v, tuple) else (v,)):
+            if isinstance(x, tuple):  # filter coefficients
+                floats.extend(x)
+                marks.append(len(x))
+            elif isinstance(x, list):  # the GLR window's rows
+                floats.extend(y for row in x for y in row)
+                marks.append(sum(map(len, x)))
+            elif x is None or isinstance(x, bool):
+                marks.append(x)
+            else:
+                floats.append(x)
+                marks.append(0)
+    return np.array(floats, dtype=np.float64).tobytes(), tuple(marks)
+
+
+def _pitot_calls(log, profile: str, end_s: float | None = None):
+    """Every call a MonitoredPipeline makes to its pitot monitor on ``log``: the
+    monitor's inputs (its events feed nothing back into them)."""
+    prof = load_profile(profile)
+    mp = MonitoredPipeline(prof)
+    pm, calls = mp.pitot, []
+    sample, timeout = pm.sample, pm.check_timeout
+
+    def record_sample(*a):
+        calls.append(("sample", a))
+        return sample(*a)
+
+    def record_timeout(*a):
+        calls.append(("check_timeout", a))
+        return timeout(*a)
+
+    pm.sample, pm.check_timeout = record_sample, record_timeout
+    process_tlog(log, prof, pipeline=mp, parallel=False, keep_results=False, end_s=end_s)
+    return mp.cfg.pitot, calls
+
+
+def _with_gap(calls, t0: float, t1: float):
+    """The calls without the pitot samples in [t0, t1) s of the first one: a silent
+    pitot (``missing``), then intervals over 1 s that restart every filter."""
+    start = next(a[0] for kind, a in calls if kind == "sample")
+    return [(k, a) for k, a in calls
+            if not (k == "sample" and t0 <= a[0] - start < t1)]
+
+
+def _pitot_variants(cfg):
+    """The configuration and variants that make every criterion fire on these logs."""
+    from synthair_companion.monitors.config import PitotSection
+
+    d = cfg.model_dump()
+    off = {"enabled": False}
+    yield "default", cfg
+    yield "no lift", PitotSection(**{**d, "lift": {**d["lift"], **off}})
+    yield "ramp tests only", PitotSection(**{**d, "lift": {**d["lift"], **off},
+                                             "high": {**d["high"], **off},
+                                             "derivative": {**d["derivative"], **off}})
+    yield "two-sided", PitotSection(**{
+        **d, "lift": {**d["lift"], **off},
+        "glr": {**d["glr"], "direction": "both", "threshold": 6.0, "window_s": 30.0},
+        "cusum": {**d["cusum"], "direction": "both", "threshold": 5.0}})
+    yield "low only", PitotSection(**{**d, **{k: {**d[k], **off} for k in (
+        "lift", "high", "derivative", "glr", "cusum")}})
+    yield "strict", PitotSection(**{**d, "max_sigma_mps": 0.3, "max_flow_angle_deg": 8.0})
+
+
+@pytest.fixture(scope="module")
+def pitot_logs(tmp_path_factory):
+    """Pitot faults of every kind on the real flight (the lift reference works there)
+    and on the SITL quadplane (hover rotors: not wing-borne, too slow)."""
+    from synthair_companion.faults import parse_fault, rewrite_tlog
+
+    tmp = tmp_path_factory.mktemp("pitot")
+    faults = {
+        "abrupt": (ALFA, ["pitot-drop@30/5", "pitot-ramp@55:-2.5/10", "pitot-frozen@85/6",
+                          "pitot-const@105:8/4"]),
+        "drift": (ALFA, ["pitot-ramp@30:-0.1"]),
+        "quadplane": (SITL_QUADPLANE, ["pitot-drop@150/8", "pitot-ramp@300:-1.0/20"]),
+    }
+    out = {}
+    for name, (src, specs) in faults.items():
+        log = tmp / f"{name}.tlog"
+        rewrite_tlog(src, log, [parse_fault(s) for s in specs], seed=3)
+        quad = src == SITL_QUADPLANE
+        cfg, calls = _pitot_calls(log, "quadplane" if quad else "kinematic",
+                                  end_s=360.0 if quad else None)
+        out[name] = cfg, calls
+    cfg, calls = out["abrupt"]
+    out["abrupt, silent 20-23 s"] = cfg, _with_gap(calls, 20.0, 23.0)
+    return out
+
+
+def test_compiled_pitot_monitor_equals_the_object_monitor(pitot_logs):
+    """pitot_kernel.py against the objects, sample by sample: the same events and the
+    same state to the last bit, for every criterion, every suspension and recovery;
+    a compiled monitor pickled mid-flight carries on the same."""
+    import pickle
+
+    from synthair_companion.core.ekf_kernels import HAVE_NUMBA
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba cannot run here: only the object path exists")
+    fired, reasons = set(), set()
+    for name, (cfg0, calls) in pitot_logs.items():
+        for variant, cfg in _pitot_variants(cfg0):
+            fast, slow = _pitot_monitor(cfg, True), _pitot_monitor(cfg, False)
+            assert fast._state is not None and slow._state is None
+            for k, (kind, args) in enumerate(calls):
+                ev_fast = getattr(fast, kind)(*args)
+                ev_slow = getattr(slow, kind)(*args)
+                where = (name, variant, k, kind, args[0])
+                assert _rep(ev_fast) == _rep(ev_slow), where
+                assert _rep(_python_side(fast)) == _rep(_python_side(slow)), where
+                if kind == "sample":  # check_timeout changes nothing the kernel holds
+                    assert (_bits(_compiled_pitot_state(fast))
+                            == _bits(_object_pitot_state(slow))), where
+                fired.update(e.criterion for e in ev_fast)
+                reasons.add((slow.suspended_reason or "")[:12])
+                if k == len(calls) // 2:
+                    fast = pickle.loads(pickle.dumps(fast))
+    assert fired >= {"derivative", "high", "lift", "glr", "low", "cusum", "stuck", "missing",
+                     "recovered"}, fired
+    assert len(reasons) == 6, reasons  # none, and each of the five suspensions
+
+
+def test_compiled_pitot_monitor_in_the_pipeline(pitot_logs, tmp_path):
+    """The monitored pipeline with the compiled pitot monitor and with the objects:
+    the same results and events on a log with pitot faults."""
+    from synthair_companion.core.ekf_kernels import HAVE_NUMBA
+    from synthair_companion.faults import parse_fault, rewrite_tlog
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba cannot run here: only the object path exists")
+    log = tmp_path / "f.tlog"
+    rewrite_tlog(ALFA, log, [parse_fault("pitot-drop@40/6"), parse_fault("pitot-ramp@80:-2.5")],
+                 seed=1)
+    prof = load_profile("kinematic")
+    runs = []
+    for compiled in (True, False):
+        mp = MonitoredPipeline(prof)
+        mp.pitot = _pitot_monitor(mp.cfg.pitot, compiled)
+        run = process_tlog(log, prof, pipeline=mp, parallel=False)
+        runs.append((_rep(run.results), _rep(mp.events)))
+    assert len(runs[0][1]) >= 3
+    assert runs[0] == runs[1]
+
+
+def test_pitot_state_layout_is_complete():
+    from synthair_companion.monitors import pitot_kernel as K
+
+    slots = []
+    for i in K.STATE.values():
+        slots.extend(range(i, i + K.BLOCKS[i]) if i in K.BLOCKS else [i])
+    assert sorted(slots) == list(range(K.N_STATE))
+    assert sorted(K.CONFIG.values()) == list(range(K.N_CONFIG))

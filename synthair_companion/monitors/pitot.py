@@ -18,13 +18,23 @@ A verdict needs: the filter running long enough and converged (sigma below
 ``max_sigma_mps``), an airspeed where a pitot means something, flow angles inside
 +-25 deg, and no active sensor fault that degrades the estimate. A detected fault
 latches until the residual has been healthy for ``recovery_s``.
+
+With numba, ``sample``'s numeric core is one compiled call on the same state in one
+array (pitot_kernel.py; the objects' readings through pitot_compiled.py's views), with
+the same numbers as the objects below, which stay the implementation without numba
+(tests/test_compiled_paths.py holds the two to the bit, state and events).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
+import numpy as np
+
+from synthair_companion.core.step_kernel import direct
+from synthair_companion.monitors import pitot_compiled as PC
+from synthair_companion.monitors import pitot_kernel as K
 from synthair_companion.monitors.config import PitotSection
 from synthair_companion.monitors.criteria import FilteredSignal, Persistence
 from synthair_companion.monitors.cusum import Cusum
@@ -39,10 +49,21 @@ DEV_RMS_WARMUP_S = 10.0
 LIFT_BASELINE_TAU_S = 10.0
 LIFT_HOLD_S = 3.0
 
+NO_ESTIMATE = "no synthetic estimate"
+NOT_JUDGEABLE = "estimate not converged or degraded by a sensor fault"
+TOO_SLOW = "airspeed too low for a pitot verdict"
+FLOW_ANGLE = "flow angle outside the pitot's range"
+#: the kernel's reason codes (the sigma's is formatted: ``_sigma_reason``)
+_REASONS = {K.NO_REASON: None, K.NO_ESTIMATE: NO_ESTIMATE, K.NOT_JUDGEABLE: NOT_JUDGEABLE,
+            K.TOO_SLOW: TOO_SLOW, K.FLOW_ANGLE: FLOW_ANGLE}
+#: the kernel's event codes: the criterion that fired
+_CRITERIA = {K.EV_DERIVATIVE: "derivative", K.EV_HIGH: "high", K.EV_LIFT: "lift",
+             K.EV_GLR: "glr", K.EV_LOW: "low", K.EV_CUSUM: "cusum", K.EV_STUCK: "stuck"}
 
-@dataclass(frozen=True, slots=True)
-class SyntheticView:
-    """What the pitot monitor needs from the latest estimate."""
+
+class SyntheticView(NamedTuple):
+    """What the pitot monitor needs from the latest estimate (a named tuple: made for
+    every pitot sample, where a frozen dataclass' construction cost 2.6 us)."""
 
     airspeed_mps: float
     sigma_mps: float
@@ -91,12 +112,33 @@ class PitotMonitor:
         self._dev_ms = 0.0
         self._dev_n = 0.0
         self.detections = 0
+        self._state = None
+        if K.sample_kernel is not None:
+            self._compile()
+
+    def _compile(self) -> None:
+        """Move the state into the kernel's arrays; the objects' readings become views
+        (the objects themselves are dropped: nothing updates them any more)."""
+        cfg = self._config = PC.kernel_config(
+            self.cfg, self.glr, self.lift, self.res._lp.max_fraction,
+            self.lift._lp_fz.max_fraction, DEV_RMS_TAU_S, DEV_RMS_WARMUP_S,
+            LIFT_BASELINE_TAU_S, LIFT_HOLD_S)
+        st = self._state = PC.initial_state(self.lift)
+        self._buf = np.empty((3, PC.GLR_COLUMNS))
+        self.res = PC.ResidualView(st, cfg)
+        self.cusum = PC.CusumView(st)
+        self.lift = PC.LiftView(st, cfg)
+        self.glr = PC.GlrView(st)
+        for name in ("p_high", "p_low", "p_der", "p_stuck", "p_lift", "p_healthy"):
+            delattr(self, name)
 
     # -----------------------------------------------------------------------------
     def sample(self, t_s: float, pitot_tas: float, syn: SyntheticView | None,
                rx_s: float | None = None) -> list[Event]:
         """``t_s``: the sample's time (dynamics); ``rx_s``: its record/arrival time, which
         stamps the events (the time base of the ``process`` rows)."""
+        if self._state is not None:
+            return self._sample_compiled(t_s, pitot_tas, syn, rx_s)
         cfg = self.cfg
         self._rx = rx_s if rx_s is not None else t_s
         stuck = False
@@ -107,7 +149,7 @@ class PitotMonitor:
         self._last_reading = pitot_tas
         self._last_sample_t = t_s
         if syn is None:
-            self.suspended_reason = "no synthetic estimate"
+            self.suspended_reason = NO_ESTIMATE
             return []
         r = pitot_tas - syn.airspeed_mps
         self.residual_mps = r
@@ -212,6 +254,59 @@ class PitotMonitor:
             return [self._clear(t_s, self._detail(rf, drf, z_der, pitot_tas, syn))]
         return []
 
+    def _sample_compiled(self, t_s: float, pitot_tas: float, syn: SyntheticView | None,
+                         rx_s: float | None) -> list[Event]:
+        """``sample`` by the kernel; the events are built here, when one fires."""
+        self._rx = rx_s if rx_s is not None else t_s
+        self._last_sample_t = t_s
+        st = self._state
+        kernel = direct(K.sample_kernel)
+        if syn is None:
+            args = (t_s, pitot_tas, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        else:
+            fz, hover = syn.fz_mps2, syn.hover_rpm
+            args = (t_s, pitot_tas, 1.0, syn.airspeed_mps, syn.sigma_mps, syn.alpha_deg,
+                    syn.beta_deg, 1.0 if syn.converging else 0.0,
+                    1.0 if syn.judgeable else 0.0, 0.0 if fz is None else fz,
+                    0.0 if fz is None else 1.0, 0.0 if hover is None else hover,
+                    0.0 if hover is None else 1.0)
+            self.residual_mps = pitot_tas - syn.airspeed_mps
+        code = kernel(st, self._config, self._buf, *args)
+        if code < 0:
+            if code != K.NEED_ROOM:
+                raise ValueError("pitot monitor: a low-pass cutoff that the sample rate "
+                                 "cannot have (butter2_coefficients)")
+            self._buf = PC.make_room(st, self._buf)
+            code = kernel(st, self._config, self._buf, *args)
+        reason = code & K.REASON_MASK
+        self.suspended_reason = (_REASONS[reason] if reason != K.SIGMA_HIGH
+                                 else self._sigma_reason(syn))
+        event = code >> K.EVENT_SHIFT
+        if not event:
+            return []
+        detail = self._detail(float(st[K.E_RF]), float(st[K.E_DRF]), float(st[K.E_Z_DER]),
+                              pitot_tas, syn)
+        if event == K.EV_CLEARED:
+            return [self._clear(t_s, detail)]
+        if event == K.EV_LIFT:  # the keys of _lift_test's detail, in its order
+            detail.update(
+                lift_gap_mps=float(st[K.L_GAP]), lift_gap_rms_mps=float(st[K.E_LIFT_GAP_RMS]),
+                lift_score=float(st[K.E_LIFT_SCORE]),
+                lift_gap_threshold_mps=float(st[K.E_LIFT_GAP_THRESHOLD]),
+                lift_residual_drop_mps=float(st[K.E_LIFT_DROP]),
+                lift_residual_threshold_mps=float(st[K.E_LIFT_DEV_THRESHOLD]),
+                lift_residual_rms_mps=float(st[K.E_LIFT_DEV_RMS]))
+        elif event == K.EV_GLR:
+            detail.update(glr_statistic=float(st[K.G_STATISTIC]),
+                          glr_threshold=float(st[K.E_GLR_THRESHOLD]),
+                          ramp_rate_mps2=float(st[K.G_SLOPE]),
+                          ramp_error_mps=float(st[K.G_ERROR]))
+        elif event == K.EV_CUSUM:
+            detail.update(cusum_statistic=float(st[K.E_CUSUM]),
+                          baseline_mps=float(st[K.C_BASELINE]))
+        detail["held_s"] = float(st[K.E_HELD])
+        return [self._detect(t_s, _CRITERIA[event], detail)]
+
     @staticmethod
     def _detail(rf: float, drf: float, z_der: float, pitot_tas: float,
                 syn: SyntheticView) -> dict:
@@ -313,22 +408,28 @@ class PitotMonitor:
     def _suspension(self, pitot_tas: float, syn: SyntheticView) -> str | None:
         cfg = self.cfg
         if not syn.judgeable:
-            return "estimate not converged or degraded by a sensor fault"
+            return NOT_JUDGEABLE
         if syn.sigma_mps > cfg.max_sigma_mps:
-            return f"synthetic sigma {syn.sigma_mps:.1f} m/s above {cfg.max_sigma_mps:.1f}"
+            return self._sigma_reason(syn)
         if max(pitot_tas, syn.airspeed_mps) < cfg.min_airspeed_mps:
-            return "airspeed too low for a pitot verdict"
+            return TOO_SLOW
         if (abs(syn.alpha_deg) > cfg.max_flow_angle_deg
                 or abs(syn.beta_deg) > cfg.max_flow_angle_deg):
-            return "flow angle outside the pitot's range"
+            return FLOW_ANGLE
         return None
+
+    def _sigma_reason(self, syn: SyntheticView) -> str:
+        return f"synthetic sigma {syn.sigma_mps:.1f} m/s above {self.cfg.max_sigma_mps:.1f}"
 
     def _detect(self, t_s: float, criterion: str, detail: dict) -> Event:
         self.faulty = True
         self.criterion = criterion
         self.detected_at = t_s
         self.detections += 1
-        self.p_healthy.reset()
+        if self._state is not None:
+            PC.detect_state(self._state)
+        else:
+            self.p_healthy.reset()
         detail["t_sample_s"] = t_s
         return Event(self._rx, "pitot_fault", "detected", criterion, detail)
 
@@ -336,10 +437,13 @@ class PitotMonitor:
         self.faulty = False
         crit = self.criterion
         self.criterion = ""
-        for p in (self.p_high, self.p_low, self.p_der, self.p_stuck, self.p_lift):
-            p.reset()
-        self.glr.reset()
-        self.cusum.g_pos = self.cusum.g_neg = 0.0
+        if self._state is not None:
+            PC.clear_state(self._state)
+        else:
+            for p in (self.p_high, self.p_low, self.p_der, self.p_stuck, self.p_lift):
+                p.reset()
+            self.glr.reset()
+            self.cusum.g_pos = self.cusum.g_neg = 0.0
         detail = dict(detail, fault_duration_s=t_s - (self.detected_at or t_s),
                       healthy_for_s=self.cfg.recovery_s, was=crit)
         detail["t_sample_s"] = t_s

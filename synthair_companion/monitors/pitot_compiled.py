@@ -1,0 +1,216 @@
+"""The compiled pitot monitor's state (pitot_kernel.py) seen from Python.
+
+* :func:`kernel_config` -- the configuration array, read from the very objects the
+  Python implementation runs (so both use the same constants);
+* :func:`initial_state` -- the state of freshly made objects;
+* :func:`detect_state` / :func:`clear_state` -- what ``PitotMonitor._detect`` and
+  ``_clear`` do to the objects;
+* :func:`make_room` -- a free column in the GLR window array (``RampGlr._append``'s
+  policy: compact when the live part is at most half of it, else double it);
+* the views ``res``, ``cusum``, ``lift`` and ``glr`` that give callers (``synthair
+  thresholds``, the tests) the objects' readings.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from synthair_companion.monitors import pitot_kernel as K
+from synthair_companion.monitors.config import PitotSection
+from synthair_companion.monitors.criteria import FilteredSignal
+from synthair_companion.monitors.glr import GlrState, RampGlr
+from synthair_companion.monitors.lift import LiftReference
+
+#: the GLR window array's first capacity (RampGlr's)
+GLR_COLUMNS = 256
+
+
+def kernel_config(cfg: PitotSection, glr: RampGlr, lift: LiftReference,
+                  res_max_fraction: float, lift_max_fraction: float,
+                  dev_rms_tau_s: float, dev_rms_warmup_s: float,
+                  lift_baseline_tau_s: float, lift_hold_s: float) -> np.ndarray:
+    """The configuration array of ``cfg`` and the objects' own constants."""
+    if res_max_fraction != lift_max_fraction:
+        raise ValueError("the kernel has one low-pass cutoff cap for all its filters")
+    gc, cc, lc = cfg.glr, cfg.cusum, cfg.lift
+    on = {True: 1.0, False: 0.0}
+    values = {
+        "stuck_tol": cfg.stuck_tolerance_mps, "min_airspeed": cfg.min_airspeed_mps,
+        "stuck_time": cfg.stuck_time_s, "lowpass_hz": cfg.lowpass_hz,
+        "max_fraction": res_max_fraction, "rms_tau_s": FilteredSignal.RMS_TAU_S,
+        "noise_warmup_s": FilteredSignal.WARMUP_S,
+        "glr_noise": gc.noise_mps, "glr_threshold": gc.threshold,
+        "glr_enabled": on[gc.enabled], "glr_both": on[gc.direction == "both"],
+        "glr_min_rate": gc.min_rate_mps2, "glr_min_error": gc.min_error_mps,
+        "glr_window": glr.window_s, "glr_baseline_tau": glr.baseline_tau_s,
+        "glr_period": glr.eval_period_s, "glr_min_duration": glr.min_duration_s,
+        "cusum_k": cc.k_sigma, "cusum_h": cc.threshold, "cusum_tau": cc.baseline_tau_s,
+        "cusum_two_sided": on[cc.direction == "both"], "cusum_enabled": on[cc.enabled],
+        "high_threshold": cfg.high.threshold, "high_time": cfg.high.time_s,
+        "high_enabled": on[cfg.high.enabled],
+        "low_threshold": cfg.low.threshold, "low_time": cfg.low.time_s,
+        "low_enabled": on[cfg.low.enabled],
+        "der_threshold": cfg.derivative.threshold, "der_time": cfg.derivative.time_s,
+        "der_enabled": on[cfg.derivative.enabled],
+        "noise_gain": cfg.noise_gain, "high_noise_gain": cfg.high_noise_gain,
+        "low_noise_gain": cfg.low_noise_gain, "sigma_gain": cfg.sigma_gain,
+        "max_sigma": cfg.max_sigma_mps, "max_flow_angle": cfg.max_flow_angle_deg,
+        "recovery_s": cfg.recovery_s,
+        "lift_enabled": on[lc.enabled], "lift_lowpass_hz": lc.lowpass_hz,
+        "lift_tau_s": lift.tau_s, "lift_min_fz": lift.min_fz,
+        "lift_warmup_s": lift.warmup_s, "lift_rms_tau_s": lift.rms_tau_s,
+        "lift_max_hover_rpm": lc.max_hover_rpm, "lift_max_rms": lc.max_rms_mps,
+        "lift_k_sigma": lc.k_sigma, "lift_min_mps": lc.min_mps, "lift_time": lc.time_s,
+        "dev_rms_tau_s": dev_rms_tau_s, "dev_rms_warmup_s": dev_rms_warmup_s,
+        "lift_baseline_tau_s": lift_baseline_tau_s, "lift_hold_s": lift_hold_s,
+        "deg2rad": math.pi / 180.0, "two": 2.0,
+    }
+    assert sorted(values) == sorted(K.CONFIG), set(values) ^ set(K.CONFIG)
+    out = np.zeros(K.N_CONFIG)
+    for name, v in values.items():
+        out[K.CONFIG[name]] = v
+    return out
+
+
+def initial_state(lift: LiftReference) -> np.ndarray:
+    """The state of new objects: all None / zero but the GLR's next evaluation (now)
+    and the lift fit's prior."""
+    st = np.zeros(K.N_STATE)
+    st[K.G_NEXT_EVAL] = -math.inf
+    st[K.L_TH0], st[K.L_TH1] = lift._th0, lift._th1
+    st[K.L_P00], st[K.L_P01], st[K.L_P11] = lift._p00, lift._p01, lift._p11
+    return st
+
+
+def detect_state(st: np.ndarray) -> None:
+    """``_detect``: latched, and the healthy period starts afresh."""
+    st[K.M_FAULTY] = 1.0
+    st[K.P_HEALTHY + K.PS_HAVE_SINCE] = 0.0
+
+
+def clear_state(st: np.ndarray) -> None:
+    """``_clear``: not latched, the criteria and the GLR start afresh, the CUSUM sums
+    restart (its baseline is kept)."""
+    st[K.M_FAULTY] = 0.0
+    for o in (K.P_HIGH, K.P_LOW, K.P_DER, K.P_STUCK, K.P_LIFT):
+        st[o + K.PS_HAVE_SINCE] = 0.0
+    K.glr_reset(st)
+    st[K.C_G_POS] = st[K.C_G_NEG] = 0.0
+
+
+def make_room(st: np.ndarray, buf: np.ndarray) -> np.ndarray:
+    """The window array with its live columns moved to the front and at least one
+    free column after them (a new, doubled array when more than half is live)."""
+    i0, i1 = int(st[K.G_I0]), int(st[K.G_I1])
+    live = i1 - i0
+    if i0 < buf.shape[1] // 2:
+        grown = np.empty((3, 2 * buf.shape[1]))
+        grown[:, :live] = buf[:, i0:i1]
+        buf = grown
+    else:
+        buf[:, :live] = buf[:, i0:i1].copy()
+    st[K.G_I0], st[K.G_I1] = 0.0, float(live)
+    return buf
+
+
+def window(st: np.ndarray, buf: np.ndarray) -> np.ndarray:
+    """The GLR window: rows t [s], d [m/s], dt [s] of the last ``window_s``."""
+    return buf[:, int(st[K.G_I0]):int(st[K.G_I1])]
+
+
+class ResidualView:
+    """``FilteredSignal``'s readings of the residual (read-only)."""
+
+    __slots__ = ("_st", "_cfg")
+
+    def __init__(self, st: np.ndarray, cfg: np.ndarray):
+        self._st, self._cfg = st, cfg
+
+    @property
+    def value(self) -> float:
+        return float(self._st[K.R_VALUE])
+
+    @property
+    def derivative(self) -> float:
+        return float(self._st[K.R_DERIVATIVE])
+
+    @property
+    def noise_known(self) -> bool:
+        return bool(self._st[K.R_LEARNT_S] >= self._cfg[K.K_NOISE_WARMUP_S])
+
+    @property
+    def derivative_rms(self) -> float:
+        return math.sqrt(self._st[K.R_MS])
+
+    @property
+    def value_rms(self) -> float:
+        return math.sqrt(self._st[K.R_VS]) if self.noise_known else 0.0
+
+
+class CusumView:
+    """``Cusum``'s readings (read-only)."""
+
+    __slots__ = ("_st",)
+
+    def __init__(self, st: np.ndarray):
+        self._st = st
+
+    @property
+    def baseline(self) -> float | None:
+        st = self._st
+        return float(st[K.C_BASELINE]) if st[K.C_HAVE_BASELINE] else None
+
+    @property
+    def g_pos(self) -> float:
+        return float(self._st[K.C_G_POS])
+
+    @property
+    def g_neg(self) -> float:
+        return float(self._st[K.C_G_NEG])
+
+    @property
+    def statistic(self) -> float:
+        return max(self.g_pos, self.g_neg)
+
+
+class LiftView:
+    """``LiftReference``'s readings (read-only)."""
+
+    __slots__ = ("_st", "_cfg")
+
+    def __init__(self, st: np.ndarray, cfg: np.ndarray):
+        self._st, self._cfg = st, cfg
+
+    @property
+    def gap_mps(self) -> float | None:
+        st = self._st
+        return float(st[K.L_GAP]) if st[K.L_HAVE_GAP] else None
+
+    @property
+    def gap_rms_mps(self) -> float | None:
+        st = self._st
+        if st[K.L_MS_N] >= self._cfg[K.K_LIFT_WARMUP_S] / 2:
+            return math.sqrt(st[K.L_MS])
+        return None
+
+
+class GlrView:
+    """``RampGlr``'s readings (read-only)."""
+
+    __slots__ = ("_st",)
+
+    def __init__(self, st: np.ndarray):
+        self._st = st
+
+    @property
+    def baseline(self) -> float | None:
+        st = self._st
+        return float(st[K.G_BASELINE]) if st[K.G_HAVE_BASELINE] else None
+
+    @property
+    def last(self) -> GlrState:
+        st = self._st
+        return GlrState(float(st[K.G_STATISTIC]), float(st[K.G_SLOPE]),
+                        float(st[K.G_ERROR]), float(st[K.G_ONSET]))

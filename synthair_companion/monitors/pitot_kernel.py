@@ -1,0 +1,682 @@
+"""``PitotMonitor.sample``'s numeric core as one compiled call (numba).
+
+A pitot sample runs the residual low-pass and its noise RMS, the ramp GLR (window,
+periodic evaluation, baseline), the CUSUM, the lift reference (three low-passes and
+an RLS fit), the lift test and six persistence criteria: some two hundred attribute
+reads and writes across a dozen objects, 57 us a sample in Python. This kernel keeps
+the same state in one float array (plus the GLR window's 3 x n array) and does the
+same operations in the same order as the objects (``criteria.FilteredSignal`` and
+``Persistence``, ``glr.RampGlr``, ``cusum.Cusum``, ``lift.LiftReference``,
+``core.butterworth.ScalarButter2`` with ``butter2_coefficients``, and
+``pitot.PitotMonitor`` itself), so the numbers are the same to the last bit
+(``tests/test_compiled_paths.py``). It returns which criterion fired (or that a
+latched fault cleared) and why verdicts are suspended; ``PitotMonitor`` builds the
+events, and only when one fires.
+
+Bit-identical floating point: no fastmath; Python's ``min``/``max`` are ``_pmin``/
+``_pmax`` (the first argument unless the second compares smaller/larger, so NaN
+behaves as in Python); ``x ** 2`` is libm's ``pow`` as in Python (the exponent comes
+from the configuration array: a literal 2 would compile to ``x * x``, which differs
+from glibc's ``pow(x, 2)`` in about one value in a thousand); ``math.exp``, ``tan``
+and ``sqrt`` are libm's and IEEE's on both sides.
+
+A ``None`` of the object implementation is a 0.0 in the slot's ``HAVE_`` flag.
+"""
+
+from __future__ import annotations
+
+import math
+
+from synthair_companion.core.ekf_kernels import HAVE_NUMBA, _njit
+
+# ---------------------------------------------------------------- state layout
+# numba reads module constants, not dict entries: hence one name per slot.
+# PitotMonitor's own state
+M_FAULTY = 0
+M_LAST_READING = 1
+M_HAVE_LAST_READING = 2
+M_PREV_T = 3
+M_HAVE_PREV_T = 4
+M_DEV_MS = 5
+M_DEV_N = 6
+M_LIFT_C = 7
+M_LIFT_T = 8
+M_HAVE_LIFT_T = 9
+M_LIFT_BASE = 10
+M_HAVE_LIFT_BASE = 11
+M_LIFT_HOLD_S = 12
+M_LIFT_DEV_MS = 13
+M_LIFT_DEV_N = 14
+M_BAD_CUTOFF = 15  # a low-pass could not be designed (the object path raises)
+# Persistence blocks (stuck, high, low, derivative, lift, healthy): 4 slots each
+PS_SINCE = 0
+PS_HAVE_SINCE = 1
+PS_LAST = 2
+PS_HAVE_LAST = 3
+PS_SIZE = 4
+P_STUCK = 16
+P_HIGH = 20
+P_LOW = 24
+P_DER = 28
+P_LIFT = 32
+P_HEALTHY = 36
+# the residual's FilteredSignal
+R_VALUE = 40
+R_DERIVATIVE = 41
+R_PREV = 42
+R_HAVE_PREV = 43
+R_PREV_T = 44
+R_HAVE_PREV_T = 45
+R_MS = 46
+R_VS = 47
+R_N = 48
+R_LEARNT_S = 49
+# ScalarButter2 blocks (learnt rate, coefficients, state): 12 slots each
+LP_DT = 0
+LP_HAVE_DT = 1
+LP_RATE = 2
+LP_HAVE_RATE = 3
+LP_B0 = 4
+LP_B1 = 5
+LP_B2 = 6
+LP_A1 = 7
+LP_A2 = 8
+LP_Z1 = 9
+LP_Z2 = 10
+LP_PRIMED = 11
+LP_SIZE = 12
+R_LP = 50
+# Cusum
+C_BASELINE = 62
+C_HAVE_BASELINE = 63
+C_G_POS = 64
+C_G_NEG = 65
+C_T = 66
+C_LEARNT = 67
+# RampGlr (the window itself is the separate 3 x n array: rows t [s], d [m/s], dt [s])
+G_I0 = 68
+G_I1 = 69
+G_LAST_T = 70
+G_HAVE_LAST_T = 71
+G_BASELINE = 72
+G_HAVE_BASELINE = 73
+G_STATISTIC = 74
+G_SLOPE = 75
+G_ERROR = 76
+G_ONSET = 77
+G_NEXT_EVAL = 78
+# LiftReference
+L_PREV_T = 79
+L_HAVE_PREV_T = 80
+L_TH0 = 81
+L_TH1 = 82
+L_P00 = 83
+L_P01 = 84
+L_P11 = 85
+L_LEARNT_S = 86
+L_MS = 87
+L_MS_N = 88
+L_GAP = 89
+L_HAVE_GAP = 90
+L_LP_FZ = 91
+L_LP_V = 103
+L_LP_A = 115
+# the numbers an event of the last sample reports (written when it fires)
+E_RF = 127
+E_DRF = 128
+E_Z_DER = 129
+E_HELD = 130
+E_GLR_THRESHOLD = 131
+E_CUSUM = 132
+E_LIFT_GAP_RMS = 133
+E_LIFT_SCORE = 134
+E_LIFT_GAP_THRESHOLD = 135
+E_LIFT_DROP = 136
+E_LIFT_DEV_THRESHOLD = 137
+E_LIFT_DEV_RMS = 138
+N_STATE = 139
+#: the blocks: first slot -> size
+BLOCKS = {P_STUCK: PS_SIZE, P_HIGH: PS_SIZE, P_LOW: PS_SIZE, P_DER: PS_SIZE,
+          P_LIFT: PS_SIZE, P_HEALTHY: PS_SIZE, R_LP: LP_SIZE, L_LP_FZ: LP_SIZE,
+          L_LP_V: LP_SIZE, L_LP_A: LP_SIZE}
+
+# ---------------------------------------------------------------- configuration layout
+K_STUCK_TOL = 0
+K_MIN_AIRSPEED = 1
+K_STUCK_TIME = 2
+K_LOWPASS_HZ = 3
+K_MAX_FRACTION = 4  # ScalarButter2's cap of the cutoff, as a fraction of the rate
+K_RMS_TAU_S = 5  # FilteredSignal.RMS_TAU_S
+K_NOISE_WARMUP_S = 6  # FilteredSignal.WARMUP_S
+K_GLR_NOISE = 7
+K_GLR_THRESHOLD = 8
+K_GLR_ENABLED = 9
+K_GLR_BOTH = 10
+K_GLR_MIN_RATE = 11
+K_GLR_MIN_ERROR = 12
+K_GLR_WINDOW = 13
+K_GLR_BASELINE_TAU = 14
+K_GLR_PERIOD = 15
+K_GLR_MIN_DURATION = 16
+K_CUSUM_K = 17
+K_CUSUM_H = 18
+K_CUSUM_TAU = 19
+K_CUSUM_TWO_SIDED = 20
+K_CUSUM_ENABLED = 21
+K_HIGH_THRESHOLD = 22
+K_HIGH_TIME = 23
+K_HIGH_ENABLED = 24
+K_LOW_THRESHOLD = 25
+K_LOW_TIME = 26
+K_LOW_ENABLED = 27
+K_DER_THRESHOLD = 28
+K_DER_TIME = 29
+K_DER_ENABLED = 30
+K_NOISE_GAIN = 31
+K_HIGH_NOISE_GAIN = 32
+K_LOW_NOISE_GAIN = 33
+K_SIGMA_GAIN = 34
+K_MAX_SIGMA = 35
+K_MAX_FLOW_ANGLE = 36
+K_RECOVERY_S = 37
+K_LIFT_ENABLED = 38
+K_LIFT_LOWPASS_HZ = 39
+K_LIFT_TAU_S = 40
+K_LIFT_MIN_FZ = 41
+K_LIFT_WARMUP_S = 42
+K_LIFT_RMS_TAU_S = 43
+K_LIFT_MAX_HOVER_RPM = 44
+K_LIFT_MAX_RMS = 45
+K_LIFT_K_SIGMA = 46
+K_LIFT_MIN_MPS = 47
+K_LIFT_TIME = 48
+K_DEV_RMS_TAU_S = 49
+K_DEV_RMS_WARMUP_S = 50
+K_LIFT_BASELINE_TAU_S = 51
+K_LIFT_HOLD_S = 52
+K_DEG2RAD = 53  # math.radians' factor, pi / 180
+K_TWO = 54  # the exponent of Python's x ** 2 (see the module text)
+N_CONFIG = 55
+
+#: name -> index, for Python callers
+STATE = {n: i for n, i in globals().items() if n[:2] in ("M_", "P_", "R_", "C_", "G_",
+                                                          "L_", "E_")}
+CONFIG = {n[2:].lower(): i for n, i in globals().items() if n.startswith("K_")}
+
+# ---------------------------------------------------------------- results
+#: suspension reasons (``code & REASON_MASK``); 3 is formatted with the sigma
+NO_REASON, NO_ESTIMATE, NOT_JUDGEABLE, SIGMA_HIGH, TOO_SLOW, FLOW_ANGLE = range(6)
+REASON_MASK = 7
+#: ``code >> EVENT_SHIFT``: the criterion that fired, or a latched fault cleared
+EVENT_SHIFT = 4
+(EV_NONE, EV_DERIVATIVE, EV_HIGH, EV_LIFT, EV_GLR, EV_LOW, EV_CUSUM, EV_STUCK,
+ EV_CLEARED) = range(9)
+#: result when a low-pass cannot be designed (``butter2_coefficients`` raises)
+BAD_CUTOFF = -1
+#: result, the state untouched, when the GLR window array has no free column: the
+#: caller makes room (``pitot_compiled.make_room``) and calls again
+NEED_ROOM = -2
+
+
+# ---------------------------------------------------------------- helpers
+def _pmax_nb(a, b):  # pragma: no cover - compiled
+    """Python's ``max(a, b)``: ``a`` unless ``b > a``."""
+    return b if b > a else a
+
+
+def _pmin_nb(a, b):  # pragma: no cover - compiled
+    """Python's ``min(a, b)``: ``a`` unless ``b < a``."""
+    return b if b < a else a
+
+
+def _persist_nb(st, o, t_s, condition, time_s):  # pragma: no cover - compiled
+    """``Persistence.update`` on the block at ``o``."""
+    have_prev = st[o + PS_HAVE_LAST] != 0.0
+    prev = st[o + PS_LAST]
+    st[o + PS_LAST] = t_s
+    st[o + PS_HAVE_LAST] = 1.0
+    if not condition:
+        st[o + PS_HAVE_SINCE] = 0.0
+        return False
+    if st[o + PS_HAVE_SINCE] == 0.0:
+        st[o + PS_SINCE] = prev if have_prev and t_s - prev < 1.0 else t_s
+        st[o + PS_HAVE_SINCE] = 1.0
+    return t_s - st[o + PS_SINCE] >= time_s - 1e-9
+
+
+def _held_nb(st, o):  # pragma: no cover - compiled
+    """``Persistence.held_s``: how long the condition has held [s]."""
+    if st[o + PS_HAVE_SINCE] == 0.0 or st[o + PS_HAVE_LAST] == 0.0:
+        return 0.0
+    return st[o + PS_LAST] - st[o + PS_SINCE]
+
+
+def _lowpass_nb(st, o, cutoff_hz, max_fraction, x, dt):  # pragma: no cover - compiled
+    """``ScalarButter2.__call__`` on the block at ``o`` (``_LearntRate.update``, the
+    redesign by ``butter2_coefficients`` when the rate moved by 20 %, then the
+    biquad). A cutoff the filter cannot have sets M_BAD_CUTOFF and gives NaN."""
+    if dt > 0:
+        if st[o + LP_HAVE_DT] == 0.0:
+            st[o + LP_DT] = dt
+        else:
+            st[o + LP_DT] = 0.95 * st[o + LP_DT] + 0.05 * dt
+        st[o + LP_HAVE_DT] = 1.0
+    have_dt = st[o + LP_HAVE_DT] != 0.0
+    lp_dt = st[o + LP_DT]
+    rate = st[o + LP_RATE]
+    if st[o + LP_HAVE_RATE] == 0.0 or (have_dt and abs(1.0 / lp_dt - rate) > 0.2 * rate):
+        rate = 1.0 / lp_dt if (have_dt and lp_dt != 0.0) else 25.0
+        st[o + LP_RATE] = rate
+        st[o + LP_HAVE_RATE] = 1.0
+        fc = _pmin(cutoff_hz, max_fraction * rate)
+        if not (0 < fc and fc < rate / 2):
+            st[M_BAD_CUTOFF] = 1.0
+            return math.nan
+        k = math.tan(math.pi * fc / rate)
+        k2 = k * k
+        sqrt2 = math.sqrt(2.0)
+        norm = 1.0 / (1.0 + sqrt2 * k + k2)
+        st[o + LP_B0] = k2 * norm
+        st[o + LP_B1] = 2.0 * k2 * norm
+        st[o + LP_B2] = k2 * norm
+        st[o + LP_A1] = 2.0 * (k2 - 1.0) * norm
+        st[o + LP_A2] = (1.0 - sqrt2 * k + k2) * norm
+    b0, b1, b2 = st[o + LP_B0], st[o + LP_B1], st[o + LP_B2]
+    a1, a2 = st[o + LP_A1], st[o + LP_A2]
+    if st[o + LP_PRIMED] == 0.0:
+        st[o + LP_Z1] = (b1 + b2 - a1 - a2) * x
+        st[o + LP_Z2] = (b2 - a2) * x
+        st[o + LP_PRIMED] = 1.0
+    y = b0 * x + st[o + LP_Z1]
+    st[o + LP_Z1] = b1 * x - a1 * y + st[o + LP_Z2]
+    st[o + LP_Z2] = b2 * x - a2 * y
+    return y
+
+
+# ---------------------------------------------------------------- components
+def _signal_update_nb(st, cf, t_s, x):  # pragma: no cover - compiled
+    """``FilteredSignal.update`` of the residual: the filtered value."""
+    have_prev_t = st[R_HAVE_PREV_T] != 0.0
+    dt = t_s - st[R_PREV_T] if have_prev_t else 0.0
+    if have_prev_t and not (0 < dt and dt < 1.0):
+        st[R_LP + LP_PRIMED] = 0.0  # FilteredSignal.reset
+        st[R_HAVE_PREV] = 0.0
+        st[R_HAVE_PREV_T] = 0.0
+        st[R_DERIVATIVE] = 0.0
+        dt = 0.0
+    y = _lowpass(st, R_LP, cf[K_LOWPASS_HZ], cf[K_MAX_FRACTION], x, dt)
+    if st[R_HAVE_PREV] != 0.0 and dt > 0:
+        st[R_DERIVATIVE] = (y - st[R_PREV]) / dt
+    else:
+        st[R_DERIVATIVE] = 0.0
+    st[R_PREV], st[R_HAVE_PREV] = y, 1.0
+    st[R_PREV_T], st[R_HAVE_PREV_T] = t_s, 1.0
+    st[R_VALUE] = y
+    return y
+
+
+def _learn_noise_nb(st, cf, dt):  # pragma: no cover - compiled
+    """``FilteredSignal.learn_noise``: fold the derivative and value into their RMS."""
+    if not (0 < dt and dt < 1.0):
+        return
+    st[R_N] += 1.0
+    st[R_LEARNT_S] += dt
+    a = _pmax(_pmin(dt / cf[K_RMS_TAU_S], 1.0), 1.0 / st[R_N])
+    d = st[R_DERIVATIVE]
+    v = st[R_VALUE]
+    st[R_MS] += a * (d * d - st[R_MS])
+    st[R_VS] += a * (v * v - st[R_VS])
+
+
+def _cusum_update_nb(st, cf, t_s, residual, sigma, learn):  # pragma: no cover - compiled
+    """``Cusum.update``: the statistic max(g+, g-)."""
+    if st[C_HAVE_BASELINE] == 0.0:
+        st[C_BASELINE], st[C_HAVE_BASELINE], st[C_T] = residual, 1.0, t_s
+        return 0.0
+    dt = t_s - st[C_T]
+    st[C_T] = t_s
+    if not (0.0 < dt and dt < 1.0):
+        return _pmax(st[C_G_POS], st[C_G_NEG])
+    z = (residual - st[C_BASELINE]) / sigma
+    k = cf[K_CUSUM_K]
+    if cf[K_CUSUM_TWO_SIDED] != 0.0:
+        st[C_G_POS] = _pmax(0.0, st[C_G_POS] + (z - k) * dt)
+    st[C_G_NEG] = _pmax(0.0, st[C_G_NEG] + (-z - k) * dt)
+    if learn and _pmax(st[C_G_POS], st[C_G_NEG]) < cf[K_CUSUM_H] / 4:
+        st[C_LEARNT] += dt
+        st[C_BASELINE] += dt / _pmin(st[C_LEARNT], cf[K_CUSUM_TAU]) * (residual
+                                                                        - st[C_BASELINE])
+    return _pmax(st[C_G_POS], st[C_G_NEG])
+
+
+def _cusum_reset_nb(st):  # pragma: no cover - compiled
+    """``Cusum.reset``."""
+    st[C_HAVE_BASELINE] = 0.0
+    st[C_G_POS] = 0.0
+    st[C_G_NEG] = 0.0
+    st[C_LEARNT] = 0.0
+
+
+def glr_reset(st) -> None:
+    """``RampGlr.reset`` (compiled into the kernel; also what ``PitotMonitor`` calls
+    when a latched fault clears)."""
+    st[G_I0] = 0.0
+    st[G_I1] = 0.0
+    st[G_HAVE_LAST_T] = 0.0
+    st[G_HAVE_BASELINE] = 0.0
+    st[G_STATISTIC] = 0.0
+    st[G_SLOPE] = 0.0
+    st[G_ERROR] = 0.0
+    st[G_ONSET] = 0.0
+    st[G_NEXT_EVAL] = -math.inf
+
+
+def _glr_update_nb(st, cf, buf, t_s, residual, sigma, freeze):  # pragma: no cover
+    """``RampGlr.update``: append, trim the window, evaluate every ``eval_period_s``
+    (``glr._glr_evaluate_nb``), follow the baseline. ``buf`` has a free column
+    (``_sample_nb`` sees to it)."""
+    if st[G_HAVE_BASELINE] == 0.0:
+        st[G_BASELINE], st[G_HAVE_BASELINE] = residual, 1.0
+    have_prev = st[G_HAVE_LAST_T] != 0.0
+    dt = t_s - st[G_LAST_T] if have_prev else 0.0
+    if have_prev and not (0.0 < dt and dt < 1.0):
+        _glr_reset(st)
+        st[G_BASELINE], st[G_HAVE_BASELINE] = residual, 1.0
+        dt = 0.0
+    i = int(st[G_I1])
+    buf[0, i] = t_s
+    buf[1, i] = residual - st[G_BASELINE]
+    buf[2, i] = dt
+    i1 = i + 1
+    st[G_I1] = i1
+    st[G_LAST_T], st[G_HAVE_LAST_T] = t_s, 1.0
+    lo = t_s - cf[K_GLR_WINDOW]
+    i0 = int(st[G_I0])
+    while i0 < i1 and buf[0, i0] < lo:
+        i0 += 1
+    st[G_I0] = i0
+    if t_s >= st[G_NEXT_EVAL] - 1e-9:
+        st[G_NEXT_EVAL] = t_s + cf[K_GLR_PERIOD]
+        lam, slope, err, onset = _glr_evaluate(buf[0, i0:i1], buf[1, i0:i1], buf[2, i0:i1],
+                                               cf[K_GLR_MIN_DURATION], sigma)
+        st[G_STATISTIC], st[G_SLOPE], st[G_ERROR], st[G_ONSET] = lam, slope, err, onset
+    if not freeze and dt > 0:
+        a = _pmin(dt / cf[K_GLR_BASELINE_TAU], 1.0)
+        st[G_BASELINE] += a * (residual - st[G_BASELINE])
+
+
+def _rls_nb(st, cf, dt, y, a):  # pragma: no cover - compiled
+    """``LiftReference._rls``: forgetting RLS on y = th0 + th1 a."""
+    lam = math.exp(-dt / cf[K_LIFT_TAU_S])
+    p00, p01, p11 = st[L_P00] / lam, st[L_P01] / lam, st[L_P11] / lam
+    r = 1e-6
+    ph0 = p00 + p01 * a
+    ph1 = p01 + p11 * a
+    s = ph0 + ph1 * a + r
+    k0, k1 = ph0 / s, ph1 / s
+    e = y - (st[L_TH0] + st[L_TH1] * a)
+    st[L_TH0] += k0 * e
+    st[L_TH1] += k1 * e
+    st[L_P00] = p00 - k0 * ph0
+    st[L_P01] = p01 - k0 * ph1
+    st[L_P11] = p11 - k1 * ph1
+    st[L_LEARNT_S] += dt
+
+
+def _lift_reference_nb(st, cf, t_s, pitot, fz_in, alpha_rad, wingborne,
+                       learn):  # pragma: no cover - compiled
+    """``LiftReference.update``: the gap V_lift - V_pitot [m/s] in L_GAP (L_HAVE_GAP
+    0.0 for None)."""
+    have_prev = st[L_HAVE_PREV_T] != 0.0
+    dt = t_s - st[L_PREV_T] if have_prev else 0.0
+    st[L_PREV_T], st[L_HAVE_PREV_T] = t_s, 1.0
+    if not (0.0 < dt and dt < 1.0):
+        st[L_LP_FZ + LP_PRIMED] = 0.0
+        st[L_LP_V + LP_PRIMED] = 0.0
+        st[L_LP_A + LP_PRIMED] = 0.0
+        dt = 0.0
+    fc, mf = cf[K_LIFT_LOWPASS_HZ], cf[K_MAX_FRACTION]
+    fz = _lowpass(st, L_LP_FZ, fc, mf, fz_in, dt)
+    v = _lowpass(st, L_LP_V, fc, mf, pitot, dt)
+    a = _lowpass(st, L_LP_A, fc, mf, alpha_rad, dt)
+    st[L_HAVE_GAP] = 0.0
+    if not wingborne or -fz < cf[K_LIFT_MIN_FZ] or v < 1.0:
+        return
+    k = st[L_TH0] + st[L_TH1] * a
+    if st[L_LEARNT_S] >= cf[K_LIFT_WARMUP_S] / 2 and k > 1e-5:
+        st[L_GAP] = math.sqrt(-fz / k) - v
+        st[L_HAVE_GAP] = 1.0
+    if learn and dt > 0.0:
+        _rls(st, cf, dt, -fz / (v * v), a)
+        if st[L_HAVE_GAP] != 0.0:
+            gap = st[L_GAP]
+            st[L_MS_N] += dt
+            w = dt / _pmin(st[L_MS_N], cf[K_LIFT_RMS_TAU_S])
+            st[L_MS] += w * (gap * gap - st[L_MS])
+
+
+def _lift_update_nb(st, cf, t_s, pitot, fz, have_fz, hover, have_hover, alpha_deg,
+                    learn):  # pragma: no cover - compiled
+    """``PitotMonitor._lift_update``: True when the lift reference ran (its gap, or
+    None, then in L_GAP / L_HAVE_GAP); False: no reference, L_GAP left as it was."""
+    if cf[K_LIFT_ENABLED] == 0.0 or not have_fz:
+        return False
+    wingborne = not have_hover or hover <= cf[K_LIFT_MAX_HOVER_RPM]
+    _lift_reference(st, cf, t_s, pitot, fz, alpha_deg * cf[K_DEG2RAD], wingborne, learn)
+    return True
+
+
+def _lift_test_nb(st, cf, t_s, pitot, rf, faulty, noise_known, converging, fz, have_fz,
+                  hover, have_hover, alpha_deg):  # pragma: no cover - compiled
+    """``PitotMonitor._lift_test``: whether the lift criterion fires; its event's
+    numbers in the E_LIFT_ slots (and L_GAP) when it does."""
+    have_t = st[M_HAVE_LIFT_T] != 0.0
+    dt = t_s - st[M_LIFT_T] if have_t else 0.0
+    st[M_LIFT_T], st[M_HAVE_LIFT_T] = t_s, 1.0
+    if st[M_HAVE_LIFT_BASE] == 0.0 or not (0.0 < dt and dt < 1.0):
+        st[M_LIFT_BASE], st[M_HAVE_LIFT_BASE] = rf, 1.0
+    dev = rf - st[M_LIFT_BASE]
+    building = st[M_LIFT_C] >= 0.5
+    if building:
+        st[M_LIFT_HOLD_S] += dt
+    else:
+        st[M_LIFT_HOLD_S] = 0.0
+    hold = building and st[M_LIFT_HOLD_S] < cf[K_LIFT_HOLD_S]
+    if not hold and not faulty:
+        st[M_LIFT_BASE] += _pmin(dt / cf[K_LIFT_BASELINE_TAU_S], 1.0) * (rf - st[M_LIFT_BASE])
+    learn = not faulty and not hold and abs(dev) < cf[K_LOW_THRESHOLD]
+    if learn and 0.0 < dt and dt < 1.0:
+        st[M_LIFT_DEV_N] += dt
+        w = dt / _pmin(st[M_LIFT_DEV_N], cf[K_DEV_RMS_TAU_S])
+        st[M_LIFT_DEV_MS] += w * (dev * dev - st[M_LIFT_DEV_MS])
+    have_gap = (_lift_update(st, cf, t_s, pitot, fz, have_fz, hover, have_hover,
+                             alpha_deg, learn) and st[L_HAVE_GAP] != 0.0)
+    gap = st[L_GAP]
+    have_rms = st[L_MS_N] >= cf[K_LIFT_WARMUP_S] / 2
+    gap_rms = math.sqrt(st[L_MS]) if have_rms else 0.0
+    if (not have_gap or not have_rms or gap_rms > cf[K_LIFT_MAX_RMS]
+            or not noise_known or st[M_LIFT_DEV_N] < cf[K_DEV_RMS_WARMUP_S]
+            or converging):
+        st[M_LIFT_C] = 0.0
+        _persist(st, P_LIFT, t_s, False, cf[K_LIFT_TIME])
+        return False
+    dev_rms = math.sqrt(st[M_LIFT_DEV_MS])
+    z_dev = _pmax(cf[K_LIFT_MIN_MPS], cf[K_LIFT_K_SIGMA] * dev_rms)
+    z_gap = _pmax(cf[K_LIFT_MIN_MPS], cf[K_LIFT_K_SIGMA] * gap_rms)
+    c = _pmin(-dev / z_dev, gap / z_gap)
+    st[M_LIFT_C] = c
+    hit = _persist(st, P_LIFT, t_s, c >= 1.0, cf[K_LIFT_TIME])
+    if hit:
+        st[E_LIFT_GAP_RMS] = gap_rms
+        st[E_LIFT_SCORE] = c
+        st[E_LIFT_GAP_THRESHOLD] = z_gap
+        st[E_LIFT_DROP] = -dev
+        st[E_LIFT_DEV_THRESHOLD] = z_dev
+        st[E_LIFT_DEV_RMS] = dev_rms
+    return hit
+
+
+def _suspension_nb(cf, pitot, airspeed, sigma, alpha_deg, beta_deg,
+                   judgeable):  # pragma: no cover - compiled
+    """``PitotMonitor._suspension`` as a reason code (NO_REASON: verdicts possible)."""
+    if not judgeable:
+        return NOT_JUDGEABLE
+    if sigma > cf[K_MAX_SIGMA]:
+        return SIGMA_HIGH
+    if _pmax(pitot, airspeed) < cf[K_MIN_AIRSPEED]:
+        return TOO_SLOW
+    if abs(alpha_deg) > cf[K_MAX_FLOW_ANGLE] or abs(beta_deg) > cf[K_MAX_FLOW_ANGLE]:
+        return FLOW_ANGLE
+    return NO_REASON
+
+
+def _dev_rms_nb(st, cf):  # pragma: no cover - compiled
+    """``PitotMonitor._dev_rms``."""
+    return math.sqrt(st[M_DEV_MS]) if st[M_DEV_N] >= cf[K_DEV_RMS_WARMUP_S] else 0.0
+
+
+# ---------------------------------------------------------------- the sample
+def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_deg,
+                    beta_deg, converging, judgeable, fz, have_fz, hover,
+                    have_hover):  # pragma: no cover - compiled
+    """``PitotMonitor.sample`` up to the events: ``(event << EVENT_SHIFT) | reason``."""
+    stuck = False
+    if st[M_HAVE_LAST_READING] != 0.0:
+        same = abs(pitot - st[M_LAST_READING]) <= cf[K_STUCK_TOL]
+        flying = have_syn and airspeed >= cf[K_MIN_AIRSPEED]
+        stuck = _persist(st, P_STUCK, t_s, same and flying, cf[K_STUCK_TIME])
+    st[M_LAST_READING], st[M_HAVE_LAST_READING] = pitot, 1.0
+    if not have_syn:
+        return NO_ESTIMATE
+    r = pitot - airspeed
+    rf = _signal_update(st, cf, t_s, r)
+    drf = st[R_DERIVATIVE]
+    reason = _suspension(cf, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable)
+    faulty = st[M_FAULTY] != 0.0
+    # residual noise: the configured floor or the flight's healthy residual RMS
+    noise = _pmax(cf[K_GLR_NOISE], _dev_rms(st, cf))
+    sigma_total = math.sqrt(sigma ** cf[K_TWO] + noise ** cf[K_TWO])
+    freeze = (reason != NO_REASON or faulty
+              or st[G_STATISTIC] > cf[K_GLR_THRESHOLD] / 3)
+    _glr_update(st, cf, buf, t_s, rf, sigma_total, freeze)
+    g_stat, g_slope, g_err, g_onset = (st[G_STATISTIC], st[G_SLOPE], st[G_ERROR],
+                                       st[G_ONSET])
+    cs = _cusum_update(st, cf, t_s, r, sigma_total, reason == NO_REASON and not faulty)
+    have_prev_t = st[M_HAVE_PREV_T] != 0.0
+    if reason != NO_REASON and not faulty:
+        _lift_update(st, cf, t_s, pitot, fz, have_fz, hover, have_hover, alpha_deg, False)
+        for o in (P_LIFT, P_HIGH, P_LOW, P_DER):
+            st[o + PS_HAVE_SINCE] = 0.0
+        _glr_reset(st)
+        _cusum_reset(st)
+        if airspeed >= cf[K_MIN_AIRSPEED]:
+            _learn_noise(st, cf, t_s - st[M_PREV_T] if have_prev_t else 0.0)
+        st[M_PREV_T], st[M_HAVE_PREV_T] = t_s, 1.0
+        return reason
+    dev_rms = _dev_rms(st, cf)
+    noise_known = st[M_DEV_N] >= cf[K_DEV_RMS_WARMUP_S]
+    z_high = _pmax(_pmax(cf[K_HIGH_THRESHOLD], cf[K_SIGMA_GAIN] * sigma),
+                   cf[K_HIGH_NOISE_GAIN] * dev_rms)
+    z_low = _pmax(_pmax(cf[K_LOW_THRESHOLD], cf[K_SIGMA_GAIN] * sigma),
+                  cf[K_LOW_NOISE_GAIN] * dev_rms)
+    hit_high = cf[K_HIGH_ENABLED] != 0.0 and _persist(st, P_HIGH, t_s, abs(rf) >= z_high,
+                                                      cf[K_HIGH_TIME])
+    z_der = _pmax(cf[K_DER_THRESHOLD], cf[K_NOISE_GAIN] * math.sqrt(st[R_MS]))
+    hit_der = cf[K_DER_ENABLED] != 0.0 and _persist(
+        st, P_DER, t_s, abs(drf) >= z_der and st[R_LEARNT_S] >= cf[K_NOISE_WARMUP_S],
+        cf[K_DER_TIME])
+    hit_low = (cf[K_LOW_ENABLED] != 0.0 and not converging
+               and _persist(st, P_LOW, t_s, abs(rf) >= z_low, cf[K_LOW_TIME]))
+    h_glr = cf[K_GLR_THRESHOLD] * _pmax(1.0, z_der / cf[K_DER_THRESHOLD])
+    dev = rf - (st[G_BASELINE] if st[G_HAVE_BASELINE] != 0.0 else rf)
+    hit_glr = (
+        cf[K_GLR_ENABLED] != 0.0 and not converging and noise_known and g_stat >= h_glr
+        and abs(g_slope) >= cf[K_GLR_MIN_RATE] and abs(g_err) >= cf[K_GLR_MIN_ERROR]
+        and dev * g_slope > 0 and abs(dev) >= cf[K_GLR_MIN_ERROR]
+        and (cf[K_GLR_BOTH] != 0.0 or g_slope < 0)
+    )
+    hit_cusum = (cf[K_CUSUM_ENABLED] != 0.0 and not converging and noise_known
+                 and cs >= cf[K_CUSUM_H])
+    hit_lift = _lift_test(st, cf, t_s, pitot, rf, faulty, noise_known, converging, fz,
+                          have_fz, hover, have_hover, alpha_deg)
+    if not faulty and not hit_der and not hit_high:
+        dtl = t_s - st[M_PREV_T] if have_prev_t else 0.0
+        _learn_noise(st, cf, dtl)
+        if (st[C_HAVE_BASELINE] != 0.0 and 0 < dtl and dtl < 1.0
+                and g_stat < cf[K_GLR_THRESHOLD] / 2):
+            d = rf - st[C_BASELINE]
+            st[M_DEV_N] += dtl
+            st[M_DEV_MS] += dtl / _pmin(st[M_DEV_N], cf[K_DEV_RMS_TAU_S]) * (d * d
+                                                                           - st[M_DEV_MS])
+    st[M_PREV_T], st[M_HAVE_PREV_T] = t_s, 1.0
+    st[E_RF], st[E_DRF], st[E_Z_DER] = rf, drf, z_der
+    if not faulty:
+        if hit_der:
+            ev, held = EV_DERIVATIVE, _held(st, P_DER)
+        elif hit_high:
+            ev, held = EV_HIGH, _held(st, P_HIGH)
+        elif hit_lift:
+            ev, held = EV_LIFT, _held(st, P_LIFT)
+        elif hit_glr:
+            ev, held = EV_GLR, -g_onset
+            st[E_GLR_THRESHOLD] = h_glr
+        elif hit_low:
+            ev, held = EV_LOW, _held(st, P_LOW)
+        elif hit_cusum:
+            ev, held = EV_CUSUM, 0.0
+            st[E_CUSUM] = cs
+        elif stuck:
+            ev, held = EV_STUCK, _held(st, P_STUCK)
+        else:
+            return reason
+        st[E_HELD] = held
+        return (ev << EVENT_SHIFT) | reason
+    # latched: healthy again when the filtered residual is back near the estimator's
+    # own bias and steady
+    base = st[C_BASELINE] if st[C_HAVE_BASELINE] != 0.0 and st[C_BASELINE] != 0.0 else 0.0
+    healthy = (abs(rf - base) < cf[K_LOW_THRESHOLD] and abs(drf) < z_der / 2
+               and not stuck and reason == NO_REASON)
+    if _persist(st, P_HEALTHY, t_s, healthy, cf[K_RECOVERY_S]):
+        return (EV_CLEARED << EVENT_SHIFT) | reason
+    return reason
+
+
+def _sample_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_deg, beta_deg,
+               converging, judgeable, fz, have_fz, hover, have_hover):  # pragma: no cover
+    """One pitot sample (the flags are 0.0/1.0): ``(event << EVENT_SHIFT) | reason``;
+    NEED_ROOM, or BAD_CUTOFF when a low-pass could not be designed."""
+    if st[G_I1] >= buf.shape[1]:  # numba does not check bounds: never write past it
+        return NEED_ROOM
+    code = _sample_core(st, cf, buf, t_s, pitot, have_syn != 0.0, airspeed, sigma,
+                        alpha_deg, beta_deg, converging != 0.0, judgeable != 0.0, fz,
+                        have_fz != 0.0, hover, have_hover != 0.0)
+    if st[M_BAD_CUTOFF] != 0.0:
+        return BAD_CUTOFF
+    return code
+
+
+if HAVE_NUMBA:
+    from synthair_companion.monitors.glr import _glr_evaluate_nb
+
+    _pmax = _njit(cache=True, nogil=True)(_pmax_nb)
+    _pmin = _njit(cache=True, nogil=True)(_pmin_nb)
+    _persist = _njit(cache=True, nogil=True)(_persist_nb)
+    _held = _njit(cache=True, nogil=True)(_held_nb)
+    _lowpass = _njit(cache=True, nogil=True)(_lowpass_nb)
+    _signal_update = _njit(cache=True, nogil=True)(_signal_update_nb)
+    _learn_noise = _njit(cache=True, nogil=True)(_learn_noise_nb)
+    _cusum_update = _njit(cache=True, nogil=True)(_cusum_update_nb)
+    _cusum_reset = _njit(cache=True, nogil=True)(_cusum_reset_nb)
+    _glr_reset = _njit(cache=True, nogil=True)(glr_reset)
+    _glr_evaluate = _njit(cache=True, nogil=True)(_glr_evaluate_nb)
+    _glr_update = _njit(cache=True, nogil=True)(_glr_update_nb)
+    _rls = _njit(cache=True, nogil=True)(_rls_nb)
+    _lift_reference = _njit(cache=True, nogil=True)(_lift_reference_nb)
+    _lift_update = _njit(cache=True, nogil=True)(_lift_update_nb)
+    _lift_test = _njit(cache=True, nogil=True)(_lift_test_nb)
+    _suspension = _njit(cache=True, nogil=True)(_suspension_nb)
+    _dev_rms = _njit(cache=True, nogil=True)(_dev_rms_nb)
+    _sample_core = _njit(cache=True, nogil=True)(_sample_core_nb)
+    sample_kernel = _njit(cache=True, nogil=True)(_sample_nb)
+else:  # pragma: no cover - depends on the environment
+    sample_kernel = None
