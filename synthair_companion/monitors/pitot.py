@@ -271,6 +271,11 @@ class PitotMonitor:
                     0.0 if fz is None else 1.0, 0.0 if hover is None else hover,
                     0.0 if hover is None else 1.0)
             self.residual_mps = pitot_tas - syn.airspeed_mps
+        if kernel is K.sample_kernel:
+            # the dispatcher: this call compiles (or loads) the kernel's one signature,
+            # which must be all float64 (the entry point ``direct`` gives from then on
+            # converts ints and numpy scalars; compiled for an int, it would truncate)
+            args = tuple(float(a) for a in args)
         code = kernel(st, self._config, self._buf, *args)
         if code < 0:
             if code != K.NEED_ROOM:

@@ -6,7 +6,7 @@ seconds per kernel (tens of seconds in all on a small companion computer), and a
 daemon that compiled on its first filter steps would fall that far behind the
 autopilot in flight. ``ekf_kernels.warm_up`` covers the EKF kernels with hand-made
 arguments; this runs the whole offline path (tlog scan, decode, synchroniser, the
-compiled step, force model, innovation detectors, the pitot monitor's GLR, the CSV rows) once on a
+compiled step, force model, innovation detectors, the pitot monitor, the CSV rows) once on a
 few seconds of the built-in simulated VSQP flight, so every kernel the live path can
 reach is compiled, with the argument types it will see, before the daemon reports
 ready. About 1 s when the cache is warm. Once per process.
@@ -35,6 +35,9 @@ def prime_compiled_paths() -> float:
         return 0.0
     import io
 
+    import numpy as np
+
+    from synthair_companion.monitors.glr import glr_evaluate
     from synthair_companion.monitors.runner import MonitoredPipeline
     from synthair_companion.offline import process_tlog
     from synthair_companion.outputs.csv_writer import CsvWriter
@@ -50,5 +53,9 @@ def prime_compiled_paths() -> float:
         csv = CsvWriter(io.StringIO(), block_rows=1)  # the daemon's --record rows
         process_tlog(log, prof, "force-model", pipeline=MonitoredPipeline(prof, "force-model"),
                      keep_results=False, parallel=False, on_result=csv.write)
+    # The pipeline's pitot monitor runs its GLR inside the compiled pitot kernel; the
+    # ramp GLR object (glr.RampGlr: the monitor's object implementation, tools) calls
+    # the evaluation itself.
+    glr_evaluate(np.zeros(3), np.zeros(3), np.zeros(3), 1.2, 1.0)
     _done = True
     return time.perf_counter() - t0
