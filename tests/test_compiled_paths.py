@@ -292,7 +292,7 @@ def _object_pitot_state(pm) -> dict:
         "cusum": (c.baseline, c.g_pos, c.g_neg, c._t, c._learnt),
         "glr": (g._last_t, g.baseline, g.last.statistic, g.last.slope_mps2,
                 g.last.error_mps, g.last.onset_s, g._next_eval),
-        "glr_window": g._buf[:, i0:i1].tolist(),
+        "glr_window": np.ascontiguousarray(g._buf[:, i0:i1]).tobytes(),
         "lift": (lift._prev_t, lift._th0, lift._th1, lift._p00, lift._p01, lift._p11,
                  lift._learnt_s, lift._ms, lift._ms_n, lift.gap_mps),
         **{name: _lowpass_state(getattr(lift, name)) for name in ("_lp_fz", "_lp_v", "_lp_a")},
@@ -338,7 +338,7 @@ def _compiled_pitot_state(pm) -> dict:
         "glr": (opt(K.G_LAST_T, K.G_HAVE_LAST_T), opt(K.G_BASELINE, K.G_HAVE_BASELINE),
                 st[K.G_STATISTIC], st[K.G_SLOPE], st[K.G_ERROR], st[K.G_ONSET],
                 st[K.G_NEXT_EVAL]),
-        "glr_window": PC.window(pm._state, pm._buf).tolist(),
+        "glr_window": np.ascontiguousarray(PC.window(pm._state, pm._buf)).tobytes(),
         "lift": (opt(K.L_PREV_T, K.L_HAVE_PREV_T), st[K.L_TH0], st[K.L_TH1], st[K.L_P00],
                  st[K.L_P01], st[K.L_P11], st[K.L_LEARNT_S], st[K.L_MS], st[K.L_MS_N],
                  opt(K.L_GAP, K.L_HAVE_GAP)),
@@ -351,26 +351,6 @@ def _python_side(pm) -> tuple:
             pm.suspended_reason, pm._rx, pm._last_sample_t, pm.res.value,
             pm.res.derivative, pm.cusum.baseline, pm.lift.gap_mps, pm.lift.gap_rms_mps,
             pm.glr.baseline, pm.glr.last)
-
-
-def _bits(state: dict) -> tuple:
-    """``state`` compared to the bit, fast: the floats' bytes and where the Nones and
-    booleans are (``_rep`` of every sample's GLR window would take minutes)."""
-    floats, marks = [], []
-    for v in state.values():
-        for x in (v if isinstance(v, tuple) else (v,)):
-            if isinstance(x, tuple):  # filter coefficients
-                floats.extend(x)
-                marks.append(len(x))
-            elif isinstance(x, list):  # the GLR window's rows
-                floats.extend(y for row in x for y in row)
-                marks.append(sum(map(len, x)))
-            elif x is None or isinstance(x, bool):
-                marks.append(x)
-            else:
-                floats.append(x)
-                marks.append(0)
-    return np.array(floats, dtype=np.float64).tobytes(), tuple(marks)
 
 
 def _pitot_calls(log, profile: str, end_s: float | None = None):
@@ -468,10 +448,15 @@ def test_compiled_pitot_monitor_equals_the_object_monitor(pitot_logs):
                 ev_slow = getattr(slow, kind)(*args)
                 where = (name, variant, k, kind, args[0])
                 assert _rep(ev_fast) == _rep(ev_slow), where
-                assert _rep(_python_side(fast)) == _rep(_python_side(slow)), where
+                # == on every sample; to the bit (repr: a float's is its shortest round
+                # trip, so -0.0 and NaN count) on every 7th, at events and where ==
+                # fails (NaN); _rep on every sample would take minutes
+                bits = k % 7 == 0 or ev_fast
+                a, b = _python_side(fast), _python_side(slow)
+                assert (a == b and not bits) or repr(a) == repr(b), where
                 if kind == "sample":  # check_timeout changes nothing the kernel holds
-                    assert (_bits(_compiled_pitot_state(fast))
-                            == _bits(_object_pitot_state(slow))), where
+                    a, b = _compiled_pitot_state(fast), _object_pitot_state(slow)
+                    assert (a == b and not bits) or repr(a) == repr(b), where
                 fired.update(e.criterion for e in ev_fast)
                 reasons.add((slow.suspended_reason or "")[:12])
                 if k == len(calls) // 2:
