@@ -95,7 +95,15 @@ def _plausible(s) -> bool:
         return abs(s.rpm) <= _RPM_LIM
     if t is S.SkewSample:
         return abs(s.skew_rad) <= 10.0
+    if t in _TIME_ONLY:
+        return math.isfinite(s.t_s)
     return _plausible_any(s)
+
+
+#: Sample types checked for a finite time only (what ``_plausible_any`` ends with for
+#: them, without its chain of isinstance tests: these come at 20-40 % of the IMU rate).
+_TIME_ONLY = frozenset((S.AirSample, S.AltitudeSample, S.LandedSample,
+                        S.ReferenceWindSample))
 
 
 def _plausible_any(s) -> bool:
