@@ -11,7 +11,8 @@ under 12 s).
 ``process`` runs on two cores for a log this large (``offline.py``: the decoding and
 the pipeline's front in a worker process); each throughput is the best of
 ``--repeat`` runs (the machine is shared), with the CPU time of this process and of
-the worker per step, and the load average, to tell contention from cost.
+the worker per step, the load average and the machine's speed (a plain Python loop),
+to tell contention and a slow host from cost.
 """
 
 from __future__ import annotations
@@ -80,11 +81,19 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
+def machine_speed_us() -> float:
+    """This machine's speed right now: ``sum(range(10000))``, best of 5 [us] (310-330
+    on the quiet days of the README's figures; shared hosts drift by half of that)."""
+    import timeit
+
+    return min(timeit.repeat("sum(range(10000))", number=200, repeat=5)) / 200 * 1e6
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--hour", action="store_true", help="also a one-hour simulated flight")
     ap.add_argument("--repeat", type=int, default=3,
-                    help="runs per log, the best reported (default 3; the hour: 1)")
+                    help="runs per log and of the command, the best reported (default 3)")
     args = ap.parse_args(argv)
     rows = []
     cases = [
@@ -114,10 +123,10 @@ def main(argv=None) -> int:
             print("  (simulating a one-hour VSQP flight...)", file=sys.stderr)
             simulate_to_files(SimConfig("vsqp-transition", seed=2, duration_s=3600.0), hour, None)
             logs.append(("VSQP sim, one hour", hour, "vsqp"))
-        print(f"  (load average before: {os.getloadavg()[0]:.2f})")
+        print(f"  (load average before: {os.getloadavg()[0]:.2f}; machine speed:"
+              f" {machine_speed_us():.0f} us)")
         for name, log, prof in logs:
-            repeat = args.repeat if "hour" not in name else min(args.repeat, 1)
-            runs = [throughput(log, prof) for _ in range(max(repeat, 1))]
+            runs = [throughput(log, prof) for _ in range(max(args.repeat, 1))]
             n, wall, cpu, worker = min(runs, key=lambda r: r[1])
             print(f"  {name:28s} {n:7d} steps in {wall:6.2f} s = {n / wall:7.0f} steps/s"
                   f"  (CPU per step: {cpu / n * 1e6:4.0f} us here,"
@@ -129,13 +138,18 @@ def main(argv=None) -> int:
             cmd = [sys.executable, "-m", "synthair_companion", "process", str(hour),
                    "--profile", "vsqp", "--out", str(Path(tmp) / "hour.csv"),
                    "--events", str(Path(tmp) / "hour.jsonl"), "--quiet"]
-            t = time.perf_counter()
-            subprocess.run(cmd, check=True)
-            wall = time.perf_counter() - t
+            walls = []
+            for _ in range(max(args.repeat, 1)):
+                t = time.perf_counter()
+                subprocess.run(cmd, check=True)
+                walls.append(time.perf_counter() - t)
             with open(Path(tmp) / "hour.csv") as fh:
                 n = sum(1 for _ in fh) - 1
+            best = min(walls)
             print(f"  `synthair process --out CSV --events JSONL`, one hour: {n} rows in"
-                  f" {wall:.2f} s = {n / wall:.0f} steps/s")
+                  f" {best:.2f} s = {n / best:.0f} steps/s (runs: "
+                  + ", ".join(f"{w:.2f}" for w in walls) + " s)")
+        print(f"  (machine speed after: {machine_speed_us():.0f} us)")
     return 0
 
 
