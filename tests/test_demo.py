@@ -20,8 +20,11 @@ from synthair_companion.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 SYNTHAIR = Path(sys.executable).parent / "synthair"
-#: A 120 s vsqp-transition (forward flight about 35-64 s) at 20x: about 6 s of flight.
-SHORT = ["--speed", "20", "--duration", "120", "--fault", "pitot-ramp@45:-2.5/10"]
+#: A 120 s vsqp-transition (forward flight about 35-64 s) at 10x: 12 s of flight. (At
+#: 20x a machine running slow, the simulator and the daemon sharing one interpreter,
+#: lost a third of the frames to UDP: GNSS gaps, then GNSS alarms that suspend the pitot
+#: verdicts, and the summary says so.)
+SHORT = ["--speed", "10", "--duration", "120", "--fault", "pitot-ramp@45:-2.5/10"]
 
 
 @pytest.fixture(scope="module")
@@ -126,3 +129,17 @@ def test_ctrl_c_stops_cleanly_and_still_prints_the_summary(tmp_path):
     assert "interrupted" in out and "airspeed error against truth" in out
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["interrupted"] and 0 < s["sim_time_reached_s"] < 200
+
+
+def test_the_summary_warns_when_the_daemon_lost_frames(demo_run):
+    """A machine that cannot keep up with --speed loses frames to UDP: said, with the
+    count, and not said for this run (it received them all)."""
+    from synthair_companion.demo.summary import format_summary
+
+    _, text, out, _, _ = demo_run
+    s = json.loads((out / "summary.json").read_text())
+    assert "frames the simulator sent" not in text
+    assert s["daemon"]["messages"] >= 0.95 * s["sim"]["frames_sent"]
+    s["daemon"]["messages"] = s["sim"]["frames_sent"] // 2
+    warned = format_summary(s, {}, 1.0, 10.0)
+    assert "50 % lost" in warned and "keep up with 10x" in warned

@@ -17,6 +17,9 @@ from synthair_companion.evaluation.truth import PHASES, at, phase_at
 from synthair_companion.monitors.config import PitotSection
 from synthair_companion.sim.engine import TRUTH_COLUMNS
 
+#: Below this fraction of the simulator's frames received, the summary warns (at 1x
+#: and on a quiet machine the daemon takes them all; UDP drops the rest).
+LOSS_WARN_FRACTION = 0.95
 #: Fault target of the simulator -> event kind of the monitors.
 EVENT_KIND = {"pitot": "pitot_fault", "gnss": "gnss_fault", "rpm": "rpm_fault",
               "skew": "skew_fault"}
@@ -136,6 +139,14 @@ def format_summary(s: dict[str, Any], files: dict[str, Path | None], wall_s: flo
                      f"filter steps, {d.get('airspeed_sent', 0)} AIRSPEED / "
                      f"{d.get('wind_sent', 0)} WIND_COV / {d.get('statustext_sent', 0)} "
                      f"STATUSTEXT sent, {d.get('handler_errors', 0)} errors")
+        sent = s.get("sim", {}).get("frames_sent", 0)
+        got = d.get("messages", 0)
+        if sent and got < LOSS_WARN_FRACTION * sent:
+            # UDP drops what the daemon cannot take in time: the estimate then runs on
+            # gaps, which no real autopilot link at 1x would have
+            lines.append(f"  ** the daemon received {got} of the {sent} frames the simulator "
+                         f"sent ({100 * (1 - got / sent):.0f} % lost): this machine could not "
+                         f"keep up with {speed:g}x; try a lower --speed **")
     lines += ["", "airspeed error against truth (valid estimates, in the air):",
               f"  {'phase':<11}{'n':>6}  {'synthetic RMS':>13} {'mean':>7} {'max':>6}"
               f"   {'pitot RMS':>9} {'max':>6}"]
