@@ -32,3 +32,15 @@ def fd_jacobian(f, x, h=1e-6):
         dx[i] = h
         j[:, i] = (np.asarray(f(x + dx)) - np.asarray(f(x - dx))) / (2 * h)
     return j
+
+
+@pytest.fixture(scope="session")
+def faulty_vsqp(tmp_path_factory):
+    """A simulated VSQP flight with a GNSS and an RPM fault (exclusions, re-admission),
+    for the tests that hold the compiled filter step equal to the Python one."""
+    from synthair_companion.sim import SimConfig, simulate_to_files
+
+    log = tmp_path_factory.mktemp("faulty_vsqp") / "vsqp.tlog"
+    simulate_to_files(SimConfig("vsqp-transition", seed=5, duration_s=140.0,
+                                faults=["gnss-zero@45/8", "rpm-zero@75/6"]), log)
+    return log

@@ -249,14 +249,6 @@ def test_covariance_with_gust_states_stays_symmetric_positive_definite():
 
 
 # ------------------------------------------------------------------ pipeline paths
-@pytest.fixture(scope="module")
-def faulty_vsqp(tmp_path_factory):
-    log = tmp_path_factory.mktemp("gust") / "vsqp.tlog"
-    simulate_to_files(SimConfig("vsqp-transition", seed=5, duration_s=140.0,
-                                faults=["gnss-zero@45/8", "rpm-zero@75/6"]), log)
-    return log
-
-
 @pytest.mark.skipif(step_kernel.step_kernel is None, reason="needs numba")
 @pytest.mark.parametrize("q_bias", [None, [1e-6, 0.0, 0.0]])
 def test_compiled_step_equals_the_python_step_with_gust_states(faulty_vsqp, q_bias):
