@@ -101,7 +101,8 @@ def values(res: StepResult) -> tuple[float, ...]:
 class CsvWriter:
     """The ``process`` CSV: rows are kept in blocks of ``block_rows`` and each block is
     written by one compiled call (fixed_format.format_block: byte for byte the text of
-    ``row`` through csv.writer, at 2 us a row instead of 20-35). ``flush`` writes what
+    ``row`` through csv.writer; about 5 us a row, 2 us of it the formatting, instead of
+    20-35). ``flush`` writes what
     is pending; the daemon uses ``block_rows=1`` (a row is on disk at its step)."""
 
     def __init__(self, fh: IO[str], block_rows: int = 512):
