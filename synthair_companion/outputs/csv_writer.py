@@ -102,8 +102,8 @@ class CsvWriter:
     """The ``process`` CSV: rows are kept in blocks of ``block_rows`` and each block is
     written by one compiled call (fixed_format.format_block: byte for byte the text of
     ``row`` through csv.writer; about 5 us a row, 2 us of it the formatting, instead of
-    20-35). ``flush`` writes what
-    is pending; the daemon uses ``block_rows=1`` (a row is on disk at its step)."""
+    20-35). ``flush`` writes what is pending; the daemon uses ``block_rows=1`` (each
+    row is written at its step)."""
 
     def __init__(self, fh: IO[str], block_rows: int = 512):
         self._fh = fh
