@@ -163,8 +163,8 @@ def _predict_py(x: np.ndarray, P: np.ndarray, prm: np.ndarray) -> None:
 def _update_py(x: np.ndarray, P: np.ndarray, h_rows: np.ndarray, innov: np.ndarray,
                r_diag: np.ndarray, s_diag: np.ndarray) -> int:
     """Numpy reference of :func:`update_kernel`: 0, or 1 if S is singular."""
-    # imported here: scipy.linalg costs 0.3-0.4 s at start-up, and the compiled
-    # kernels, which every command runs where numba can, do not need it
+    # imported here: only this numpy reference path calls LAPACK through scipy (numba,
+    # where it runs, imports scipy.linalg for itself anyway)
     from scipy.linalg.lapack import dgesv as _dgesv
     from scipy.linalg.lapack import dposv as _dposv
 

@@ -91,8 +91,8 @@ class Decoder:
 
     #: Messages without a time field whose only effect is samples of the inputs that
     #: name them (``_used_types``): where the profile names none of their inputs, they
-    #: can have none and are not read at all (SERVO_OUTPUT_RAW, 16 channels, is a tenth
-    #: of the offline decoding where the profile reads ESC telemetry).
+    #: can have none and are not read at all (SERVO_OUTPUT_RAW, 16 channels, is 3-4 % of
+    #: the offline decoding where the profile reads ESC telemetry).
     _OPTIONAL = ("AIRSPEED", "VFR_HUD", "GPS_RAW_INT", "ESC_TELEMETRY_1_TO_4",
                  "ESC_TELEMETRY_5_TO_8", "ESC_TELEMETRY_9_TO_12", "RPM", "RAW_RPM",
                  "SERVO_OUTPUT_RAW", "NAMED_VALUE_FLOAT")
