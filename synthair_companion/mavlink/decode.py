@@ -117,8 +117,7 @@ class Decoder:
         self._static_pa: float | None = None
         self._esc_rpm: dict[int, float] = {}
         self._servo: dict[int, float] = {}
-        self._groups_cache: dict[str, list[tuple[str, ChannelSource, list[str], str]]] = {}
-        self._channel_cache: dict[str, list] = {}
+        self._groups_cache: dict[str, list] = {}
         self._bind()
 
     def __getstate__(self) -> dict:
@@ -409,7 +408,7 @@ class Decoder:
     def _vfr_hud(self, m, rx_s):
         t = self._now(rx_s)
         out: list[S.Sample] = []
-        for group, src, prio, key in self._groups("THROTTLE"):
+        for group, src, prio, key, _ in self._groups("THROTTLE"):
             if group != "skew" and self._use(group, prio, key, t):
                 out.append(S.RpmSample(t, rx_s, group, self._linear(src, m.throttle), "THROTTLE"))
         if self._use("pitot", self.inputs.pitot, "VFR_HUD", t):
@@ -443,9 +442,11 @@ class Decoder:
         f = min(max(f, 0.0), 1.0)
         return src.value_min + f * (src.value_max - src.value_min)
 
-    def _groups(self, kind: str) -> list[tuple[str, ChannelSource, list[str], str]]:
-        """(group, source, priority list, priority key) for every configured source of
-        ``kind`` (the profile is immutable: worked out once per kind)."""
+    def _groups(self, kind: str
+                ) -> list[tuple[str, ChannelSource, list[str], str, tuple[int, ...]]]:
+        """(group, source, priority list, priority key, the source's indices) for every
+        configured source of ``kind`` (the profile is immutable: worked out once per
+        kind; the indices as a plain tuple, as ESC telemetry reads them at 20 Hz)."""
         got = self._groups_cache.get(kind)
         if got is None:
             got = []
@@ -457,7 +458,7 @@ class Decoder:
                 for i, src in enumerate(sources or ()):
                     if src.message == kind:
                         prio = [f"{group}{j}" for j in range(len(sources))]
-                        got.append((group, src, prio, f"{group}{i}"))
+                        got.append((group, src, prio, f"{group}{i}", tuple(src.indices)))
             self._groups_cache[kind] = got
         return got
 
@@ -465,7 +466,7 @@ class Decoder:
         """Emit RPM/skew samples for the sources that read ``kind`` messages."""
         out: list[S.Sample] = []
         servo = kind == "SERVO_OUTPUT_RAW"
-        for group, src, prio, key, idx in self._channel_groups(kind):
+        for group, src, prio, key, idx in self._groups(kind):
             if len(idx) == 1:  # the mean of one value is that value
                 v = values.get(idx[0])
                 if v is None:
@@ -491,17 +492,6 @@ class Decoder:
             else:
                 out.append(S.RpmSample(t, rx_s, group, max(v, 0.0), kind))
         return out
-
-    def _channel_groups(self, kind: str) -> list[tuple[str, ChannelSource, list[str], str,
-                                                        tuple[int, ...]]]:
-        """``_groups`` with each source's indices as a tuple (ESC telemetry runs this
-        at 20 Hz: the per-message work is kept to the arithmetic)."""
-        got = self._channel_cache.get(kind)
-        if got is None:
-            got = [(g, src, prio, key, tuple(src.indices))
-                   for g, src, prio, key in self._groups(kind)]
-            self._channel_cache[kind] = got
-        return got
 
     def _esc(self, m, rx_s):
         base = _ESC_BASE.get(m.get_type(), 8)
@@ -538,7 +528,7 @@ class Decoder:
         name = name.rstrip("\x00")
         t = self._now(rx_s)
         out: list[S.Sample] = []
-        for group, src, prio, key in self._groups("NAMED_VALUE_FLOAT"):
+        for group, src, prio, key, _ in self._groups("NAMED_VALUE_FLOAT"):
             if src.name != name:
                 continue
             v = m.value * src.scale
