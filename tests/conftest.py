@@ -44,3 +44,35 @@ def faulty_vsqp(tmp_path_factory):
     simulate_to_files(SimConfig("vsqp-transition", seed=5, duration_s=140.0,
                                 faults=["gnss-zero@45/8", "rpm-zero@75/6"]), log)
     return log
+
+
+def assert_stays_spd(ekf, rng, steps: int, check_last: int = 0,
+                     max_airspeed_mps: float | None = None) -> float:
+    """Random predict/update steps on ``ekf`` (attitudes, dt from 4 ms to 0.4 s, the
+    quick-convergence gain, 1-7 rows of any H with R from 4e-5 to 100): x and P stay
+    finite and P symmetric positive definite, checked every 10th step and on the last
+    ``check_last``. ``max_airspeed_mps`` halves the airspeed states beyond it (a filter
+    whose transition depends on the airspeed, as the gust states' does, needs it
+    plausible). Returns the least eigenvalue seen."""
+    from synthair_companion.core.frames import dcm_body_to_ned
+
+    n = ekf.x.shape[0]
+    min_eig = float("inf")
+    for k in range(steps):
+        r_eb = dcm_body_to_ned(*rng.uniform((-1.0, -0.5, -np.pi), (1.0, 0.5, np.pi)))
+        ekf.predict(rng.choice([0.004, 0.04, 0.1, 0.4]), rng.normal(0, 3, 3) + (0, 0, -9.8),
+                    tuple(rng.normal(0, 1.0, 3)), r_eb, rng.choice([1.0, 100.0]))
+        m = rng.integers(1, 8)
+        h = rng.normal(0, 1, (m, n))
+        h[:, :3] *= rng.choice([1e-3, 1.0, 30.0])
+        ekf.update(h, rng.normal(0, 2, m), rng.choice([4e-5, 1e-2, 1.0, 100.0], m))
+        if max_airspeed_mps is not None and abs(ekf.x[:3]).max() > max_airspeed_mps:
+            ekf.x[:3] *= 0.5
+        if k % 10 == 0 or k >= steps - check_last:
+            P = ekf.P
+            assert np.isfinite(P).all() and np.isfinite(ekf.x).all()
+            assert np.array_equal(P, P.T)
+            e = np.linalg.eigvalsh(P)[0]
+            min_eig = min(min_eig, e)
+            assert e > 0, f"P lost positive definiteness at step {k}: {e}"
+    return min_eig

@@ -5,13 +5,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from conftest import assert_stays_spd
 from flightgen import constant_wind_flight
 from scipy.signal import butter
 
 from synthair_companion.core import samples as S
 from synthair_companion.core.butterworth import butter2_coefficients
 from synthair_companion.core.ekf import AirDataEkf, Noise
-from synthair_companion.core.frames import dcm_body_to_ned
 from synthair_companion.core.pipeline import Pipeline
 from synthair_companion.settings.profile import load_profile
 
@@ -26,24 +26,7 @@ def test_covariance_stays_symmetric_positive_definite_over_1e5_random_steps():
     rng = np.random.default_rng(1)
     ekf = AirDataEkf(_noise())
     ekf.initialise(np.array((15.0, 0.0, 1.0)), 1.0, np.array((25.0, 25.0, 1.0)))
-    min_eig = math.inf
-    for k in range(100_000):
-        att = rng.uniform((-1.0, -0.5, -math.pi), (1.0, 0.5, math.pi))
-        r_eb = dcm_body_to_ned(*att)
-        ekf.predict(rng.choice([0.004, 0.04, 0.1, 0.4]), rng.normal(0, 3, 3) + (0, 0, -9.8),
-                    tuple(rng.normal(0, 1.0, 3)), r_eb, rng.choice([1.0, 100.0]))
-        m = rng.integers(1, 8)
-        h = rng.normal(0, 1, (m, 6))
-        h[:, :3] *= rng.choice([1e-3, 1.0, 30.0])
-        ekf.update(h, rng.normal(0, 2, m), rng.choice([4e-5, 1e-2, 1.0, 100.0], m))
-        if k % 10 == 0 or k > 99_900:
-            P = ekf.P
-            assert np.isfinite(P).all() and np.isfinite(ekf.x).all()
-            assert np.array_equal(P, P.T)
-            e = np.linalg.eigvalsh(P)[0]
-            min_eig = min(min_eig, e)
-            assert e > 0, f"P lost positive definiteness at step {k}: {e}"
-    assert min_eig > 0
+    assert assert_stays_spd(ekf, rng, 100_000, check_last=100) > 0
 
 
 def test_butterworth_matches_scipy():

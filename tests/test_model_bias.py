@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import fd_jacobian
+from conftest import assert_stays_spd, fd_jacobian
 
 from synthair_companion.core import ekf_kernels as K
 from synthair_companion.core import step_kernel
@@ -206,18 +206,7 @@ def test_covariance_with_bias_states_stays_symmetric_positive_definite():
     rng = np.random.default_rng(4)
     ekf = AirDataEkf(_noise(), (0, 2))
     ekf.initialise(np.array((15.0, 0.0, 1.0)), 1.0, np.array((25.0, 25.0, 1.0)), 0.25)
-    for k in range(20_000):
-        r_eb = dcm_body_to_ned(*rng.uniform((-1.0, -0.5, -math.pi), (1.0, 0.5, math.pi)))
-        ekf.predict(rng.choice([0.004, 0.04, 0.1, 0.4]), rng.normal(0, 3, 3) + (0, 0, -9.8),
-                    tuple(rng.normal(0, 1.0, 3)), r_eb, rng.choice([1.0, 100.0]))
-        m = rng.integers(1, 8)
-        h = rng.normal(0, 1, (m, 8))
-        h[:, :3] *= rng.choice([1e-3, 1.0, 30.0])
-        ekf.update(h, rng.normal(0, 2, m), rng.choice([4e-5, 1e-2, 1.0, 100.0], m))
-        if k % 10 == 0:
-            P = ekf.P
-            assert np.isfinite(P).all() and np.array_equal(P, P.T)
-            assert np.linalg.eigvalsh(P)[0] > 0, f"P lost positive definiteness at step {k}"
+    assert_stays_spd(ekf, rng, 20_000)
 
 
 # ------------------------------------------------------------------ pipeline paths

@@ -120,6 +120,11 @@ def window(st: np.ndarray, buf: np.ndarray) -> np.ndarray:
     return buf[:, int(st[K.G_I0]):int(st[K.G_I1])]
 
 
+def _optional(st: np.ndarray, have: int, at: int) -> float | None:
+    """``st[at]``, or None where its flag ``st[have]`` says the object held None."""
+    return float(st[at]) if st[have] else None
+
+
 class ResidualView:
     """``FilteredSignal``'s readings of the residual (read-only)."""
 
@@ -159,8 +164,7 @@ class CusumView:
 
     @property
     def baseline(self) -> float | None:
-        st = self._st
-        return float(st[K.C_BASELINE]) if st[K.C_HAVE_BASELINE] else None
+        return _optional(self._st, K.C_HAVE_BASELINE, K.C_BASELINE)
 
     @property
     def g_pos(self) -> float:
@@ -185,8 +189,7 @@ class LiftView:
 
     @property
     def gap_mps(self) -> float | None:
-        st = self._st
-        return float(st[K.L_GAP]) if st[K.L_HAVE_GAP] else None
+        return _optional(self._st, K.L_HAVE_GAP, K.L_GAP)
 
     @property
     def gap_rms_mps(self) -> float | None:
@@ -206,8 +209,7 @@ class GlrView:
 
     @property
     def baseline(self) -> float | None:
-        st = self._st
-        return float(st[K.G_BASELINE]) if st[K.G_HAVE_BASELINE] else None
+        return _optional(self._st, K.G_HAVE_BASELINE, K.G_BASELINE)
 
     @property
     def last(self) -> GlrState:

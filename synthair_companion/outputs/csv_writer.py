@@ -65,6 +65,7 @@ def row(res: StepResult) -> list[str]:
 #: Decimals of each numeric column of a row (``row``), in order; the last column,
 #: ``used``, is text.
 _DECIMALS = (6, 4, 4, 4, 4, 4, 4, 3, 3, 0, 0, 0, 0, 6, 0, 4, 6, 6, 6, 4, 4, 4, 2, 1, 1)
+_DECIMALS_ARRAY = np.array(_DECIMALS, dtype=np.int64)
 _NAN = math.nan
 
 
@@ -107,8 +108,7 @@ class CsvWriter:
 
     def __init__(self, fh: IO[str], block_rows: int = 512):
         self._fh = fh
-        self._w = csv.writer(fh, lineterminator="\n")
-        self._w.writerow(COLUMNS)
+        csv.writer(fh, lineterminator="\n").writerow(COLUMNS)
         self.rows = 0
         self.block_rows = max(1, block_rows)
         self._values: list[tuple[float, ...]] = []
@@ -169,5 +169,3 @@ class CsvWriter:
         self._book_arrays = None
         return code
 
-
-_DECIMALS_ARRAY = np.array(_DECIMALS, dtype=np.int64)
