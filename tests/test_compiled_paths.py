@@ -282,6 +282,7 @@ def _object_pitot_state(pm) -> dict:
     return {
         "faulty": pm.faulty, "last_reading": pm._last_reading, "prev_t": pm._prev_t,
         "dev": (pm._dev_ms, pm._dev_n),
+        "long_run": (pm._lr_y, pm._lr_n, pm._lr_ms, pm._lr_m),
         "lift_test": (pm._lift_c, pm._lift_t, pm._lift_base, pm._lift_hold_s,
                       pm._lift_dev_ms, pm._lift_dev_n),
         **{name: _persistence_state(getattr(pm, name))
@@ -323,6 +324,7 @@ def _compiled_pitot_state(pm) -> dict:
         "faulty": bool(st[K.M_FAULTY]),
         "last_reading": opt(K.M_LAST_READING, K.M_HAVE_LAST_READING),
         "prev_t": opt(K.M_PREV_T, K.M_HAVE_PREV_T), "dev": (st[K.M_DEV_MS], st[K.M_DEV_N]),
+        "long_run": (st[K.M_LR_Y], st[K.M_LR_N], st[K.M_LR_MS], st[K.M_LR_M]),
         "lift_test": (st[K.M_LIFT_C], opt(K.M_LIFT_T, K.M_HAVE_LIFT_T),
                       opt(K.M_LIFT_BASE, K.M_HAVE_LIFT_BASE), st[K.M_LIFT_HOLD_S],
                       st[K.M_LIFT_DEV_MS], st[K.M_LIFT_DEV_N]),
@@ -397,6 +399,10 @@ def _pitot_variants(cfg):
         **d, "lift": {**d["lift"], **off},
         "glr": {**d["glr"], "direction": "both", "threshold": 6.0, "window_s": 30.0},
         "cusum": {**d["cusum"], "direction": "both", "threshold": 5.0}})
+    # the drift to the CUSUM alone (the residual's long-run sigma made it slower than
+    # ``low`` on these logs)
+    yield "cusum only", PitotSection(**{**d, **{k: {**d[k], **off} for k in (
+        "lift", "high", "derivative", "glr", "low")}})
     yield "low only", PitotSection(**{**d, **{k: {**d[k], **off} for k in (
         "lift", "high", "derivative", "glr", "cusum")}})
     yield "strict", PitotSection(**{**d, "max_sigma_mps": 0.3, "max_flow_angle_deg": 8.0})

@@ -22,12 +22,19 @@ lateral gusts of 2 m/s (config/kinematic.toml); the magnitude thresholds did not
 with a gusty residual (monitors/pitot.py); the GLR threshold sat below healthy values
 (monitors/config.py); the force-model filter had no wind state fast enough for
 Dryden gusts, so its GNSS innovations carried them (vsqp-skewed seed 1 alarmed low at
-161.9 s; the gust states, core/ekf.py). What remains:
+161.9 s; the gust states, core/ekf.py); the CUSUM and GLR normalised the residual,
+correlated over 5-15 s in Dryden turbulence, as if white, and the residual's RMS was
+learnt only while the GLR statistic (normalised by that RMS) was low, which left out
+the largest healthy excursions: the noise is now at least the residual's long-run
+(autocorrelation-inflated) sigma, learnt while the CUSUM is low (monitors/pitot.py,
+``_lr_sigma``; quadplane-mission seeds 1/2 alarmed cusum 165.2/161.6 s, fixedwing-loiter
+seed 2 low 114.0 s, glr 152.3 s, cusum 247.0 s). What remains:
 
-* ``_GUSTS``: the kinematic estimator cannot follow the along-flow gust, so in
-  moderate turbulence the residual carries it (1.9-2.2 m/s RMS with an ideal
-  mean-wind airspeed on fixedwing-loiter), correlated over tens of seconds: the
-  CUSUM and GLR, which assume a residual white at their time scale, accumulate it.
+* fixedwing-loiter seed 1: the kinematic estimate loses the wind at 105-120 s, the
+  synthetic airspeed falls from 20 to 9 m/s while the truth and the pitot stay near
+  18 m/s, with a sigma of 0.14 m/s: a 6 m/s residual above its 2.7 m/s baseline for
+  more than 7 s, which ``low`` must call a fault (before the long-run sigma it also
+  raised glr at 162.2 s and cusum at 251.9 s; now that alarm is its only one).
 * ``_TRANSITION_END``: the VSQP force model steps the estimate as the wing reaches
   90 deg (the truth's perturbed coefficients against the nominal model), a GNSS
   innovation of 2.6 m/s against a sigma of 0.4 m/s.
@@ -69,15 +76,14 @@ RMS_BOUND_MPS = {"fixedwing-loiter": 3.0, "fixedwing-straight": 2.0,
                  "quadplane-mission": 2.0}
 
 _GUSTS = (
-    "kinematic estimator in moderate (or light, over minutes) Dryden turbulence: the "
-    "along-flow gust stays in the pitot residual, correlated over tens of seconds, and "
-    "the CUSUM/GLR accumulate it")
+    "kinematic estimator in moderate Dryden turbulence: the along-flow gust stays in "
+    "the pitot residual, and the estimate loses the wind for tens of seconds")
 #: (scenario, seed) -> why it raises alarms today (measured, see the module docstring).
 KNOWN_ALARMS = {
-    ("fixedwing-loiter", 1): f"{_GUSTS}: high 112.5 s, glr 162.2 s, cusum 251.9 s",
-    ("fixedwing-loiter", 2): f"{_GUSTS}: low 114.0 s, glr 152.3 s, cusum 247.0 s",
-    ("quadplane-mission", 1): f"{_GUSTS}: cusum 165.2 s",
-    ("quadplane-mission", 2): f"{_GUSTS}: cusum 161.6 s",
+    ("fixedwing-loiter", 1): (
+        "kinematic estimator: the synthetic airspeed falls from 20 to 9 m/s at 105-120 s "
+        "while the truth and the pitot read 18 m/s, its sigma 0.14 m/s; low 116.6 s "
+        "(before the long-run sigma: high 112.5 s, glr 162.2 s, cusum 251.9 s)"),
     ("vsqp-transition", 1): (
         "force-model estimator: the model steps the estimate as the wing reaches "
         "90 deg (perturbed truth), GNSS innovation 2.6 m/s against sigma 0.4 m/s at "

@@ -31,10 +31,12 @@ class GlrSection(_Strict):
     """Generalized likelihood ratio test for a ramp of unknown onset in the pitot
     residual (paper Section VII.B.2 recommends GLR tests [24], Hansen & Blanke 2010).
 
-    The residual, normalised by sigma_total = sqrt(sigma_synthetic^2 + noise_mps^2),
-    is tested for a ramp starting at any time within ``window_s``; the test fires when
-    the log-likelihood ratio exceeds ``threshold`` and the fitted ramp is both fast
-    and large enough to matter (``min_rate_mps2``, ``min_error_mps``).
+    The residual, normalised by sigma_total = sqrt(sigma_synthetic^2 + noise^2), noise
+    the largest of ``noise_mps``, the flight's healthy residual RMS and its long-run
+    sigma (autocorrelation-inflated: gusts correlated over tens of seconds), is tested
+    for a ramp starting at any time within ``window_s``; the test fires when the
+    log-likelihood ratio exceeds ``threshold`` and the fitted ramp is both fast and
+    large enough to matter (``min_rate_mps2``, ``min_error_mps``).
     """
 
     enabled: bool = True
@@ -61,7 +63,7 @@ class GlrSection(_Strict):
 class CusumSection(_Strict):
     """Two-sided CUSUM for slow drifts (leaks, creeping blockage, icing) on the
     residual minus its long-term baseline (the estimator's own bias, learnt while
-    healthy), normalised by sigma_total as in the GLR:
+    healthy), normalised by sigma_total as in the GLR (its long-run sigma included):
 
         g+ <- max(0, g+ + (d / sigma - k) dt),  g- likewise with -d; fire at g >= h.
     """

@@ -7,7 +7,10 @@
 (g- alone when only a pitot reading low is tested: r = pitot - synthetic < 0.)
 
 sigma = sqrt(sigma_synthetic^2 + noise^2) [m/s]; k [sigma]; h [sigma s]. Weighting by
-dt makes h independent of the sample rate. The baseline follows r with time constant
+dt makes h independent of the sample rate, and reads sigma^2 as the residual's variance
+per second: the noise is the larger of the healthy residual's RMS and its long-run
+sigma (pitot.PitotMonitor._lr_sigma), so a residual correlated over tens of seconds
+(gusts) does not accumulate like a drift. The baseline follows r with time constant
 ``baseline_tau_s`` only while both sums are below h/4, so a drift is not learnt away;
 over its first tau seconds it is the running mean.
 """

@@ -13,6 +13,9 @@ interval dt (so the statistic does not depend on the sample rate):
 The test statistic is max over t0 of L. All candidate onsets are evaluated at once from
 suffix sums, O(window) per sample.
 
+A residual correlated over T seconds has the variance per second 2 T s^2 (s its RMS):
+the caller's sigma is at least that long-run sigma (pitot.PitotMonitor._lr_sigma).
+
 ``d`` is the residual minus a slow baseline (the estimator's bias), which is frozen
 while the statistic is elevated so a slow fault is not absorbed into it.
 """

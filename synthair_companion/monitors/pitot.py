@@ -8,7 +8,8 @@ Criteria, each with a persistence time (defaults from Table 3 / vsqp_model.md):
 * ``low``: |r| >= max(3 m/s, k sigma, 3 rms) for 7 s, not during quick convergence
   (slow bias); rms: the flight's healthy residual RMS around its baseline (gusts)
 * ``glr``: ramp GLR on r normalised by sqrt(sigma^2 + noise^2) (incipient: blockage,
-  leak, icing), see glr.py
+  leak, icing), see glr.py; noise: the configured floor, the healthy residual RMS, or
+  its long-run (autocorrelation-inflated) sigma, whichever is largest (``_lr_sigma``)
 * ``lift``: the pitot low against both the synthetic and the lift-implied airspeed
   (lift.py): gusts move pitot and lift together, so a smaller drop is believed
 * ``cusum``: two-sided CUSUM on r minus its long-term baseline (slow drift), cusum.py
@@ -48,6 +49,16 @@ DEV_RMS_WARMUP_S = 10.0
 #: Residual baseline of the lift test [s] (as the GLR's), and its longest hold [s].
 LIFT_BASELINE_TAU_S = 10.0
 LIFT_HOLD_S = 3.0
+#: Time constant of the low-pass whose healthy variance gives the residual's long-run
+#: variance (``_lr_sigma``) [s]. For a residual with an exponential autocorrelation of
+#: time constant T, 2 tau Var(EMA_tau) = 2 T s^2 tau / (tau + T): the long-run variance
+#: 2 T s^2 times tau / (tau + T). 10 s is long against the real flight's residual
+#: correlation (about 1 s, 4.4 s integral time around the flight's mean: 0.7-0.9 of the
+#: long-run variance) and short enough to be learnt within the first 20 s of verdicts.
+#: Measured over the 12 simulated healthy flights (tests/test_sim_no_false_alarms.py)
+#: and the real one: 5 s under-reads Dryden gusts (T 5-14 s; quadplane-mission seed 1
+#: still alarms, cusum 171.5 s), 20 s learns too late (seed 2, cusum 161.6 s).
+LR_TAU_S = 10.0
 
 NO_ESTIMATE = "no synthetic estimate"
 NOT_JUDGEABLE = "estimate not converged or degraded by a sensor fault"
@@ -111,6 +122,13 @@ class PitotMonitor:
         self._rx = 0.0
         self._dev_ms = 0.0
         self._dev_n = 0.0
+        # the long-run variance of the healthy residual: its LR_TAU_S low-pass [m/s],
+        # the time it has run [s], its mean square [m^2/s^2] and the time that has
+        # learnt from [s]
+        self._lr_y = 0.0
+        self._lr_n = 0.0
+        self._lr_ms = 0.0
+        self._lr_m = 0.0
         self.detections = 0
         self._state = None
         if K.sample_kernel is not None:
@@ -122,7 +140,7 @@ class PitotMonitor:
         cfg = self._config = PC.kernel_config(
             self.cfg, self.glr, self.lift, self.res._lp.max_fraction,
             self.lift._lp_fz.max_fraction, DEV_RMS_TAU_S, DEV_RMS_WARMUP_S,
-            LIFT_BASELINE_TAU_S, LIFT_HOLD_S)
+            LIFT_BASELINE_TAU_S, LIFT_HOLD_S, LR_TAU_S)
         st = self._state = PC.initial_state(self.lift)
         self._buf = np.empty((3, PC.GLR_COLUMNS))
         self.res = PC.ResidualView(st, cfg)
@@ -157,9 +175,10 @@ class PitotMonitor:
         drf = self.res.derivative
         reason = self._suspension(pitot_tas, syn)
         self.suspended_reason = reason
-        # residual noise: the configured floor or what this flight's healthy residual
-        # shows around its baseline, whichever is larger
-        noise = max(cfg.glr.noise_mps, self._dev_rms())
+        # residual noise: the configured floor, what this flight's healthy residual
+        # shows around its baseline, or its long-run sigma (gusts correlated over tens
+        # of seconds: the CUSUM and GLR sums treat the normalised residual as white)
+        noise = max(cfg.glr.noise_mps, self._dev_rms(), self._lr_sigma())
         sigma_total = math.sqrt(syn.sigma_mps**2 + noise**2)
         g = self.glr.update(t_s, rf, sigma_total, freeze_baseline=reason is not None
                             or self.faulty or self.glr.last.statistic > cfg.glr.threshold / 3)
@@ -211,10 +230,22 @@ class PitotMonitor:
         if not self.faulty and not hit_der and not hit_high:
             dtl = t_s - self._prev_t if self._prev_t is not None else 0.0
             self.res.learn_noise(dtl)
-            if self.cusum.baseline is not None and 0 < dtl < 1.0 and g.statistic < gc.threshold / 2:
+            # learnt while the CUSUM's sum is below a quarter of its threshold, as its
+            # baseline is: a slow fault is not learnt away. (Gating on the GLR statistic,
+            # normalised by this very RMS, excluded the largest healthy excursions of a
+            # correlated residual and biased it low: 0.49 m/s on quadplane-mission seed
+            # 2, whose residual's standard deviation is 1.0 m/s.)
+            if (self.cusum.baseline is not None and 0 < dtl < 1.0
+                    and cs < cfg.cusum.threshold / 4):
                 dev = rf - self.cusum.baseline
                 self._dev_n += dtl
                 self._dev_ms += dtl / min(self._dev_n, DEV_RMS_TAU_S) * (dev * dev - self._dev_ms)
+                self._lr_n += dtl
+                self._lr_y += min(dtl / LR_TAU_S, 1.0) * (dev - self._lr_y)
+                if self._lr_n >= LR_TAU_S:  # the low-pass has forgotten its start at 0
+                    self._lr_m += dtl
+                    self._lr_ms += dtl / min(self._lr_m, DEV_RMS_TAU_S) * (
+                        self._lr_y * self._lr_y - self._lr_ms)
         self._prev_t = t_s
         if not self.faulty:
             crit = None
@@ -404,6 +435,20 @@ class PitotMonitor:
     def _noise_known(self) -> bool:
         """The statistical tests need the residual's noise: they wait for its warm-up."""
         return self._dev_n >= DEV_RMS_WARMUP_S
+
+    def _lr_sigma(self) -> float:
+        """Long-run sigma of the healthy residual around its baseline [m/s], once known.
+
+        The CUSUM and GLR weight each sample by its interval, so they read sigma^2 as
+        the residual's variance per second (its spectral density at zero frequency,
+        glr.py): a white residual of that density has the statistics' healthy
+        distribution. A residual correlated over T seconds has the density 2 T s^2
+        (s its RMS), not s^2: with gusts correlated over tens of seconds its sums grow
+        like a drift. The density is measured as 2 tau Var(low-pass_tau(residual))
+        (LR_TAU_S)."""
+        if self._lr_m < DEV_RMS_WARMUP_S:
+            return 0.0
+        return math.sqrt(2.0 * LR_TAU_S * self._lr_ms)
 
     def _dev_rms(self) -> float:
         """RMS of the healthy filtered residual around its baseline [m/s], once known."""

@@ -30,7 +30,8 @@ GLR_COLUMNS = 256
 def kernel_config(cfg: PitotSection, glr: RampGlr, lift: LiftReference,
                   res_max_fraction: float, lift_max_fraction: float,
                   dev_rms_tau_s: float, dev_rms_warmup_s: float,
-                  lift_baseline_tau_s: float, lift_hold_s: float) -> np.ndarray:
+                  lift_baseline_tau_s: float, lift_hold_s: float,
+                  lr_tau_s: float) -> np.ndarray:
     """The configuration array of ``cfg`` and the objects' own constants."""
     if res_max_fraction != lift_max_fraction:
         raise ValueError("the kernel has one low-pass cutoff cap for all its filters")
@@ -65,7 +66,7 @@ def kernel_config(cfg: PitotSection, glr: RampGlr, lift: LiftReference,
         "lift_k_sigma": lc.k_sigma, "lift_min_mps": lc.min_mps, "lift_time": lc.time_s,
         "dev_rms_tau_s": dev_rms_tau_s, "dev_rms_warmup_s": dev_rms_warmup_s,
         "lift_baseline_tau_s": lift_baseline_tau_s, "lift_hold_s": lift_hold_s,
-        "deg2rad": math.pi / 180.0, "two": 2.0,
+        "deg2rad": math.pi / 180.0, "two": 2.0, "lr_tau_s": lr_tau_s,
     }
     assert sorted(values) == sorted(K.CONFIG), set(values) ^ set(K.CONFIG)
     out = np.zeros(K.N_CONFIG)

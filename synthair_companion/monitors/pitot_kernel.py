@@ -138,7 +138,12 @@ E_LIFT_GAP_THRESHOLD = 135
 E_LIFT_DROP = 136
 E_LIFT_DEV_THRESHOLD = 137
 E_LIFT_DEV_RMS = 138
-N_STATE = 139
+# PitotMonitor's long-run variance (``_lr_y``, ``_lr_n``, ``_lr_ms``, ``_lr_m``)
+M_LR_Y = 139
+M_LR_N = 140
+M_LR_MS = 141
+M_LR_M = 142
+N_STATE = 143
 #: the blocks: first slot -> size
 BLOCKS = {P_STUCK: PS_SIZE, P_HIGH: PS_SIZE, P_LOW: PS_SIZE, P_DER: PS_SIZE,
           P_LIFT: PS_SIZE, P_HEALTHY: PS_SIZE, R_LP: LP_SIZE, L_LP_FZ: LP_SIZE,
@@ -200,7 +205,8 @@ K_LIFT_BASELINE_TAU_S = 51
 K_LIFT_HOLD_S = 52
 K_DEG2RAD = 53  # math.radians' factor, pi / 180
 K_TWO = 54  # the exponent of Python's x ** 2 (see the module text)
-N_CONFIG = 55
+K_LR_TAU_S = 55  # pitot.LR_TAU_S
+N_CONFIG = 56
 
 #: name -> index, for Python callers
 STATE = {n: i for n, i in globals().items() if n[:2] in ("M_", "P_", "R_", "C_", "G_",
@@ -539,6 +545,13 @@ def _dev_rms_nb(st, cf):  # pragma: no cover - compiled
     return math.sqrt(st[M_DEV_MS]) if st[M_DEV_N] >= cf[K_DEV_RMS_WARMUP_S] else 0.0
 
 
+def _lr_sigma_nb(st, cf):  # pragma: no cover - compiled
+    """``PitotMonitor._lr_sigma``."""
+    if st[M_LR_M] < cf[K_DEV_RMS_WARMUP_S]:
+        return 0.0
+    return math.sqrt(2.0 * cf[K_LR_TAU_S] * st[M_LR_MS])
+
+
 # ---------------------------------------------------------------- the sample
 def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_deg,
                     beta_deg, converging, judgeable, fz, have_fz, hover,
@@ -557,8 +570,9 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
     drf = st[R_DERIVATIVE]
     reason = _suspension(cf, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable)
     faulty = st[M_FAULTY] != 0.0
-    # residual noise: the configured floor or the flight's healthy residual RMS
-    noise = _pmax(cf[K_GLR_NOISE], _dev_rms(st, cf))
+    # residual noise: the configured floor, the flight's healthy residual RMS or its
+    # long-run sigma
+    noise = _pmax(_pmax(cf[K_GLR_NOISE], _dev_rms(st, cf)), _lr_sigma(st, cf))
     sigma_total = math.sqrt(sigma ** cf[K_TWO] + noise ** cf[K_TWO])
     freeze = (reason != NO_REASON or faulty
               or st[G_STATISTIC] > cf[K_GLR_THRESHOLD] / 3)
@@ -607,11 +621,17 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
         dtl = t_s - st[M_PREV_T] if have_prev_t else 0.0
         _learn_noise(st, cf, dtl)
         if (st[C_HAVE_BASELINE] != 0.0 and 0 < dtl and dtl < 1.0
-                and g_stat < cf[K_GLR_THRESHOLD] / 2):
+                and cs < cf[K_CUSUM_H] / 4):
             d = rf - st[C_BASELINE]
             st[M_DEV_N] += dtl
             st[M_DEV_MS] += dtl / _pmin(st[M_DEV_N], cf[K_DEV_RMS_TAU_S]) * (d * d
                                                                            - st[M_DEV_MS])
+            st[M_LR_N] += dtl
+            st[M_LR_Y] += _pmin(dtl / cf[K_LR_TAU_S], 1.0) * (d - st[M_LR_Y])
+            if st[M_LR_N] >= cf[K_LR_TAU_S]:
+                st[M_LR_M] += dtl
+                st[M_LR_MS] += dtl / _pmin(st[M_LR_M], cf[K_DEV_RMS_TAU_S]) * (
+                    st[M_LR_Y] * st[M_LR_Y] - st[M_LR_MS])
     st[M_PREV_T], st[M_HAVE_PREV_T] = t_s, 1.0
     st[E_RF], st[E_DRF], st[E_Z_DER] = rf, drf, z_der
     if not faulty:
@@ -680,6 +700,7 @@ if HAVE_NUMBA:
     _lift_test = _njit(cache=True, nogil=True)(_lift_test_nb)
     _suspension = _njit(cache=True, nogil=True)(_suspension_nb)
     _dev_rms = _njit(cache=True, nogil=True)(_dev_rms_nb)
+    _lr_sigma = _njit(cache=True, nogil=True)(_lr_sigma_nb)
     _sample_core = _njit(cache=True, nogil=True)(_sample_core_nb)
     sample_kernel = _njit(cache=True, nogil=True)(_sample_nb)
 else:  # pragma: no cover - depends on the environment
