@@ -35,9 +35,13 @@ seed 2 low 114.0 s, glr 152.3 s, cusum 247.0 s). What remains:
   18 m/s, with a sigma of 0.14 m/s: a 6 m/s residual above its 2.7 m/s baseline for
   more than 7 s, which ``low`` must call a fault (before the long-run sigma it also
   raised glr at 162.2 s and cusum at 251.9 s; now that alarm is its only one).
-* ``_TRANSITION_END``: the VSQP force model steps the estimate as the wing reaches
-  90 deg (the truth's perturbed coefficients against the nominal model), a GNSS
-  innovation of 2.6 m/s against a sigma of 0.4 m/s.
+
+The VSQP transition flight, seed 1, raised a GNSS alarm at 76.4 s: the nominal force
+model steps the estimate as the wing reaches 90 deg and the hover rotors stop (the
+truth's perturbed coefficients and lagged thrust against the nominal model), a GNSS
+innovation of 2.6 m/s against a sigma of 0.4 m/s on a healthy GNSS. Paper Table 4
+isolation now puts it down to the model (monitors/runner._model_not_gnss,
+tests/test_gnss_isolation.py).
 """
 
 from __future__ import annotations
@@ -84,10 +88,6 @@ KNOWN_ALARMS = {
         "kinematic estimator: the synthetic airspeed falls from 20 to 9 m/s at 105-120 s "
         "while the truth and the pitot read 18 m/s, its sigma 0.14 m/s; low 116.6 s "
         "(before the long-run sigma: high 112.5 s, glr 162.2 s, cusum 251.9 s)"),
-    ("vsqp-transition", 1): (
-        "force-model estimator: the model steps the estimate as the wing reaches "
-        "90 deg (perturbed truth), GNSS innovation 2.6 m/s against sigma 0.4 m/s at "
-        "76.4 s (4.2 against 0.2 m/s at 71.2 s without the gust states)"),
 }
 KNOWN_INACCURATE = {
     ("fixedwing-loiter", 1): f"{_GUSTS}: forward RMS 3.3 m/s",

@@ -177,6 +177,17 @@ class GnssSection(_Strict):
     frozen_time_s: Pos = 0.5
     min_speed_for_frozen_mps: NonNeg = 3.0
     recovery_s: Pos = 5.0
+    #: Table 4 isolation (runner._model_not_gnss): an innovation alarm is withheld when
+    #: a fused model axis's innovation exceeded model_jolt_sigma within
+    #: isolation_window_s and the IMU explains the GNSS velocity over that window.
+    imu_isolation: bool = True
+    #: [s] from the model's jolt to the GNSS alarm it causes: the drag, the next fixes
+    #: (5-10 Hz), the 5 Hz low-pass and the 0.08 s persistence; 0.45 s on the simulated
+    #: VSQP transition. Longer lets a jolt excuse more; the IMU test still must pass.
+    isolation_window_s: Pos = 1.0
+    #: [sigma] of the model innovation that counts as a jolt: a Gaussian innovation
+    #: passes 4 sigma in 6e-5 of the steps (about once per 11 min per axis at 25 Hz).
+    model_jolt_sigma: Pos = 4.0
 
 
 class AccelSection(_Strict):

@@ -81,6 +81,13 @@ class MonitoredPipeline:
         self._last_fix_t: float | None = None
         self._skew_bad = Persistence(0.5)
         self._skew_ok = Persistence(self.cfg.skew.recovery_s)
+        #: (time, NED velocity change the IMU cannot explain [m/s]) of each recent fix
+        self._gnss_unexplained: list[tuple[float, float, float, float]] = []
+        #: last step time a fused model axis's innovation exceeded model_jolt_sigma
+        self._model_jolt_t = -math.inf
+        #: GNSS innovation alarms withheld because the IMU vouched for the GNSS while
+        #: the force model had just jolted the estimate (health counter)
+        self.gnss_alarms_withheld = 0
 
     # -- Pipeline interface -------------------------------------------------------
     @property
@@ -204,6 +211,11 @@ class MonitoredPipeline:
             # a noisy IMU (the innovation sigma says how noisy) explains less
             limit = max(GNSS_CONSISTENCY_MPS, 3.0 * self._gnss_sigma)
             consistent = _norm3_below(e0, e1, e2, limit) and not frozen
+            hist = self._gnss_unexplained
+            hist.append((s.t_s, e0, e1, e2))
+            w = self.cfg.gnss.isolation_window_s
+            while hist and hist[0][0] < s.t_s - w:
+                hist.pop(0)
         else:
             consistent = not frozen
         self._gnss_prev = s
@@ -213,6 +225,31 @@ class MonitoredPipeline:
             self._gnss_detect(s.t_s, "frozen", {"velocity_ned_mps": list(s.vel_ned_mps)})
         elif self.state["gnss_fault"] and ok:
             self._gnss_clear(s.t_s, s)
+
+    def _model_not_gnss(self, t_s: float) -> bool:
+        """Paper Table 4 isolation of a GNSS innovation alarm: a failed GNSS disturbs
+        the V^E innovations only, a force model that is wrong for a moment (a term
+        switching, an unmodelled lag) disturbs its specific-force innovation first and
+        then, through the state it drags, the V^E ones. The alarm is the model's, not
+        the GNSS's, when a fused model axis had an innovation above model_jolt_sigma
+        within isolation_window_s *and* the IMU explains every GNSS velocity change of
+        that window (the sum of the fixes' unexplained changes, |dv_GNSS - dv_IMU|,
+        below the re-admission limit): a GNSS that agrees with the inertial sensors
+        is not the sensor at fault. A zeroed fix is 10-20 m/s unexplained, a frozen
+        one in a turn grows by the turn's acceleration; both stay GNSS faults."""
+        c = self.cfg.gnss
+        if not c.imu_isolation or t_s - self._model_jolt_t > c.isolation_window_s:
+            return False
+        hist = self._gnss_unexplained
+        if not hist:
+            return False
+        limit = max(GNSS_CONSISTENCY_MPS, 3.0 * self._gnss_sigma)
+        e0 = e1 = e2 = 0.0
+        for _, a, b, d in hist:
+            if not _norm3_below(a, b, d, limit):
+                return False  # one fix the IMU cannot explain: the GNSS jumped
+            e0, e1, e2 = e0 + a, e1 + b, e2 + d
+        return _norm3_below(e0, e1, e2, limit)
 
     def _gnss_detect(self, t_s: float, criterion: str, detail: dict) -> None:
         self.pipeline.exclude.add("gnss")
@@ -273,12 +310,20 @@ class MonitoredPipeline:
             interval = res.t_s - self._last_fix_t if self._last_fix_t is not None else 0.0
             self._last_fix_t = res.t_s
             fired, _ = self.gnss.innovation(res.t_s, norm, sigma, interval)
+            if fired and self._model_not_gnss(res.t_s):
+                self.gnss_alarms_withheld += 1
+                fired = None
             if fired:
                 self._gnss_detect(res.t_s, f"innovation_{fired}",
                                   {"innovation_mps": self.gnss.innov.value,
                                    "innovation_sigma_mps": sigma})
         if self.pipeline.model is not None:  # else no model-axis innovations
             self._model_axes(res)
+            k = self.cfg.gnss.model_jolt_sigma
+            for name in _AXES:
+                y_s = inn.get(name)
+                if y_s is not None and name in res.used and y_s[0] * y_s[0] > k * k * y_s[1]:
+                    self._model_jolt_t = res.t_s
         self._skew(res)
         flying = res.airspeed_mps >= self.cfg.pitot.min_airspeed_mps
         for ev in self.pitot.check_timeout(res.t_s, flying):

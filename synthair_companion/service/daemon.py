@@ -807,7 +807,9 @@ class Daemon:
                 "steps": self.counters["steps"],
                 "airspeed_mps": None if res is None else res.airspeed_mps,
                 "airspeed_sigma_mps": None if res is None else res.airspeed_sigma_mps,
-                "faults": dict(self.monitor.state)},
+                "faults": dict(self.monitor.state),
+                # GNSS innovation alarms put down to the force model (Table 4 isolation)
+                "gnss_alarms_withheld": self.monitor.gnss_alarms_withheld},
         }
 
     def health_line(self, now: float) -> dict[str, Any]:

@@ -1,0 +1,73 @@
+"""GNSS innovation alarms isolated by paper Table 4 (monitors/runner._model_not_gnss).
+
+On the simulated ``vsqp-transition`` flight, seed 1, the nominal force model meets the
+perturbed truth badly as the wing reaches 90 deg: the hover rotors spin down through
+the model's 2500 RPM drag cut-off and the pusher's RPM drops faster than the truth's
+lagged thrust, the a_x model innovation jumps and drags the estimate by about 2.6 m/s
+in one step, and the next GNSS fixes disagree with the estimate (2.7 m/s against a
+sigma of 0.3-0.4 m/s). The GNSS is healthy: the IMU explains its velocity change. The
+monitors must not call that a GNSS fault, and must still catch a GNSS that fails at
+that very moment or anywhere else, within the issue's 1 s, without blaming the pitot.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from synthair_companion.faults import parse_fault, rewrite_tlog
+from synthair_companion.monitors.config import MonitorsSection
+from synthair_companion.monitors.runner import MonitoredPipeline
+from synthair_companion.offline import process_tlog
+from synthair_companion.settings.profile import load_profile
+from synthair_companion.sim import SimConfig, simulate_to_files
+
+#: Seconds into the log of the model's jolt on this flight (the step at 75.96 s that
+#: used to raise the GNSS alarm at 76.4 s), and a plain forward-flight time.
+JOLT_S = 75.9
+CRUISE_S = 120.0
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    log = tmp_path_factory.mktemp("gnss_isolation") / "vsqp.tlog"
+    simulate_to_files(SimConfig("vsqp-transition", seed=1), log)
+    return log
+
+
+def _run(log, cfg: MonitorsSection | None = None):
+    prof = load_profile("vsqp")
+    mp = MonitoredPipeline(prof, cfg=cfg)
+    run = process_tlog(log, prof, pipeline=mp, parallel=False)
+    events = [(e.t_s - run.log_start_rx_s, e.kind, e.criterion)
+              for e in mp.events if e.state == "detected"]
+    return mp, events
+
+
+def test_a_model_jolt_is_not_blamed_on_the_gnss(flight):
+    mp, events = _run(flight)
+    assert [e for e in events if e[1] == "gnss_fault"] == []
+    assert mp.gnss_alarms_withheld >= 1
+    assert [e for e in events if e[1] == "pitot_fault"] == []
+
+
+def test_without_the_isolation_the_jolt_raises_a_gnss_alarm(flight):
+    """The flight above does exercise the rule: switched off, the alarm is back."""
+    cfg = MonitorsSection()
+    cfg = cfg.model_copy(update={"gnss": cfg.gnss.model_copy(update={"imu_isolation": False})})
+    mp, events = _run(flight, cfg)
+    gnss = [e for e in events if e[1] == "gnss_fault"]
+    assert gnss and JOLT_S < gnss[0][0] < JOLT_S + 1.5, events
+    assert mp.gnss_alarms_withheld == 0
+
+
+@pytest.mark.parametrize("kind", ["gnss-zero", "gnss-frozen"])
+@pytest.mark.parametrize("onset", [JOLT_S, CRUISE_S])
+def test_a_failing_gnss_is_still_caught_during_a_jolt_and_in_cruise(flight, tmp_path,
+                                                                      kind, onset):
+    out = tmp_path / "f.tlog"
+    rewrite_tlog(flight, out, [parse_fault(f"{kind}@{onset}/5")])
+    _, events = _run(out)
+    gnss = [e for e in events if e[1] == "gnss_fault" and e[0] >= onset - 1e-3]
+    assert gnss, events
+    assert gnss[0][0] - onset <= 1.0, gnss
+    assert [e for e in events if e[1] == "pitot_fault"] == []
