@@ -56,16 +56,25 @@ def assert_stays_spd(ekf, rng, steps: int, check_last: int = 0,
     plausible). Returns the least eigenvalue seen."""
     from synthair_companion.core.frames import dcm_body_to_ned
 
+    # The draws of rng.uniform(lo, hi) and rng.choice(values[, m]), taken the way
+    # numpy's Generator takes them (lo + (hi - lo) * random(); values[integers(0, n)]):
+    # the same numbers from the same stream, without choice's list-to-array conversion
+    # on every call (about half of the steps' time: 1e5 steps 19.4 -> 10.2 s).
+    lo, hi = np.array((-1.0, -0.5, -np.pi)), np.array((1.0, 0.5, np.pi))
+    span = hi - lo
+    dts, q_scales = np.array([0.004, 0.04, 0.1, 0.4]), np.array([1.0, 100.0])
+    h_scales, r_vals = np.array([1e-3, 1.0, 30.0]), np.array([4e-5, 1e-2, 1.0, 100.0])
+    i64 = np.int64
     n = ekf.x.shape[0]
     min_eig = float("inf")
     for k in range(steps):
-        r_eb = dcm_body_to_ned(*rng.uniform((-1.0, -0.5, -np.pi), (1.0, 0.5, np.pi)))
-        ekf.predict(rng.choice([0.004, 0.04, 0.1, 0.4]), rng.normal(0, 3, 3) + (0, 0, -9.8),
-                    tuple(rng.normal(0, 1.0, 3)), r_eb, rng.choice([1.0, 100.0]))
+        r_eb = dcm_body_to_ned(*(lo + span * rng.random(3)))
+        ekf.predict(dts[rng.integers(0, 4, dtype=i64)], rng.normal(0, 3, 3) + (0, 0, -9.8),
+                    tuple(rng.normal(0, 1.0, 3)), r_eb, q_scales[rng.integers(0, 2, dtype=i64)])
         m = rng.integers(1, 8)
         h = rng.normal(0, 1, (m, n))
-        h[:, :3] *= rng.choice([1e-3, 1.0, 30.0])
-        ekf.update(h, rng.normal(0, 2, m), rng.choice([4e-5, 1e-2, 1.0, 100.0], m))
+        h[:, :3] *= h_scales[rng.integers(0, 3, dtype=i64)]
+        ekf.update(h, rng.normal(0, 2, m), r_vals[rng.integers(0, 4, size=m, dtype=i64)])
         if max_airspeed_mps is not None and abs(ekf.x[:3]).max() > max_airspeed_mps:
             ekf.x[:3] *= 0.5
         if k % 10 == 0 or k >= steps - check_last:
