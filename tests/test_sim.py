@@ -56,12 +56,22 @@ def _messages(tlog, *types):
 
 
 @pytest.fixture(scope="module")
-def transition_record():
-    """A 140 s vsqp-transition with the full-rate record (hover, transition, forward)."""
+def transition_files(tmp_path_factory):
+    """A 140 s vsqp-transition (hover, transition, forward) flown once: the simulation
+    with its full-rate record, and the tlog and truth CSV it wrote (``record=True``
+    only keeps the physics steps; the files are byte for byte those of the same
+    SimConfig without it)."""
+    tmp = tmp_path_factory.mktemp("transition")
+    tlog, truth = tmp / "t.tlog", tmp / "t.csv"
     sim = Simulation(SimConfig("vsqp-transition", seed=3, duration_s=140.0, record=True))
-    for _ in sim.steps():
-        pass
-    return sim, record_array(sim)
+    simulate_to_files(sim.cfg, tlog, truth, sim=sim)
+    return sim, record_array(sim), tlog, truth
+
+
+@pytest.fixture(scope="module")
+def transition_record(transition_files):
+    """The simulation and its full-rate record."""
+    return transition_files[:2]
 
 
 # --------------------------------------------------------------------------- stream
@@ -106,12 +116,11 @@ def test_every_scenario_parses_without_crc_errors(tmp_path, scenario):
     assert {r[9] for r in rows} <= {"hover", "transition", "forward"}
 
 
-def test_stream_decodes_into_the_vsqp_inputs(tmp_path, transition_record):
+def test_stream_decodes_into_the_vsqp_inputs(transition_files):
     """What the estimator's decoder makes of the stream matches the simulator's truth:
     skew (NAMED_VALUE_FLOAT SKEW, deg), pusher/hover RPM (ESC 5 / ESC 1-4), pitot
     (press_diff hPa with ArduPilot's ratio), GNSS velocity (cm/s), landed state."""
-    tlog, truth, _ = _run(tmp_path, "vsqp-transition", seed=3, duration_s=140.0)
-    sim, rec = transition_record
+    sim, rec, tlog, _ = transition_files
     dec = Decoder(load_profile("vsqp").inputs)
     from synthair_companion.core import samples as S
 
@@ -146,10 +155,10 @@ def test_stream_decodes_into_the_vsqp_inputs(tmp_path, transition_record):
 
 
 # --------------------------------------------------------------------------- truth
-def test_truth_airspeed_is_ground_velocity_minus_wind(tmp_path, transition_record):
+def test_truth_airspeed_is_ground_velocity_minus_wind(tmp_path, transition_files):
     """|v_ground - wind| = tas_true_mps to 1e-6 m/s, for the default truth (total wind:
     steady + turbulence, the true airspeed) and for the mean-wind convention."""
-    sim, rec = transition_record
+    sim, rec, _, default_truth = transition_files
     v = rec[:, [C["vn"], C["ve"], C["vd"]]]
     wm = rec[:, [C["wmn"], C["wme"], C["wmd"]]]
     wt = wm + rec[:, [C["wtn"], C["wte"], C["wtd"]]]
@@ -157,8 +166,12 @@ def test_truth_airspeed_is_ground_velocity_minus_wind(tmp_path, transition_recor
     assert np.max(np.abs(np.linalg.norm(v - wt, axis=1) - rec[:, C["tas_inst"]])) < 1e-6
     every = sim.truth_every
     for conv, ref in (("total", C["tas_inst"]), ("mean", C["tas_true"])):
-        _, truth, _ = _run(tmp_path, "vsqp-transition", conv, seed=3, duration_s=140.0,
-                           truth_wind=conv)
+        assert SimConfig("vsqp-transition").truth_wind == "total"  # the fixture's
+        if conv == "total":
+            truth = default_truth
+        else:
+            _, truth, _ = _run(tmp_path, "vsqp-transition", conv, seed=3, duration_s=140.0,
+                               truth_wind=conv)
         header, rows = _truth(truth)
         arr = np.array([[float(r[i]) for i in (1, 3, 4, 5)] for r in rows])
         # The CSV's own wind gives its airspeed (values written with 6 decimals) ...
