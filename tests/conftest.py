@@ -46,6 +46,36 @@ def faulty_vsqp(tmp_path_factory):
     return log
 
 
+class DefaultFlights:
+    """``flights(scenario, seed) -> (tlog, truth CSV)`` of ``SimConfig(scenario,
+    seed=seed)`` (every other setting its default), flown on the first call and kept
+    under ``root``. The simulator is deterministic by its configuration (test_sim.py).
+    Picklable, for a forked pool worker; the files are written under temporary names,
+    then renamed."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+
+    def __call__(self, scenario: str, seed: int) -> tuple[Path, Path]:
+        from synthair_companion.sim import SimConfig, simulate_to_files
+
+        tlog = self.root / f"{scenario}-{seed}.tlog"
+        truth = self.root / f"{scenario}-{seed}.truth.csv"
+        if not (tlog.exists() and truth.exists()):
+            tmp_tlog, tmp_truth = tlog.with_suffix(".part"), truth.with_suffix(".part")
+            simulate_to_files(SimConfig(scenario, seed=seed), tmp_tlog, tmp_truth)
+            tmp_truth.replace(truth)
+            tmp_tlog.replace(tlog)
+        return tlog, truth
+
+
+@pytest.fixture(scope="session")
+def default_flight(tmp_path_factory) -> DefaultFlights:
+    """The default flights, once per session: test_sim_accuracy and
+    test_sim_no_false_alarms both fly vsqp-transition seeds 1 and 2 at the defaults."""
+    return DefaultFlights(tmp_path_factory.mktemp("default_flights"))
+
+
 def assert_stays_spd(ekf, rng, steps: int, check_last: int = 0,
                      max_airspeed_mps: float | None = None) -> float:
     """Random predict/update steps on ``ekf`` (attitudes, dt from 4 ms to 0.4 s, the

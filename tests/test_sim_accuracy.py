@@ -48,9 +48,10 @@ def test_simulator_is_consistent_with_the_estimator(tmp_path):
 
 
 @pytest.mark.parametrize("seed", [1, 2])
-def test_force_model_beats_the_kinematic_estimator(tmp_path, seed):
-    tlog, truth = tmp_path / "f.tlog", tmp_path / "f.csv"
-    simulate_to_files(SimConfig("vsqp-transition", seed=seed), tlog, truth)
+def test_force_model_beats_the_kinematic_estimator(default_flight, seed):
+    # SimConfig("vsqp-transition", seed=seed), flown once for this and
+    # test_sim_no_false_alarms
+    tlog, truth = default_flight("vsqp-transition", seed)
     model = sim_accuracy.evaluate(tlog, truth)
     kin = sim_accuracy.evaluate(tlog, truth, estimator="kinematic")
     assert model.n["forward"] > 2000 and model.n["hover"] > 500

@@ -39,15 +39,15 @@ import csv
 import multiprocessing
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import DefaultFlights
 
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
-from synthair_companion.sim import SCENARIOS, SimConfig, build_scenario, simulate_to_files
+from synthair_companion.sim import SCENARIOS, build_scenario
 
 SCENARIO_NAMES = tuple(s for s in SCENARIOS if not s.startswith("jsbsim-"))
 SEEDS = (1, 2)
@@ -98,11 +98,10 @@ class Flight:
     forward_steps: int = 0
 
 
-def _fly(job: tuple[str, int, str]) -> Flight:
-    scenario, seed, workdir = job
-    tlog = Path(workdir) / f"{scenario}-{seed}.tlog"
-    truth = Path(workdir) / f"{scenario}-{seed}.truth.csv"
-    simulate_to_files(SimConfig(scenario, seed=seed), tlog, truth)
+def _fly(job: tuple[str, int, DefaultFlights]) -> Flight:
+    scenario, seed, default_flight = job
+    # SimConfig(scenario, seed=seed), flown here unless test_sim_accuracy already did
+    tlog, truth = default_flight(scenario, seed)
     profile = load_profile(PROFILES[build_scenario(scenario).vehicle])
     mp = MonitoredPipeline(profile)
     # one process: this may run in a pool worker, which cannot start the offline worker
@@ -128,11 +127,10 @@ def _fly(job: tuple[str, int, str]) -> Flight:
 
 
 @pytest.fixture(scope="module")
-def flights(tmp_path_factory) -> dict[tuple[str, int], Flight]:
+def flights(default_flight: DefaultFlights) -> dict[tuple[str, int], Flight]:
     """Every (scenario, seed) flown once, on two processes where fork is available
     (about 30 s on two cores, 60 s on one)."""
-    workdir = str(tmp_path_factory.mktemp("healthy_flights"))
-    jobs = [(sc, seed, workdir) for sc in SCENARIO_NAMES for seed in SEEDS]
+    jobs = [(sc, seed, default_flight) for sc in SCENARIO_NAMES for seed in SEEDS]
     procs = min(2, os.cpu_count() or 1)
     if procs > 1 and "fork" in multiprocessing.get_all_start_methods():
         with multiprocessing.get_context("fork").Pool(procs) as pool:
