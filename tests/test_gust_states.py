@@ -288,7 +288,8 @@ def test_gusts_stay_out_of_the_gnss_innovations(tmp_path):
         fw = fw == "forward"
         sd = [np.nanstd(np.array([r.innovations.get(nm, (np.nan, 0.0))[0]
                                   for r in run.results])[fw]) for nm in ("gnss_n", "gnss_e")]
-        stats[label] = (max(sd), sa.evaluate(tlog, truth, prof).rms["forward"])
+        # the same run scored against the truth (evaluate would process the log again)
+        stats[label] = (max(sd), sa.evaluate(tlog, truth, prof, run=run).rms["forward"])
     assert stats["six"][0] > 1.0, stats
     assert stats["gust"][0] < 0.2, stats
     assert stats["gust"][1] < 0.8 * stats["six"][1], stats

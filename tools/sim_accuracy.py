@@ -60,11 +60,13 @@ def read_truth(path: Path) -> dict[str, np.ndarray]:
 
 
 def evaluate(tlog: Path, truth_csv: Path, profile_name: str | Profile = "vsqp", seed: int = 0,
-             estimator: str = "force-model") -> Accuracy:
-    """``profile_name``: a profile's name, or the Profile itself (a modified one)."""
+             estimator: str = "force-model", run=None) -> Accuracy:
+    """``profile_name``: a profile's name, or the Profile itself (a modified one).
+    ``run``: ``process_tlog(tlog, profile, estimator)`` if the caller has it already."""
     truth = read_truth(truth_csv)
     prof = load_profile(profile_name) if isinstance(profile_name, str) else profile_name
-    run = process_tlog(tlog, prof, estimator)
+    if run is None:
+        run = process_tlog(tlog, prof, estimator)
     t_truth = truth["t_s"]
     rx = np.array([r.rx_s for r in run.results])
     est = np.array([r.airspeed_mps for r in run.results])
