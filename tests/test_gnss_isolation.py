@@ -19,7 +19,6 @@ from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
-from synthair_companion.sim import SimConfig, simulate_to_files
 
 #: Seconds into the log of the model's jolt on this flight (the step at 75.96 s that
 #: used to raise the GNSS alarm at 76.4 s), and a plain forward-flight time.
@@ -28,10 +27,9 @@ CRUISE_S = 120.0
 
 
 @pytest.fixture(scope="module")
-def flight(tmp_path_factory):
-    log = tmp_path_factory.mktemp("gnss_isolation") / "vsqp.tlog"
-    simulate_to_files(SimConfig("vsqp-transition", seed=1), log)
-    return log
+def flight(default_flight):
+    """vsqp-transition seed 1 at the defaults (conftest: flown once per session)."""
+    return default_flight("vsqp-transition", 1)[0]
 
 
 def _run(log, cfg: MonitorsSection | None = None):
