@@ -188,7 +188,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         title = (f"synthair demo: {setup.sim_cfg.scenario}, seed {setup.sim_cfg.seed}, "
                  f"fault {fault_txt}")
-        plotted = make_plot(demo_run, png, setup.service.monitors.pitot, title)
+        plotted = make_plot(demo_run, png, setup.service.monitors.pitot, title, t0)
     except Exception as exc:  # matplotlib missing or broken: the numbers still print
         print(f"synthair demo: plot not written: {exc}", file=sys.stderr)
         plotted = None

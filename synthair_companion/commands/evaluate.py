@@ -69,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
         for e in mp.events:
             fh.write(e.to_json() + "\n")
     png = plot(run_.results, mp.events, args.report / "airdata.png", truth,
-               service.monitors.pitot, title=f"{args.log.name} ({estimator})")
+               service.monitors.pitot, title=f"{args.log.name} ({estimator})",
+               t0_s=run_.log_start_rx_s)
     print("\n".join(lines))
     print(f"  report: {args.report / 'summary.txt'}, {png}")
     return 0

@@ -109,14 +109,18 @@ def compute(run: DemoRun, faults: list, t0_epoch: float) -> dict[str, Any]:
     return out
 
 
-def make_plot(run: DemoRun, path: Path, pitot_cfg: PitotSection, title: str) -> Path | None:
+def make_plot(run: DemoRun, path: Path, pitot_cfg: PitotSection, title: str,
+              t0_epoch: float | None = None) -> Path | None:
     """The report plot (airspeed true / pitot / synthetic +-2 sigma, residual with the
-    thresholds, wind, fault markers); None when there is nothing to plot."""
+    thresholds, wind, fault markers), its time axis from ``t0_epoch`` (the simulated
+    flight's start: the summary's and the fault specs' times); None when there is
+    nothing to plot."""
     from synthair_companion.evaluation.report import plot
 
     if len(run.results) < 2 or len(run.truth_rows) < 2:
         return None
-    return plot(run.results, run.events, path, truth_arrays(run.truth_rows), pitot_cfg, title)
+    return plot(run.results, run.events, path, truth_arrays(run.truth_rows), pitot_cfg, title,
+                t0_s=t0_epoch, t0_label="the start of the simulated flight")
 
 
 def _num(x: float | None, fmt: str = ".2f") -> str:

@@ -33,7 +33,11 @@ def phase_table(results: Sequence[StepResult], truth: dict) -> dict[str, object]
 
 def plot(results: Sequence[StepResult], events: Sequence[Event], path: Path,
          truth: dict | None = None, pitot_cfg: PitotSection | None = None,
-         title: str = "") -> Path:
+         title: str = "", t0_s: float | None = None,
+         t0_label: str = "the log's first record") -> Path:
+    """``t0_s``: the time axis origin on the results' time base (the log's first
+    record, the simulation's start), so the plot's times are the ones the summary and
+    the fault specs use; None: the first result."""
     try:
         import matplotlib
 
@@ -44,7 +48,7 @@ def plot(results: Sequence[StepResult], events: Sequence[Event], path: Path,
                            ) from exc
     cfg = pitot_cfg or PitotSection()
     t_abs = np.array([r.rx_s for r in results])
-    t0 = t_abs[0]
+    t0 = t_abs[0] if t0_s is None else t0_s
     t = t_abs - t0
     est = np.array([r.airspeed_mps for r in results])
     sig = np.array([r.airspeed_sigma_mps for r in results])
@@ -77,7 +81,8 @@ def plot(results: Sequence[StepResult], events: Sequence[Event], path: Path,
         if truth is not None and key in truth:
             c.plot(t, at(truth, key, t_abs), color=col, lw=0.8, ls="--", label=f"{lab} (true)")
     c.set_ylabel("wind [m/s]")
-    c.set_xlabel(f"time [s] after {t0:.1f}")
+    c.set_xlabel(f"time [s] from {t0_label}" if t0_s is not None
+                 else f"time [s] after {t0:.1f}")
     c.legend(loc="upper left", fontsize=8, ncol=4)
     for e in events:
         x = e.t_s - t0
