@@ -13,13 +13,12 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import operator
 import random
 
 import numpy as np
 import pytest
+from bitimage import rep as _rep
 from conftest import ALFA, SITL_PLANE, SITL_QUADPLANE
 
 from synthair_companion.core import step_kernel
@@ -31,68 +30,6 @@ from synthair_companion.settings.profile import load_profile
 from synthair_companion.sim import SimConfig, simulate_to_files
 
 pytestmark = pytest.mark.skipif(step_kernel.step_kernel is None, reason="needs numba")
-
-
-def _rep(x):
-    """A comparable image: a dataclass instance -> ((field, image)...); a dict -> its
-    sorted (key, image) items; a list or tuple -> the images; a float -> "nan" or
-    float.hex; anything else -> itself. How to image a value is decided once per type
-    (the tests image millions of values)."""
-    rep = _REP.get(type(x))
-    if rep is None:
-        rep = _REP[type(x)] = _rep_for(type(x))
-    return rep(x)
-
-
-def _rep_float(x):
-    return "nan" if math.isnan(x) else x.hex()
-
-
-#: The types whose image is the value itself (most leaves: a shortcut).
-_SAME = frozenset((int, bool, str, bytes, type(None)))
-
-
-def _reps(values) -> list:
-    """[_rep(v) for v in values], floats and plain leaves without the call."""
-    out = []
-    for v in values:
-        t = type(v)
-        if t is float:
-            out.append("nan" if v != v else v.hex())
-        elif t in _SAME:
-            out.append(v)
-        else:
-            out.append(_rep(v))
-    return out
-
-
-def _rep_for(t: type):
-    """The image function of the instances of ``t``, by the checks (in their order) of
-    ``_rep``'s docstring."""
-    if t in _SAME:
-        return lambda x: x
-    if dataclasses.is_dataclass(t):  # an instance's type (a dataclass *type* is a value)
-        fields = tuple(f.name for f in dataclasses.fields(t))
-        if not fields:
-            return lambda x: ()
-        get = operator.attrgetter(*fields)
-
-        def rep_dataclass(x):
-            vals = get(x)
-            return tuple(zip(fields, _reps(vals if len(fields) > 1 else (vals,)),
-                             strict=True))
-
-        return rep_dataclass
-    if issubclass(t, dict):
-        return lambda x: tuple(sorted(zip(x.keys(), _reps(x.values()), strict=True)))
-    if issubclass(t, list | tuple):
-        return lambda x: tuple(_reps(x))
-    if issubclass(t, float):
-        return _rep_float
-    return lambda x: x
-
-
-_REP: dict[type, object] = {}
 
 
 def _run(log, profile: str, estimator: str | None, compiled: bool, **kw):
