@@ -208,8 +208,7 @@ class MonitoredPipeline:
             if not math.isfinite(dd):
                 dd = dvi[2] = 0.0
             e0, e1, e2 = vn - pn - dvi[0], ve - pe - dvi[1], dd - dvi[2]
-            # a noisy IMU (the innovation sigma says how noisy) explains less
-            limit = max(GNSS_CONSISTENCY_MPS, 3.0 * self._gnss_sigma)
+            limit = self._gnss_consistency_limit()
             consistent = _norm3_below(e0, e1, e2, limit) and not frozen
             hist = self._gnss_unexplained
             hist.append((s.t_s, e0, e1, e2))
@@ -225,6 +224,11 @@ class MonitoredPipeline:
             self._gnss_detect(s.t_s, "frozen", {"velocity_ned_mps": list(s.vel_ned_mps)})
         elif self.state["gnss_fault"] and ok:
             self._gnss_clear(s.t_s, s)
+
+    def _gnss_consistency_limit(self) -> float:
+        """Largest fix-to-fix velocity change the IMU may leave unexplained [m/s]: a
+        noisy IMU (the innovation sigma says how noisy) explains less."""
+        return max(GNSS_CONSISTENCY_MPS, 3.0 * self._gnss_sigma)
 
     def _model_not_gnss(self, t_s: float) -> bool:
         """Paper Table 4 isolation of a GNSS innovation alarm: a failed GNSS disturbs
@@ -243,7 +247,7 @@ class MonitoredPipeline:
         hist = self._gnss_unexplained
         if not hist:
             return False
-        limit = max(GNSS_CONSISTENCY_MPS, 3.0 * self._gnss_sigma)
+        limit = self._gnss_consistency_limit()
         e0 = e1 = e2 = 0.0
         for _, a, b, d in hist:
             if not _norm3_below(a, b, d, limit):
@@ -319,6 +323,7 @@ class MonitoredPipeline:
                                    "innovation_sigma_mps": sigma})
         if self.pipeline.model is not None:  # else no model-axis innovations
             self._model_axes(res)
+        if self.pipeline.model is not None and self.cfg.gnss.imu_isolation:
             k = self.cfg.gnss.model_jolt_sigma
             for name in _AXES:
                 y_s = inn.get(name)
