@@ -165,8 +165,8 @@ def test_truth_airspeed_is_ground_velocity_minus_wind(tmp_path, transition_files
     assert np.max(np.abs(np.linalg.norm(v - wm, axis=1) - rec[:, C["tas_true"]])) < 1e-6
     assert np.max(np.abs(np.linalg.norm(v - wt, axis=1) - rec[:, C["tas_inst"]])) < 1e-6
     every = sim.truth_every
+    assert SimConfig("vsqp-transition").truth_wind == "total"  # the fixture's truth CSV
     for conv, ref in (("total", C["tas_inst"]), ("mean", C["tas_true"])):
-        assert SimConfig("vsqp-transition").truth_wind == "total"  # the fixture's
         if conv == "total":
             truth = default_truth
         else:
