@@ -272,7 +272,7 @@ def _object_pitot_state(pm) -> dict:
         "dev": (pm._dev_ms, pm._dev_n),
         "long_run": (pm._lr_y, pm._lr_n, pm._lr_ms, pm._lr_m),
         "lift_test": (pm._lift_c, pm._lift_t, pm._lift_base, pm._lift_hold_s,
-                      pm._lift_dev_ms, pm._lift_dev_n),
+                      pm._lift_dev_ms, pm._lift_dev_n, pm._lift_offered),
         **{name: _persistence_state(getattr(pm, name))
            for name in ("p_stuck", "p_high", "p_low", "p_der", "p_lift", "p_healthy")},
         "res": (res.value, res.derivative, res._prev, res._prev_t, res._ms, res._vs,
@@ -283,7 +283,7 @@ def _object_pitot_state(pm) -> dict:
                 g.last.error_mps, g.last.onset_s, g._next_eval),
         "glr_window": np.ascontiguousarray(g._buf[:, i0:i1]).tobytes(),
         "lift": (lift._prev_t, lift._th0, lift._th1, lift._p00, lift._p01, lift._p11,
-                 lift._learnt_s, lift._ms, lift._ms_n, lift.gap_mps),
+                 lift._learnt_s, lift._ms, lift._ms_n, lift.gap_mps, lift.v_lift_mps),
         **{name: _lowpass_state(getattr(lift, name)) for name in ("_lp_fz", "_lp_v", "_lp_a")},
     }
 
@@ -315,7 +315,7 @@ def _compiled_pitot_state(pm) -> dict:
         "long_run": (st[K.M_LR_Y], st[K.M_LR_N], st[K.M_LR_MS], st[K.M_LR_M]),
         "lift_test": (st[K.M_LIFT_C], opt(K.M_LIFT_T, K.M_HAVE_LIFT_T),
                       opt(K.M_LIFT_BASE, K.M_HAVE_LIFT_BASE), st[K.M_LIFT_HOLD_S],
-                      st[K.M_LIFT_DEV_MS], st[K.M_LIFT_DEV_N]),
+                      st[K.M_LIFT_DEV_MS], st[K.M_LIFT_DEV_N], bool(st[K.M_LIFT_OFFERED])),
         **{name: persistence(o) for name, o in (
             ("p_stuck", K.P_STUCK), ("p_high", K.P_HIGH), ("p_low", K.P_LOW),
             ("p_der", K.P_DER), ("p_lift", K.P_LIFT), ("p_healthy", K.P_HEALTHY))},
@@ -331,7 +331,7 @@ def _compiled_pitot_state(pm) -> dict:
         "glr_window": np.ascontiguousarray(PC.window(pm._state, pm._buf)).tobytes(),
         "lift": (opt(K.L_PREV_T, K.L_HAVE_PREV_T), st[K.L_TH0], st[K.L_TH1], st[K.L_P00],
                  st[K.L_P01], st[K.L_P11], st[K.L_LEARNT_S], st[K.L_MS], st[K.L_MS_N],
-                 opt(K.L_GAP, K.L_HAVE_GAP)),
+                 opt(K.L_GAP, K.L_HAVE_GAP), opt(K.L_VLIFT, K.L_HAVE_GAP)),
         "_lp_fz": lp(K.L_LP_FZ), "_lp_v": lp(K.L_LP_V), "_lp_a": lp(K.L_LP_A),
     }
 
@@ -340,7 +340,7 @@ def _python_side(pm) -> tuple:
     return (pm.faulty, pm.criterion, pm.detected_at, pm.detections, pm.residual_mps,
             pm.suspended_reason, pm._rx, pm._last_sample_t, pm.res.value,
             pm.res.derivative, pm.cusum.baseline, pm.lift.gap_mps, pm.lift.gap_rms_mps,
-            pm.glr.baseline, pm.glr.last)
+            pm.lift.v_lift_mps, pm.glr.baseline, pm.glr.last)
 
 
 def _pitot_calls(log, profile: str, end_s: float | None = None):
@@ -455,8 +455,8 @@ def test_compiled_pitot_monitor_equals_the_object_monitor(pitot_logs):
                 reasons.add((slow.suspended_reason or "")[:12])
                 if k == len(calls) // 2:
                     fast = pickle.loads(pickle.dumps(fast))
-    assert fired >= {"derivative", "high", "lift", "glr", "low", "cusum", "stuck", "missing",
-                     "recovered"}, fired
+    assert fired >= {"dead", "derivative", "high", "lift", "glr", "low", "cusum", "stuck",
+                     "missing", "recovered"}, fired
     assert len(reasons) == 6, reasons  # none, and each of the five suspensions
 
 

@@ -44,20 +44,83 @@ def test_no_false_alarm_on_healthy_flights(log):
     assert [e for e in events if e.kind == "gnss_fault"] == []
 
 
-def test_abrupt_drop_detected_within_0_2_s(tmp_path):
-    """The pitot streams at 10 Hz here, so the 0.12 s derivative persistence is two
-    samples: 0.1 s plus the onset's offset to the next sample, plus the log's jitter
-    (one sample interval at 90 s is 126 ms)."""
-    times = []
-    for onset in ONSETS:
-        dt, ev = _first(_events(_inject(tmp_path, f"pitot-drop@{onset}")), "pitot_fault", onset)
-        assert dt is not None and dt <= 0.22, (onset, dt, ev)
-        times.append(dt)
-    assert sorted(times)[len(times) // 2] <= 0.2, times
-
-
 #: every 5 s over the cruise between the quick convergence and the engine failure
-RAMP_ONSETS = tuple(float(t) for t in range(25, 110, 5))
+CRUISE_ONSETS = tuple(float(t) for t in range(25, 110, 5))
+#: arrival times of the pitot's SCALED_PRESSURE records [s from the first record]
+PITOT_RX = tuple(r.rx_s - T0 for r in iter_tlog(ALFA) if r.msg.get_type() == "SCALED_PRESSURE")
+
+
+def _first_faulty_sample(onset):
+    return next(t for t in PITOT_RX if t >= onset) - onset
+
+
+def _events_cfg(log, dead_enabled: bool):
+    from synthair_companion.monitors.config import MonitorsSection
+
+    prof = load_profile("kinematic")
+    d = MonitorsSection().model_dump()
+    d["pitot"]["dead"]["enabled"] = dead_enabled
+    mp = MonitoredPipeline(prof, cfg=MonitorsSection(**d))
+    process_tlog(log, prof, end_s=ALFA_ENGINE_FAILURE_S, pipeline=mp, keep_results=False)
+    return mp.events
+
+
+def test_abrupt_drop_detected_within_0_2_s_at_its_first_sample(tmp_path):
+    """A pitot dropping to 0 in cruise is reported on the first faulty sample, by the
+    ``dead`` criterion (the reading near zero while the synthetic airspeed says 16-21
+    m/s and the lift-implied one 11-19 m/s): 0.00-0.11 s after the onset over these 17 onsets,
+    which is when this 10 Hz pitot's next sample arrives. The paper reports 0.16 s."""
+    for onset in CRUISE_ONSETS:
+        dt, ev = _first(_events(_inject(tmp_path, f"pitot-drop@{onset}")), "pitot_fault", onset)
+        first = _first_faulty_sample(onset)
+        assert dt is not None and dt <= 0.2, (onset, dt, ev)
+        assert abs(dt - first) < 1e-3 and ev.criterion == "dead", (onset, dt, first, ev)
+        d = ev.detail
+        assert d["pitot_mps"] == 0.0, ev
+        assert min(d["lift_airspeed_mps"], d["synthetic_mps"]) >= d["dead_margin_mps"], ev
+
+
+@pytest.mark.parametrize("onset", [40.0, 60.0])
+def test_without_the_dead_criterion_a_drop_waits_for_a_second_sample(tmp_path, onset):
+    """What the dead criterion changes: the other criteria confirm on a second sample
+    (the derivative's 0.12 s persistence), 0.20-0.24 s after these two onsets, where
+    the first faulty sample arrives 0.095 and 0.1 s after the onset and the next one
+    0.11-0.14 s later."""
+    log = _inject(tmp_path, f"pitot-drop@{onset}")
+    dt_on, ev_on = _first(_events_cfg(log, True), "pitot_fault", onset)
+    dt_off, ev_off = _first(_events_cfg(log, False), "pitot_fault", onset)
+    assert ev_on.criterion == "dead" and ev_off.criterion != "dead", (ev_on, ev_off)
+    second = next(t for t in PITOT_RX if t > onset + _first_faulty_sample(onset)) - onset
+    assert abs(dt_off - second) < 1e-3 and dt_off > 0.19, (dt_off, second, ev_off)
+    assert dt_on < dt_off - 0.1, (dt_on, dt_off)
+
+
+def test_a_reading_that_is_not_near_zero_is_not_dead(tmp_path):
+    """A pitot stuck at 8 m/s (above ``max_reading_mps``) is still caught, by the
+    two-sample criteria."""
+    for onset in (40.0, 75.0):
+        dt, ev = _first(_events(_inject(tmp_path, f"pitot-const@{onset}:8")), "pitot_fault",
+                        onset)
+        assert dt is not None and dt <= 0.3 and ev.criterion != "dead", (onset, dt, ev)
+
+
+def test_dead_needs_the_lift_reference(tmp_path):
+    """The SITL plane's accelerometer carries 25 m/s^2 of simulated vibration: no lift
+    reference (its gap RMS is 5-6 m/s), so a drop there is left to the two-sample
+    criteria and still caught."""
+    out = tmp_path / "sitl.tlog"
+    rewrite_tlog(SITL_PLANE, out, [parse_fault("pitot-drop@150/5")], seed=1)
+    prof = load_profile("fixedwing")
+    mp = MonitoredPipeline(prof)
+    process_tlog(out, prof, pipeline=mp, keep_results=False)
+    t0 = next(iter_tlog(SITL_PLANE)).rx_s
+    det = [e for e in mp.events if e.kind == "pitot_fault" and e.state == "detected"]
+    assert det and det[0].criterion != "dead", det
+    assert 0.0 <= det[0].t_s - t0 - 150.0 <= 0.3, det
+    assert mp.pitot.lift.gap_rms_mps > mp.cfg.pitot.lift.max_rms_mps
+
+
+RAMP_ONSETS = CRUISE_ONSETS
 
 
 def test_ramp_detected_faster_than_the_paper(tmp_path):

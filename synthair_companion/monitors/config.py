@@ -116,6 +116,26 @@ class LiftSection(_Strict):
     time_s: NonNeg = 0.1
 
 
+class DeadSection(_Strict):
+    """A dead pitot in wing-borne flight, on one sample: the reading is at most
+    ``max_reading_mps`` while the synthetic airspeed and the lift-implied airspeed
+    (LiftSection's reference, offered only where it is quiet) both exceed it by the
+    ``high`` criterion's threshold (5.5 m/s, or more in gusty air).
+
+    A blocked or disconnected tube leaves the sensor its offset noise, a few pascal
+    (2 dp / rho at 1.225 kg/m^3: 5 Pa reads 2.9 m/s, 10 Pa 4.0 m/s); a wing that
+    still carries the vehicle says the air is moving. The other criteria confirm on a
+    second sample (``derivative``: 0.12 s), which at a 10 Hz pitot is 0.1-0.14 s after
+    the first faulty one; this criterion needs no second sample because two independent
+    references (GNSS/inertia and the wing's lift) agree on the same sample that the
+    reading cannot be. Where there is no lift reference (hover, a vibrating
+    accelerometer) it does not run and the other criteria stand.
+    """
+
+    enabled: bool = True
+    max_reading_mps: Pos = 4.0
+
+
 class PitotSection(_Strict):
     lowpass_hz: Pos = 5.0
     #: Table 3: residual 5.5 m/s for 0.25 s.
@@ -127,6 +147,7 @@ class PitotSection(_Strict):
     glr: GlrSection = GlrSection()
     cusum: CusumSection = CusumSection()
     lift: LiftSection = LiftSection()
+    dead: DeadSection = DeadSection()
     #: The derivative threshold is at least this many times the running RMS of the
     #: healthy residual derivative (pitot noise differs by airframe and sensor).
     noise_gain: Pos = 6.0

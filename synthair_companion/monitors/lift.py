@@ -36,7 +36,8 @@ G0 = 9.80665
 
 class LiftReference:
     """``update`` once per pitot sample; ``gap_mps`` then holds V_lift - V_pitot [m/s]
-    (None when there is no lift reference at this sample)."""
+    and ``v_lift_mps`` V_lift [m/s] (both None when there is no lift reference at this
+    sample)."""
 
     def __init__(self, lowpass_hz: float, tau_s: float, min_load_g: float,
                  warmup_s: float, rms_tau_s: float = 60.0):
@@ -50,6 +51,7 @@ class LiftReference:
         self._prev_t: float | None = None
         self.reset_fit()
         self.gap_mps: float | None = None
+        self.v_lift_mps: float | None = None
 
     def reset_fit(self) -> None:
         # theta in [1/m]; the prior (about a 0.035 1/m small UAV, zero slope) is weak
@@ -73,11 +75,13 @@ class LiftReference:
         v = self._lp_v(pitot_tas, dt)
         a = self._lp_a(alpha_rad, dt)
         self.gap_mps = None
+        self.v_lift_mps = None
         if not wingborne or -fz < self.min_fz or v < 1.0:
             return None
         k = self._th0 + self._th1 * a
         if self._learnt_s >= self.warmup_s / 2 and k > 1e-5:
-            self.gap_mps = math.sqrt(-fz / k) - v
+            self.v_lift_mps = math.sqrt(-fz / k)
+            self.gap_mps = self.v_lift_mps - v
         if learn and dt > 0.0:
             self._rls(dt, -fz / (v * v), a)
             if self.gap_mps is not None:

@@ -12,6 +12,9 @@ Criteria, each with a persistence time (defaults from Table 3 / vsqp_model.md):
   its long-run (autocorrelation-inflated) sigma, whichever is largest (``_lr_sigma``)
 * ``lift``: the pitot low against both the synthetic and the lift-implied airspeed
   (lift.py): gusts move pitot and lift together, so a smaller drop is believed
+* ``dead``: the raw reading near zero (<= 4 m/s) while the synthetic and the
+  lift-implied airspeed both exceed it by the ``high`` threshold: one sample suffices
+  (config.DeadSection)
 * ``cusum``: two-sided CUSUM on r minus its long-term baseline (slow drift), cusum.py
 * ``stuck``: identical readings for 2 s (PX4's check), ``missing``: no data for 1 s
 
@@ -68,7 +71,7 @@ FLOW_ANGLE = "flow angle outside the pitot's range"
 _REASONS = {K.NO_REASON: None, K.NO_ESTIMATE: NO_ESTIMATE, K.NOT_JUDGEABLE: NOT_JUDGEABLE,
             K.TOO_SLOW: TOO_SLOW, K.FLOW_ANGLE: FLOW_ANGLE}
 #: the kernel's event codes: the criterion that fired
-_CRITERIA = {K.EV_DERIVATIVE: "derivative", K.EV_HIGH: "high", K.EV_LIFT: "lift",
+_CRITERIA = {K.EV_DEAD: "dead", K.EV_DERIVATIVE: "derivative", K.EV_HIGH: "high", K.EV_LIFT: "lift",
              K.EV_GLR: "glr", K.EV_LOW: "low", K.EV_CUSUM: "cusum", K.EV_STUCK: "stuck"}
 
 
@@ -103,6 +106,7 @@ class PitotMonitor:
         self.lift = LiftReference(lc.lowpass_hz, lc.tau_s, lc.min_load_g, lc.warmup_s)
         self.p_lift = Persistence(lc.time_s)
         self._lift_c = 0.0
+        self._lift_offered = False
         self._lift_t: float | None = None
         self._lift_base: float | None = None
         self._lift_hold_s = 0.0
@@ -227,7 +231,8 @@ class PitotMonitor:
         hit_cusum = (cfg.cusum.enabled and not syn.converging and self._noise_known
                      and cs >= cfg.cusum.threshold)
         hit_lift, lift_detail = self._lift_test(t_s, pitot_tas, rf, syn)
-        if not self.faulty and not hit_der and not hit_high:
+        hit_dead = self._dead_test(pitot_tas, syn, z_high)
+        if not self.faulty and not hit_der and not hit_high and not hit_dead:
             dtl = t_s - self._prev_t if self._prev_t is not None else 0.0
             self.res.learn_noise(dtl)
             # learnt while the CUSUM's sum is below a quarter of its threshold, as its
@@ -250,7 +255,10 @@ class PitotMonitor:
         if not self.faulty:
             crit = None
             extra: dict = {}
-            if hit_der:
+            if hit_dead:
+                crit, held = "dead", 0.0
+                extra = dict(lift_airspeed_mps=self.lift.v_lift_mps, dead_margin_mps=z_high)
+            elif hit_der:
                 crit, held = "derivative", self.p_der.held_s
             elif hit_high:
                 crit, held = "high", self.p_high.held_s
@@ -324,7 +332,10 @@ class PitotMonitor:
                               pitot_tas, syn)
         if event == K.EV_CLEARED:
             return [self._clear(t_s, detail)]
-        if event == K.EV_LIFT:  # the keys of _lift_test's detail, in its order
+        if event == K.EV_DEAD:  # the keys of sample's detail for it, in its order
+            detail.update(lift_airspeed_mps=float(st[K.L_VLIFT]),
+                          dead_margin_mps=float(st[K.E_DEAD_MARGIN]))
+        elif event == K.EV_LIFT:  # the keys of _lift_test's detail, in its order
             detail.update(
                 lift_gap_mps=float(st[K.L_GAP]), lift_gap_rms_mps=float(st[K.E_LIFT_GAP_RMS]),
                 lift_score=float(st[K.E_LIFT_SCORE]),
@@ -409,8 +420,10 @@ class PitotMonitor:
                 or not self._noise_known or self._lift_dev_n < DEV_RMS_WARMUP_S
                 or syn.converging):
             self._lift_c = 0.0
+            self._lift_offered = False
             self.p_lift.update(t_s, False)
             return False, {}
+        self._lift_offered = True
         # each reference on its own: the pitot below the synthetic airspeed by z_dev
         # (a gust does that too) and below the lift-implied airspeed by z_gap (a gust
         # does not: the wing sees it). A fault is the one thing that does both.
@@ -430,6 +443,18 @@ class PitotMonitor:
         return hit, {"lift_gap_mps": gap, "lift_gap_rms_mps": gap_rms, "lift_score": c,
                      "lift_gap_threshold_mps": z_gap, "lift_residual_drop_mps": -dev,
                      "lift_residual_threshold_mps": z_dev, "lift_residual_rms_mps": dev_rms}
+
+    def _dead_test(self, pitot_tas: float, syn: SyntheticView, z_high: float) -> bool:
+        """The ``dead`` criterion (DeadSection) on this sample: a reading near zero that
+        both references, the synthetic airspeed and the lift-implied one, put at least
+        ``z_high`` (the ``high`` criterion's threshold) below them. The lift reference
+        must have been offered at this sample (``_lift_test``: fitted, quiet, the
+        filter converged), so this runs only in wing-borne flight."""
+        dc = self.cfg.dead
+        v_lift = self.lift.v_lift_mps
+        return (dc.enabled and self._lift_offered and v_lift is not None
+                and pitot_tas <= dc.max_reading_mps
+                and syn.airspeed_mps - pitot_tas >= z_high and v_lift - pitot_tas >= z_high)
 
     @property
     def _noise_known(self) -> bool:

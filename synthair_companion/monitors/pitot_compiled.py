@@ -67,6 +67,7 @@ def kernel_config(cfg: PitotSection, glr: RampGlr, lift: LiftReference,
         "dev_rms_tau_s": dev_rms_tau_s, "dev_rms_warmup_s": dev_rms_warmup_s,
         "lift_baseline_tau_s": lift_baseline_tau_s, "lift_hold_s": lift_hold_s,
         "deg2rad": math.pi / 180.0, "two": 2.0, "lr_tau_s": lr_tau_s,
+        "dead_enabled": on[cfg.dead.enabled], "dead_max_reading": cfg.dead.max_reading_mps,
     }
     assert sorted(values) == sorted(K.CONFIG), set(values) ^ set(K.CONFIG)
     out = np.zeros(K.N_CONFIG)
@@ -191,6 +192,10 @@ class LiftView:
     @property
     def gap_mps(self) -> float | None:
         return _optional(self._st, K.L_HAVE_GAP, K.L_GAP)
+
+    @property
+    def v_lift_mps(self) -> float | None:
+        return _optional(self._st, K.L_HAVE_GAP, K.L_VLIFT)
 
     @property
     def gap_rms_mps(self) -> float | None:

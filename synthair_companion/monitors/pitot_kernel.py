@@ -2,15 +2,16 @@
 
 A pitot sample runs the residual low-pass and its noise RMS, the ramp GLR (window,
 periodic evaluation, baseline), the CUSUM, the lift reference (three low-passes and
-an RLS fit), the lift test and six persistence criteria: some two hundred attribute
-reads and writes across a dozen objects, 57 us a sample in Python. This kernel keeps
-the same state in one float array (plus the GLR window's 3 x n array) and does the
-same operations in the same order as the objects (``criteria.FilteredSignal`` and
-``Persistence``, ``glr.RampGlr``, ``cusum.Cusum``, ``lift.LiftReference``,
-``core.butterworth.ScalarButter2`` with ``butter2_coefficients``, and
-``pitot.PitotMonitor`` itself), so the numbers are the same to the last bit
-(``tests/test_compiled_paths.py``). It returns which criterion fired (or that a
-latched fault cleared) and why verdicts are suspended; ``PitotMonitor`` builds the
+an RLS fit), the lift test, the dead-pitot test and six persistence criteria: some
+two hundred attribute reads and writes across a dozen objects, 57 us a sample in
+Python. This kernel keeps the same state in one float array (plus the GLR window's
+3 x n array) and does the same operations in the same order as the objects
+(``criteria.FilteredSignal`` and ``Persistence``, ``glr.RampGlr``, ``cusum.Cusum``,
+``lift.LiftReference``, ``core.butterworth.ScalarButter2`` with
+``butter2_coefficients``, and ``pitot.PitotMonitor`` itself), so the numbers are the
+same to the last bit (``tests/test_compiled_paths.py``). It returns which criterion
+fired (or that a latched fault cleared) and why verdicts are suspended;
+``PitotMonitor`` builds the
 events, and only when one fires.
 
 Bit-identical floating point: no fastmath; Python's ``min``/``max`` are ``_pmin``/
@@ -143,7 +144,13 @@ M_LR_Y = 139
 M_LR_N = 140
 M_LR_MS = 141
 M_LR_M = 142
-N_STATE = 143
+# the dead-pitot test: the lift reference was offered at this sample (``_lift_offered``),
+# V_lift [m/s] (``LiftReference.v_lift_mps``, valid with L_HAVE_GAP), and the margin its
+# event reports
+M_LIFT_OFFERED = 143
+L_VLIFT = 144
+E_DEAD_MARGIN = 145
+N_STATE = 146
 #: the blocks: first slot -> size
 BLOCKS = {P_STUCK: PS_SIZE, P_HIGH: PS_SIZE, P_LOW: PS_SIZE, P_DER: PS_SIZE,
           P_LIFT: PS_SIZE, P_HEALTHY: PS_SIZE, R_LP: LP_SIZE, L_LP_FZ: LP_SIZE,
@@ -206,7 +213,9 @@ K_LIFT_HOLD_S = 52
 K_DEG2RAD = 53  # math.radians' factor, pi / 180
 K_TWO = 54  # the exponent of Python's x ** 2 (see the module text)
 K_LR_TAU_S = 55  # pitot.LR_TAU_S
-N_CONFIG = 56
+K_DEAD_ENABLED = 56
+K_DEAD_MAX_READING = 57
+N_CONFIG = 58
 
 #: name -> index, for Python callers
 STATE = {n: i for n, i in globals().items() if n[:2] in ("M_", "P_", "R_", "C_", "G_",
@@ -220,7 +229,7 @@ REASON_MASK = 7
 #: ``code >> EVENT_SHIFT``: the criterion that fired, or a latched fault cleared
 EVENT_SHIFT = 4
 (EV_NONE, EV_DERIVATIVE, EV_HIGH, EV_LIFT, EV_GLR, EV_LOW, EV_CUSUM, EV_STUCK,
- EV_CLEARED) = range(9)
+ EV_CLEARED, EV_DEAD) = range(10)
 #: result when a low-pass cannot be designed (``butter2_coefficients`` raises)
 BAD_CUTOFF = -1
 #: result, the state untouched, when the GLR window array has no free column: the
@@ -454,7 +463,8 @@ def _lift_reference_nb(st, cf, t_s, pitot, fz_in, alpha_rad, wingborne,
         return
     k = st[L_TH0] + st[L_TH1] * a
     if st[L_LEARNT_S] >= cf[K_LIFT_WARMUP_S] / 2 and k > 1e-5:
-        st[L_GAP] = math.sqrt(-fz / k) - v
+        st[L_VLIFT] = math.sqrt(-fz / k)
+        st[L_GAP] = st[L_VLIFT] - v
         st[L_HAVE_GAP] = 1.0
     if learn and dt > 0.0:
         _rls(st, cf, dt, -fz / (v * v), a)
@@ -508,8 +518,10 @@ def _lift_test_nb(st, cf, t_s, pitot, rf, faulty, noise_known, converging, fz, h
             or not noise_known or st[M_LIFT_DEV_N] < cf[K_DEV_RMS_WARMUP_S]
             or converging):
         st[M_LIFT_C] = 0.0
+        st[M_LIFT_OFFERED] = 0.0
         _persist(st, P_LIFT, t_s, False, cf[K_LIFT_TIME])
         return False
+    st[M_LIFT_OFFERED] = 1.0
     dev_rms = math.sqrt(st[M_LIFT_DEV_MS])
     z_dev = _pmax(cf[K_LIFT_MIN_MPS], cf[K_LIFT_K_SIGMA] * dev_rms)
     z_gap = _pmax(cf[K_LIFT_MIN_MPS], cf[K_LIFT_K_SIGMA] * gap_rms)
@@ -617,7 +629,11 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
                  and cs >= cf[K_CUSUM_H])
     hit_lift = _lift_test(st, cf, t_s, pitot, rf, faulty, noise_known, converging, fz,
                           have_fz, hover, have_hover, alpha_deg)
-    if not faulty and not hit_der and not hit_high:
+    # PitotMonitor._dead_test (M_LIFT_OFFERED implies L_HAVE_GAP, so L_VLIFT is current)
+    hit_dead = (cf[K_DEAD_ENABLED] != 0.0 and st[M_LIFT_OFFERED] != 0.0
+                and st[L_HAVE_GAP] != 0.0 and pitot <= cf[K_DEAD_MAX_READING]
+                and airspeed - pitot >= z_high and st[L_VLIFT] - pitot >= z_high)
+    if not faulty and not hit_der and not hit_high and not hit_dead:
         dtl = t_s - st[M_PREV_T] if have_prev_t else 0.0
         _learn_noise(st, cf, dtl)
         if (st[C_HAVE_BASELINE] != 0.0 and 0 < dtl and dtl < 1.0
@@ -635,7 +651,10 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
     st[M_PREV_T], st[M_HAVE_PREV_T] = t_s, 1.0
     st[E_RF], st[E_DRF], st[E_Z_DER] = rf, drf, z_der
     if not faulty:
-        if hit_der:
+        if hit_dead:
+            ev, held = EV_DEAD, 0.0
+            st[E_DEAD_MARGIN] = z_high
+        elif hit_der:
             ev, held = EV_DERIVATIVE, _held(st, P_DER)
         elif hit_high:
             ev, held = EV_HIGH, _held(st, P_HIGH)
