@@ -89,8 +89,12 @@ def plot(results: Sequence[StepResult], events: Sequence[Event], path: Path,
         col = "tab:red" if e.state == "detected" else "tab:green"
         for axis in ax:
             axis.axvline(x, color=col, lw=0.8, alpha=0.7)
-        ax[0].annotate(f"{e.kind.replace('_fault', '')} {e.state}", (x, ax[0].get_ylim()[1]),
-                       fontsize=7, rotation=90, va="top", ha="right", color=col)
+        # on a white box just inside the top edge: over the curves it would be unreadable
+        ax[0].annotate(f"{e.kind.replace('_fault', '')} {e.state}", (x, 0.98),
+                       xycoords=("data", "axes fraction"), fontsize=7, rotation=90,
+                       va="top", ha="right", color=col,
+                       bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none",
+                             "alpha": 0.85})
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
