@@ -271,6 +271,32 @@ def test_truth_model_is_the_profile_model_without_perturbation():
     assert all(0.85 <= r <= 1.15 for r in ratios) and any(abs(r - 1) > 0.01 for r in ratios)
 
 
+def test_perturbing_by_term_scales_each_force_term_by_one_factor():
+    """``perturb_by="term"``: the truth's pusher thrust is the nominal one times a
+    single factor at every RPM and airspeed (by coefficient it is not: there the
+    cruise thrust, a difference of large terms, can be off by more than the fraction),
+    and every term's factor stays within +-15 %."""
+    by_term = Simulation(SimConfig("vsqp-transition", seed=5, perturb_by="term"))
+    by_coef = Simulation(SimConfig("vsqp-transition", seed=5))
+
+    def thrust(p, rpm, u):
+        return p.prop_k1 * rpm * rpm + p.prop_k2 * rpm * u + p.prop_k3 * u
+
+    for sim, single in ((by_term, True), (by_coef, False)):
+        t, n = sim.truth, sim.nominal
+        ratios = [thrust(t, rpm, u) / thrust(n, rpm, u)
+                  for rpm, u in ((4000.0, 6.0), (9500.0, 16.5), (11000.0, 22.0))]
+        assert (np.ptp(ratios) < 1e-12) == single, ratios
+    t, n = by_term.truth, by_term.nominal
+    wing_x = [a / b for a, b in zip(t.wing_kx[:3], n.wing_kx[:3], strict=True)]
+    assert np.ptp(wing_x) < 1e-12 and 0.85 <= wing_x[0] <= 1.15
+    assert t.hov_kx / n.hov_kx == pytest.approx(t.hov_ky / n.hov_ky, rel=1e-12)
+    assert all(0.85 <= r <= 1.15 for r in (t.fus_kx / n.fus_kx, t.hov_kz / n.hov_kz,
+                                            thrust(t, 9500.0, 16.5) / thrust(n, 9500.0, 16.5)))
+    with pytest.raises(ValueError, match="perturb by"):
+        Simulation(SimConfig("vsqp-transition", seed=5, perturb_by="axis"))
+
+
 # --------------------------------------------------------------------------- determinism
 def _digest(path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()

@@ -88,11 +88,11 @@ def evaluate(tlog: Path, truth_csv: Path, profile_name: str | Profile = "vsqp", 
 
 def run_seed(scenario: str, seed: int, workdir: Path, duration: float | None = None,
              perturbation: float = 0.15, profile: str = "vsqp",
-             estimator: str = "force-model") -> Accuracy:
+             estimator: str = "force-model", perturb_by: str = "coefficient") -> Accuracy:
     tlog = workdir / f"{scenario}-{seed}.tlog"
     truth = workdir / f"{scenario}-{seed}.truth.csv"
     simulate_to_files(SimConfig(scenario, seed=seed, duration_s=duration,
-                                perturbation=perturbation), tlog, truth)
+                                perturbation=perturbation, perturb_by=perturb_by), tlog, truth)
     return evaluate(tlog, truth, profile, seed=seed, estimator=estimator)
 
 
@@ -102,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--perturbation", type=float, default=0.15)
+    ap.add_argument("--perturb-by", choices=("coefficient", "term"), default="coefficient",
+                    help="each coefficient its own factor (default), or one per force term")
     ap.add_argument("--profile", default="vsqp", help="vehicle profile (default vsqp)")
     ap.add_argument("--estimator", default="force-model",
                     help="estimator variant (default force-model)")
@@ -110,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         wd = args.keep or Path(tmp)
         wd.mkdir(parents=True, exist_ok=True)
-        print(f"{args.scenario}, perturbation +-{100 * args.perturbation:g} %, estimator "
+        print(f"{args.scenario}, perturbation +-{100 * args.perturbation:g} % by "
+              f"{args.perturb_by}, estimator "
               f"{args.estimator}, profile {args.profile}; RMS (mean) of airspeed error [m/s],"
               " valid outputs")
         print(f"{'seed':>4}  " + "  ".join(f"{p:>16}" for p in (*PHASES, "overall"))
@@ -118,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         ok = True
         for seed in args.seeds:
             acc = run_seed(args.scenario, seed, wd, args.duration, args.perturbation,
-                           args.profile, args.estimator)
+                           args.profile, args.estimator, args.perturb_by)
             cells = [f"{acc.rms[p]:6.2f} ({acc.mean[p]:+5.2f})".rjust(16)
                      for p in (*PHASES, "overall")]
             print(f"{seed:>4}  " + "  ".join(cells) + f"  {acc.rms_all_outputs:11.2f}")

@@ -27,6 +27,7 @@ from synthair_companion.sim.jsbsim_flight import (
     jsbsim_scenario_help,
 )
 from synthair_companion.sim.scenarios import SCENARIOS, scenario_help
+from synthair_companion.sim.vehicles import PERTURB_BY
 
 #: Every scenario this command flies: the built-in simulator's, then JSBSim's.
 ALL_SCENARIOS: tuple[str, ...] = (*SCENARIOS, *JSBSIM_SCENARIOS)
@@ -67,6 +68,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--perturbation", type=float, default=0.15,
                    help="truth coefficients = nominal x (1 + U(-p, p)) (default 0.15; "
                    "built-in scenarios only: JSBSim's aircraft is its own truth)")
+    p.add_argument("--perturb-by", choices=PERTURB_BY, default="coefficient",
+                   help="coefficient: each force coefficient its own factor (default); "
+                   "term: one factor per force term of the model, so no term is more "
+                   "than p wrong anywhere")
     p.add_argument("--truth-wind", choices=("total", "mean"), default="total",
                    help="truth wind/airspeed: total = steady + turbulence (the true airspeed, "
                    "default) or mean = steady wind only (SITL truth convention)")
@@ -95,7 +100,8 @@ def _config(args) -> SimConfig:
         if path is not None and not path.resolve().parent.is_dir():
             raise UsageError(f"{path}: directory does not exist")
     return SimConfig(args.scenario, seed=args.seed, duration_s=args.duration, faults=faults,
-                     perturbation=args.perturbation, wind_mps=args.wind,
+                     perturbation=args.perturbation, perturb_by=args.perturb_by,
+                     wind_mps=args.wind,
                      wind_from_deg=args.wind_from, turbulence=args.turbulence,
                      truth_wind=args.truth_wind)
 

@@ -77,6 +77,9 @@ class SimConfig:
     faults: list[str] = field(default_factory=list)
     #: Truth coefficients = nominal x (1 + U(-p, p)); 0 = the estimator's own model.
     perturbation: float = 0.15
+    #: "coefficient": each coefficient its own factor; "term": one per force term
+    #: (``vehicles.perturb_model``).
+    perturb_by: str = "coefficient"
     wind_mps: float | None = None
     wind_from_deg: float | None = None
     turbulence: str | None = None
@@ -116,7 +119,8 @@ class Simulation:
         (r_pert, r_wind, r_imu, r_ahrs, r_gnss, r_pitot, r_esc, r_misc, r_beta,
          r_split) = (np.random.default_rng(s) for s in ss.spawn(10))
         nominal = spec.profile.model
-        self.truth_model_section = perturb_model(nominal, cfg.perturbation, r_pert)
+        self.truth_model_section = perturb_model(nominal, cfg.perturbation, r_pert,
+                                                 cfg.perturb_by)
         self.truth = ForceParams.from_model(self.truth_model_section)
         self.nominal = ForceParams.from_model(nominal)
         sc = self.scenario

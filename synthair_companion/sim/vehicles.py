@@ -172,13 +172,31 @@ class ForceParams:
         )
 
 
-def perturb_model(model: ModelSection, fraction: float, rng: np.random.Generator) -> ModelSection:
-    """A copy of ``model`` with every force coefficient multiplied by 1 + U(-f, f)
-    (thresholds such as min_rpm and the alpha limit are kept)."""
+#: How the truth's model is perturbed (``perturb_model``).
+PERTURB_BY = ("coefficient", "term")
+
+
+def perturb_model(model: ModelSection, fraction: float, rng: np.random.Generator,
+                  by: str = "coefficient") -> ModelSection:
+    """A copy of ``model`` with its force coefficients multiplied by 1 + U(-f, f)
+    (thresholds such as min_rpm and the alpha limit are kept).
+
+    ``by="coefficient"`` (the default): every coefficient its own factor. Where a force
+    is a small difference of large terms that is far more than f of the force: the
+    VSQP pusher's cruise thrust K1 RPM^2 + K2 RPM u + K3 u is 36.0 - 8.3 - 4.4 = 23.3 N,
+    so 15 % of K1 alone is 23 % of it. ``by="term"``: one factor per force term of the
+    model (fuselage x; fuselage y; hover-rotor drag x/y; hover thrust; the pusher's
+    thrust, K1-K3 together; wing x, its K0-K2 together and K3, the skew offset, on its
+    own; wing z likewise; wing y), so no term is more than f wrong at any operating
+    point. Both draw from ``rng``; the two give different truths for one seed."""
+    if by not in PERTURB_BY:
+        raise ValueError(f"perturb by {by!r}: choose from {', '.join(PERTURB_BY)}")
 
     def f() -> float:
         return 1.0 + float(rng.uniform(-fraction, fraction)) if fraction > 0 else 1.0
 
+    if by == "term":
+        return _perturb_terms(model, f)
     upd: dict = {}
     if model.fuselage is not None:
         fu = model.fuselage
@@ -202,6 +220,34 @@ def perturb_model(model: ModelSection, fraction: float, rng: np.random.Generator
                 "ky": w.ky * f(),
             }
         )
+    return model.model_copy(update=upd)
+
+
+def _perturb_terms(model: ModelSection, f) -> ModelSection:
+    """``perturb_model(by="term")``: ``f()`` draws one factor per force term."""
+    upd: dict = {}
+    if model.fuselage is not None:
+        fu = model.fuselage
+        fx, fy = f(), f()
+        upd["fuselage"] = fu.model_copy(
+            update={"kx": fu.kx * fx, "ky_beta": fu.ky_beta * fy, "ky_v": fu.ky_v * fy})
+    if model.hover is not None:
+        h = model.hover
+        drag, thrust = f(), f()
+        upd["hover"] = h.model_copy(update={"kx": h.kx * drag, "ky": h.ky * drag,
+                                            "kz": h.kz * thrust})
+    if model.propeller is not None:
+        p = model.propeller
+        t = f()
+        upd["propeller"] = p.model_copy(update={"k1": p.k1 * t, "k2": p.k2 * t, "k3": p.k3 * t})
+    if model.wing is not None:
+        w = model.wing
+        x, x3, z, z3, y = f(), f(), f(), f(), f()
+        upd["wing"] = w.model_copy(update={
+            "kx": [w.kx[0] * x, w.kx[1] * x, w.kx[2] * x, w.kx[3] * x3],
+            "kz": [w.kz[0] * z, w.kz[1] * z, w.kz[2] * z, w.kz[3] * z3],
+            "ky": w.ky * y,
+        })
     return model.model_copy(update=upd)
 
 
