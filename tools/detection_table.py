@@ -2,6 +2,10 @@
 re-implementations of ArduPilot's and PX4's published pitot checks (issue 3).
 
     .venv/bin/python tools/detection_table.py [--onsets 30 45 60 75 90 100] [--markdown]
+        [--config FILE]
+
+``--config``: a service config TOML whose ``[monitors]`` replace our defaults (for
+instance what ``synthair thresholds`` proposes); the estimator stays ``kinematic``.
 
 Faults are written into the tlog with ``synthair_companion.faults.rewrite_tlog`` (valid
 CRCs), then every check runs on the same rewritten log. Times are seconds from the fault
@@ -18,6 +22,7 @@ from pathlib import Path
 
 from synthair_companion.faults import parse_fault, rewrite_tlog
 from synthair_companion.mavlink.tlog import iter_tlog
+from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.peers import (
     ArduPilotAirspeedHealth,
     Px4AirspeedValidator,
@@ -27,6 +32,7 @@ from synthair_companion.monitors.peers import (
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
+from synthair_companion.settings.service import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 ALFA = ROOT.parent / "shared" / "data" / "alfa_carbonz_2018-07-18_engine_failure.tlog"
@@ -40,9 +46,10 @@ FAULTS = (
 )
 
 
-def detect(log: Path, onset: float, t0: float) -> dict[str, float | None]:
+def detect(log: Path, onset: float, t0: float,
+           monitors: MonitorsSection | None = None) -> dict[str, float | None]:
     prof = load_profile("kinematic")
-    mp = MonitoredPipeline(prof)
+    mp = MonitoredPipeline(prof, cfg=monitors)
     run = process_tlog(log, prof, end_s=END_S, pipeline=mp)
     ours = next((e.t_s - t0 - onset for e in mp.events
                  if e.kind == "pitot_fault" and e.state == "detected"
@@ -65,11 +72,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--onsets", type=float, nargs="+", default=[30, 45, 60, 75, 90, 100])
     ap.add_argument("--markdown", action="store_true")
+    ap.add_argument("--config", type=Path,
+                    help="service config TOML: its [monitors] replace the defaults")
     args = ap.parse_args(argv)
+    monitors = load_config(args.config)[1].monitors if args.config else None
     t0 = next(iter_tlog(ALFA)).rx_s
     cols = ("synthair", "ArduPilot", "ArduPilot*", "PX4")
     with tempfile.TemporaryDirectory() as tmp:
-        healthy = detect(ALFA, 0.0, t0)
+        healthy = detect(ALFA, 0.0, t0, monitors)
         print("healthy log, false alarms: " + ", ".join(
             f"{k} {'none' if v is None else f'at {v:.1f} s'}" for k, v in healthy.items()))
         head = "| fault | onset [s] | " + " | ".join(cols) + " |"
@@ -82,7 +92,7 @@ def main(argv=None) -> int:
                     continue  # the log ends before a slow drift grows large
                 out = Path(tmp) / "f.tlog"
                 rewrite_tlog(ALFA, out, [parse_fault(spec.format(t=onset))], seed=1)
-                d = detect(out, onset, t0)
+                d = detect(out, onset, t0, monitors)
                 row = f"| {name} | {onset:.0f} | " + " | ".join(fmt(d[c]) for c in cols) + " |"
                 print(row if args.markdown else row.replace("|", " "), flush=True)
     print("ArduPilot* = ArduPilot without its 'airspeed <= 0 is not judged' early return "
