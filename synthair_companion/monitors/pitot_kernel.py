@@ -11,8 +11,7 @@ Python. This kernel keeps the same state in one float array (plus the GLR window
 ``butter2_coefficients``, and ``pitot.PitotMonitor`` itself), so the numbers are the
 same to the last bit (``tests/test_compiled_paths.py``). It returns which criterion
 fired (or that a latched fault cleared) and why verdicts are suspended;
-``PitotMonitor`` builds the
-events, and only when one fires.
+``PitotMonitor`` builds the events, and only when one fires.
 
 Bit-identical floating point: no fastmath; Python's ``min``/``max`` are ``_pmin``/
 ``_pmax`` (the first argument unless the second compares smaller/larger, so NaN
