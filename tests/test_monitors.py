@@ -168,6 +168,41 @@ def test_recovery_is_automatic_after_the_healthy_period(tmp_path):
     assert clr[0].detail["was"] == det[0].criterion
 
 
+def _pitot_events(src, spec, profile, tmp_path, end=None):
+    out = tmp_path / "faulty.tlog"
+    rewrite_tlog(src, out, [parse_fault(spec)], seed=1)
+    prof = load_profile(profile)
+    mp = MonitoredPipeline(prof)
+    process_tlog(out, prof, pipeline=mp, keep_results=False, end_s=end)
+    t0 = next(iter_tlog(src)).rx_s
+    return [(e.t_s - t0, e.state) for e in mp.events if e.kind == "pitot_fault"]
+
+
+@pytest.mark.parametrize(("spec", "fault_end"), [("pitot-drop@150/5", 155.0),
+                                                 ("pitot-ramp@200:-2.5/10", 210.0)])
+def test_a_noisy_healthy_pitot_recovers_after_the_healthy_period(tmp_path, spec, fault_end):
+    """The SITL plane's healthy residual passes the low threshold in 5-10 % of its
+    samples and its estimator's bias wanders (2.3 m/s within the ramp's 12 s): judged
+    sample by sample against a fixed 3 m/s, the 5 s drop stayed latched until 215 s and
+    the ramp until the log ended. On the residual's 1 s low-pass, and on the fault's
+    side only to 2 RMS, both clear 6-7 s after the pitot is healthy again."""
+    ev = _pitot_events(SITL_PLANE, spec, "fixedwing", tmp_path)
+    assert [s for _, s in ev] == ["detected", "cleared"], ev
+    assert fault_end + 5.0 <= ev[1][0] <= fault_end + 9.0, ev
+
+
+def test_a_growing_drift_is_not_recovered_while_it_grows(tmp_path):
+    """The lift test catches a -0.1 m/s^2 drift at 1.9 m/s, below the low threshold:
+    a recovery bounded by the low threshold alone (a draft of this rule) let the pitot
+    flap between failed and healthy, 4 detections before the drift ended. Bounded on
+    the fault's side by 2 RMS of the healthy residual (0.9 m/s here), it stays latched
+    until the drift stops at 70 s."""
+    ev = _pitot_events(ALFA, "pitot-ramp@30:-0.1/40", "kinematic", tmp_path,
+                       end=ALFA_ENGINE_FAILURE_S)
+    assert [s for _, s in ev] == ["detected", "cleared"], ev
+    assert ev[0][0] < 70.0 and 75.0 <= ev[1][0] <= 78.0, ev
+
+
 def test_frozen_pitot_is_detected(tmp_path):
     dt, ev = _first(_events(_inject(tmp_path, "pitot-frozen@60")), "pitot_fault", 60.0)
     assert dt is not None and dt <= 2.6 and ev.criterion == "stuck"

@@ -108,6 +108,13 @@ class PitotMonitor:
         self._lift_c = 0.0
         self._lift_offered = False
         self._lift_t: float | None = None
+        # the recovery test's low-pass of the residual (around the CUSUM baseline) [m/s]
+        # and the time of its last sample [s]; None until a latched sample starts it
+        self._rec_y: float | None = None
+        self._rec_t: float | None = None
+        # the sign of the residual (around the CUSUM baseline) when the fault was
+        # detected: -1 read low, +1 high, 0 neither
+        self._rec_sign = 0.0
         self._lift_base: float | None = None
         self._lift_hold_s = 0.0
         # healthy mean square of the lift test's residual drop (around its own baseline)
@@ -285,9 +292,31 @@ class PitotMonitor:
         # latched: recover after a sustained healthy period
         # healthy again: the filtered residual back near the estimator's own bias and
         # steady (the change detectors' windows still hold the fault; they restart)
+        # Judged on the residual's low-pass over recovery_lowpass_s: a healthy but noisy
+        # pitot (the SITL plane's: excursions past the low threshold in 5-10 % of its
+        # samples) would otherwise restart the healthy period at every excursion, and a
+        # 5 s fault there stayed latched for 60 s. On the fault's side (the sign of the
+        # residual when it was detected) the bound is recovery_k_sigma times the healthy
+        # residual's RMS (the configured noise until that is learnt), never above the
+        # low threshold: a drift caught at 1.9 m/s by the lift test must not count as
+        # healthy while it grows. On the other side it is the low threshold: the
+        # estimator's own bias wanders while the baseline is frozen (SITL plane: 2.3 m/s
+        # in the 12 s of a ramp fault), and a pitot reading above where it read low is
+        # not that fault.
+        rec_noise = dev_rms if self._noise_known else cfg.glr.noise_mps
+        rec_bound = min(z_low, cfg.recovery_k_sigma * rec_noise)
+        d = rf - (self.cusum.baseline or 0.0)
+        dt_rec = t_s - self._rec_t if self._rec_t is not None else 0.0
+        self._rec_t = t_s
+        if self._rec_y is None or not 0.0 < dt_rec < 1.0:
+            self._rec_y = d
+        else:
+            self._rec_y += min(dt_rec / cfg.recovery_lowpass_s, 1.0) * (d - self._rec_y)
         healthy = (
-            abs(rf - (self.cusum.baseline or 0.0)) < cfg.low.threshold
-            and abs(drf) < z_der / 2 and not stuck and reason is None
+            self._rec_sign * self._rec_y < rec_bound and -self._rec_sign * self._rec_y < z_low
+            and (self._rec_sign != 0.0 or abs(self._rec_y) < rec_bound)
+            and abs(d) < z_high and abs(drf) < z_der
+            and not stuck and reason is None
         )
         if self.p_healthy.update(t_s, healthy):
             return [self._clear(t_s, self._detail(rf, drf, z_der, pitot_tas, syn))]
@@ -501,10 +530,14 @@ class PitotMonitor:
         self.criterion = criterion
         self.detected_at = t_s
         self.detections += 1
+        d = self.res.value - (self.cusum.baseline or 0.0)
+        sign = 1.0 if d > 0.0 else -1.0 if d < 0.0 else 0.0
         if self._state is not None:
-            PC.detect_state(self._state)
+            PC.detect_state(self._state, sign)
         else:
             self.p_healthy.reset()
+            self._rec_y = self._rec_t = None
+            self._rec_sign = sign
         detail["t_sample_s"] = t_s
         return Event(self._rx, "pitot_fault", "detected", criterion, detail)
 

@@ -68,6 +68,8 @@ def kernel_config(cfg: PitotSection, glr: RampGlr, lift: LiftReference,
         "lift_baseline_tau_s": lift_baseline_tau_s, "lift_hold_s": lift_hold_s,
         "deg2rad": math.pi / 180.0, "two": 2.0, "lr_tau_s": lr_tau_s,
         "dead_enabled": on[cfg.dead.enabled], "dead_max_reading": cfg.dead.max_reading_mps,
+        "recovery_lowpass_s": cfg.recovery_lowpass_s,
+        "recovery_k_sigma": cfg.recovery_k_sigma,
     }
     assert sorted(values) == sorted(K.CONFIG), set(values) ^ set(K.CONFIG)
     out = np.zeros(K.N_CONFIG)
@@ -86,10 +88,13 @@ def initial_state(lift: LiftReference) -> np.ndarray:
     return st
 
 
-def detect_state(st: np.ndarray) -> None:
-    """``_detect``: latched, and the healthy period starts afresh."""
+def detect_state(st: np.ndarray, sign: float) -> None:
+    """``_detect``: latched, and the healthy period starts afresh (``sign``: the
+    residual's when the fault was detected)."""
     st[K.M_FAULTY] = 1.0
     st[K.P_HEALTHY + K.PS_HAVE_SINCE] = 0.0
+    st[K.M_HAVE_REC_Y] = st[K.M_HAVE_REC_T] = 0.0
+    st[K.M_REC_SIGN] = sign
 
 
 def clear_state(st: np.ndarray) -> None:

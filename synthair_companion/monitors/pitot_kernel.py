@@ -149,7 +149,13 @@ M_LR_M = 142
 M_LIFT_OFFERED = 143
 L_VLIFT = 144
 E_DEAD_MARGIN = 145
-N_STATE = 146
+# the recovery test's low-pass of the residual (``_rec_y``) and its last time (``_rec_t``)
+M_REC_Y = 146
+M_HAVE_REC_Y = 147
+M_REC_T = 148
+M_HAVE_REC_T = 149
+M_REC_SIGN = 150  # ``_rec_sign``
+N_STATE = 151
 #: the blocks: first slot -> size
 BLOCKS = {P_STUCK: PS_SIZE, P_HIGH: PS_SIZE, P_LOW: PS_SIZE, P_DER: PS_SIZE,
           P_LIFT: PS_SIZE, P_HEALTHY: PS_SIZE, R_LP: LP_SIZE, L_LP_FZ: LP_SIZE,
@@ -214,7 +220,9 @@ K_TWO = 54  # the exponent of Python's x ** 2 (see the module text)
 K_LR_TAU_S = 55  # pitot.LR_TAU_S
 K_DEAD_ENABLED = 56
 K_DEAD_MAX_READING = 57
-N_CONFIG = 58
+K_RECOVERY_LOWPASS_S = 58
+K_RECOVERY_K_SIGMA = 59
+N_CONFIG = 60
 
 #: name -> index, for Python callers
 STATE = {n: i for n, i in globals().items() if n[:2] in ("M_", "P_", "R_", "C_", "G_",
@@ -676,7 +684,19 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
     # latched: healthy again when the filtered residual is back near the estimator's
     # own bias and steady
     base = st[C_BASELINE] if st[C_HAVE_BASELINE] != 0.0 and st[C_BASELINE] != 0.0 else 0.0
-    healthy = (abs(rf - base) < cf[K_LOW_THRESHOLD] and abs(drf) < z_der / 2
+    rec_noise = dev_rms if noise_known else cf[K_GLR_NOISE]
+    rec_bound = _pmin(z_low, cf[K_RECOVERY_K_SIGMA] * rec_noise)
+    d = rf - base
+    dt_rec = t_s - st[M_REC_T] if st[M_HAVE_REC_T] != 0.0 else 0.0
+    st[M_REC_T], st[M_HAVE_REC_T] = t_s, 1.0
+    if st[M_HAVE_REC_Y] == 0.0 or not (0.0 < dt_rec and dt_rec < 1.0):
+        st[M_REC_Y], st[M_HAVE_REC_Y] = d, 1.0
+    else:
+        st[M_REC_Y] += _pmin(dt_rec / cf[K_RECOVERY_LOWPASS_S], 1.0) * (d - st[M_REC_Y])
+    sign, y = st[M_REC_SIGN], st[M_REC_Y]
+    healthy = (sign * y < rec_bound and -sign * y < z_low
+               and (sign != 0.0 or abs(y) < rec_bound)
+               and abs(d) < z_high and abs(drf) < z_der
                and not stuck and reason == NO_REASON)
     if _persist(st, P_HEALTHY, t_s, healthy, cf[K_RECOVERY_S]):
         return (EV_CLEARED << EVENT_SHIFT) | reason
