@@ -184,8 +184,9 @@ def test_a_noisy_healthy_pitot_recovers_after_the_healthy_period(tmp_path, spec,
     """The SITL plane's healthy residual passes the low threshold in 5-10 % of its
     samples and its estimator's bias wanders (2.3 m/s within the ramp's 12 s): judged
     sample by sample against a fixed 3 m/s, the 5 s drop stayed latched until 215 s and
-    the ramp until the log ended. On the residual's 1 s low-pass, and on the fault's
-    side only to 2 RMS, both clear 6-7 s after the pitot is healthy again."""
+    the ramp until the log ended. Judged on the residual's 1 s low-pass, with the
+    bounds of PitotSection.recovery_k_sigma, both clear about 6 s after the pitot is
+    healthy again."""
     ev = _pitot_events(SITL_PLANE, spec, "fixedwing", tmp_path)
     assert [s for _, s in ev] == ["detected", "cleared"], ev
     assert fault_end + 5.0 <= ev[1][0] <= fault_end + 9.0, ev
@@ -195,8 +196,9 @@ def test_a_growing_drift_is_not_recovered_while_it_grows(tmp_path):
     """The lift test catches a -0.1 m/s^2 drift at 1.9 m/s, below the low threshold:
     a recovery bounded by the low threshold alone (a draft of this rule) let the pitot
     flap between failed and healthy, 4 detections before the drift ended. Bounded on
-    the fault's side by 2 RMS of the healthy residual (0.9 m/s here), it stays latched
-    until the drift stops at 70 s."""
+    the fault's side by half the residual at detection or 2 RMS of the healthy residual
+    (0.9 m/s here), whichever is larger, it stays latched until the drift stops at
+    70 s."""
     ev = _pitot_events(ALFA, "pitot-ramp@30:-0.1/40", "kinematic", tmp_path,
                        end=ALFA_ENGINE_FAILURE_S)
     assert [s for _, s in ev] == ["detected", "cleared"], ev

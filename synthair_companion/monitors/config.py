@@ -176,13 +176,15 @@ class PitotSection(_Strict):
     timeout_s: Pos = 1.0
     #: Sustained healthy period before a detected fault clears (and is reported).
     recovery_s: Pos = 5.0
-    #: Healthy means: the residual's low-pass over recovery_lowpass_s [s] within
+    #: Healthy means: the residual's low-pass over recovery_lowpass_s [s], on the side
+    #: the fault read, within half the residual at detection but at least
     #: recovery_k_sigma times the healthy residual's RMS around its baseline (the GLR's
-    #: noise_mps until that is learnt) and never beyond the low threshold; the residual
-    #: itself below the high threshold and its rate below the derivative one (both as
-    #: detection has them). The low-pass keeps brief excursions of a noisy but healthy
-    #: pitot from restarting the period. Healthy flights keep that low-pass within
-    #: 1.1 RMS (SITL plane and quadplane) and 2.3 RMS (the real flight).
+    #: noise_mps until that is learnt), and on either side never beyond the low
+    #: threshold; the residual itself below the high threshold and its rate below the
+    #: derivative one (both as detection has them). The low-pass keeps brief
+    #: excursions of a noisy but healthy pitot from restarting the period. Healthy
+    #: flights keep it within 1.1 RMS (SITL plane and quadplane) and 2.3 RMS (the
+    #: real flight).
     recovery_lowpass_s: Pos = 1.0
     recovery_k_sigma: Pos = 2.0
     #: After a sensor fault that degrades the estimate clears, pitot verdicts wait this

@@ -113,8 +113,9 @@ class PitotMonitor:
         self._rec_y: float | None = None
         self._rec_t: float | None = None
         # the sign of the residual (around the CUSUM baseline) when the fault was
-        # detected: -1 read low, +1 high, 0 neither
+        # detected: -1 read low, +1 high, 0 neither; and its size [m/s]
         self._rec_sign = 0.0
+        self._rec_level = 0.0
         self._lift_base: float | None = None
         self._lift_hold_s = 0.0
         # healthy mean square of the lift test's residual drop (around its own baseline)
@@ -296,19 +297,23 @@ class PitotMonitor:
         # pitot (the SITL plane's: excursions past the low threshold in 5-10 % of its
         # samples) would otherwise restart the healthy period at every excursion, and a
         # 5 s fault there stayed latched for 60 s. On the fault's side (the sign of the
-        # residual when it was detected) the bound is recovery_k_sigma times the healthy
-        # residual's RMS (the configured noise until that is learnt), never above the
-        # low threshold: a drift caught at 1.9 m/s by the lift test must not count as
-        # healthy while it grows. On the other side it is the low threshold: the
-        # estimator's own bias wanders while the baseline is frozen (SITL plane: 2.3 m/s
-        # in the 12 s of a ramp fault), and a pitot reading above where it read low is
-        # not that fault.
+        # residual when it was detected) the bound is half the residual at detection,
+        # but at least recovery_k_sigma times the healthy residual's RMS (the configured
+        # noise until that is learnt), and never above the low threshold: a drift that
+        # the lift test caught at 1.9 m/s must not count as healthy while it grows,
+        # while after a drop (detected at 10-20 m/s) a gust may take the healthy residual
+        # a few m/s that way (simulated quadplane). On the other side it is the low
+        # threshold: the estimator's own bias wanders while the baseline is frozen (SITL
+        # plane: 2.3 m/s in the 12 s of a ramp fault), and a pitot reading above where it
+        # read low is not that fault.
         rec_noise = dev_rms if self._noise_known else cfg.glr.noise_mps
-        rec_bound = min(z_low, cfg.recovery_k_sigma * rec_noise)
+        rec_bound = min(z_low, max(0.5 * self._rec_level, cfg.recovery_k_sigma * rec_noise))
         d = rf - (self.cusum.baseline or 0.0)
         dt_rec = t_s - self._rec_t if self._rec_t is not None else 0.0
         self._rec_t = t_s
-        if self._rec_y is None or not 0.0 < dt_rec < 1.0:
+        # restarted at every sample beyond the high threshold (not healthy anyway): the
+        # low-pass remembers the healthy readings, not the fault's level
+        if self._rec_y is None or not 0.0 < dt_rec < 1.0 or abs(d) >= z_high:
             self._rec_y = d
         else:
             self._rec_y += min(dt_rec / cfg.recovery_lowpass_s, 1.0) * (d - self._rec_y)
@@ -533,11 +538,11 @@ class PitotMonitor:
         d = self.res.value - (self.cusum.baseline or 0.0)
         sign = 1.0 if d > 0.0 else -1.0 if d < 0.0 else 0.0
         if self._state is not None:
-            PC.detect_state(self._state, sign)
+            PC.detect_state(self._state, sign, abs(d))
         else:
             self.p_healthy.reset()
             self._rec_y = self._rec_t = None
-            self._rec_sign = sign
+            self._rec_sign, self._rec_level = sign, abs(d)
         detail["t_sample_s"] = t_s
         return Event(self._rx, "pitot_fault", "detected", criterion, detail)
 

@@ -155,7 +155,8 @@ M_HAVE_REC_Y = 147
 M_REC_T = 148
 M_HAVE_REC_T = 149
 M_REC_SIGN = 150  # ``_rec_sign``
-N_STATE = 151
+M_REC_LEVEL = 151  # ``_rec_level``
+N_STATE = 152
 #: the blocks: first slot -> size
 BLOCKS = {P_STUCK: PS_SIZE, P_HIGH: PS_SIZE, P_LOW: PS_SIZE, P_DER: PS_SIZE,
           P_LIFT: PS_SIZE, P_HEALTHY: PS_SIZE, R_LP: LP_SIZE, L_LP_FZ: LP_SIZE,
@@ -685,11 +686,11 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
     # own bias and steady
     base = st[C_BASELINE] if st[C_HAVE_BASELINE] != 0.0 and st[C_BASELINE] != 0.0 else 0.0
     rec_noise = dev_rms if noise_known else cf[K_GLR_NOISE]
-    rec_bound = _pmin(z_low, cf[K_RECOVERY_K_SIGMA] * rec_noise)
+    rec_bound = _pmin(z_low, _pmax(0.5 * st[M_REC_LEVEL], cf[K_RECOVERY_K_SIGMA] * rec_noise))
     d = rf - base
     dt_rec = t_s - st[M_REC_T] if st[M_HAVE_REC_T] != 0.0 else 0.0
     st[M_REC_T], st[M_HAVE_REC_T] = t_s, 1.0
-    if st[M_HAVE_REC_Y] == 0.0 or not (0.0 < dt_rec and dt_rec < 1.0):
+    if st[M_HAVE_REC_Y] == 0.0 or not (0.0 < dt_rec and dt_rec < 1.0) or abs(d) >= z_high:
         st[M_REC_Y], st[M_HAVE_REC_Y] = d, 1.0
     else:
         st[M_REC_Y] += _pmin(dt_rec / cf[K_RECOVERY_LOWPASS_S], 1.0) * (d - st[M_REC_Y])
