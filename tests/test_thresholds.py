@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from conftest import ALFA
 
 from synthair_companion.cli import main
@@ -11,6 +12,8 @@ from synthair_companion.monitors.calibration import (
     max_sustained,
     p_hour,
     propose,
+    rice_proposal,
+    upcrossings,
 )
 from synthair_companion.settings.service import load_config
 
@@ -42,3 +45,46 @@ def test_command_writes_a_snippet_that_config_accepts(tmp_path, capsys):
     profile, service = load_config(out)
     assert service.monitors.pitot.derivative.threshold > 0
     assert service.monitors.pitot.high.threshold >= 5.5  # empirical: never looser than set
+    # the lift test is offered on this flight: three tail fits, the largest proposed
+    # (measured 3.19-4.09 for 0.1 % per flight hour)
+    assert "tail fits" in text and "lift test" in text
+    assert 3.0 <= service.monitors.pitot.lift.k_sigma <= 4.5
+
+
+def _ar1(rng, hours: float, rate_hz: float = 10.0, tau_s: float = 1.0) -> SignalSeries:
+    """A unit-variance Gauss-Markov signal (correlated over tau_s, as the lift score is)."""
+    n = int(hours * 3600 * rate_hz)
+    a = np.exp(-1.0 / (rate_hz * tau_s))
+    e = rng.normal(0.0, np.sqrt(1 - a * a), n)
+    x = np.empty(n)
+    x[0] = rng.normal()
+    for i in range(1, n):
+        x[i] = a * x[i - 1] + e[i]
+    return SignalSeries(list(np.arange(n) / rate_hz), list(x))
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_rice_tail_fit_extrapolates_a_short_record_to_a_long_one(seed):
+    """Fitted on 30 minutes of a correlated Gaussian signal, the level crossed at the
+    rate that 20 hours show at 3.5 sigma comes out within half a sigma of 3.5 (3.51-3.97
+    measured over these seeds; from 6 minutes 3.68-4.71, from 2 minutes 2.77-3.57: the
+    spread the real flight's 1.8 minutes leave on the lift test's k_sigma)."""
+    rng = np.random.default_rng(seed)
+    long = _ar1(rng, 20.0)
+    counts, hours = upcrossings([long], [3.5])
+    target = counts[0] / hours
+    assert 1.0 < target < 100.0  # the tail is populated enough to be a fair target
+    n = 30 * 600
+    short = SignalSeries(long.t[:n], long.x[:n])
+    p = rice_proposal("ar1", [short], 2.5, target)
+    assert p.proposed is not None and p.rates[0] <= p.rates[1]
+    assert p.proposed_low - 0.5 <= 3.5 <= p.proposed + 0.5, p
+    assert abs(p.hours - 0.5) < 1e-3
+
+
+def test_rice_tail_fit_refuses_too_little_data():
+    rng = np.random.default_rng(2)
+    tiny = SignalSeries(list(np.arange(50) * 0.1), list(rng.normal(size=50)))
+    p = rice_proposal("tiny", [tiny], 2.5, 1e-3)
+    assert p.proposed is None and "not enough" in p.note
+    assert rice_proposal("none", [SignalSeries()], 2.5, 1e-3).hours == 0.0

@@ -6,7 +6,9 @@
 Runs the monitored pipeline over each healthy flight, collects the signals the pitot
 and GNSS criteria judge (where they would judge), prints their distributions and
 autocorrelation and the false-detection probability per flight hour (paper Eq. 39-40),
-and writes a TOML snippet with proposed thresholds that ``--config`` accepts.
+extrapolates the lift test's false-alarm rate from the upcrossings of its score (Rice's
+formula, where the test was offered), and writes a TOML snippet with proposed
+thresholds that ``--config`` accepts.
 """
 
 from __future__ import annotations
@@ -16,7 +18,12 @@ import math
 from pathlib import Path
 
 from synthair_companion.cli import UsageError
-from synthair_companion.monitors.calibration import SignalSeries, flight_hours, propose
+from synthair_companion.monitors.calibration import (
+    SignalSeries,
+    flight_hours,
+    propose,
+    rice_proposal,
+)
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
@@ -38,7 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _collect(log: Path, profile, service: ServiceConfig):
     mp = MonitoredPipeline(profile, service.estimator, service.monitors)
     pm = mp.pitot
-    res, der, gn = SignalSeries(), SignalSeries(), SignalSeries()
+    res, der, gn, lift = SignalSeries(), SignalSeries(), SignalSeries(), SignalSeries()
     orig = pm.sample
 
     def sample(t_s, tas, syn, rx_s=None):
@@ -48,6 +55,10 @@ def _collect(log: Path, profile, service: ServiceConfig):
             res.x.append(pm.res.value - (pm.cusum.baseline or 0.0))
             der.t.append(t_s)
             der.x.append(pm.res.derivative)
+            score = pm.lift_score_sigma
+            if score is not None:
+                lift.t.append(t_s)
+                lift.x.append(score)
         return ev
 
     pm.sample = sample
@@ -61,7 +72,7 @@ def _collect(log: Path, profile, service: ServiceConfig):
     process_tlog(log, profile, service.estimator, pipeline=mp, on_result=on_result,
                  keep_results=False)
     detections = [e for e in mp.events if e.state == "detected"]
-    return res, der, gn, detections
+    return res, der, gn, lift, detections
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,12 +88,13 @@ def run(args: argparse.Namespace) -> int:
             profile, service = load_profile(args.profile or "kinematic"), ServiceConfig()
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
-    res, der, gn, det = [], [], [], []
+    res, der, gn, lift, det = [], [], [], [], []
     for log in args.logs:
-        r, d, g, e = _collect(log, profile, service)
+        r, d, g, li, e = _collect(log, profile, service)
         res.append(r)
         der.append(d)
         gn.append(g)
+        lift.append(li)
         det += [(log.name, x) for x in e]
     hours = flight_hours(res)
     if hours <= 0 or sum(len(s.x) for s in res) < 100:
@@ -98,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
         propose("pitot residual derivative", der, pc.derivative.time_s, target, floor=0.0),
         propose("GNSS innovation norm", gn, gc.high.time_s, target, floor=0.0),
     ]
+    lift_prop = rice_proposal("lift test joint score [healthy RMS]", lift, pc.lift.k_sigma,
+                              target)
     print(f"synthair thresholds: {len(args.logs)} flight(s), {hours * 60:.1f} judged minutes, "
           f"target {target:g} false detections per flight hour")
     if det:
@@ -112,6 +126,19 @@ def run(args: argparse.Namespace) -> int:
         print(f"    proposed: {p.threshold:.3g} for {p.time_s:g} s ({p.method}{ph})")
         if p.note:
             print(f"    {p.note}")
+    lp = lift_prop
+    if not lp.hours:
+        print(f"  {lp.name}: the lift test was not offered on these flights")
+    elif lp.proposed is None:
+        print(f"  {lp.name}: {lp.hours * 60:.1f} min offered; {lp.note}")
+    else:
+        lo_r, hi_r = lp.rates
+        print(f"  {lp.name}: {lp.hours * 60:.1f} min offered")
+        print(f"    predicted {lo_r:.2g}-{hi_r:.2g} false alarms per flight hour at the current "
+              f"k_sigma {lp.current:g}; {lp.proposed_low:.2f}-{lp.proposed:.2f} for the "
+              f"target; proposed {max(lp.proposed, lp.current):.2f} (the largest, and never "
+              "below the current)")
+        print(f"    {lp.note}")
     snippet = {"monitors": {
         "pitot": {
             "high": {"threshold": round(props[0].threshold, 3), "time_s": pc.high.time_s},
@@ -120,6 +147,9 @@ def run(args: argparse.Namespace) -> int:
         },
         "gnss": {"high": {"threshold": round(props[2].threshold, 3), "time_s": gc.high.time_s}},
     }}
+    if lp.proposed is not None:
+        snippet["monitors"]["pitot"]["lift"] = {
+            "k_sigma": round(max(lp.proposed, lp.current), 3)}
     header = (f"Proposed by `synthair thresholds` from {len(args.logs)} healthy flight(s) "
               f"({hours * 60:.1f} judged minutes) for {target:g} false detections per flight "
               "hour.\nPass it with --config (a service config may include these tables).")

@@ -12,6 +12,11 @@ high for it (its derivative is fine). Where the lag-one autocorrelation exceeds
 ``MAX_INDEPENDENT_AUTOCORR`` this module says so and uses the empirical rate instead:
 the number of times per flight hour the criterion actually fired on the healthy
 flights, and a threshold above the largest level any healthy run held for T.
+
+For the lift test's joint score (correlated over about a second, and a short flight
+shows none of its tail at the target rate) ``rice_proposal`` extrapolates instead: the
+rate of upcrossings of levels in the upper tail, fitted in the Gaussian-tail form of
+Rice's formula, solved for the target rate.
 """
 
 from __future__ import annotations
@@ -111,6 +116,104 @@ def propose(name: str, series: list[SignalSeries], time_s: float, target_p_hour:
             f"{floor:g}, gives 0 false detections in {hours:.2f} h of data, which bounds "
             f"the rate below {3.0 / max(hours, 1e-9):.3g} per flight hour (95 %) only")
     return Proposal(name, time_s, z, "empirical", None, ac, rate, len(xs), pct, note)
+
+
+#: Upcrossings one tail fit needs, in all, over at least TAIL_MIN_LEVELS levels.
+TAIL_MIN_UPCROSSINGS = 10
+TAIL_MIN_LEVELS = 3
+#: Each tail fit takes TAIL_LEVELS levels from one of these percentiles of x to just
+#: below its maximum. Where the fit starts moves the answer a lot on a short flight
+#: (the real flight's lift score: 0.35-6 false alarms per hour at k_sigma 2.5), so all
+#: three are fitted and the spread is reported.
+TAIL_FROM_PERCENTILES = (90.0, 95.0, 97.5)
+TAIL_LEVELS = 6
+#: Longest interval between two samples that still counts as one run [s].
+TAIL_MAX_GAP_S = 1.0
+
+
+@dataclass
+class TailProposal:
+    """A threshold extrapolated from the rate of upcrossings (``rice_proposal``):
+    ``proposed`` is the largest of the fits' levels for the target, ``proposed_low``
+    the smallest; ``rates`` the fits' predicted upcrossings per flight hour at
+    ``current`` (all None where no fit could be made)."""
+
+    name: str
+    current: float
+    proposed: float | None
+    proposed_low: float | None
+    rates: tuple[float, float] | None  # (lowest, highest) at ``current``
+    hours: float
+    upcrossings: int
+    note: str = ""
+
+
+def upcrossings(series: list[SignalSeries], levels: list[float]) -> tuple[list[int], float]:
+    """How often x crosses each level upwards, between samples at most TAIL_MAX_GAP_S
+    apart, and the hours those runs cover."""
+    counts = [0] * len(levels)
+    seconds = 0.0
+    for s in series:
+        t, x = np.asarray(s.t), np.asarray(s.x)
+        if len(t) < 2:
+            continue
+        dt = np.diff(t)
+        run = (dt > 0) & (dt <= TAIL_MAX_GAP_S)
+        seconds += float(dt[run].sum())
+        for i, lev in enumerate(levels):
+            counts[i] += int(np.sum(run & (x[:-1] < lev) & (x[1:] >= lev)))
+    return counts, seconds / 3600.0
+
+
+def _tail_fit(series: list[SignalSeries], lo: float, hi: float, current: float,
+              target_p_hour: float) -> tuple[float, float, int, float] | None:
+    """(level for the target, rate at current, upcrossings, hours), or None."""
+    levels = [float(v) for v in np.linspace(lo, lo + 0.95 * (hi - lo), TAIL_LEVELS)]
+    counts, hours = upcrossings(series, levels)
+    keep = [i for i, c in enumerate(counts) if c > 0]
+    n = sum(counts[i] for i in keep)
+    if len(keep) < TAIL_MIN_LEVELS or n < TAIL_MIN_UPCROSSINGS or hours <= 0:
+        return None
+    u2 = np.array([levels[i] ** 2 for i in keep])
+    y = np.log(np.array([counts[i] for i in keep]) / hours)
+    slope, icept = np.polyfit(u2, y, 1)
+    if not slope < 0:
+        return None
+    level = math.sqrt(max((icept - math.log(target_p_hour)) / -slope, 0.0))
+    return level, math.exp(icept + slope * current * current), n, hours
+
+
+def rice_proposal(name: str, series: list[SignalSeries], current: float,
+                  target_p_hour: float) -> TailProposal:
+    """The level x crosses upwards ``target_p_hour`` times per flight hour, extrapolated.
+
+    For a stationary Gaussian process the rate of upcrossings of a level u is
+    nu(u) = nu0 exp(-u^2 / (2 s^2)) (Rice's formula), so log nu is linear in u^2. The
+    rates measured at levels over the upper tail are fitted in that form and solved
+    for the target, once from each of TAIL_FROM_PERCENTILES. For signals too
+    correlated for Eq. 39 and flights too short to see the target rate this is the
+    only estimate there is: an extrapolation, not a certificate."""
+    xs = np.concatenate([np.asarray(s.x) for s in series if s.x]) if any(
+        s.x for s in series) else np.array([])
+    if xs.size < 100:
+        return TailProposal(name, current, None, None, None, 0.0, 0,
+                            "not enough samples for a tail fit")
+    hi = float(xs.max())
+    fits = [f for f in (_tail_fit(series, float(np.percentile(xs, q)), hi, current,
+                                  target_p_hour) for q in TAIL_FROM_PERCENTILES) if f]
+    hours = upcrossings(series, [hi])[1]
+    if not fits:
+        return TailProposal(name, current, None, None, None, hours, 0,
+                            f"fewer than {TAIL_MIN_UPCROSSINGS} upcrossings over "
+                            f"{TAIL_MIN_LEVELS} levels of the tail: no fit")
+    levels = [f[0] for f in fits]
+    rates = [f[1] for f in fits]
+    n = max(f[2] for f in fits)
+    return TailProposal(
+        name, current, max(levels), min(levels), (min(rates), max(rates)), hours, n,
+        f"{len(fits)} tail fits (Rice's formula) on up to {n} upcrossings in "
+        f"{hours * 60:.1f} min: an estimate, not a certificate; more healthy flight "
+        "narrows the spread")
 
 
 def flight_hours(series: list[SignalSeries]) -> float:

@@ -491,6 +491,18 @@ class PitotMonitor:
                 and syn.airspeed_mps - pitot_tas >= z_high and v_lift - pitot_tas >= z_high)
 
     @property
+    def lift_score_sigma(self) -> float | None:
+        """The lift test's joint score at the last sample in units of the healthy RMS
+        (``k_sigma`` times its score, so the test fires at ``k_sigma``; where a
+        threshold sits on its ``min_mps`` floor this reads low), or None where the test
+        was not offered. For ``synthair thresholds``."""
+        k = self.cfg.lift.k_sigma
+        if self._state is not None:
+            st = self._state
+            return float(st[K.M_LIFT_C]) * k if st[K.M_LIFT_OFFERED] != 0.0 else None
+        return self._lift_c * k if self._lift_offered else None
+
+    @property
     def _noise_known(self) -> bool:
         """The statistical tests need the residual's noise: they wait for its warm-up."""
         return self._dev_n >= DEV_RMS_WARMUP_S
