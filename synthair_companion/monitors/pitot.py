@@ -111,11 +111,8 @@ class PitotMonitor:
         # the recovery test's low-pass of the residual (around the CUSUM baseline) [m/s]
         # and the time of its last sample [s]; None until a latched sample starts it
         self._rec_y: float | None = None
-        self._rec_t: float | None = None
-        # the sign of the residual (around the CUSUM baseline) when the fault was
-        # detected: -1 read low, +1 high, 0 neither; and its size [m/s]
-        self._rec_sign = 0.0
-        self._rec_level = 0.0
+        # the residual (around the CUSUM baseline) when the fault was detected [m/s]
+        self._rec_d0 = 0.0
         self._lift_base: float | None = None
         self._lift_hold_s = 0.0
         # healthy mean square of the lift test's residual drop (around its own baseline)
@@ -195,6 +192,7 @@ class PitotMonitor:
         g = self.glr.update(t_s, rf, sigma_total, freeze_baseline=reason is not None
                             or self.faulty or self.glr.last.statistic > cfg.glr.threshold / 3)
         cs = self.cusum.update(t_s, r, sigma_total, learn=reason is None and not self.faulty)
+        dt_prev = t_s - self._prev_t if self._prev_t is not None else 0.0
         if reason is not None and not self.faulty:
             self._lift_update(t_s, pitot_tas, syn, learn=False)
             self.p_lift.reset()
@@ -205,7 +203,7 @@ class PitotMonitor:
             self.glr.reset()
             self.cusum.reset()
             if syn.airspeed_mps >= cfg.min_airspeed_mps:
-                self.res.learn_noise(t_s - self._prev_t if self._prev_t is not None else 0.0)
+                self.res.learn_noise(dt_prev)
             self._prev_t = t_s
             return []
         # Gusts: an estimator that cannot follow them (GNSS and inertia only) leaves the
@@ -241,7 +239,7 @@ class PitotMonitor:
         hit_lift, lift_detail = self._lift_test(t_s, pitot_tas, rf, syn)
         hit_dead = self._dead_test(pitot_tas, syn, z_high)
         if not self.faulty and not hit_der and not hit_high and not hit_dead:
-            dtl = t_s - self._prev_t if self._prev_t is not None else 0.0
+            dtl = dt_prev
             self.res.learn_noise(dtl)
             # learnt while the CUSUM's sum is below a quarter of its threshold, as its
             # baseline is: a slow fault is not learnt away. (Gating on the GLR statistic,
@@ -290,38 +288,33 @@ class PitotMonitor:
             detail = dict(self._detail(rf, drf, z_der, pitot_tas, syn), **extra)
             detail["held_s"] = held
             return [self._detect(t_s, crit, detail)]
-        # latched: recover after a sustained healthy period
-        # healthy again: the filtered residual back near the estimator's own bias and
-        # steady (the change detectors' windows still hold the fault; they restart)
-        # Judged on the residual's low-pass over recovery_lowpass_s: a healthy but noisy
-        # pitot (the SITL plane's: excursions past the low threshold in 5-10 % of its
-        # samples) would otherwise restart the healthy period at every excursion, and a
-        # 5 s fault there stayed latched for 60 s. On the fault's side (the sign of the
-        # residual when it was detected) the bound is half the residual at detection,
-        # but at least recovery_k_sigma times the healthy residual's RMS (the configured
-        # noise until that is learnt), and never above the low threshold: a drift that
-        # the lift test caught at 1.9 m/s must not count as healthy while it grows,
-        # while after a drop (detected at 10-20 m/s) a gust may take the healthy residual
-        # a few m/s that way (simulated quadplane). On the other side it is the low
-        # threshold: the estimator's own bias wanders while the baseline is frozen (SITL
-        # plane: 2.3 m/s in the 12 s of a ramp fault), and a pitot reading above where it
-        # read low is not that fault.
+        # latched: recover after a sustained healthy period (the change detectors'
+        # windows still hold the fault; they restart). Healthy is judged on the
+        # residual's low-pass (recovery_lowpass_s), restarted at every sample beyond the
+        # high threshold so that it holds the healthy readings, not the fault's level: a
+        # noisy but healthy pitot (the SITL plane's passes the low threshold in 5-10 % of
+        # its samples) would otherwise restart the period at every excursion (a 5 s
+        # fault stayed latched 60 s). Toward the side the fault read, the bound is half
+        # the residual at detection, at least recovery_k_sigma healthy RMS (the
+        # configured noise until that is learnt), at most the low threshold: a drift
+        # the lift test caught at 1.9 m/s is not healthy while it grows, while after a
+        # 10-20 m/s drop a gust may move the healthy residual a few m/s that way. Away
+        # from it the bound is the low threshold: the estimator's bias wanders while
+        # the baseline is frozen (SITL plane: 2.3 m/s in the 12 s of a ramp fault).
+        d0 = self._rec_d0
+        side = 1.0 if d0 > 0.0 else -1.0 if d0 < 0.0 else 0.0
         rec_noise = dev_rms if self._noise_known else cfg.glr.noise_mps
-        rec_bound = min(z_low, max(0.5 * self._rec_level, cfg.recovery_k_sigma * rec_noise))
+        rec_bound = min(z_low, max(0.5 * abs(d0), cfg.recovery_k_sigma * rec_noise))
         d = rf - (self.cusum.baseline or 0.0)
-        dt_rec = t_s - self._rec_t if self._rec_t is not None else 0.0
-        self._rec_t = t_s
-        # restarted at every sample beyond the high threshold (not healthy anyway): the
-        # low-pass remembers the healthy readings, not the fault's level
-        if self._rec_y is None or not 0.0 < dt_rec < 1.0 or abs(d) >= z_high:
+        if self._rec_y is None or not 0.0 < dt_prev < 1.0 or abs(d) >= z_high:
             self._rec_y = d
         else:
-            self._rec_y += min(dt_rec / cfg.recovery_lowpass_s, 1.0) * (d - self._rec_y)
+            self._rec_y += min(dt_prev / cfg.recovery_lowpass_s, 1.0) * (d - self._rec_y)
+        y = self._rec_y
+        toward = side * y if side != 0.0 else abs(y)
         healthy = (
-            self._rec_sign * self._rec_y < rec_bound and -self._rec_sign * self._rec_y < z_low
-            and (self._rec_sign != 0.0 or abs(self._rec_y) < rec_bound)
-            and abs(d) < z_high and abs(drf) < z_der
-            and not stuck and reason is None
+            toward < rec_bound and -side * y < z_low and abs(d) < z_high
+            and abs(drf) < z_der and not stuck and reason is None
         )
         if self.p_healthy.update(t_s, healthy):
             return [self._clear(t_s, self._detail(rf, drf, z_der, pitot_tas, syn))]
@@ -547,14 +540,12 @@ class PitotMonitor:
         self.criterion = criterion
         self.detected_at = t_s
         self.detections += 1
-        d = self.res.value - (self.cusum.baseline or 0.0)
-        sign = 1.0 if d > 0.0 else -1.0 if d < 0.0 else 0.0
+        d0 = self.res.value - (self.cusum.baseline or 0.0)
         if self._state is not None:
-            PC.detect_state(self._state, sign, abs(d))
+            PC.detect_state(self._state, d0)
         else:
             self.p_healthy.reset()
-            self._rec_y = self._rec_t = None
-            self._rec_sign, self._rec_level = sign, abs(d)
+            self._rec_y, self._rec_d0 = None, d0
         detail["t_sample_s"] = t_s
         return Event(self._rx, "pitot_fault", "detected", criterion, detail)
 

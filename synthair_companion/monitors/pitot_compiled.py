@@ -88,14 +88,13 @@ def initial_state(lift: LiftReference) -> np.ndarray:
     return st
 
 
-def detect_state(st: np.ndarray, sign: float, level: float) -> None:
-    """``_detect``: latched, and the healthy period starts afresh (``sign`` and
-    ``level``: the residual's sign and size when the fault was detected)."""
+def detect_state(st: np.ndarray, d0: float) -> None:
+    """``_detect``: latched, and the healthy period starts afresh (``d0``: the
+    residual around the CUSUM baseline when the fault was detected)."""
     st[K.M_FAULTY] = 1.0
     st[K.P_HEALTHY + K.PS_HAVE_SINCE] = 0.0
-    st[K.M_HAVE_REC_Y] = st[K.M_HAVE_REC_T] = 0.0
-    st[K.M_REC_SIGN] = sign
-    st[K.M_REC_LEVEL] = level
+    st[K.M_HAVE_REC_Y] = 0.0
+    st[K.M_REC_D0] = d0
 
 
 def clear_state(st: np.ndarray) -> None:

@@ -149,14 +149,12 @@ M_LR_M = 142
 M_LIFT_OFFERED = 143
 L_VLIFT = 144
 E_DEAD_MARGIN = 145
-# the recovery test's low-pass of the residual (``_rec_y``) and its last time (``_rec_t``)
+# the recovery test's low-pass of the residual (``_rec_y``) and the residual at
+# detection (``_rec_d0``)
 M_REC_Y = 146
 M_HAVE_REC_Y = 147
-M_REC_T = 148
-M_HAVE_REC_T = 149
-M_REC_SIGN = 150  # ``_rec_sign``
-M_REC_LEVEL = 151  # ``_rec_level``
-N_STATE = 152
+M_REC_D0 = 148
+N_STATE = 149
 #: the blocks: first slot -> size
 BLOCKS = {P_STUCK: PS_SIZE, P_HIGH: PS_SIZE, P_LOW: PS_SIZE, P_DER: PS_SIZE,
           P_LIFT: PS_SIZE, P_HEALTHY: PS_SIZE, R_LP: LP_SIZE, L_LP_FZ: LP_SIZE,
@@ -600,7 +598,7 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
     g_stat, g_slope, g_err, g_onset = (st[G_STATISTIC], st[G_SLOPE], st[G_ERROR],
                                        st[G_ONSET])
     cs = _cusum_update(st, cf, t_s, r, sigma_total, reason == NO_REASON and not faulty)
-    have_prev_t = st[M_HAVE_PREV_T] != 0.0
+    dt_prev = t_s - st[M_PREV_T] if st[M_HAVE_PREV_T] != 0.0 else 0.0
     if reason != NO_REASON and not faulty:
         _lift_update(st, cf, t_s, pitot, fz, have_fz, hover, have_hover, alpha_deg, False)
         for o in (P_LIFT, P_HIGH, P_LOW, P_DER):
@@ -608,7 +606,7 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
         _glr_reset(st)
         _cusum_reset(st)
         if airspeed >= cf[K_MIN_AIRSPEED]:
-            _learn_noise(st, cf, t_s - st[M_PREV_T] if have_prev_t else 0.0)
+            _learn_noise(st, cf, dt_prev)
         st[M_PREV_T], st[M_HAVE_PREV_T] = t_s, 1.0
         return reason
     dev_rms = _dev_rms(st, cf)
@@ -642,7 +640,7 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
                 and st[L_HAVE_GAP] != 0.0 and pitot <= cf[K_DEAD_MAX_READING]
                 and airspeed - pitot >= z_high and st[L_VLIFT] - pitot >= z_high)
     if not faulty and not hit_der and not hit_high and not hit_dead:
-        dtl = t_s - st[M_PREV_T] if have_prev_t else 0.0
+        dtl = dt_prev
         _learn_noise(st, cf, dtl)
         if (st[C_HAVE_BASELINE] != 0.0 and 0 < dtl and dtl < 1.0
                 and cs < cf[K_CUSUM_H] / 4):
@@ -685,20 +683,20 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
     # latched: healthy again when the filtered residual is back near the estimator's
     # own bias and steady
     base = st[C_BASELINE] if st[C_HAVE_BASELINE] != 0.0 and st[C_BASELINE] != 0.0 else 0.0
+    # (PitotMonitor.sample's comment says why each bound)
+    d0 = st[M_REC_D0]
+    side = 1.0 if d0 > 0.0 else -1.0 if d0 < 0.0 else 0.0
     rec_noise = dev_rms if noise_known else cf[K_GLR_NOISE]
-    rec_bound = _pmin(z_low, _pmax(0.5 * st[M_REC_LEVEL], cf[K_RECOVERY_K_SIGMA] * rec_noise))
+    rec_bound = _pmin(z_low, _pmax(0.5 * abs(d0), cf[K_RECOVERY_K_SIGMA] * rec_noise))
     d = rf - base
-    dt_rec = t_s - st[M_REC_T] if st[M_HAVE_REC_T] != 0.0 else 0.0
-    st[M_REC_T], st[M_HAVE_REC_T] = t_s, 1.0
-    if st[M_HAVE_REC_Y] == 0.0 or not (0.0 < dt_rec and dt_rec < 1.0) or abs(d) >= z_high:
+    if st[M_HAVE_REC_Y] == 0.0 or not (0.0 < dt_prev and dt_prev < 1.0) or abs(d) >= z_high:
         st[M_REC_Y], st[M_HAVE_REC_Y] = d, 1.0
     else:
-        st[M_REC_Y] += _pmin(dt_rec / cf[K_RECOVERY_LOWPASS_S], 1.0) * (d - st[M_REC_Y])
-    sign, y = st[M_REC_SIGN], st[M_REC_Y]
-    healthy = (sign * y < rec_bound and -sign * y < z_low
-               and (sign != 0.0 or abs(y) < rec_bound)
-               and abs(d) < z_high and abs(drf) < z_der
-               and not stuck and reason == NO_REASON)
+        st[M_REC_Y] += _pmin(dt_prev / cf[K_RECOVERY_LOWPASS_S], 1.0) * (d - st[M_REC_Y])
+    y = st[M_REC_Y]
+    toward = side * y if side != 0.0 else abs(y)
+    healthy = (toward < rec_bound and -side * y < z_low and abs(d) < z_high
+               and abs(drf) < z_der and not stuck and reason == NO_REASON)
     if _persist(st, P_HEALTHY, t_s, healthy, cf[K_RECOVERY_S]):
         return (EV_CLEARED << EVENT_SHIFT) | reason
     return reason
