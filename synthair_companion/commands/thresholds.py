@@ -110,8 +110,7 @@ def run(args: argparse.Namespace) -> int:
         propose("pitot residual derivative", der, pc.derivative.time_s, target, floor=0.0),
         propose("GNSS innovation norm", gn, gc.high.time_s, target, floor=0.0),
     ]
-    lift_prop = rice_proposal("lift test joint score [healthy RMS]", lift, pc.lift.k_sigma,
-                              target)
+    lp = rice_proposal("lift test joint score [healthy RMS]", lift, pc.lift.k_sigma, target)
     print(f"synthair thresholds: {len(args.logs)} flight(s), {hours * 60:.1f} judged minutes, "
           f"target {target:g} false detections per flight hour")
     if det:
@@ -126,7 +125,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"    proposed: {p.threshold:.3g} for {p.time_s:g} s ({p.method}{ph})")
         if p.note:
             print(f"    {p.note}")
-    lp = lift_prop
     if not lp.hours:
         print(f"  {lp.name}: the lift test was not offered on these flights")
     elif lp.proposed is None:

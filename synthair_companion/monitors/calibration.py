@@ -136,7 +136,7 @@ class TailProposal:
     """A threshold extrapolated from the rate of upcrossings (``rice_proposal``):
     ``proposed`` is the largest of the fits' levels for the target, ``proposed_low``
     the smallest; ``rates`` the fits' predicted upcrossings per flight hour at
-    ``current`` (all None where no fit could be made)."""
+    ``current`` (all None where no fit could be made); ``hours`` the data's."""
 
     name: str
     current: float
@@ -144,7 +144,6 @@ class TailProposal:
     proposed_low: float | None
     rates: tuple[float, float] | None  # (lowest, highest) at ``current``
     hours: float
-    upcrossings: int
     note: str = ""
 
 
@@ -166,8 +165,8 @@ def upcrossings(series: list[SignalSeries], levels: list[float]) -> tuple[list[i
 
 
 def _tail_fit(series: list[SignalSeries], lo: float, hi: float, current: float,
-              target_p_hour: float) -> tuple[float, float, int, float] | None:
-    """(level for the target, rate at current, upcrossings, hours), or None."""
+              target_p_hour: float) -> tuple[float, float, int] | None:
+    """(level for the target, rate at current, upcrossings), or None."""
     levels = [float(v) for v in np.linspace(lo, lo + 0.95 * (hi - lo), TAIL_LEVELS)]
     counts, hours = upcrossings(series, levels)
     keep = [i for i, c in enumerate(counts) if c > 0]
@@ -180,7 +179,7 @@ def _tail_fit(series: list[SignalSeries], lo: float, hi: float, current: float,
     if not slope < 0:
         return None
     level = math.sqrt(max((icept - math.log(target_p_hour)) / -slope, 0.0))
-    return level, math.exp(icept + slope * current * current), n, hours
+    return level, math.exp(icept + slope * current * current), n
 
 
 def rice_proposal(name: str, series: list[SignalSeries], current: float,
@@ -193,24 +192,24 @@ def rice_proposal(name: str, series: list[SignalSeries], current: float,
     for the target, once from each of TAIL_FROM_PERCENTILES. For signals too
     correlated for Eq. 39 and flights too short to see the target rate this is the
     only estimate there is: an extrapolation, not a certificate."""
+    hours = upcrossings(series, [])[1]
     xs = np.concatenate([np.asarray(s.x) for s in series if s.x]) if any(
         s.x for s in series) else np.array([])
     if xs.size < 100:
-        return TailProposal(name, current, None, None, None, 0.0, 0,
+        return TailProposal(name, current, None, None, None, hours,
                             "not enough samples for a tail fit")
     hi = float(xs.max())
     fits = [f for f in (_tail_fit(series, float(np.percentile(xs, q)), hi, current,
                                   target_p_hour) for q in TAIL_FROM_PERCENTILES) if f]
-    hours = upcrossings(series, [hi])[1]
     if not fits:
-        return TailProposal(name, current, None, None, None, hours, 0,
+        return TailProposal(name, current, None, None, None, hours,
                             f"fewer than {TAIL_MIN_UPCROSSINGS} upcrossings over "
                             f"{TAIL_MIN_LEVELS} levels of the tail: no fit")
     levels = [f[0] for f in fits]
     rates = [f[1] for f in fits]
     n = max(f[2] for f in fits)
     return TailProposal(
-        name, current, max(levels), min(levels), (min(rates), max(rates)), hours, n,
+        name, current, max(levels), min(levels), (min(rates), max(rates)), hours,
         f"{len(fits)} tail fits (Rice's formula) on up to {n} upcrossings in "
         f"{hours * 60:.1f} min: an estimate, not a certificate; more healthy flight "
         "narrows the spread")

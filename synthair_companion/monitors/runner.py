@@ -323,12 +323,13 @@ class MonitoredPipeline:
                                    "innovation_sigma_mps": sigma})
         if self.pipeline.model is not None:  # else no model-axis innovations
             self._model_axes(res)
-        if self.pipeline.model is not None and self.cfg.gnss.imu_isolation:
-            k = self.cfg.gnss.model_jolt_sigma
-            for name in _AXES:
-                y_s = inn.get(name)
-                if y_s is not None and name in res.used and y_s[0] * y_s[0] > k * k * y_s[1]:
-                    self._model_jolt_t = res.t_s
+            if self.cfg.gnss.imu_isolation:
+                k = self.cfg.gnss.model_jolt_sigma
+                for name in _AXES:
+                    y_s = inn.get(name)
+                    if (y_s is not None and name in res.used
+                            and y_s[0] * y_s[0] > k * k * y_s[1]):
+                        self._model_jolt_t = res.t_s
         self._skew(res)
         flying = res.airspeed_mps >= self.cfg.pitot.min_airspeed_mps
         for ev in self.pitot.check_timeout(res.t_s, flying):
