@@ -174,6 +174,16 @@ class ForceParams:
 
 #: How the truth's model is perturbed (``perturb_model``).
 PERTURB_BY = ("coefficient", "term")
+#: The force terms of each model component, in draw order: each a list of its
+#: coefficients, (field, index into a list field or None).
+_FORCE_TERMS: dict[str, list[list[tuple[str, int | None]]]] = {
+    "fuselage": [[("kx", None)], [("ky_beta", None), ("ky_v", None)]],
+    "hover": [[("kx", None), ("ky", None)], [("kz", None)]],  # rotor drag x/y; thrust
+    "propeller": [[("k1", None), ("k2", None), ("k3", None)]],
+    # wing x and z: the polynomial in alpha (K0-K2), then the skew offset K3; wing y
+    "wing": [[("kx", 0), ("kx", 1), ("kx", 2)], [("kx", 3)],
+             [("kz", 0), ("kz", 1), ("kz", 2)], [("kz", 3)], [("ky", None)]],
+}
 
 
 def perturb_model(model: ModelSection, fraction: float, rng: np.random.Generator,
@@ -185,69 +195,32 @@ def perturb_model(model: ModelSection, fraction: float, rng: np.random.Generator
     is a small difference of large terms that is far more than f of the force: the
     VSQP pusher's cruise thrust K1 RPM^2 + K2 RPM u + K3 u is 36.0 - 8.3 - 4.4 = 23.3 N,
     so 15 % of K1 alone is 23 % of it. ``by="term"``: one factor per force term of the
-    model (fuselage x; fuselage y; hover-rotor drag x/y; hover thrust; the pusher's
-    thrust, K1-K3 together; wing x, its K0-K2 together and K3, the skew offset, on its
-    own; wing z likewise; wing y), so no term is more than f wrong at any operating
-    point. Both draw from ``rng``; the two give different truths for one seed."""
+    model (``_FORCE_TERMS``: the pusher's thrust K1-K3 together, the wing's polynomial
+    K0-K2 together, ...), so no term is more than f wrong at any operating point. Both
+    draw from ``rng`` in ``_FORCE_TERMS`` order; the two give different truths for one
+    seed."""
     if by not in PERTURB_BY:
         raise ValueError(f"perturb by {by!r}: choose from {', '.join(PERTURB_BY)}")
 
     def f() -> float:
         return 1.0 + float(rng.uniform(-fraction, fraction)) if fraction > 0 else 1.0
 
-    if by == "term":
-        return _perturb_terms(model, f)
     upd: dict = {}
-    if model.fuselage is not None:
-        fu = model.fuselage
-        upd["fuselage"] = fu.model_copy(
-            update={"kx": fu.kx * f(), "ky_beta": fu.ky_beta * f(), "ky_v": fu.ky_v * f()}
-        )
-    if model.hover is not None:
-        h = model.hover
-        upd["hover"] = h.model_copy(update={"kx": h.kx * f(), "ky": h.ky * f(), "kz": h.kz * f()})
-    if model.propeller is not None:
-        p = model.propeller
-        upd["propeller"] = p.model_copy(
-            update={"k1": p.k1 * f(), "k2": p.k2 * f(), "k3": p.k3 * f()}
-        )
-    if model.wing is not None:
-        w = model.wing
-        upd["wing"] = w.model_copy(
-            update={
-                "kx": [k * f() for k in w.kx],
-                "kz": [k * f() for k in w.kz],
-                "ky": w.ky * f(),
-            }
-        )
-    return model.model_copy(update=upd)
-
-
-def _perturb_terms(model: ModelSection, f) -> ModelSection:
-    """``perturb_model(by="term")``: ``f()`` draws one factor per force term."""
-    upd: dict = {}
-    if model.fuselage is not None:
-        fu = model.fuselage
-        fx, fy = f(), f()
-        upd["fuselage"] = fu.model_copy(
-            update={"kx": fu.kx * fx, "ky_beta": fu.ky_beta * fy, "ky_v": fu.ky_v * fy})
-    if model.hover is not None:
-        h = model.hover
-        drag, thrust = f(), f()
-        upd["hover"] = h.model_copy(update={"kx": h.kx * drag, "ky": h.ky * drag,
-                                            "kz": h.kz * thrust})
-    if model.propeller is not None:
-        p = model.propeller
-        t = f()
-        upd["propeller"] = p.model_copy(update={"k1": p.k1 * t, "k2": p.k2 * t, "k3": p.k3 * t})
-    if model.wing is not None:
-        w = model.wing
-        x, x3, z, z3, y = f(), f(), f(), f(), f()
-        upd["wing"] = w.model_copy(update={
-            "kx": [w.kx[0] * x, w.kx[1] * x, w.kx[2] * x, w.kx[3] * x3],
-            "kz": [w.kz[0] * z, w.kz[1] * z, w.kz[2] * z, w.kz[3] * z3],
-            "ky": w.ky * y,
-        })
+    for comp, terms in _FORCE_TERMS.items():
+        sec = getattr(model, comp)
+        if sec is None:
+            continue
+        vals = {name: list(getattr(sec, name)) if i is not None else getattr(sec, name)
+                for term in terms for name, i in term}
+        for term in terms:
+            shared = f() if by == "term" else None
+            for name, i in term:
+                g = shared if shared is not None else f()
+                if i is None:
+                    vals[name] = vals[name] * g
+                else:
+                    vals[name][i] = vals[name][i] * g
+        upd[comp] = sec.model_copy(update=vals)
     return model.model_copy(update=upd)
 
 
