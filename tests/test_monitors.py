@@ -15,16 +15,16 @@ ONSETS = (30.0, 45.0, 60.0, 75.0, 90.0, 100.0)
 T0 = next(iter_tlog(ALFA)).rx_s  # fault times count from the file's first record
 
 
-def _events(log, end=ALFA_ENGINE_FAILURE_S + 10, profile="kinematic"):
+def _events(log, end=ALFA_ENGINE_FAILURE_S + 10, profile="kinematic", cfg=None):
     prof = load_profile(profile)
-    mp = MonitoredPipeline(prof)
+    mp = MonitoredPipeline(prof, cfg=cfg)
     process_tlog(log, prof, end_s=end, pipeline=mp, keep_results=False)
     return mp.events
 
 
-def _inject(tmp_path, spec):
+def _inject(tmp_path, spec, src=ALFA):
     out = tmp_path / "faulty.tlog"
-    rewrite_tlog(ALFA, out, [parse_fault(spec)], seed=1)
+    rewrite_tlog(src, out, [parse_fault(spec)], seed=1)
     return out
 
 
@@ -54,15 +54,12 @@ def _first_faulty_sample(onset):
     return next(t for t in PITOT_RX if t >= onset) - onset
 
 
-def _events_cfg(log, dead_enabled: bool):
+def _dead(enabled: bool):
     from synthair_companion.monitors.config import MonitorsSection
 
-    prof = load_profile("kinematic")
     d = MonitorsSection().model_dump()
-    d["pitot"]["dead"]["enabled"] = dead_enabled
-    mp = MonitoredPipeline(prof, cfg=MonitorsSection(**d))
-    process_tlog(log, prof, end_s=ALFA_ENGINE_FAILURE_S, pipeline=mp, keep_results=False)
-    return mp.events
+    d["pitot"]["dead"]["enabled"] = enabled
+    return MonitorsSection(**d)
 
 
 def test_abrupt_drop_detected_within_0_2_s_at_its_first_sample(tmp_path):
@@ -87,8 +84,8 @@ def test_without_the_dead_criterion_a_drop_waits_for_a_second_sample(tmp_path, o
     the first faulty sample arrives 0.095 and 0.1 s after the onset and the next one
     0.11-0.14 s later."""
     log = _inject(tmp_path, f"pitot-drop@{onset}")
-    dt_on, ev_on = _first(_events_cfg(log, True), "pitot_fault", onset)
-    dt_off, ev_off = _first(_events_cfg(log, False), "pitot_fault", onset)
+    dt_on, ev_on = _first(_events(log, cfg=_dead(True)), "pitot_fault", onset)
+    dt_off, ev_off = _first(_events(log, cfg=_dead(False)), "pitot_fault", onset)
     assert ev_on.criterion == "dead" and ev_off.criterion != "dead", (ev_on, ev_off)
     second = next(t for t in PITOT_RX if t > onset + _first_faulty_sample(onset)) - onset
     assert abs(dt_off - second) < 1e-3 and dt_off > 0.19, (dt_off, second, ev_off)
@@ -108,11 +105,10 @@ def test_dead_needs_the_lift_reference(tmp_path):
     """The SITL plane's accelerometer carries 25 m/s^2 of simulated vibration: no lift
     reference (its gap RMS is 5-6 m/s), so a drop there is left to the two-sample
     criteria and still caught."""
-    out = tmp_path / "sitl.tlog"
-    rewrite_tlog(SITL_PLANE, out, [parse_fault("pitot-drop@150/5")], seed=1)
     prof = load_profile("fixedwing")
     mp = MonitoredPipeline(prof)
-    process_tlog(out, prof, pipeline=mp, keep_results=False)
+    process_tlog(_inject(tmp_path, "pitot-drop@150/5", SITL_PLANE), prof, pipeline=mp,
+                 keep_results=False)
     t0 = next(iter_tlog(SITL_PLANE)).rx_s
     det = [e for e in mp.events if e.kind == "pitot_fault" and e.state == "detected"]
     assert det and det[0].criterion != "dead", det
@@ -169,13 +165,10 @@ def test_recovery_is_automatic_after_the_healthy_period(tmp_path):
 
 
 def _pitot_events(src, spec, profile, tmp_path, end=None):
-    out = tmp_path / "faulty.tlog"
-    rewrite_tlog(src, out, [parse_fault(spec)], seed=1)
-    prof = load_profile(profile)
-    mp = MonitoredPipeline(prof)
-    process_tlog(out, prof, pipeline=mp, keep_results=False, end_s=end)
+    """(seconds from the log's first record, state) of every pitot fault event."""
     t0 = next(iter_tlog(src)).rx_s
-    return [(e.t_s - t0, e.state) for e in mp.events if e.kind == "pitot_fault"]
+    return [(e.t_s - t0, e.state) for e in _events(_inject(tmp_path, spec, src), end, profile)
+            if e.kind == "pitot_fault"]
 
 
 @pytest.mark.parametrize(("spec", "fault_end"), [("pitot-drop@150/5", 155.0),
