@@ -274,6 +274,7 @@ def _object_pitot_state(pm) -> dict:
         "lift_test": (pm._lift_c, pm._lift_t, pm._lift_base, pm._lift_hold_s,
                       pm._lift_dev_ms, pm._lift_dev_n, pm._lift_offered),
         "recovery": (pm._rec_y, pm._rec_d0),
+        "derivative_isolation": (pm._prev_airspeed, pm._der_p0, pm._der_s0),
         **{name: _persistence_state(getattr(pm, name))
            for name in ("p_stuck", "p_high", "p_low", "p_der", "p_lift", "p_healthy")},
         "res": (res.value, res.derivative, res._prev, res._prev_t, res._ms, res._vs,
@@ -318,6 +319,8 @@ def _compiled_pitot_state(pm) -> dict:
                       opt(K.M_LIFT_BASE, K.M_HAVE_LIFT_BASE), st[K.M_LIFT_HOLD_S],
                       st[K.M_LIFT_DEV_MS], st[K.M_LIFT_DEV_N], bool(st[K.M_LIFT_OFFERED])),
         "recovery": (opt(K.M_REC_Y, K.M_HAVE_REC_Y), st[K.M_REC_D0]),
+        "derivative_isolation": (opt(K.M_PREV_SYN, K.M_HAVE_PREV_SYN), st[K.M_DER_P0],
+                                 st[K.M_DER_S0]),
         **{name: persistence(o) for name, o in (
             ("p_stuck", K.P_STUCK), ("p_high", K.P_HIGH), ("p_low", K.P_LOW),
             ("p_der", K.P_DER), ("p_lift", K.P_LIFT), ("p_healthy", K.P_HEALTHY))},

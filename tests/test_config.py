@@ -53,3 +53,13 @@ def test_unknown_names_are_rejected_with_their_path(tmp_path, capsys):
         load_service(None, {"SYNTHAIR_MAVLNK__LINKS": "x"})
     with pytest.raises(ValueError, match="outputs.wind_hz"):
         load_service(None, {"SYNTHAIR_OUTPUTS__WIND_HZ": "-1"})
+
+
+def test_a_directory_named_like_a_profile_does_not_hide_it(tmp_path, monkeypatch):
+    """``--profile vsqp`` run where ./vsqp is a directory (a results folder, say) loads
+    the shipped profile; before, it crashed opening the directory."""
+    (tmp_path / "vsqp").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert load_profile("vsqp") == load_profile(CONFIG / "vsqp.toml")
+    with pytest.raises(ValueError, match="not found"):
+        load_profile(str(tmp_path))

@@ -201,3 +201,44 @@ def test_a_growing_drift_is_not_recovered_while_it_grows(tmp_path):
 def test_frozen_pitot_is_detected(tmp_path):
     dt, ev = _first(_events(_inject(tmp_path, "pitot-frozen@60")), "pitot_fault", 60.0)
     assert dt is not None and dt <= 2.6 and ev.criterion == "stuck"
+
+
+@pytest.fixture(scope="module")
+def vsqp_back_transition(tmp_path_factory):
+    """One hour of the simulated VSQP, seed 3: its back-transition at 3515.5 s, where
+    the hover rotors spinning up step the force-model estimate 16.7 -> 18.4 -> 13.0 m/s
+    in 0.4 s on a healthy pitot (benchmarks/bench_false_alarms.py found it)."""
+    from synthair_companion.sim import SimConfig, simulate_to_files
+
+    log = tmp_path_factory.mktemp("vsqp") / "vsqp3.tlog"
+    simulate_to_files(SimConfig("vsqp-transition", seed=3, duration_s=3600.0), log)
+    return log
+
+
+def _vsqp_tail(log, start_s=3440.0):
+    prof = load_profile("vsqp")
+    mp = MonitoredPipeline(prof)
+    run = process_tlog(log, prof, pipeline=mp, start_s=start_s, parallel=False)
+    return run, mp.events
+
+
+def test_a_force_model_step_is_not_blamed_on_the_pitot(vsqp_back_transition):
+    """The residual's rate passes the derivative threshold (37 against 27 m/s^2), but the
+    estimate moved and the pitot did not: not a pitot fault (pitot._der_isolated)."""
+    run, events = _vsqp_tail(vsqp_back_transition)
+    t0 = run.log_start_rx_s
+    near = [r for r in run.results if r.valid and 3515.0 <= r.rx_s - t0 <= 3516.5
+            and r.pitot_tas_mps is not None]
+    syn = [r.airspeed_mps for r in near]
+    pit = [r.pitot_tas_mps for r in near]
+    assert max(syn) - min(syn) > 4.0 and max(pit) - min(pit) < 3.5, (syn, pit)
+    assert [e for e in events if e.kind == "pitot_fault"] == []
+
+
+def test_a_pitot_drop_in_the_same_back_transition_is_still_caught(vsqp_back_transition,
+                                                                  tmp_path):
+    log = tmp_path / "drop.tlog"
+    rewrite_tlog(vsqp_back_transition, log, [parse_fault("pitot-drop@3515.6/5")], seed=1)
+    run, events = _vsqp_tail(log)
+    det = [e for e in events if e.kind == "pitot_fault" and e.state == "detected"]
+    assert det and 0.0 <= det[0].t_s - run.log_start_rx_s - 3515.6 <= 0.3, det

@@ -110,9 +110,13 @@ class LiftSection(_Strict):
     max_rms_mps: Pos = 1.5
     #: The real flight's largest healthy joint score is 0.70 of the threshold with 2.5
     #: (0.69 before dev_rms was the RMS of the tested drop itself; 0.87 with 2.0, 0.58
-    #: with 3.0, measured then); with a 5 s GNSS fault injected, up to 0.86.
+    #: with 3.0, measured then); with a 5 s GNSS fault injected, up to 0.86. Counted on
+    #: 14 h of healthy simulated flight (benchmarks/bench_false_alarms.py): 1.1 false
+    #: alarms per hour in light turbulence; k_sigma 2.25 with time_s 0.3 gives 0.14 per
+    #: hour, at the cost of the early drift onsets on the real flight (README).
     k_sigma: Pos = 2.5
     min_mps: Pos = 1.5
+    #: [s]; the gap's noise is fast (0.1-0.3 s spikes), a fault's gap lasts
     time_s: NonNeg = 0.1
 
 

@@ -126,6 +126,11 @@ class PitotMonitor:
         self.residual_mps: float | None = None
         self.suspended_reason: str | None = "no estimate yet"
         self._last_reading: float | None = None
+        # the synthetic airspeed at the previous sample [m/s], and the pitot reading and
+        # synthetic airspeed before the derivative condition started (``_der_isolated``)
+        self._prev_airspeed: float | None = None
+        self._der_p0 = 0.0
+        self._der_s0 = 0.0
         self._last_sample_t: float | None = None
         self._prev_t: float | None = None
         self._rx = 0.0
@@ -169,8 +174,9 @@ class PitotMonitor:
         cfg = self.cfg
         self._rx = rx_s if rx_s is not None else t_s
         stuck = False
-        if self._last_reading is not None:
-            same = abs(pitot_tas - self._last_reading) <= cfg.stuck_tolerance_mps
+        prev_reading = self._last_reading
+        if prev_reading is not None:
+            same = abs(pitot_tas - prev_reading) <= cfg.stuck_tolerance_mps
             flying = syn is not None and syn.airspeed_mps >= cfg.min_airspeed_mps
             stuck = self.p_stuck.update(t_s, same and flying)
         self._last_reading = pitot_tas
@@ -180,6 +186,8 @@ class PitotMonitor:
             return []
         r = pitot_tas - syn.airspeed_mps
         self.residual_mps = r
+        prev_airspeed = self._prev_airspeed
+        self._prev_airspeed = syn.airspeed_mps
         rf = self.res.update(t_s, r)
         drf = self.res.derivative
         reason = self._suspension(pitot_tas, syn)
@@ -216,8 +224,12 @@ class PitotMonitor:
                     cfg.low_noise_gain * dev_rms)
         hit_high = cfg.high.enabled and self.p_high.update(t_s, abs(rf) >= z_high)
         z_der = max(cfg.derivative.threshold, cfg.noise_gain * self.res.derivative_rms)
-        hit_der = cfg.derivative.enabled and self.p_der.update(
-            t_s, abs(drf) >= z_der and self.res.noise_known)
+        der = abs(drf) >= z_der and self.res.noise_known
+        if der and self.p_der._since is None:  # it starts: the readings before it
+            self._der_p0 = pitot_tas if prev_reading is None else prev_reading
+            self._der_s0 = syn.airspeed_mps if prev_airspeed is None else prev_airspeed
+        hit_der = (cfg.derivative.enabled and self.p_der.update(t_s, der)
+                   and self._der_isolated(pitot_tas, syn.airspeed_mps))
         hit_low = (cfg.low.enabled and not syn.converging
                    and self.p_low.update(t_s, abs(rf) >= z_low))
         gc = cfg.glr
@@ -470,6 +482,20 @@ class PitotMonitor:
         return hit, {"lift_gap_mps": gap, "lift_gap_rms_mps": gap_rms, "lift_score": c,
                      "lift_gap_threshold_mps": z_gap, "lift_residual_drop_mps": -dev,
                      "lift_residual_threshold_mps": z_dev, "lift_residual_rms_mps": dev_rms}
+
+    def _der_isolated(self, pitot_tas: float, airspeed_mps: float) -> bool:
+        """The ``derivative`` criterion's isolation: the residual's jump is the pitot's.
+
+        r = V_pitot - V_synthetic jumps when either side does. Since the derivative
+        condition started, the pitot reading must have moved at least as far as the
+        synthetic airspeed (paper Table 4's logic: a failed sensor disturbs its own
+        signal). A blocked tube moves the reading by 10-20 m/s and leaves the estimate;
+        a force model that is wrong for a moment moves the estimate and leaves the
+        pitot: on the simulated VSQP's back-transition (vsqp-transition seed 3, 3516 s)
+        the hover rotors spinning up stepped the force-model estimate 16.7 -> 18.4 ->
+        13.0 m/s in 0.4 s, the pitot moving 1 m/s, and the residual's rate passed
+        37 m/s^2 (threshold 27): a pitot alarm on a healthy pitot."""
+        return abs(pitot_tas - self._der_p0) >= abs(airspeed_mps - self._der_s0)
 
     def _dead_test(self, pitot_tas: float, syn: SyntheticView, z_high: float) -> bool:
         """The ``dead`` criterion (DeadSection) on this sample: a reading near zero that

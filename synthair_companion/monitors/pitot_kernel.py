@@ -154,7 +154,14 @@ E_DEAD_MARGIN = 145
 M_REC_Y = 146
 M_HAVE_REC_Y = 147
 M_REC_D0 = 148
-N_STATE = 149
+# the derivative criterion's isolation (``_der_isolated``): the synthetic airspeed at the
+# previous sample (``_prev_airspeed``), and the pitot reading and synthetic airspeed
+# before the condition started (``_der_p0``, ``_der_s0``)
+M_PREV_SYN = 149
+M_HAVE_PREV_SYN = 150
+M_DER_P0 = 151
+M_DER_S0 = 152
+N_STATE = 153
 #: the blocks: first slot -> size
 BLOCKS = {P_STUCK: PS_SIZE, P_HIGH: PS_SIZE, P_LOW: PS_SIZE, P_DER: PS_SIZE,
           P_LIFT: PS_SIZE, P_HEALTHY: PS_SIZE, R_LP: LP_SIZE, L_LP_FZ: LP_SIZE,
@@ -576,14 +583,19 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
                     have_hover):  # pragma: no cover - compiled
     """``PitotMonitor.sample`` up to the events: ``(event << EVENT_SHIFT) | reason``."""
     stuck = False
-    if st[M_HAVE_LAST_READING] != 0.0:
-        same = abs(pitot - st[M_LAST_READING]) <= cf[K_STUCK_TOL]
+    have_prev_reading = st[M_HAVE_LAST_READING] != 0.0
+    prev_reading = st[M_LAST_READING]
+    if have_prev_reading:
+        same = abs(pitot - prev_reading) <= cf[K_STUCK_TOL]
         flying = have_syn and airspeed >= cf[K_MIN_AIRSPEED]
         stuck = _persist(st, P_STUCK, t_s, same and flying, cf[K_STUCK_TIME])
     st[M_LAST_READING], st[M_HAVE_LAST_READING] = pitot, 1.0
     if not have_syn:
         return NO_ESTIMATE
     r = pitot - airspeed
+    have_prev_syn = st[M_HAVE_PREV_SYN] != 0.0
+    prev_syn = st[M_PREV_SYN]
+    st[M_PREV_SYN], st[M_HAVE_PREV_SYN] = airspeed, 1.0
     rf = _signal_update(st, cf, t_s, r)
     drf = st[R_DERIVATIVE]
     reason = _suspension(cf, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable)
@@ -618,9 +630,12 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
     hit_high = cf[K_HIGH_ENABLED] != 0.0 and _persist(st, P_HIGH, t_s, abs(rf) >= z_high,
                                                       cf[K_HIGH_TIME])
     z_der = _pmax(cf[K_DER_THRESHOLD], cf[K_NOISE_GAIN] * math.sqrt(st[R_MS]))
-    hit_der = cf[K_DER_ENABLED] != 0.0 and _persist(
-        st, P_DER, t_s, abs(drf) >= z_der and st[R_LEARNT_S] >= cf[K_NOISE_WARMUP_S],
-        cf[K_DER_TIME])
+    der = abs(drf) >= z_der and st[R_LEARNT_S] >= cf[K_NOISE_WARMUP_S]
+    if der and st[P_DER + PS_HAVE_SINCE] == 0.0:  # it starts: the readings before it
+        st[M_DER_P0] = prev_reading if have_prev_reading else pitot
+        st[M_DER_S0] = prev_syn if have_prev_syn else airspeed
+    hit_der = (cf[K_DER_ENABLED] != 0.0 and _persist(st, P_DER, t_s, der, cf[K_DER_TIME])
+               and abs(pitot - st[M_DER_P0]) >= abs(airspeed - st[M_DER_S0]))
     hit_low = (cf[K_LOW_ENABLED] != 0.0 and not converging
                and _persist(st, P_LOW, t_s, abs(rf) >= z_low, cf[K_LOW_TIME]))
     h_glr = cf[K_GLR_THRESHOLD] * _pmax(1.0, z_der / cf[K_DER_THRESHOLD])

@@ -333,9 +333,9 @@ def load_profile(name_or_path: str | Path) -> Profile:
     """Load a profile by shipped name (``vsqp``) or TOML path. Raises ValueError with
     the file and the dotted field path on invalid content."""
     p = Path(name_or_path)
-    if not p.suffix and not p.exists():
+    if not p.suffix and not p.is_file():  # a directory ./vsqp does not hide the profile
         p = _find_profile(str(name_or_path)) or p
-    if not p.exists():
+    if not p.is_file():
         shipped = ", ".join(shipped_profiles())
         raise ValueError(f"profile {name_or_path!r} not found (shipped: {shipped})")
     with p.open("rb") as fh:
