@@ -38,10 +38,8 @@ from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
 from synthair_companion.settings.service import load_config
-from synthair_companion.sim import SimConfig, build_scenario, simulate_to_files
+from synthair_companion.sim import PROFILE_OF, SimConfig, build_scenario, simulate_to_files
 
-#: vehicle -> the profile its user runs (as tests/test_sim_no_false_alarms.py)
-PROFILES = {"vsqp": "vsqp", "quadplane": "quadplane", "fixedwing": "fixedwing"}
 #: fixed-wing and quadplane in light turbulence (the lift test is offered there), and
 #: the VSQP's hover, transitions and forward flight. fixedwing-loiter's moderate
 #: turbulence turns the lift reference off (gap RMS above max_rms_mps) and has its own
@@ -84,7 +82,7 @@ def fly(job: tuple[str, int, float, MonitorsSection | None]) -> Flight:
     with tempfile.TemporaryDirectory() as tmp:
         tlog = Path(tmp) / "healthy.tlog"
         simulate_to_files(SimConfig(scenario, seed=seed, duration_s=3600.0 * hours), tlog)
-        profile = load_profile(PROFILES[build_scenario(scenario).vehicle])
+        profile = load_profile(PROFILE_OF[build_scenario(scenario).vehicle])
         mp = MonitoredPipeline(profile, cfg=monitors)
         pm = mp.pitot
         sample = pm.sample

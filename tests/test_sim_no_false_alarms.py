@@ -58,12 +58,10 @@ from conftest import DefaultFlights
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
-from synthair_companion.sim import SCENARIOS, build_scenario
+from synthair_companion.sim import PROFILE_OF, SCENARIOS, build_scenario
 
 SCENARIO_NAMES = tuple(s for s in SCENARIOS if not s.startswith("jsbsim-"))
 SEEDS = (1, 2)
-#: Vehicle -> the profile a user of that vehicle runs.
-PROFILES = {"vsqp": "vsqp", "quadplane": "quadplane", "fixedwing": "fixedwing"}
 ALARM_KINDS = ("pitot_fault", "gnss_fault")
 
 #: Forward-flight accuracy bounds [m/s], RMS of the synthetic airspeed against
@@ -108,7 +106,7 @@ def _fly(job: tuple[str, int, DefaultFlights]) -> Flight:
     scenario, seed, default_flight = job
     # SimConfig(scenario, seed=seed), flown here unless test_sim_accuracy already did
     tlog, truth = default_flight(scenario, seed)
-    profile = load_profile(PROFILES[build_scenario(scenario).vehicle])
+    profile = load_profile(PROFILE_OF[build_scenario(scenario).vehicle])
     mp = MonitoredPipeline(profile)
     # one process: this may run in a pool worker, which cannot start the offline worker
     run = process_tlog(tlog, profile, pipeline=mp, parallel=False)

@@ -37,8 +37,6 @@ DEFAULT_SCENARIO = "vsqp-transition"
 DEFAULT_FAULT = "pitot-ramp@120:-2.5/30"
 #: 300 s of flight at 6x: about 50 s, about a minute with start-up and the plot.
 DEFAULT_SPEED = 6.0
-#: Scenario vehicle -> shipped profile (the daemon as ``synthair run --profile NAME``).
-PROFILE_OF = {"vsqp": "vsqp", "quadplane": "quadplane", "fixedwing": "fixedwing"}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -76,7 +74,7 @@ def _setup(args: argparse.Namespace):
     from synthair_companion.demo.runner import DemoSetup, free_port
     from synthair_companion.sim.engine import SimConfig
     from synthair_companion.sim.faults_adapter import parse_fault
-    from synthair_companion.sim.scenarios import SCENARIOS, build_scenario
+    from synthair_companion.sim.scenarios import PROFILE_OF, SCENARIOS, build_scenario
 
     if args.scenario not in SCENARIOS:
         raise UsageError(f"unknown scenario {args.scenario!r} (choose from "

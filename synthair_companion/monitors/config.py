@@ -223,6 +223,10 @@ class GnssSection(_Strict):
     isolation_window_s: Pos = 1.0
     #: [sigma] of the model innovation that counts as a jolt: a Gaussian innovation
     #: passes 4 sigma in 6e-5 of the steps (about once per 11 min per axis at 25 Hz).
+    #: The model is not that good against the perturbed simulated VSQP: 3676 jolt steps
+    #: in an hour of vsqp-transition seed 3, within 1 s of 32 % of its forward flight
+    #: (which is why the pitot's derivative criterion isolates by the pitot's own
+    #: movement, pitot._der_isolated, rather than by these jolts).
     model_jolt_sigma: Pos = 4.0
 
 

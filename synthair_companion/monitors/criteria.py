@@ -43,6 +43,11 @@ class Persistence:
         return t_s - self._since >= self.time_s - 1e-9
 
     @property
+    def holding(self) -> bool:
+        """The condition held at the last update (a hold in progress)."""
+        return self._since is not None
+
+    @property
     def held_s(self) -> float:
         if self._since is None or self._last_t is None:
             return 0.0

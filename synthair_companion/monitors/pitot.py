@@ -108,8 +108,8 @@ class PitotMonitor:
         self._lift_c = 0.0
         self._lift_offered = False
         self._lift_t: float | None = None
-        # the recovery test's low-pass of the residual (around the CUSUM baseline) [m/s]
-        # and the time of its last sample [s]; None until a latched sample starts it
+        # the recovery test's low-pass of the residual (around the CUSUM baseline)
+        # [m/s]; None until a latched sample starts it
         self._rec_y: float | None = None
         # the residual (around the CUSUM baseline) when the fault was detected [m/s]
         self._rec_d0 = 0.0
@@ -225,7 +225,7 @@ class PitotMonitor:
         hit_high = cfg.high.enabled and self.p_high.update(t_s, abs(rf) >= z_high)
         z_der = max(cfg.derivative.threshold, cfg.noise_gain * self.res.derivative_rms)
         der = abs(drf) >= z_der and self.res.noise_known
-        if der and self.p_der._since is None:  # it starts: the readings before it
+        if der and not self.p_der.holding:  # it starts: the readings before it
             self._der_p0 = pitot_tas if prev_reading is None else prev_reading
             self._der_s0 = syn.airspeed_mps if prev_airspeed is None else prev_airspeed
         hit_der = (cfg.derivative.enabled and self.p_der.update(t_s, der)
@@ -251,23 +251,23 @@ class PitotMonitor:
         hit_lift, lift_detail = self._lift_test(t_s, pitot_tas, rf, syn)
         hit_dead = self._dead_test(pitot_tas, syn, z_high)
         if not self.faulty and not hit_der and not hit_high and not hit_dead:
-            dtl = dt_prev
-            self.res.learn_noise(dtl)
+            self.res.learn_noise(dt_prev)
             # learnt while the CUSUM's sum is below a quarter of its threshold, as its
             # baseline is: a slow fault is not learnt away. (Gating on the GLR statistic,
             # normalised by this very RMS, excluded the largest healthy excursions of a
             # correlated residual and biased it low: 0.49 m/s on quadplane-mission seed
             # 2, whose residual's standard deviation is 1.0 m/s.)
-            if (self.cusum.baseline is not None and 0 < dtl < 1.0
+            if (self.cusum.baseline is not None and 0 < dt_prev < 1.0
                     and cs < cfg.cusum.threshold / 4):
                 dev = rf - self.cusum.baseline
-                self._dev_n += dtl
-                self._dev_ms += dtl / min(self._dev_n, DEV_RMS_TAU_S) * (dev * dev - self._dev_ms)
-                self._lr_n += dtl
-                self._lr_y += min(dtl / LR_TAU_S, 1.0) * (dev - self._lr_y)
+                self._dev_n += dt_prev
+                self._dev_ms += dt_prev / min(self._dev_n, DEV_RMS_TAU_S) * (
+                    dev * dev - self._dev_ms)
+                self._lr_n += dt_prev
+                self._lr_y += min(dt_prev / LR_TAU_S, 1.0) * (dev - self._lr_y)
                 if self._lr_n >= LR_TAU_S:  # the low-pass has forgotten its start at 0
-                    self._lr_m += dtl
-                    self._lr_ms += dtl / min(self._lr_m, DEV_RMS_TAU_S) * (
+                    self._lr_m += dt_prev
+                    self._lr_ms += dt_prev / min(self._lr_m, DEV_RMS_TAU_S) * (
                         self._lr_y * self._lr_y - self._lr_ms)
         self._prev_t = t_s
         if not self.faulty:

@@ -655,19 +655,18 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
                 and st[L_HAVE_GAP] != 0.0 and pitot <= cf[K_DEAD_MAX_READING]
                 and airspeed - pitot >= z_high and st[L_VLIFT] - pitot >= z_high)
     if not faulty and not hit_der and not hit_high and not hit_dead:
-        dtl = dt_prev
-        _learn_noise(st, cf, dtl)
-        if (st[C_HAVE_BASELINE] != 0.0 and 0 < dtl and dtl < 1.0
+        _learn_noise(st, cf, dt_prev)
+        if (st[C_HAVE_BASELINE] != 0.0 and 0 < dt_prev and dt_prev < 1.0
                 and cs < cf[K_CUSUM_H] / 4):
             d = rf - st[C_BASELINE]
-            st[M_DEV_N] += dtl
-            st[M_DEV_MS] += dtl / _pmin(st[M_DEV_N], cf[K_DEV_RMS_TAU_S]) * (d * d
-                                                                           - st[M_DEV_MS])
-            st[M_LR_N] += dtl
-            st[M_LR_Y] += _pmin(dtl / cf[K_LR_TAU_S], 1.0) * (d - st[M_LR_Y])
+            st[M_DEV_N] += dt_prev
+            st[M_DEV_MS] += dt_prev / _pmin(st[M_DEV_N], cf[K_DEV_RMS_TAU_S]) * (
+                d * d - st[M_DEV_MS])
+            st[M_LR_N] += dt_prev
+            st[M_LR_Y] += _pmin(dt_prev / cf[K_LR_TAU_S], 1.0) * (d - st[M_LR_Y])
             if st[M_LR_N] >= cf[K_LR_TAU_S]:
-                st[M_LR_M] += dtl
-                st[M_LR_MS] += dtl / _pmin(st[M_LR_M], cf[K_DEV_RMS_TAU_S]) * (
+                st[M_LR_M] += dt_prev
+                st[M_LR_MS] += dt_prev / _pmin(st[M_LR_M], cf[K_DEV_RMS_TAU_S]) * (
                     st[M_LR_Y] * st[M_LR_Y] - st[M_LR_MS])
     st[M_PREV_T], st[M_HAVE_PREV_T] = t_s, 1.0
     st[E_RF], st[E_DRF], st[E_Z_DER] = rf, drf, z_der

@@ -16,10 +16,11 @@ from synthair_companion.sim.engine import (
     Simulation,
     record_array,
 )
-from synthair_companion.sim.scenarios import SCENARIOS, build_scenario
+from synthair_companion.sim.scenarios import PROFILE_OF, SCENARIOS, build_scenario
 from synthair_companion.sim.writer import SimSummary, simulate_to_files
 
 __all__ = [
+    "PROFILE_OF",
     "RECORD_COLUMNS",
     "SCENARIOS",
     "TRUTH_COLUMNS",

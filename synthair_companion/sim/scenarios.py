@@ -548,6 +548,8 @@ _BUILDERS = {
 }
 
 SCENARIOS: tuple[str, ...] = tuple(_BUILDERS)
+#: Scenario vehicle -> the shipped profile its user runs (``synthair run --profile NAME``).
+PROFILE_OF = {"vsqp": "vsqp", "quadplane": "quadplane", "fixedwing": "fixedwing"}
 
 
 def scenario_help() -> str:
