@@ -1,36 +1,32 @@
 --[[
   synthair_airspeed.lua -- hand synthair-companion's synthetic airspeed to ArduPilot's
-  scripting airspeed backend (ARSPD_TYPE=20 or ARSPD2_TYPE=20).
+  scripting airspeed backend (ARSPDn_TYPE=20, ArduPilot 4.8 and later: PR #33812).
 
   The companion (component 191, the vehicle's system id) sends NAMED_VALUE_FLOAT at
   10 Hz:
-    SYN_ASPD   synthetic airspeed [m/s], NaN while its estimate is not valid
+    SYN_ASPD   synthetic TRUE airspeed [m/s], NaN while its estimate is not valid
     SYN_ASIG   1-sigma of SYN_ASPD [m/s]
     PITOT_FLT  1.0 while its monitor reports the pitot failed, 0.0 otherwise
-  This script receives them with mavlink:init / mavlink:register_rx_msgid /
-  mavlink:receive_chan and calls handle_script_airspeed() on the airspeed backend
-  airspeed:get_backend(SYNA_INST), once per fresh SYN_ASPD.
+  This script receives them (mavlink:init / register_rx_msgid / receive_chan) and calls
+  handle_script_airspeed() on airspeed:get_backend(SYNA_INST) once per fresh SYN_ASPD,
+  converted to the EQUIVALENT airspeed the backend takes (TAS / ahrs:get_EAS2TAS()).
 
   SYNA_MODE selects how:
     0  off
-    1  replacement (default): feed only while PITOT_FLT = 1 is fresh, i.e. while the
-       companion reports the pitot failed. The rest of the time the backend gets no
-       data, stays unhealthy, and ArduPilot keeps using the pitot (ARSPD_PRIMARY).
-    2  always: feed continuously, a second airspeed sensor.
-  In replacement mode the script also makes the synthetic sensor the primary one while
-  it feeds it (SYNA_SWITCH=1, default): ArduPilot keeps ARSPD_PRIMARY while that sensor
-  is healthy, and a blocked or leaking pitot still delivers data, so without the switch
-  the autopilot would go on flying on the bad pitot. ARSPD_PRIMARY is set with
-  param:set (not saved) and restored as soon as the feeding stops.
+    1  replacement (default): feed only while PITOT_FLT = 1 is fresh. While feeding,
+       the synthetic sensor is switched in: ARSPDn_USE = 1 and ARSPD_PRIMARY = SYNA_INST
+       (param:set, never saved), both put back when the feeding stops. ArduPilot keeps
+       ARSPD_PRIMARY while that sensor is healthy, so the pitot's health-check
+       re-enable cycle cannot put the vehicle back on a blocked pitot. Configure the
+       synthetic sensor with ARSPDn_USE = 0: it then needs no pre-flight calibration
+       and ArduPilot's health check leaves it alone until it is switched in.
+    2  always: feed continuously, a second airspeed sensor; parameters untouched.
   Data older than SYNA_STALE_MS (500 ms, the backend's own timeout) is never fed, so
-  when the companion stops the backend turns unhealthy within 500 ms
-  (AP_AIRSPEED_SCRIPTING_TIMEOUT_MS). Only messages from component SYNA_COMPID (191;
-  0 = any) of our own system id are used. SYNA_MAX_SIG > 0 also refuses a SYN_ASPD
-  whose SYN_ASIG is larger (or missing).
-
-  The constants below are the parameter defaults; the SYNA_* parameters (created by
-  this script, table key PARAM_TABLE_KEY) override them at run time. See
-  tools/ardupilot/README.md for installation.
+  when the companion stops the backend turns unhealthy within 500 ms. Only messages
+  from component SYNA_COMPID (191; 0 = any) of our own system id (MAV_SYSID, or
+  SYSID_THISMAV on older firmware) are used. SYNA_MAX_SIG > 0 also refuses a SYN_ASPD
+  whose SYN_ASIG is larger (or missing). Every STATUSTEXT fits one 50-character
+  message. See tools/ardupilot/README.md.
 --]]
 
 local MODE_DEFAULT = 1         -- 0 off, 1 replacement while PITOT_FLT=1, 2 always
@@ -43,12 +39,22 @@ local SWITCH_DEFAULT = 1       -- replacement mode: make ours ARSPD_PRIMARY whil
 local PARAM_TABLE_KEY = 139    -- must differ from other scripts' table keys
 local PARAM_PREFIX = "SYNA_"
 local UPDATE_MS = 50           -- 20 Hz: a 10 Hz SYN_ASPD is fed within 50 ms
+-- mavlink:init(queue_length, num_rx_msgid): lua_mavlink_init() reads the receive queue
+-- depth first (at most 25). The companion sends 4 NAMED_VALUE_FLOAT every 100 ms and
+-- the script reads every 50 ms: 20 leaves room for a late run of the script.
+local RX_QUEUE_LENGTH = 20
+local NUM_RX_MSGID = 1
 local MAX_MSGS_PER_UPDATE = 40 -- bound the work of one run
 local MSGID_NAMED_VALUE_FLOAT = 251
-local VERSION = "1.0"
+local TEXT_MAX = 50            -- STATUSTEXT.text is char[50]
+local VERSION = "1.1"
 
 local MAV_SEVERITY = {EMERGENCY=0, ALERT=1, CRITICAL=2, ERROR=3, WARNING=4, NOTICE=5,
                       INFO=6, DEBUG=7}
+
+local function say(severity, fmt, ...)
+  gcs:send_text(severity, string.sub(string.format(fmt, ...), 1, TEXT_MAX))
+end
 
 -- parameters ------------------------------------------------------------------------
 
@@ -102,7 +108,8 @@ local SYNA_STALE_MS = bind_add_param("STALE_MS", 4, STALE_MS_DEFAULT)
 local SYNA_MAX_SIG = bind_add_param("MAX_SIG", 5, MAX_SIGMA_DEFAULT)
 --[[
   // @Param: SYNA_SWITCH
-  // @DisplayName: Replacement mode: set ARSPD_PRIMARY to the synthetic sensor while fed
+  // @DisplayName: Replacement mode: switch the synthetic sensor in while fed
+  // @Description: 1: set ARSPDn_USE=1 and ARSPD_PRIMARY to it while fed, restore after
   // @Values: 0:No,1:Yes
 --]]
 local SYNA_SWITCH = bind_add_param("SWITCH", 6, SWITCH_DEFAULT)
@@ -117,14 +124,24 @@ local function get(p, default)
   return default
 end
 
-local sysid_param = Parameter()
-if not sysid_param:init("SYSID_THISMAV") then
-  sysid_param = nil
+-- the vehicle's system id: MAV_SYSID since 4.7, SYSID_THISMAV before
+local sysid_param = nil
+for _, name in ipairs({"MAV_SYSID", "SYSID_THISMAV"}) do
+  local p = Parameter()
+  if p:init(name) then
+    sysid_param = p
+    break
+  end
+end
+
+-- the backend's ARSPDn_USE: ARSPD_USE for instance 0, ARSPD2_USE for 1
+local function use_param_name(inst)
+  return inst == 0 and "ARSPD_USE" or string.format("ARSPD%d_USE", inst + 1)
 end
 
 -- MAVLink -----------------------------------------------------------------------------
 
-mavlink:init(1, 20)
+mavlink:init(RX_QUEUE_LENGTH, NUM_RX_MSGID)
 mavlink:register_rx_msgid(MSGID_NAMED_VALUE_FLOAT)
 
 local function to_ms(v)
@@ -172,7 +189,8 @@ local asig, asig_ms = nil, nil
 local fault, fault_ms = false, nil
 local backend, backend_inst = nil, nil
 local feeding = false
-local saved_primary = nil  -- ARSPD_PRIMARY before we switched it
+local saved_primary = nil  -- ARSPD_PRIMARY before we switched it in
+local saved_use = nil      -- ARSPDn_USE of our instance before we switched it in
 local last_backend_warn_ms = nil
 local ignored = 0
 
@@ -206,28 +224,51 @@ local function fresh(t_ms, now, stale)
   return t_ms ~= nil and now - t_ms <= stale and now - t_ms >= -stale
 end
 
-local function restore_primary()
-  if saved_primary ~= nil then
-    param:set("ARSPD_PRIMARY", saved_primary)
-    gcs:send_text(MAV_SEVERITY.NOTICE,
-                  string.format("SynthAir: ARSPD_PRIMARY back to %d", math.floor(saved_primary)))
-    saved_primary = nil
+-- replacement: switch the synthetic sensor in / out -----------------------------------
+
+local switched = false      -- replacement: the synthetic sensor is switched in
+
+local function switch_out()
+  if not switched then
+    return
   end
+  switched = false
+  local primary = param:get("ARSPD_PRIMARY")
+  if saved_primary ~= nil and primary ~= nil and primary ~= saved_primary then
+    param:set("ARSPD_PRIMARY", saved_primary)
+    say(MAV_SEVERITY.NOTICE, "SynthAir: ARSPD_PRIMARY back to %d", math.floor(saved_primary))
+  end
+  local use_name = use_param_name(backend_inst)
+  local use = param:get(use_name)
+  if saved_use ~= nil and use ~= nil and use ~= saved_use then
+    param:set(use_name, saved_use)
+  end
+  saved_primary, saved_use = nil, nil
 end
 
-local function switch_primary(inst)
-  if saved_primary ~= nil or math.floor(get(SYNA_SWITCH, SWITCH_DEFAULT)) ~= 1 then
+-- Called on every feed. ArduPilot's health check judges every sensor by the primary's
+-- airspeed (AP_Airspeed_Health.cpp) and sets ARSPDn_USE = 0 on all of them when it
+-- disagrees with the wind estimate, so a USE cleared while we feed is set again.
+local function switch_in(inst)
+  if math.floor(get(SYNA_SWITCH, SWITCH_DEFAULT)) ~= 1 then
     return
   end
-  local current = param:get("ARSPD_PRIMARY")
-  if current == nil or math.floor(current) == inst then
-    return
-  end
-  if param:set("ARSPD_PRIMARY", inst) then
-    saved_primary = current
-    gcs:send_text(MAV_SEVERITY.WARNING,
-                  string.format("SynthAir: ARSPD_PRIMARY %d -> %d (synthetic)",
-                                math.floor(current), inst))
+  local use_name = use_param_name(inst)
+  local use = param:get(use_name)
+  if not switched then
+    switched = true
+    saved_use = use
+    saved_primary = param:get("ARSPD_PRIMARY")
+    if use ~= nil and math.floor(use) == 0 then
+      param:set(use_name, 1)
+    end
+    if saved_primary ~= nil and math.floor(saved_primary) ~= inst then
+      param:set("ARSPD_PRIMARY", inst)
+      say(MAV_SEVERITY.WARNING, "SynthAir: ARSPD_PRIMARY %d -> %d (synthetic)",
+          math.floor(saved_primary), inst)
+    end
+  elseif use ~= nil and math.floor(use) == 0 and param:set(use_name, 1) then
+    say(MAV_SEVERITY.WARNING, "SynthAir: %s was cleared, set 1", use_name)
   end
 end
 
@@ -237,12 +278,10 @@ local function set_feeding(on, why)
   end
   feeding = on
   if on then
-    gcs:send_text(MAV_SEVERITY.WARNING,
-                  string.format("SynthAir: feeding synthetic airspeed to ARSPD%d (%s)",
-                                backend_inst + 1, why))
+    say(MAV_SEVERITY.WARNING, "SynthAir: feeding ARSPD%d (%s)", backend_inst + 1, why)
   else
-    gcs:send_text(MAV_SEVERITY.NOTICE, "SynthAir: stopped feeding airspeed (" .. why .. ")")
-    restore_primary()
+    say(MAV_SEVERITY.NOTICE, "SynthAir: stopped feeding (%s)", why)
+    switch_out()
   end
 end
 
@@ -254,12 +293,20 @@ local function get_backend(now)
     local quiet = last_backend_warn_ms ~= nil and now - last_backend_warn_ms <= 10000
     if backend == nil and not quiet then
       last_backend_warn_ms = now
-      gcs:send_text(MAV_SEVERITY.WARNING,
-                    string.format("SynthAir: no airspeed backend %d; set ARSPD%s_TYPE=20",
-                                  inst, inst == 0 and "" or tostring(inst + 1)))
+      say(MAV_SEVERITY.WARNING, "SynthAir: no backend %d; set ARSPD%s_TYPE=20",
+          inst, inst == 0 and "" or tostring(inst + 1))
     end
   end
   return backend
+end
+
+-- TAS -> EAS with ArduPilot's own factor, which it multiplies back for the TAS it uses
+local function equivalent(v_tas)
+  local k = ahrs:get_EAS2TAS()
+  if k == nil or k ~= k or k < 0.5 or k > 3 then
+    return v_tas
+  end
+  return v_tas / k
 end
 
 local function feed(now)
@@ -273,7 +320,7 @@ local function feed(now)
   if mode == 1 and not (fault and fresh(fault_ms, now, stale)) then
     aspd_new = false
     set_feeding(false, fault_ms and fresh(fault_ms, now, stale) and "pitot OK"
-                or "no fault flag from companion")
+                or "no fault flag")
     return
   end
   if not aspd_new then
@@ -289,7 +336,7 @@ local function feed(now)
   local v = aspd
   if v == nil or v ~= v or v < 0 or v > 300 then  -- NaN: estimate not valid
     if feeding then
-      set_feeding(false, "synthetic estimate not valid")
+      set_feeding(false, "estimate not valid")
     end
     return
   end
@@ -297,7 +344,7 @@ local function feed(now)
   local sig_ok = asig ~= nil and asig == asig and asig <= max_sig and fresh(asig_ms, now, stale)
   if max_sig > 0 and not sig_ok then
     if feeding then
-      set_feeding(false, "synthetic sigma too large")
+      set_feeding(false, "sigma too large")
     end
     return
   end
@@ -305,12 +352,12 @@ local function feed(now)
   if be == nil then
     return
   end
-  be:handle_script_airspeed(v)
+  be:handle_script_airspeed(equivalent(v))
   set_feeding(true, mode == 1 and "pitot failed" or "always")
   if mode == 1 then
-    switch_primary(backend_inst)
-  elseif saved_primary ~= nil then
-    restore_primary()  -- SYNA_MODE changed to 2 while switched
+    switch_in(backend_inst)
+  else
+    switch_out()  -- SYNA_MODE changed to 2 while switched in
   end
 end
 
@@ -329,16 +376,14 @@ end
 local function protected_wrapper()
   local ok, err = pcall(update)
   if not ok then
-    gcs:send_text(MAV_SEVERITY.ERROR, "SynthAir: internal error: " .. tostring(err))
+    say(MAV_SEVERITY.ERROR, "SynthAir: error: %s", tostring(err))
     return protected_wrapper, 1000
   end
   return protected_wrapper, UPDATE_MS
 end
 
-gcs:send_text(MAV_SEVERITY.INFO,
-              string.format("SynthAir airspeed %s: mode %d, ARSPD%d%s", VERSION,
-                            math.floor(get(SYNA_MODE, MODE_DEFAULT)),
-                            math.floor(get(SYNA_INST, INSTANCE_DEFAULT)) + 1,
-                            params_ok and "" or " (no SYNA_ params: constants)"))
+say(MAV_SEVERITY.INFO, "SynthAir airspeed %s: mode %d, ARSPD%d%s", VERSION,
+    math.floor(get(SYNA_MODE, MODE_DEFAULT)), math.floor(get(SYNA_INST, INSTANCE_DEFAULT)) + 1,
+    params_ok and "" or " (no params)")
 
 return protected_wrapper, UPDATE_MS
