@@ -63,3 +63,22 @@ def test_a_directory_named_like_a_profile_does_not_hide_it(tmp_path, monkeypatch
     assert load_profile("vsqp") == load_profile(CONFIG / "vsqp.toml")
     with pytest.raises(ValueError, match="not found"):
         load_profile(str(tmp_path))
+
+
+def test_a_config_stream_table_replaces_the_default_one(tmp_path):
+    """[streams] rates in a config are the whole set: the quadplane config's HIGHRES_IMU
+    is not requested on top of the default RAW_IMU."""
+    from synthair_companion.settings.service import DEFAULT_STREAM_RATES_HZ
+
+    cfg = tmp_path / "svc.toml"
+    cfg.write_text("[streams]\nrates = { HIGHRES_IMU = 50.0, ATTITUDE = 50.0 }\n")
+    rates = load_service(cfg, environ={}).config.streams.rates
+    assert rates == {"HIGHRES_IMU": 50.0, "ATTITUDE": 50.0}
+    assert "RAW_IMU" in DEFAULT_STREAM_RATES_HZ
+    shipped = load_service(Path(__file__).resolve().parents[1] / "config"
+                           / "ardupilot-quadplane-sitl.toml", environ={}).config.streams.rates
+    assert "HIGHRES_IMU" in shipped and "RAW_IMU" not in shipped
+    # other [streams] keys still merge with their defaults
+    cfg.write_text("[streams]\nack_timeout_s = 2.5\n")
+    st = load_service(cfg, environ={}).config.streams
+    assert st.ack_timeout_s == 2.5 and st.rates == DEFAULT_STREAM_RATES_HZ

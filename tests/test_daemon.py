@@ -609,13 +609,20 @@ def test_statustext_wording_and_severity_by_consequence():
     sev, text = event_text(Event(10.0, "pitot_fault", "detected", "high",
                                  {"residual_mps": -9.83, "held_s": 0.3,
                                   "synthetic_mps": 21.4}), None)
-    assert sev == 2 and text.startswith("PITOT FAIL: res -9.8 m/s 0.30 s, synth ASPD 21.4")
+    assert (sev, text) == (2, "PITOT FAIL high -9.8m/s 0.3s, synth 21.4")
     sev, text = event_text(Event(15.0, "pitot_fault", "cleared", "recovered",
                                  {"fault_duration_s": 5.0, "healthy_for_s": 5.0}), None)
     assert sev == 5 and text.startswith("PITOT OK again after 5.0 s")
     sev, text = event_text(Event(20.0, "gnss_fault", "detected", "frozen",
                                  {"velocity_ned_mps": [1, 2, 3]}), None)
-    assert sev == 4 and text.startswith("GNSS FAULT: frozen")
+    assert (sev, text) == (4, "GNSS FAULT frozen: excluded, synth degraded")
+    # every text fits one STATUSTEXT (char[50]), whatever the criterion and values
+    for kind in ("pitot_fault", "gnss_fault", "accel_fault"):
+        for state in ("detected", "cleared"):
+            ev = Event(1.0, kind, state, "derivative_and_more", {
+                "residual_mps": -123.456, "held_s": 12345.6, "synthetic_mps": 123.4,
+                "fault_duration_s": 12345.6, "healthy_for_s": 1234.5})
+            assert len(event_text(ev, None)[1]) <= 50
     sev, text = event_text(Event(26.0, "gnss_fault", "cleared", "recovered",
                                  {"healthy_for_s": 3.0}), None, fault_s=6.0)
     assert sev == 5 and text.startswith("GNSS OK again after 6.0 s")

@@ -285,9 +285,6 @@ def test_replacement_on_instance_0_switches_arspd_use(lua, tmp_path):
     ]
 
 
-@pytest.mark.xfail(strict=True, reason="script bug: switch_out() restores the saved "
-                   "ARSPDn_USE into the USE of the CURRENT SYNA_INST, not of the instance "
-                   "it switched in")
 def test_changing_syna_inst_mid_fault_restores_the_sensor_that_was_switched_in(lua, tmp_path):
     sc = Scenario().add("backends 0 1").add("setparam 1500 SYNA_INST 0")
     sc.companion(1000, 3000, 18.0, fault=1.0)

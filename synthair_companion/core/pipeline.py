@@ -20,6 +20,7 @@ from synthair_companion.core.excitation import CourseSpan
 from synthair_companion.core.frames import Mat3, dcm_rows
 from synthair_companion.core.step_kernel import (
     ALPHA_AT,
+    CONSTS,
     FLOOR_AT,
     N_CHANNELS,
     N_CONSTS,
@@ -47,6 +48,7 @@ MAX_CUTOFF_FRACTION = 0.4
 #: Variance inflation of an excluded (faulty) measurement, reported in the innovation
 #: covariance so monitors see how uncertain the estimate became.
 EXCLUDED_R_GAIN = 1e4
+_C_SIDESLIP = CONSTS["r_sideslip"]
 
 #: The vertical wind's initial variance relative to the horizontal one: vertical wind
 #: is close to zero (the paper gives it a Q ten times smaller), so (0.5 m/s)^2 for 25.
@@ -336,6 +338,7 @@ class Pipeline:
         if self.model is not None and self.model.axes[1]:
             r_ss = None  # the lateral model replaces the pseudo-measurement
         self.r_sideslip = r_ss
+        self._sideslip_on = True  # wing-borne as of the step's prior (_step)
         # zero-vertical-wind pseudo-measurement mu_d = 0 (NoiseSection.r_vertical_wind),
         # fused as its own scalar update at the start of each step
         self._vw = (
@@ -488,6 +491,8 @@ class Pipeline:
         raw = (*inp.accel, *inp.gyro, rpm_p, rpm_h, skew)
         converging = t - self._started_t < f.quick_convergence_s
         wind_q_gain = f.quick_convergence_gain if converging else 1.0
+        u, v, w = self.ekf.x[:3].tolist()
+        self._sideslip_on = u * u + v * v + w * w >= f.sideslip_min_airspeed_mps ** 2
         if compiled:
             names, diag, gated, out, flow = self._filter_compiled(inp, r_eb, wind_q_gain, raw,
                                                                   vertical_wind)
@@ -543,8 +548,8 @@ class Pipeline:
         # Model specific force (Eq. 30-32).
         if self.model is not None:
             self._model_rows(inp, rpm_p, rpm_h, skew, (ax, ay, az), (u, v, w), rows)
-        # Zero-sideslip pseudo-measurement.
-        if self.r_sideslip is not None:
+        # Zero-sideslip pseudo-measurement, wing-borne only (FilterSection).
+        if self.r_sideslip is not None and self._sideslip_on:
             rows.append(("sideslip", [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, *self._extra_zeros], -v,
                          self.r_sideslip))
         names, diag = self._update(rows, excluded)
@@ -598,10 +603,13 @@ class Pipeline:
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = r_eb
         rx, ry, rz, rgx, rgy, rgz, rrp, rrh, rsk = raw
         res = self._kernel_result
+        consts = self._kernel_consts()
+        consts[_C_SIDESLIP] = (self.r_sideslip if self.r_sideslip is not None
+                               and self._sideslip_on else -1.0)
         # (float() where a sample or a test may hold an int: the kernel's one compiled
         # signature has floats there, see step_kernel.direct)
         direct(step_kernel)(
-            ekf.x, ekf.P, self._kernel_consts(),
+            ekf.x, ekf.P, consts,
             self._fm_params if m is not None else self._fm_dummy, self._fm_out, res,
             vertical_wind, float(self._vw[2][0]) if vertical_wind else 0.0,
             z1, z2, self._accel_hf_var, self._pf_coef, pf_on, bf.primed, adaptive,

@@ -400,6 +400,8 @@ class Decoder:
         return [S.PitotSample(t, rx_s, value, value / k, src)]
 
     def _airspeed(self, m, rx_s):
+        if m.id != self.inputs.pitot_airspeed_id:  # another sensor: not the pitot
+            return []
         t = self._now(rx_s)
         if not self._use("pitot", self.inputs.pitot, "AIRSPEED", t):
             return []

@@ -95,6 +95,18 @@ DATA_STREAM_OF: dict[str, int] = {
     "WIND": 12, "RPM": 12, "AIRSPEED_AUTOCAL": 12, "ESC_TELEMETRY_1_TO_4": 12,
     "ESC_TELEMETRY_5_TO_8": 12, "EXTENDED_SYS_STATE": 12,
 }
+
+
+def msp_link_url(port: str, baud: int) -> str:
+    """The link URL of ``outputs.msp_port``: a link URL as it is (``tcp:HOST:PORT``, e.g.
+    an ArduPilot SITL ``--serialN tcp:PORT``, ``udpout:``, ``serial:DEV:BAUD``), else a
+    serial device at ``baud`` (``/dev/ttyS2`` -> ``serial:/dev/ttyS2:BAUD``)."""
+    scheme, sep, _ = port.strip().partition(":")
+    if sep and scheme.lower() in ("udpin", "udp", "udpout", "tcp", "tcpin", "serial"):
+        return port.strip()
+    return f"serial:{port.strip()}:{baud}"
+
+
 #: Sample class -> input name in the health report.
 _INPUT_OF: dict[type, str] = {
     S.ImuSample: "imu",
@@ -136,12 +148,19 @@ def _fmt(x: float | None, nd: int = 1) -> str:
     return "?" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
 
 
+#: STATUSTEXT.text is char[50]: a longer text is split into chunks (MAVLink 2 id /
+#: chunk_seq), which many ground stations show as two messages, so ours fit one.
+STATUSTEXT_MAX = 50
+
+
 def event_text(ev: Event, res: StepResult | None,
                fault_s: float | None = None) -> tuple[int, str]:
-    """(severity, STATUSTEXT) for a fault transition: what happened (the criterion and
-    its values) and what we do about it. Pitot failure CRITICAL, another sensor
-    degraded WARNING, any recovery NOTICE. ``fault_s``: how long the fault lasted
-    (for a recovery whose event does not say)."""
+    """(severity, STATUSTEXT of at most 50 characters) for a fault transition: what
+    happened (the criterion and its values) and what we do about it. Pitot failure
+    CRITICAL (``PITOT FAIL high -9.8m/s 0.3s, synth 21.4``: the residual, how long it
+    held, the synthetic airspeed used instead), another sensor degraded WARNING, any
+    recovery NOTICE. ``fault_s``: how long the fault lasted (for a recovery whose event
+    does not say). The full detail is in the event (``--events``, Zenoh)."""
     d = ev.detail
     name = _SENSOR_OF.get(ev.kind, ev.kind.upper())
     syn = res.airspeed_mps if res is not None else d.get("synthetic_mps")
@@ -152,20 +171,15 @@ def event_text(ev: Event, res: StepResult | None,
             text += f", healthy {_fmt(d.get('healthy_for_s'))} s"
         else:
             text += f", {ev.criterion}, re-admitted"
-        return int(Severity.NOTICE), text
+        return int(Severity.NOTICE), text[:STATUSTEXT_MAX]
     if ev.kind == "pitot_fault":
         res_ = d.get("residual_mps")
         held = d.get("held_s", d.get("silent_s"))
-        why = f"res {_fmt(res_)} m/s {_fmt(held, 2)} s" if res_ is not None else (
-            f"{_fmt(held, 2)} s")
-        return int(Severity.CRITICAL), (f"PITOT FAIL: {why}, synth ASPD {_fmt(syn)} "
-                                        f"({ev.criterion}), using synthetic")
-    crit = ev.criterion
-    vals = ", ".join(f"{k} {_fmt(v, 2)}" for k, v in d.items()
-                     if isinstance(v, int | float) and not isinstance(v, bool)
-                     and k != "t_sample_s")[:60]
-    action = "excluded, synth degraded"
-    return int(Severity.WARNING), f"{name} FAULT: {crit}{' ' + vals if vals else ''}; {action}"
+        why = f"{res_:+.1f}m/s " if res_ is not None and math.isfinite(res_) else ""
+        text = f"PITOT FAIL {ev.criterion} {why}{_fmt(held)}s, synth {_fmt(syn)}"
+        return int(Severity.CRITICAL), text[:STATUSTEXT_MAX]
+    return int(Severity.WARNING), f"{name} FAULT {ev.criterion}: excluded, synth degraded"[
+        :STATUSTEXT_MAX]
 
 
 @dataclass
@@ -326,8 +340,8 @@ class Daemon:
                 self.router.mirror(self._links[0], other)
         out = self.cfg.outputs
         if out.msp_port:
-            self.msp = open_link(f"serial:{out.msp_port}:{out.msp_baud}", name="msp", raw=True,
-                                 clock=self.clock)
+            self.msp = open_link(msp_link_url(out.msp_port, out.msp_baud), name="msp",
+                                 raw=True, clock=self.clock)
 
     async def start(self) -> None:
         """Open every link (a bind error propagates), start the housekeeping task and,

@@ -87,6 +87,9 @@ class InputsSection(_Strict):
         default_factory=lambda: ["SCALED_PRESSURE", "AIRSPEED", "VFR_HUD"]
     )
     failover_s: Positive = 1.0
+    #: AIRSPEED.id of the pitot. The autopilot's other instances are not it: with the
+    #: Lua script, ArduPilot's ARSPD2 (id 1) is our own synthetic airspeed fed back.
+    pitot_airspeed_id: Annotated[int, Field(ge=0, le=255)] = 0
     #: ArduPilot ARSPD_RATIO default (AP_Airspeed: 1.9936); replaced by
     #: AIRSPEED_AUTOCAL.ratio or a PARAM_VALUE ARSPD_RATIO seen in the stream.
     pitot_ratio: Positive = 1.9936
@@ -229,6 +232,12 @@ class FilterSection(_Strict):
     #: has swept this much since the filter started [deg] (core/excitation.py: the
     #: course, not the heading, which gusts and hover yaw turn too).
     kinematic_min_course_change_deg: Annotated[float, Field(ge=0)] = 90.0
+    #: The zero-sideslip pseudo-measurement holds only wing-borne: it is fused while
+    #: the estimate's airspeed is at least this [m/s]. In hover or slow transition the
+    #: nose need not point into the wind, and fusing it there teaches the filter a wrong
+    #: wind with false confidence (a SITL quadplane hover: 6 m/s wrong, variance 0.002).
+    #: 0: always fused (a fixed-wing in the air is always wing-borne).
+    sideslip_min_airspeed_mps: Annotated[float, Field(ge=0)] = 0.0
     #: Initial body-velocity variance [(m/s)^2] (paper: identity).
     p0_velocity: Positive = 1.0
     #: Initial wind variance [(m/s)^2]. The paper sets it to the wind Q, which claims

@@ -100,10 +100,14 @@ class OutputsSection(_Section):
     #: Send NAMED_VALUE_FLOAT PITOT_FLT (1.0 while the pitot is failed) for the Lua
     #: airspeed script (tools/ardupilot/).
     lua_fault_flag: bool = True
-    #: AIRSPEED.id of our synthetic sensor.
-    airspeed_sensor_id: int = Field(default=0, ge=0, le=255)
-    #: Serial device for MSPv2 MSP2_SENSOR_AIRSPEED (ArduPilot ARSPD_TYPE=14, INAV);
-    #: None: no MSP output. Sent at ``airspeed_hz`` while the estimate is valid.
+    #: AIRSPEED.id of our synthetic sensor: our component id by default, clear of the
+    #: autopilot's own sensor instances (ArduPilot sends AIRSPEED id 0, 1, ... for its
+    #: ARSPD, ARSPD2, ...; id 0 made ours look like the autopilot's pitot).
+    airspeed_sensor_id: int = Field(default=191, ge=0, le=255)
+    #: Where MSPv2 MSP2_SENSOR_AIRSPEED goes (ArduPilot ARSPD_TYPE=14, INAV): a serial
+    #: device (at ``msp_baud``) or a link URL, e.g. ``tcp:127.0.0.1:5772`` for an ArduPilot
+    #: SITL ``--serial2 tcp:5772``; None: no MSP output. Sent at ``airspeed_hz`` while the
+    #: estimate is valid.
     msp_port: str | None = None
     msp_baud: int = Field(default=115200, gt=0)
     #: Pitot ratio used to turn our airspeed into the differential pressure MSP
@@ -254,10 +258,20 @@ def _decode_leaves(v: Any) -> Any:
     return v
 
 
-def _merge(base: dict, over: dict) -> dict:
+#: Tables that are one setting, not a section of settings: a file or the environment
+#: that gives one replaces the default whole (a quadplane config's HIGHRES_IMU must not
+#: come on top of the default RAW_IMU: both would be requested).
+WHOLE_TABLES = frozenset({("streams", "rates")})
+
+
+def _merge(base: dict, over: dict, at: tuple[str, ...] = ()) -> dict:
     out = dict(base)
     for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        here = (*at, k)
+        if isinstance(v, dict) and isinstance(out.get(k), dict) and here not in WHOLE_TABLES:
+            out[k] = _merge(out[k], v, here)
+        else:
+            out[k] = v
     return out
 
 

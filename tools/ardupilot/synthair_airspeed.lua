@@ -226,19 +226,20 @@ end
 
 -- replacement: switch the synthetic sensor in / out -----------------------------------
 
-local switched = false      -- replacement: the synthetic sensor is switched in
+local switched = nil        -- replacement: the instance switched in, nil while none
 
 local function switch_out()
-  if not switched then
+  if switched == nil then
     return
   end
-  switched = false
+  local inst = switched
+  switched = nil
   local primary = param:get("ARSPD_PRIMARY")
   if saved_primary ~= nil and primary ~= nil and primary ~= saved_primary then
     param:set("ARSPD_PRIMARY", saved_primary)
     say(MAV_SEVERITY.NOTICE, "SynthAir: ARSPD_PRIMARY back to %d", math.floor(saved_primary))
   end
-  local use_name = use_param_name(backend_inst)
+  local use_name = use_param_name(inst)
   local use = param:get(use_name)
   if saved_use ~= nil and use ~= nil and use ~= saved_use then
     param:set(use_name, saved_use)
@@ -255,8 +256,8 @@ local function switch_in(inst)
   end
   local use_name = use_param_name(inst)
   local use = param:get(use_name)
-  if not switched then
-    switched = true
+  if switched == nil then
+    switched = inst
     saved_use = use
     saved_primary = param:get("ARSPD_PRIMARY")
     if use ~= nil and math.floor(use) == 0 then
@@ -288,6 +289,9 @@ end
 local function get_backend(now)
   local inst = math.floor(get(SYNA_INST, INSTANCE_DEFAULT))
   if backend == nil or backend_inst ~= inst then
+    if backend_inst ~= inst then  -- SYNA_INST changed: give the old sensor back first
+      set_feeding(false, "SYNA_INST changed")
+    end
     backend = airspeed:get_backend(inst)
     backend_inst = inst
     local quiet = last_backend_warn_ms ~= nil and now - last_backend_warn_ms <= 10000
