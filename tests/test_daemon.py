@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import io
 import os
+import re
 import signal
 import socket
 import struct
@@ -192,7 +193,7 @@ def test_pitot_fault_statustext_within_detection_plus_50ms_and_recovery_notice(r
     ok = [(t, sev, x) for t, sev, x in texts if x.startswith("PITOT OK again")]
     assert len(fail) == 1 and len(ok) == 1, texts
     assert fail[0][1] == 2 and ok[0][1] == 5  # CRITICAL, NOTICE
-    assert "res -" in fail[0][2] and "synth ASPD" in fail[0][2]
+    assert re.match(r"PITOT FAIL \w+ -\d+\.\dm/s \d+\.\ds, synth \d+\.\d$", fail[0][2])
     print(f"\n{fail[0][2]!r}\n{ok[0][2]!r}")
     # send time of each replayed frame, by its bytes
     sent_at: dict[bytes, float] = {}
@@ -526,7 +527,7 @@ def test_msp_output_on_a_serial_port(faulty_log):
     buf = bytearray()
     d = Daemon(load_profile("kinematic"), _config(outputs={"msp_port": os.ttyname(slave)}))
     steps: list = []
-    d.on_step.append(lambda res, rx: steps.append(res))
+    d.on_step.append(lambda res, rx: steps.append((res, d.decoder.eas2tas_at(res.t_s))))
 
     async def read_pty():
         for _ in range(140):
@@ -547,9 +548,10 @@ def test_msp_output_on_a_serial_port(faulty_log):
     assert all(f.function == MSP2_SENSOR_AIRSPEED for f in frames)
     ratio = d.decoder.pitot_ratio
     aspd = [(decode_sensor_airspeed(f.payload).diff_pressure_pa * ratio) ** 0.5 for f in frames]
-    valid = [r.airspeed_mps for r in steps if r.valid]
-    assert min(aspd) > 5.0
-    # each one is a valid step's airspeed (float32 pressure: 1e-5 relative)
+    # the pressure of an equivalent airspeed: the autopilot multiplies it by EAS2TAS
+    valid = [r.airspeed_mps / k for r, k in steps if r.valid]
+    assert min(aspd) > 5.0 and all(k > 1.0 for _, k in steps)
+    # each one is a valid step's airspeed as EAS (float32 pressure: 1e-5 relative)
     assert all(min(abs(a - v) for v in valid) < 1e-5 * a for a in aspd)
 
 

@@ -365,6 +365,11 @@ class Decoder:
                                  "GPS_RAW_INT", acc)]
 
     # -- pitot --------------------------------------------------------------------
+    def eas2tas_at(self, t: float) -> float:
+        """The EAS -> TAS factor in force at ``t``: the autopilot's (AIRSPEED_AUTOCAL,
+        30 s), else ISA from the static pressure, else 1."""
+        return self._current_eas2tas(t)
+
     def _current_eas2tas(self, t: float) -> float:
         if self._eas2tas is not None and t - self._eas2tas_t < 30.0:
             return self._eas2tas

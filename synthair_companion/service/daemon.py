@@ -634,9 +634,10 @@ class Daemon:
         )
 
         ratio = self.cfg.outputs.msp_ratio or self.decoder.pitot_ratio
-        # MSP carries a differential pressure; from our true airspeed (the EAS2TAS
-        # factor, a few per cent at low altitude, is not removed).
-        dp = diff_pressure_for_airspeed(max(res.airspeed_mps, 0.0), ratio)
+        # MSP carries the differential pressure of an equivalent airspeed (the autopilot
+        # multiplies its EAS by EAS2TAS): our true airspeed / EAS2TAS.
+        eas = max(res.airspeed_mps, 0.0) / self.decoder.eas2tas_at(res.t_s)
+        dp = diff_pressure_for_airspeed(eas, ratio)
         ms = int(self.encoder.time_boot_ms(res.t_s))
         assert self.msp is not None
         if self.msp.send(encode_sensor_airspeed(dp, None, ms)):

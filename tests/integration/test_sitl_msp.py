@@ -7,10 +7,9 @@ flies a circuit, ArduPilot's AIRSPEED for that sensor (id 1, from the autopilot)
 follow our SYN_ASPD within 0.3 m/s.
 
 What is compared: the number ArduPilot decodes, ``sqrt(dp * ARSPD2_RATIO)`` (AIRSPEED.
-airspeed, which ArduPilot treats as EAS), against SYN_ASPD. The daemon builds ``dp`` from
-SYN_ASPD itself (``outputs.msp_ratio`` = ARSPD2_RATIO), so the two are the same quantity
-and no EAS2TAS enters; ArduPilot's TAS from this sensor is then SYN_ASPD x EAS2TAS (about
-3 % high at the field's 600 m; printed, not asserted).
+airspeed, an EAS), times the ISA EAS2TAS at the vehicle's altitude, against SYN_ASPD (a
+TAS). The daemon builds ``dp`` from SYN_ASPD / EAS2TAS (``outputs.msp_ratio`` =
+ARSPD2_RATIO), so the TAS ArduPilot derives is our SYN_ASPD.
 
 Time alignment: ArduPilot reads the sensor at 10 Hz, averages the frames received since
 the last read and filters the pressure (``0.7 * previous + 0.3 * new``, about 0.23 s of
@@ -137,14 +136,17 @@ def test_msp_airspeed_follows_syn_aspd(tmp_path):
     mean_v = sum(v for _, v, _ in healthy) / len(healthy)
     assert mean_v > 15.0, f"not flying: mean MSP airspeed {mean_v:.1f} m/s"
 
+    # ArduPilot's MSP airspeed is an EAS; the daemon sends SYN_ASPD / EAS2TAS: compared
+    # as TAS (x the ISA factor at the vehicle's altitude)
+    tt = [x.t_s for x in truth]
+    healthy = [(t, v * isa_eas2tas(truth[max(0, bisect.bisect_right(tt, t) - 1)].alt_amsl_m),
+                f) for t, v, f in healthy]
     rt, rv = _ardupilot_read(syn, t0 - 5.0, t1)
     err = [v - rv[bisect.bisect_right(rt, t) - 1] for t, v, _ in healthy]
     st = [t for t, _ in syn]
     raw = [v - syn[bisect.bisect_right(st, t) - 1][1] for t, v, _ in healthy]
     rms_raw = math.sqrt(sum(e * e for e in raw) / len(raw))
-    tt = [x.t_s for x in truth]
-    tas = [v * isa_eas2tas(truth[max(0, bisect.bisect_right(tt, t) - 1)].alt_amsl_m)
-           - syn[bisect.bisect_right(st, t) - 1][1] for t, v, _ in healthy]
+    tas = raw
     print(f"MSP sensor vs SYN_ASPD over {t1 - t0:.0f} s, {len(healthy)} readings "
           f"({unhealthy:.1%} empty), mean {mean_v:.1f} m/s: through ArduPilot's read "
           f"max {max(map(abs, err)):.3f} rms {math.sqrt(sum(e * e for e in err) / len(err)):.3f}"
