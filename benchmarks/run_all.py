@@ -12,6 +12,7 @@ BENCHES = [
     ("simulator: one hour of flight", ["bench_sim.py"]),
     ("daemon: datagram-in to AIRSPEED-out latency", ["bench_latency.py"]),
     ("zenoh: publish-to-receive latency", ["bench_zenoh.py"]),
+    ("daemon: memory and CPU against the live simulator", ["bench_footprint.py"]),
     ("detection times: ours vs ArduPilot and PX4", ["../tools/detection_table.py"]),
     ("false alarms per hour on 15 h of healthy simulated flight", ["bench_false_alarms.py"]),
 ]

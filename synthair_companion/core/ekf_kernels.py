@@ -486,12 +486,41 @@ def _probe_nb(x):  # pragma: no cover - compiled
     return x + 1.0
 
 
+def _can_make_executable() -> bool:
+    """False if this process may not turn writable memory executable (systemd
+    MemoryDenyWriteExecute=yes: a seccomp filter or the kernel's PR_SET_MDWE), as every
+    JIT must: one anonymous page mapped read-write, then mprotect'ed read-execute.
+    True when allowed or when this cannot be checked here (not POSIX)."""
+    try:
+        import ctypes
+        import mmap
+
+        mprotect = ctypes.CDLL(None, use_errno=True).mprotect
+        page = mmap.mmap(-1, mmap.PAGESIZE, prot=mmap.PROT_READ | mmap.PROT_WRITE)
+    except (ImportError, OSError, AttributeError, TypeError):
+        return True
+    mprotect.argtypes = (ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int)
+    mprotect.restype = ctypes.c_int
+    try:
+        buf = ctypes.c_char.from_buffer(page)
+        ok = mprotect(ctypes.addressof(buf), mmap.PAGESIZE,
+                      mmap.PROT_READ | mmap.PROT_EXEC) == 0
+        del buf
+    finally:
+        page.close()
+    return ok
+
+
 def _usable_njit():
     """numba's njit if it can compile and run code here, else None. numba is optional:
-    the numpy path gives the same numbers, only slower. Importing it is not enough: a
-    sandbox that forbids writable-executable memory (systemd MemoryDenyWriteExecute=yes)
-    lets the import succeed and fails at the first compiled call, so a tiny kernel is
-    compiled and run here, and any failure selects the numpy path."""
+    the numpy path gives the same numbers, only slower. Where code cannot be made
+    executable (systemd MemoryDenyWriteExecute=yes) numba is not even imported: it would
+    fail anyway (at the import or at the first compiled call) and leave LLVM, llvmlite
+    and scipy.linalg loaded, about 117 MB of the daemon's RSS. Otherwise importing it is
+    not enough either, so a tiny kernel is compiled and run here, and any failure
+    selects the numpy path."""
+    if not _can_make_executable():
+        return None
     try:
         from numba import njit
 

@@ -1,0 +1,134 @@
+"""The daemon is light enough for a companion computer (issue 15).
+
+- ``synthair run``'s start-up (the configuration, ``Daemon(...)`` and the kernel
+  warm-up its ``start`` runs) imports neither matplotlib nor jsbsim for any shipped
+  configuration; scipy only where numba runs (numba imports scipy.linalg itself, for
+  BLAS);
+- under systemd's ``MemoryDenyWriteExecute=yes`` (here the kernel's ``PR_SET_MDWE``,
+  the same refusal) numba, llvmlite and scipy are not imported at all: numba could not
+  run there, and importing it cost about 130 MB of RSS;
+- the daemon of the unit's configuration flown against the live built-in simulator
+  peaks below 120 MB of RSS (VmHWM; about 90 MB measured, docs/performance.md).
+
+Each check runs in a fresh interpreter: this test process has long imported everything.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config"
+
+#: Imported by no daemon configuration (evaluation plots, the JSBSim simulator).
+NEVER = ("matplotlib", "jsbsim", "pandas")
+#: What the numba import brings (scipy.linalg: numba's BLAS and LAPACK).
+WITH_NUMBA = ("numba", "llvmlite", "scipy")
+RSS_LIMIT_BYTES = 120e6
+
+#: Run before the command: the kernel's memory-deny-write-execute for this process and
+#: what it starts (what MemoryDenyWriteExecute=yes enforces by a seccomp filter).
+_MDWE = """
+import ctypes, sys
+if ctypes.CDLL(None, use_errno=True).prctl(65, 1, 0, 0, 0) != 0:  # PR_SET_MDWE
+    sys.exit(77)
+"""
+
+#: The start-up of ``synthair run`` up to the links (commands/run.py, Daemon.start).
+_STARTUP = """
+import argparse, json, sys
+from synthair_companion.commands import run as R
+p = argparse.ArgumentParser()
+R.add_arguments(p)
+args = p.parse_args(sys.argv[1:])
+profile, cfg = R.build_config(args)
+from synthair_companion.service.daemon import Daemon
+from synthair_companion.service.warmup import prime_compiled_paths
+Daemon(profile, cfg, estimator=args.estimator)
+prime_compiled_paths()
+from synthair_companion.core.ekf_kernels import HAVE_NUMBA
+print(json.dumps({"numba": HAVE_NUMBA, "modules": sorted({m.split(".")[0] for m in sys.modules})}))
+"""
+
+#: ``synthair run``, then its peak RSS and whether it stepped, as the last line.
+_RUN = """
+import json, sys
+from synthair_companion.cli import main
+rc = main(sys.argv[1:])
+st = {l.split(":")[0]: int(l.split()[1]) for l in open("/proc/self/status")
+      if l.startswith(("VmHWM", "VmRSS"))}
+print(json.dumps({"rc": rc, "hwm_kB": st["VmHWM"], "rss_kB": st["VmRSS"]}))
+"""
+
+CONFIGS = [None, "vsqp-service.toml", "vsqp.toml", "quadplane.toml",
+           "ardupilot-quadplane-sitl.toml", "c172.toml"]
+
+
+def _mdwe_available() -> bool:
+    return subprocess.run([sys.executable, "-c", _MDWE]).returncode == 0
+
+
+def _python(code: str, args: list[str], *, mdwe: bool, timeout: float = 120.0,
+            **kw) -> subprocess.CompletedProcess:
+    if mdwe and not _mdwe_available():
+        pytest.skip("no PR_SET_MDWE here (Linux >= 6.3): cannot deny W+X memory")
+    return subprocess.run([sys.executable, "-c", (_MDWE if mdwe else "") + code, *args],
+                          cwd=ROOT, capture_output=True, text=True, timeout=timeout, **kw)
+
+
+def _startup(config: str | None, mdwe: bool) -> dict:
+    args = ["--no-zenoh"] + (["--config", str(CONFIG / config)] if config else [])
+    proc = _python(_STARTUP, args, mdwe=mdwe)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.splitlines()[-1])
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=lambda c: c or "default")
+def test_startup_imports_no_plotting_or_jsbsim(config):
+    out = _startup(config, mdwe=False)
+    unwanted = set(NEVER) if out["numba"] else set(NEVER + WITH_NUMBA)
+    assert not set(out["modules"]) & unwanted
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=lambda c: c or "default")
+def test_startup_under_memory_deny_write_execute_imports_no_numba(config):
+    out = _startup(config, mdwe=True)
+    assert out["numba"] is False
+    assert not set(out["modules"]) & set(NEVER + WITH_NUMBA)
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_daemon_peak_rss_under_the_unit_against_the_live_simulator():
+    """The VSQP force-model service (the heaviest shipped configuration) for 10 s
+    against the built-in simulator at 4x (40 s of flight: takeoff, hover, the
+    start of the transition; every input, the filter and the monitors running)."""
+    port = _free_udp_port()
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "synthair_companion", "sim", "vsqp-transition", "--udp",
+         f"udpout:127.0.0.1:{port}", "--speed", "4", "--quiet"],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        proc = _python(_RUN, ["run", "--config", str(CONFIG / "vsqp-service.toml"),
+                              "--mavlink", f"udpin:127.0.0.1:{port}", "--no-zenoh",
+                              "--duration", "10"], mdwe=True)
+    finally:
+        sim.terminate()
+        sim.wait(timeout=10)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.splitlines()[-1])
+    assert out["rc"] == 0
+    steps = re.search(r"stopped: \d+ messages, (\d+) steps", proc.stderr)
+    assert steps and int(steps.group(1)) > 500, proc.stderr[-2000:]  # 25 Hz x 40 s
+    assert out["hwm_kB"] * 1024 < RSS_LIMIT_BYTES, out
