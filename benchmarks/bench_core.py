@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data"
+DATA = ROOT / "tests" / "data"
 
 from synthair_companion.core import samples as S  # noqa: E402
 from synthair_companion.core.pipeline import Pipeline  # noqa: E402

@@ -37,7 +37,7 @@ from synthair_companion.settings.profile import load_profile
 from synthair_companion.settings.service import ServiceConfig
 
 ROOT = Path(__file__).resolve().parents[1]
-LOG = ROOT.parent / "shared" / "data" / "alfa_carbonz_2018-07-18_engine_failure.tlog"
+LOG = ROOT / "tests" / "data" / "alfa_carbonz_2018-07-18_engine_failure.tlog"
 TARGET_P99_MS = 5.0
 
 

@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import ALFA
 
 from synthair_companion.commands.replay import load_frames, replay
 from synthair_companion.faults import rewrite_tlog
@@ -39,9 +40,7 @@ from synthair_companion.settings.profile import load_profile
 from synthair_companion.settings.service import ServiceConfig
 
 ROOT = Path(__file__).resolve().parents[1]
-LOG = ROOT.parent / "shared" / "data" / "alfa_carbonz_2018-07-18_engine_failure.tlog"
-if not LOG.exists():
-    LOG = Path("/work/shared/data/alfa_carbonz_2018-07-18_engine_failure.tlog")
+LOG = ALFA
 
 SPEED = 4.0
 #: Injected fault (seconds from the full log's first record): the pitot reads 0 for

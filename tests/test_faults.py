@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 import pytest
+from conftest import ALFA, SITL_PLANE
 
 from synthair_companion.core import samples as S
 from synthair_companion.faults import FaultInjector, FaultSpec, parse_fault, rewrite_tlog
@@ -21,9 +22,6 @@ from synthair_companion.mavlink.tlog import TlogStats, iter_tlog, write_record
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
-ALFA = DATA / "alfa_carbonz_2018-07-18_engine_failure.tlog"
-SITL_PLANE = DATA / "arduplane_sitl_plane_wind8.tlog"
 PITOT_TYPES = {"SCALED_PRESSURE", "AIRSPEED", "VFR_HUD"}
 GNSS_TYPES = {"GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "GPS_RAW_INT"}
 PITOT_IDS = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in PITOT_TYPES)

@@ -18,6 +18,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ALFA
+from conftest import SITL_PLANE as PLANE
+from conftest import SITL_QUADPLANE as QUAD
 from scipy.linalg.lapack import dgesv, dposv
 
 from synthair_companion.core import ekf_kernels as K
@@ -32,11 +35,6 @@ from synthair_companion.models import ModelInputs, build_force_model
 from synthair_companion.models.force_kernel import pack_params, specific_force_kernel
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
-
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
-PLANE = DATA / "arduplane_sitl_plane_wind8.tlog"
-QUAD = DATA / "arduplane_sitl_quadplane_wind4.tlog"
-ALFA = DATA / "alfa_carbonz_2018-07-18_engine_failure.tlog"
 
 
 # ----------------------------------------------------------------- plain references
@@ -273,7 +271,7 @@ def _run(log, profile, estimator, reference, end_s):
 ])
 def test_pipeline_on_shared_log_matches_reference(log, profile, estimator):
     if not log.exists():
-        pytest.fail(f"{log} not available (shared/data is part of the test set-up)")
+        pytest.fail(f"{log} not available (tests/data/README.md)")
     fast, names_f, c_f = _run(log, profile, estimator, False, 150.0)
     ref, names_r, c_r = _run(log, profile, estimator, True, 150.0)
     assert len(fast) > 1000 and names_f == names_r
@@ -288,7 +286,7 @@ def test_pipeline_on_shared_log_matches_reference(log, profile, estimator):
 def test_numba_free_fallback_gives_the_same_numbers():
     """Without numba (import blocked) the pipeline takes the numpy/Python path."""
     if not QUAD.exists():
-        pytest.fail("shared log not available (shared/data is part of the test set-up)")
+        pytest.fail("shared log not available (tests/data/README.md)")
     code = (
         "import sys, json; sys.modules['numba'] = None\n"
         "from synthair_companion.core import ekf_kernels as K\n"
@@ -316,7 +314,7 @@ def test_message_iterator_matches_record_iterator():
     """iter_tlog_messages (offline hot path) yields iter_tlog's messages and stats, on
     a real log with damaged frames and garbage bytes put in (CRC failures, resyncs)."""
     if not ALFA.exists():
-        pytest.fail("shared log not available (shared/data is part of the test set-up)")
+        pytest.fail("shared log not available (tests/data/README.md)")
     buf = bytearray(ALFA.read_bytes())
     recs = list(iter_tlog(bytes(buf), wanted_ids=Decoder.WANTED, fast=True))
     for r in recs[100:5000:97]:
@@ -347,7 +345,7 @@ def test_message_iterator_matches_record_iterator():
 def test_message_iterator_on_randomly_damaged_logs():
     """Random byte damage, cuts and truncation: both record loops agree exactly."""
     if not PLANE.exists():
-        pytest.fail("shared log not available (shared/data is part of the test set-up)")
+        pytest.fail("shared log not available (tests/data/README.md)")
     buf = PLANE.read_bytes()[:400_000]
     rng = np.random.default_rng(21)
     for case in range(25):

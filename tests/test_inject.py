@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import ALFA
 
 from synthair_companion.cli import main
 from synthair_companion.core import samples as S
@@ -15,7 +16,6 @@ from synthair_companion.mavlink.tlog import TlogStats, iter_tlog
 from synthair_companion.settings.profile import load_profile
 
 ROOT = Path(__file__).resolve().parents[1]
-ALFA = ROOT / ".." / "shared" / "data" / "alfa_carbonz_2018-07-18_engine_failure.tlog"
 
 
 def _pitot_eas(path: Path) -> list[tuple[float, float]]:

@@ -6,9 +6,9 @@ from __future__ import annotations
 import io
 import math
 from collections.abc import Callable, Iterator
-from pathlib import Path
 
 import pytest
+from conftest import ALFA
 
 from synthair_companion.faults import rewrite_tlog
 from synthair_companion.monitors.peers import (
@@ -20,9 +20,6 @@ from synthair_companion.monitors.peers import (
 )
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
-
-ALFA = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
-        / "alfa_carbonz_2018-07-18_engine_failure.tlog")
 
 
 def flight(pitot: Callable[[float], float | None], t_end: float, dt: float = 0.02,

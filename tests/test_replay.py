@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import ALFA
 
 from synthair_companion.cli import main as cli_main
 from synthair_companion.commands.replay import (
@@ -26,11 +27,7 @@ from synthair_companion.links import open_link
 from synthair_companion.mavlink.tlog import iter_tlog
 from synthair_companion.outputs.mavlink_out import OutputEncoder, Severity
 
-LOG = Path(__file__).resolve().parents[2] / "shared" / "data" / (
-    "alfa_carbonz_2018-07-18_engine_failure.tlog"
-)
-if not LOG.exists():  # the work tree may sit elsewhere; shared/ is beside it
-    LOG = Path("/work/shared/data/alfa_carbonz_2018-07-18_engine_failure.tlog")
+LOG = ALFA
 
 
 class Receiver:

@@ -20,6 +20,9 @@ import sys
 import time
 from pathlib import Path
 
+from conftest import ALFA
+from conftest import SITL_QUADPLANE as SITL
+
 from synthair_companion.commands.replay import replay
 from synthair_companion.links import open_link
 from synthair_companion.service.daemon import Daemon
@@ -27,9 +30,6 @@ from synthair_companion.settings.profile import load_profile
 from synthair_companion.settings.service import ServiceConfig
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data"
-SITL = DATA / "arduplane_sitl_quadplane_wind4.tlog"
-ALFA = DATA / "alfa_carbonz_2018-07-18_engine_failure.tlog"
 
 
 def _free_udp_port() -> int:

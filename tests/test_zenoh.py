@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from conftest import ALFA
 from pydantic import ValidationError
 
 from synthair_companion.faults import parse_fault, rewrite_tlog
@@ -37,7 +38,7 @@ from synthair_companion.settings.profile import load_profile
 from synthair_companion.settings.zenoh import ZenohSection
 
 ROOT = Path(__file__).resolve().parents[1]
-LOG = "/work/shared/data/alfa_carbonz_2018-07-18_engine_failure.tlog"
+LOG = str(ALFA)
 VID = "42"
 #: Bound on waiting for declarations to propagate [s] (they take 100-200 ms).
 READY_S = 5.0

@@ -35,7 +35,7 @@ from synthair_companion.settings.profile import load_profile
 from synthair_companion.settings.service import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
-ALFA = ROOT.parent / "shared" / "data" / "alfa_carbonz_2018-07-18_engine_failure.tlog"
+ALFA = ROOT / "tests" / "data" / "alfa_carbonz_2018-07-18_engine_failure.tlog"
 END_S = 116.3
 FAULTS = (
     ("drop to 0", "pitot-drop@{t}"),
