@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench lint venv clean
+.PHONY: demo test check bench lint venv clean
 
 $(STAMP): pyproject.toml
 	@command -v lua5.3 >/dev/null 2>&1 || command -v lua5.4 >/dev/null 2>&1 || \
@@ -29,9 +29,17 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/synthair demo
 
+# The whole suite: tests/unit, tests/acceptance (simulated flights, the logs in tests/data)
+# and tests/integration (sockets, Zenoh, the daemon, MAVSDK, ArduPilot SITL when present),
+# one test file per worker on the two cores.
 test: $(STAMP)
 	$(VENV)/bin/ruff check synthair_companion tests tools benchmarks
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
+
+# The edit loop: lint and tests/unit, in seconds.
+check: $(STAMP)
+	$(VENV)/bin/ruff check synthair_companion tests tools benchmarks
+	$(PY) -m pytest -q tests/unit
 
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py

@@ -29,7 +29,7 @@ from synthair_companion.service.daemon import Daemon
 from synthair_companion.settings.profile import load_profile
 from synthair_companion.settings.service import ServiceConfig
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _free_udp_port() -> int:

@@ -18,7 +18,7 @@ import pytest
 
 from synthair_companion.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SYNTHAIR = Path(sys.executable).parent / "synthair"
 #: A 120 s vsqp-transition (forward flight about 35-64 s) at 10x: 12 s of flight. (At
 #: 20x a machine running slow, the simulator and the daemon sharing one interpreter,

@@ -270,7 +270,7 @@ def test_gusts_stay_out_of_the_gnss_innovations(tmp_path):
     import sys
     from pathlib import Path
 
-    tool = Path(__file__).resolve().parents[1] / "tools" / "sim_accuracy.py"
+    tool = Path(__file__).resolve().parents[2] / "tools" / "sim_accuracy.py"
     spec = importlib.util.spec_from_file_location("sim_accuracy", tool)
     sa = importlib.util.module_from_spec(spec)
     sys.modules["sim_accuracy"] = sa

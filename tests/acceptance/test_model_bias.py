@@ -31,7 +31,7 @@ from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import Profile, load_profile
 from synthair_companion.sim import SimConfig, simulate_to_files
 
-_TOOL = Path(__file__).resolve().parents[1] / "tools" / "sim_accuracy.py"
+_TOOL = Path(__file__).resolve().parents[2] / "tools" / "sim_accuracy.py"
 _spec = importlib.util.spec_from_file_location("sim_accuracy", _TOOL)
 sim_accuracy = importlib.util.module_from_spec(_spec)
 sys.modules["sim_accuracy"] = sim_accuracy

@@ -15,7 +15,7 @@ from synthair_companion.mavlink.decode import Decoder
 from synthair_companion.mavlink.tlog import TlogStats, iter_tlog
 from synthair_companion.settings.profile import load_profile
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _pitot_eas(path: Path) -> list[tuple[float, float]]:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from conftest import ALFA, ALFA_ENGINE_FAILURE_S, SITL_PLANE, SITL_QUADPLANE
+from conftest import ALFA, ALFA_ENGINE_FAILURE_S, DATA, SITL_PLANE, SITL_QUADPLANE
 
 from synthair_companion.faults import parse_fault, rewrite_tlog
 from synthair_companion.mavlink.tlog import iter_tlog
@@ -203,30 +203,26 @@ def test_frozen_pitot_is_detected(tmp_path):
     assert dt is not None and dt <= 2.6 and ev.criterion == "stuck"
 
 
-@pytest.fixture(scope="module")
-def vsqp_back_transition(tmp_path_factory):
-    """One hour of the simulated VSQP, seed 3: its back-transition at 3515.5 s, where
-    the hover rotors spinning up step the force-model estimate 16.7 -> 18.4 -> 13.0 m/s
-    in 0.4 s on a healthy pitot (benchmarks/bench_false_alarms.py found it)."""
-    from synthair_companion.sim import SimConfig, simulate_to_files
-
-    log = tmp_path_factory.mktemp("vsqp") / "vsqp3.tlog"
-    simulate_to_files(SimConfig("vsqp-transition", seed=3, duration_s=3600.0), log)
-    return log
+#: 3440-3560 s of one hour of the simulated VSQP, seed 3 (benchmarks/bench_false_alarms.py
+#: found its back-transition at 3515.5 s, where the hover rotors spinning up step the
+#: force-model estimate 16.7 -> 18.4 -> 13.0 m/s in 0.4 s on a healthy pitot), stored in
+#: tests/data: processed from its start it gives the hour's results from 3440 s to the bit.
+VSQP_TAIL = DATA / "vsqp_transition_seed3_3440-3560s.tlog"
+VSQP_TAIL_T0_S = 3440.0
 
 
-def _vsqp_tail(log, start_s=3440.0):
+def _vsqp_tail(log):
     prof = load_profile("vsqp")
     mp = MonitoredPipeline(prof)
-    run = process_tlog(log, prof, pipeline=mp, start_s=start_s, parallel=False)
+    run = process_tlog(log, prof, pipeline=mp, parallel=False)
     return run, mp.events
 
 
-def test_a_force_model_step_is_not_blamed_on_the_pitot(vsqp_back_transition):
+def test_a_force_model_step_is_not_blamed_on_the_pitot():
     """The residual's rate passes the derivative threshold (37 against 27 m/s^2), but the
     estimate moved and the pitot did not: not a pitot fault (pitot._der_isolated)."""
-    run, events = _vsqp_tail(vsqp_back_transition)
-    t0 = run.log_start_rx_s
+    run, events = _vsqp_tail(VSQP_TAIL)
+    t0 = run.log_start_rx_s - VSQP_TAIL_T0_S
     near = [r for r in run.results if r.valid and 3515.0 <= r.rx_s - t0 <= 3516.5
             and r.pitot_tas_mps is not None]
     syn = [r.airspeed_mps for r in near]
@@ -235,10 +231,10 @@ def test_a_force_model_step_is_not_blamed_on_the_pitot(vsqp_back_transition):
     assert [e for e in events if e.kind == "pitot_fault"] == []
 
 
-def test_a_pitot_drop_in_the_same_back_transition_is_still_caught(vsqp_back_transition,
-                                                                  tmp_path):
+def test_a_pitot_drop_in_the_same_back_transition_is_still_caught(tmp_path):
     log = tmp_path / "drop.tlog"
-    rewrite_tlog(vsqp_back_transition, log, [parse_fault("pitot-drop@3515.6/5")], seed=1)
+    onset = 3515.6 - VSQP_TAIL_T0_S
+    rewrite_tlog(VSQP_TAIL, log, [parse_fault(f"pitot-drop@{onset:.1f}/5")], seed=1)
     run, events = _vsqp_tail(log)
     det = [e for e in events if e.kind == "pitot_fault" and e.state == "detected"]
-    assert det and 0.0 <= det[0].t_s - run.log_start_rx_s - 3515.6 <= 0.3, det
+    assert det and 0.0 <= det[0].t_s - run.log_start_rx_s - onset <= 0.3, det

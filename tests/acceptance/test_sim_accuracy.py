@@ -6,7 +6,7 @@ The issue's targets (force-model estimator, ``vsqp`` profile, ``vsqp-transition`
 gust states of the ``vsqp`` profile (core/ekf.py) 0.56-1.61 m/s overall and
 0.38-1.99 m/s forward over seeds 1-12, both met on 7 of them (3, 4, 5, 6, 8, 9, 12);
 without the gust states 0.76-1.73 and 0.56-2.05 m/s, the same 7 (tools/sim_accuracy.py
-prints the table; the README has it). The misses are the force model's coefficient
+prints the table; docs/accuracy.md has it). The misses are the force model's coefficient
 error (the pusher's K1 10-15 % low on every failing seed), which the opt-in model-bias
 state (test_model_bias.py) does not take out under this scenario's moderate
 turbulence. What is tested here is what holds: the model earns its place (it beats
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pytest
 
-_TOOL = Path(__file__).resolve().parents[1] / "tools" / "sim_accuracy.py"
+_TOOL = Path(__file__).resolve().parents[2] / "tools" / "sim_accuracy.py"
 _spec = importlib.util.spec_from_file_location("sim_accuracy", _TOOL)
 sim_accuracy = importlib.util.module_from_spec(_spec)
 sys.modules["sim_accuracy"] = sim_accuracy  # dataclasses resolve types through it

@@ -21,7 +21,7 @@ import pytest
 from synthair_companion.mavlink.dialect import mavlink
 from synthair_companion.outputs.mavlink_out import MavlinkPacker, OutputEncoder
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "tools" / "ardupilot" / "synthair_airspeed.lua"
 STUBS = ROOT / "tests" / "lua" / "ardupilot_stubs.lua"
 RUNNER = ROOT / "tests" / "lua" / "run_script.lua"

@@ -10,7 +10,7 @@ from synthair_companion.cli import main
 from synthair_companion.settings.profile import load_profile, shipped_profiles
 from synthair_companion.settings.service import load_service
 
-CONFIG = Path(__file__).resolve().parents[1] / "config"
+CONFIG = Path(__file__).resolve().parents[2] / "config"
 EXAMPLES = sorted(p for p in CONFIG.glob("*.toml") if "[vehicle]" not in p.read_text())
 
 
@@ -75,7 +75,7 @@ def test_a_config_stream_table_replaces_the_default_one(tmp_path):
     rates = load_service(cfg, environ={}).config.streams.rates
     assert rates == {"HIGHRES_IMU": 50.0, "ATTITUDE": 50.0}
     assert "RAW_IMU" in DEFAULT_STREAM_RATES_HZ
-    shipped = load_service(Path(__file__).resolve().parents[1] / "config"
+    shipped = load_service(Path(__file__).resolve().parents[2] / "config"
                            / "ardupilot-quadplane-sitl.toml", environ={}).config.streams.rates
     assert "HIGHRES_IMU" in shipped and "RAW_IMU" not in shipped
     # other [streams] keys still merge with their defaults

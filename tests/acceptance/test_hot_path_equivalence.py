@@ -294,13 +294,14 @@ def test_numba_free_fallback_gives_the_same_numbers():
         "assert not K.HAVE_NUMBA and F.specific_force_kernel is None\n"
         "from synthair_companion.offline import process_tlog\n"
         "from synthair_companion.settings.profile import load_profile\n"
-        "sys.path.insert(0, sys.argv[2])\n"
+        "sys.path[:0] = sys.argv[2:4]  # the module and tests/ (its conftest)\n"
         "from test_hot_path_equivalence import _dump\n"
         "p = load_profile('quadplane')\n"
         "run = process_tlog(sys.argv[1], p, 'force-model', end_s=60.0)\n"
         "print(json.dumps(_dump(run.results)))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code, str(QUAD), str(Path(__file__).parent)],
+    here = Path(__file__).parent
+    out = subprocess.run([sys.executable, "-c", code, str(QUAD), str(here), str(here.parent)],
                          capture_output=True, text=True, check=True, timeout=300)
     slow = json.loads(out.stdout)
     prof = load_profile("quadplane")

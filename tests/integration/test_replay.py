@@ -324,7 +324,7 @@ def test_ctrl_c_stops_the_command_cleanly():
         p = subprocess.Popen(
             [sys.executable, "-m", "synthair_companion", "replay", str(LOG),
              "--to", f"udpout:127.0.0.1:{rx.port}"],
-            stderr=subprocess.PIPE, text=True, cwd=Path(__file__).resolve().parents[1],
+            stderr=subprocess.PIPE, text=True, cwd=Path(__file__).resolve().parents[2],
         )
         end = time.monotonic() + 10
         while len(rx.got) < 20 and time.monotonic() < end and p.poll() is None:
