@@ -36,6 +36,8 @@ import math
 
 import numpy as np
 
+from synthair_companion.compiled import HAVE_NUMBA, njit
+
 GRAVITY_MPS2 = 9.80665
 
 #: Layout of the predict parameter vector (one array so the call checks one argument).
@@ -482,75 +484,21 @@ def _all_finite_nb(x, P):  # pragma: no cover - compiled
     return True
 
 
-def _probe_nb(x):  # pragma: no cover - compiled
-    return x + 1.0
-
-
-def _can_make_executable() -> bool:
-    """False if this process may not turn writable memory executable (systemd
-    MemoryDenyWriteExecute=yes: a seccomp filter or the kernel's PR_SET_MDWE), as every
-    JIT must: one anonymous page mapped read-write, then mprotect'ed read-execute.
-    True when allowed or when this cannot be checked here (not POSIX)."""
-    try:
-        import ctypes
-        import mmap
-
-        mprotect = ctypes.CDLL(None, use_errno=True).mprotect
-        page = mmap.mmap(-1, mmap.PAGESIZE, prot=mmap.PROT_READ | mmap.PROT_WRITE)
-    except (ImportError, OSError, AttributeError, TypeError):
-        return True
-    mprotect.argtypes = (ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int)
-    mprotect.restype = ctypes.c_int
-    try:
-        buf = ctypes.c_char.from_buffer(page)
-        ok = mprotect(ctypes.addressof(buf), mmap.PAGESIZE,
-                      mmap.PROT_READ | mmap.PROT_EXEC) == 0
-        del buf
-    finally:
-        page.close()
-    return ok
-
-
-def _usable_njit():
-    """numba's njit if it can compile and run code here, else None. numba is optional:
-    the numpy path gives the same numbers, only slower. Where code cannot be made
-    executable (systemd MemoryDenyWriteExecute=yes) numba is not even imported: it would
-    fail anyway (at the import or at the first compiled call) and leave LLVM, llvmlite
-    and scipy.linalg loaded, about 117 MB of the daemon's RSS. Otherwise importing it is
-    not enough either, so a tiny kernel is compiled and run here, and any failure
-    selects the numpy path."""
-    if not _can_make_executable():
-        return None
-    try:
-        from numba import njit
-
-        # cached like the kernels (compiling it afresh cost 0.3-0.6 s at every start);
-        # loading cached machine code needs executable memory too, so it still probes
-        if njit(cache=True)(_probe_nb)(1.0) != 2.0:
-            return None
-        return njit
-    except Exception:  # ImportError, OSError/PermissionError from the JIT, numba errors
-        return None
-
-
-_njit = _usable_njit()
-
-HAVE_NUMBA = _njit is not None
-if _njit is not None:
-    _ikk2 = _njit(cache=True, nogil=True)(_ikk2_nb)
-    _rodrigues = _njit(cache=True, nogil=True)(rodrigues_coefficients)
-    _gust_decay = _njit(cache=True, nogil=True)(gust_decay)
-    _add_q = _njit(cache=True, nogil=True)(add_process_noise)
-    _gust_rows = _njit(cache=True, nogil=True)(_gust_rows_nb)
-    _predict_gust = _njit(cache=True, nogil=True)(_predict_gust_nb)
+if njit is not None:
+    _ikk2 = njit(cache=True, nogil=True)(_ikk2_nb)
+    _rodrigues = njit(cache=True, nogil=True)(rodrigues_coefficients)
+    _gust_decay = njit(cache=True, nogil=True)(gust_decay)
+    _add_q = njit(cache=True, nogil=True)(add_process_noise)
+    _gust_rows = njit(cache=True, nogil=True)(_gust_rows_nb)
+    _predict_gust = njit(cache=True, nogil=True)(_predict_gust_nb)
     # cache=True: compiled once per machine into __pycache__ (about 3 s), loaded after
-    predict_kernel = _njit(cache=True, nogil=True)(_predict_nb)
-    update_kernel = _njit(cache=True, nogil=True)(_update_nb)
-    update_packed_kernel = _njit(cache=True, nogil=True)(_update_packed_nb)
-    quad_forms = _njit(cache=True, nogil=True)(_quad_forms_nb)
-    all_finite = _njit(cache=True, nogil=True)(_all_finite_nb)
+    predict_kernel = njit(cache=True, nogil=True)(_predict_nb)
+    update_kernel = njit(cache=True, nogil=True)(_update_nb)
+    update_packed_kernel = njit(cache=True, nogil=True)(_update_packed_nb)
+    quad_forms = njit(cache=True, nogil=True)(_quad_forms_nb)
+    all_finite = njit(cache=True, nogil=True)(_all_finite_nb)
     _all_finite = all_finite
-    outputs_kernel = _njit(cache=True, nogil=True)(_outputs_nb)
+    outputs_kernel = njit(cache=True, nogil=True)(_outputs_nb)
 else:  # pragma: no cover - depends on the environment
     predict_kernel = _predict_py
     update_kernel = _update_py

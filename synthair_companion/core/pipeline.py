@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from synthair_companion.compiled import direct
 from synthair_companion.core import samples as S
 from synthair_companion.core.butterworth import AdaptiveButter2, Butter2
 from synthair_companion.core.ekf import AirDataEkf, Noise
@@ -26,7 +27,6 @@ from synthair_companion.core.step_kernel import (
     N_CONSTS,
     OUTPUTS_AT,
     RESULT_SIZE,
-    direct,
     step_kernel,
 )
 from synthair_companion.core.synchroniser import StepInputs, Synchroniser

@@ -39,11 +39,10 @@ import math
 
 import numpy as np
 
+from synthair_companion.compiled import HAVE_NUMBA, njit
 from synthair_companion.core.ekf_kernels import (
     GUST_AT,
-    HAVE_NUMBA,
     PREDICT_PARAMS,
-    _njit,
     outputs_kernel,
     predict_kernel,
     quad_forms,
@@ -332,33 +331,9 @@ def _measure_nb(x, P, consts, fm_prm, fm_out, res, filt,  # pragma: no cover - c
 if HAVE_NUMBA:
     from synthair_companion.models.force_kernel import specific_force_kernel
 
-    _prefilter = _njit(cache=True, nogil=True)(_prefilter_nb)
-    _az_skew_gain = _njit(cache=True, nogil=True)(_az_skew_gain_nb)
-    _measure = _njit(cache=True, nogil=True)(_measure_nb)
-    step_kernel = _njit(cache=True, nogil=True)(_step_nb)
+    _prefilter = njit(cache=True, nogil=True)(_prefilter_nb)
+    _az_skew_gain = njit(cache=True, nogil=True)(_az_skew_gain_nb)
+    _measure = njit(cache=True, nogil=True)(_measure_nb)
+    step_kernel = njit(cache=True, nogil=True)(_step_nb)
 else:  # pragma: no cover - depends on the environment
     step_kernel = None
-
-
-_DIRECT: dict[object, object] = {}
-
-
-def direct(kernel):
-    """``kernel``'s compiled entry point, once the kernel has been compiled for
-    exactly one signature; else ``kernel`` itself. Calling the entry point skips the
-    dispatcher's per-call typing of every argument (about 4 us a filter step at the
-    step kernel's fifty arguments). Its callers must pass the types of that one
-    signature: arrays of the dtype and layout they were compiled for (the pipeline's
-    and the detectors' own buffers) and Python scalars; the first call, through the
-    dispatcher, compiles or loads that signature."""
-    fn = _DIRECT.get(kernel)
-    if fn is not None:
-        return fn
-    overloads = getattr(kernel, "overloads", None)
-    if not overloads or len(overloads) != 1:
-        return kernel
-    fn = getattr(next(iter(overloads.values())), "entry_point", None)
-    if not callable(fn):
-        return kernel
-    _DIRECT[kernel] = fn
-    return fn

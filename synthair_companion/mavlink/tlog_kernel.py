@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from synthair_companion.core.ekf_kernels import HAVE_NUMBA, _njit
+from synthair_companion.compiled import HAVE_NUMBA, njit
 
 #: message ids below this are looked up in tables; a larger wanted id -> Python loop
 ID_TABLE = 65536
@@ -156,12 +156,12 @@ def _scan_nb(buf, wanted, crc_extra, max_jump, state, out_us, out_pos, out_flen,
 
 
 if HAVE_NUMBA:
-    _ts = _njit(cache=True, nogil=True)(_ts)
-    _frame_len = _njit(cache=True, nogil=True)(_frame_len)
-    _near = _njit(cache=True, nogil=True)(_near)
-    _plausible_at = _njit(cache=True, nogil=True)(_plausible_at)
-    _frame_ok = _njit(cache=True, nogil=True)(_frame_ok)
-    scan_kernel = _njit(cache=True, nogil=True)(_scan_nb)
+    _ts = njit(cache=True, nogil=True)(_ts)
+    _frame_len = njit(cache=True, nogil=True)(_frame_len)
+    _near = njit(cache=True, nogil=True)(_near)
+    _plausible_at = njit(cache=True, nogil=True)(_plausible_at)
+    _frame_ok = njit(cache=True, nogil=True)(_frame_ok)
+    scan_kernel = njit(cache=True, nogil=True)(_scan_nb)
 else:  # pragma: no cover - depends on the environment
     scan_kernel = None
 

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from synthair_companion.core.ekf_kernels import HAVE_NUMBA, _njit
+from synthair_companion.compiled import HAVE_NUMBA, njit
 from synthair_companion.models.aero import MIN_FLOW_SPEED_MPS
 
 #: Parameter vector layout (see :func:`pack_params`).
@@ -124,5 +124,5 @@ def _specific_force_nb(prm, u, v, w, rpm_p, rpm_h, skew, out):  # pragma: no cov
 
 
 specific_force_kernel = (
-    _njit(cache=True, nogil=True)(_specific_force_nb) if HAVE_NUMBA else None
+    njit(cache=True, nogil=True)(_specific_force_nb) if HAVE_NUMBA else None
 )

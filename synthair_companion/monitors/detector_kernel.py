@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 
-from synthair_companion.core.ekf_kernels import HAVE_NUMBA, _njit
+from synthair_companion.compiled import HAVE_NUMBA, njit
 
 # State layout (one float array): FilteredSignal, its ScalarButter2 (learnt rate,
 # coefficients b0 b1 b2 a1 a2, state), the Persistence of the derivative, magnitude
@@ -212,8 +212,8 @@ def _update_nb(st, cfg, t_s, x, floor, rate_floor):  # pragma: no cover - compil
 
 
 if HAVE_NUMBA:
-    _persist = _njit(cache=True, nogil=True)(_persist_nb)
-    _lowpass = _njit(cache=True, nogil=True)(_lowpass_nb)
-    update_kernel = _njit(cache=True, nogil=True)(_update_nb)
+    _persist = njit(cache=True, nogil=True)(_persist_nb)
+    _lowpass = njit(cache=True, nogil=True)(_lowpass_nb)
+    update_kernel = njit(cache=True, nogil=True)(_update_nb)
 else:  # pragma: no cover - depends on the environment
     update_kernel = None

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from synthair_companion.core.ekf_kernels import _njit
+from synthair_companion.compiled import njit
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,7 +104,7 @@ def _glr_evaluate_nb(t_abs, d, w, min_duration_s, sigma):
     return best, slope, slope * -tj, tj
 
 
-glr_evaluate = (_njit(cache=True, nogil=True)(_glr_evaluate_nb) if _njit is not None
+glr_evaluate = (njit(cache=True, nogil=True)(_glr_evaluate_nb) if njit is not None
                 else glr_evaluate_py)
 
 

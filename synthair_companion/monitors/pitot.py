@@ -36,7 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from synthair_companion.core.step_kernel import direct
+from synthair_companion.compiled import direct
 from synthair_companion.monitors import pitot_compiled as PC
 from synthair_companion.monitors import pitot_kernel as K
 from synthair_companion.monitors.config import PitotSection

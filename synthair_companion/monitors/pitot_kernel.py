@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 
-from synthair_companion.core.ekf_kernels import HAVE_NUMBA, _njit
+from synthair_companion.compiled import HAVE_NUMBA, njit
 
 # ---------------------------------------------------------------- state layout
 # numba reads module constants, not dict entries: hence one name per slot.
@@ -733,26 +733,26 @@ def _sample_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_deg, be
 if HAVE_NUMBA:
     from synthair_companion.monitors.glr import _glr_evaluate_nb
 
-    _pmax = _njit(cache=True, nogil=True)(_pmax_nb)
-    _pmin = _njit(cache=True, nogil=True)(_pmin_nb)
-    _persist = _njit(cache=True, nogil=True)(_persist_nb)
-    _held = _njit(cache=True, nogil=True)(_held_nb)
-    _lowpass = _njit(cache=True, nogil=True)(_lowpass_nb)
-    _signal_update = _njit(cache=True, nogil=True)(_signal_update_nb)
-    _learn_noise = _njit(cache=True, nogil=True)(_learn_noise_nb)
-    _cusum_update = _njit(cache=True, nogil=True)(_cusum_update_nb)
-    _cusum_reset = _njit(cache=True, nogil=True)(_cusum_reset_nb)
-    _glr_reset = _njit(cache=True, nogil=True)(glr_reset)
-    _glr_evaluate = _njit(cache=True, nogil=True)(_glr_evaluate_nb)
-    _glr_update = _njit(cache=True, nogil=True)(_glr_update_nb)
-    _rls = _njit(cache=True, nogil=True)(_rls_nb)
-    _lift_reference = _njit(cache=True, nogil=True)(_lift_reference_nb)
-    _lift_update = _njit(cache=True, nogil=True)(_lift_update_nb)
-    _lift_test = _njit(cache=True, nogil=True)(_lift_test_nb)
-    _suspension = _njit(cache=True, nogil=True)(_suspension_nb)
-    _dev_rms = _njit(cache=True, nogil=True)(_dev_rms_nb)
-    _lr_sigma = _njit(cache=True, nogil=True)(_lr_sigma_nb)
-    _sample_core = _njit(cache=True, nogil=True)(_sample_core_nb)
-    sample_kernel = _njit(cache=True, nogil=True)(_sample_nb)
+    _pmax = njit(cache=True, nogil=True)(_pmax_nb)
+    _pmin = njit(cache=True, nogil=True)(_pmin_nb)
+    _persist = njit(cache=True, nogil=True)(_persist_nb)
+    _held = njit(cache=True, nogil=True)(_held_nb)
+    _lowpass = njit(cache=True, nogil=True)(_lowpass_nb)
+    _signal_update = njit(cache=True, nogil=True)(_signal_update_nb)
+    _learn_noise = njit(cache=True, nogil=True)(_learn_noise_nb)
+    _cusum_update = njit(cache=True, nogil=True)(_cusum_update_nb)
+    _cusum_reset = njit(cache=True, nogil=True)(_cusum_reset_nb)
+    _glr_reset = njit(cache=True, nogil=True)(glr_reset)
+    _glr_evaluate = njit(cache=True, nogil=True)(_glr_evaluate_nb)
+    _glr_update = njit(cache=True, nogil=True)(_glr_update_nb)
+    _rls = njit(cache=True, nogil=True)(_rls_nb)
+    _lift_reference = njit(cache=True, nogil=True)(_lift_reference_nb)
+    _lift_update = njit(cache=True, nogil=True)(_lift_update_nb)
+    _lift_test = njit(cache=True, nogil=True)(_lift_test_nb)
+    _suspension = njit(cache=True, nogil=True)(_suspension_nb)
+    _dev_rms = njit(cache=True, nogil=True)(_dev_rms_nb)
+    _lr_sigma = njit(cache=True, nogil=True)(_lr_sigma_nb)
+    _sample_core = njit(cache=True, nogil=True)(_sample_core_nb)
+    sample_kernel = njit(cache=True, nogil=True)(_sample_nb)
 else:  # pragma: no cover - depends on the environment
     sample_kernel = None

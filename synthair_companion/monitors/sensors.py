@@ -20,8 +20,8 @@ import math
 
 import numpy as np
 
+from synthair_companion.compiled import direct
 from synthair_companion.core.butterworth import butter2_coefficients
-from synthair_companion.core.step_kernel import direct
 from synthair_companion.monitors import detector_kernel as K
 from synthair_companion.monitors.config import AccelSection, Criterion, GnssSection
 from synthair_companion.monitors.criteria import FilteredSignal, Persistence

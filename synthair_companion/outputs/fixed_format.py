@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from synthair_companion.core.ekf_kernels import _njit
+from synthair_companion.compiled import njit
 
 #: Dekker's splitter for float64: 2^27 + 1.
 _SPLIT = 134217729.0
@@ -108,10 +108,10 @@ def _format_block(values, decimals, codes, book, offsets):  # pragma: no cover -
     return out[:k]
 
 
-if _njit is not None:
+if njit is not None:
     # called from compiled code only (compiled into format_block)
-    _put_fixed_c = _njit(cache=True, nogil=True)(_put_fixed)
-    format_block = _njit(cache=True, nogil=True)(_format_block)
+    _put_fixed_c = njit(cache=True, nogil=True)(_put_fixed)
+    format_block = njit(cache=True, nogil=True)(_format_block)
 else:  # pragma: no cover - without numba the caller formats in Python
     _put_fixed_c = _put_fixed
     format_block = None

@@ -29,7 +29,7 @@ def prime_compiled_paths() -> float:
     """Run the offline pipeline once on a short simulated flight; seconds it took
     (0.0 when already done in this process or when numba cannot run here)."""
     global _done
-    from synthair_companion.core.ekf_kernels import HAVE_NUMBA
+    from synthair_companion.compiled import HAVE_NUMBA
 
     if _done or not HAVE_NUMBA:
         return 0.0

@@ -151,7 +151,7 @@ def test_norm_threshold_shortcut_answers_as_numpy():
 def test_compiled_glr_equals_the_numpy_glr(seed):
     """The ramp GLR's compiled evaluation adds in numpy's cumsum order: same numbers,
     first maximum included (ties, windows too young for any onset, constant data)."""
-    from synthair_companion.core.ekf_kernels import HAVE_NUMBA
+    from synthair_companion.compiled import HAVE_NUMBA
     from synthair_companion.monitors.glr import glr_evaluate, glr_evaluate_py
 
     if not HAVE_NUMBA:
@@ -433,7 +433,7 @@ def test_compiled_pitot_monitor_equals_the_object_monitor(pitot_logs):
     a compiled monitor pickled mid-flight carries on the same."""
     import pickle
 
-    from synthair_companion.core.ekf_kernels import HAVE_NUMBA
+    from synthair_companion.compiled import HAVE_NUMBA
 
     if not HAVE_NUMBA:
         pytest.skip("numba cannot run here: only the object path exists")
@@ -468,7 +468,7 @@ def test_compiled_pitot_monitor_equals_the_object_monitor(pitot_logs):
 def test_compiled_pitot_monitor_in_the_pipeline(pitot_logs, tmp_path):
     """The monitored pipeline with the compiled pitot monitor and with the objects:
     the same results and events on a log with pitot faults."""
-    from synthair_companion.core.ekf_kernels import HAVE_NUMBA
+    from synthair_companion.compiled import HAVE_NUMBA
     from synthair_companion.faults import parse_fault, rewrite_tlog
 
     if not HAVE_NUMBA:

@@ -53,7 +53,7 @@ from synthair_companion.service.daemon import Daemon
 from synthair_companion.service.warmup import prime_compiled_paths
 Daemon(profile, cfg, estimator=args.estimator)
 prime_compiled_paths()
-from synthair_companion.core.ekf_kernels import HAVE_NUMBA
+from synthair_companion.compiled import HAVE_NUMBA
 print(json.dumps({"numba": HAVE_NUMBA, "modules": sorted({m.split(".")[0] for m in sys.modules})}))
 """
 

@@ -8,7 +8,7 @@ import pkgutil
 import pytest
 
 import synthair_companion
-from synthair_companion.core.ekf_kernels import HAVE_NUMBA
+from synthair_companion.compiled import HAVE_NUMBA
 from synthair_companion.service.warmup import prime_compiled_paths
 
 

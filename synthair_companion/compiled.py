@@ -1,0 +1,90 @@
+"""The numba shim: the one place that decides whether the hot kernels are compiled.
+
+A kernel is plain Python on floats and numpy arrays. Where numba can run, ``njit``
+compiles it (``njit(cache=True, nogil=True)(fn)``); where it cannot (not installed, or a
+sandbox that forbids executable memory: systemd ``MemoryDenyWriteExecute=yes``) ``njit``
+is None, ``HAVE_NUMBA`` is False, and the callers take their uncompiled path
+(tests/acceptance/test_hot_path_equivalence.py holds the two to float tolerance).
+``direct`` hands out a compiled kernel's entry point.
+"""
+
+from __future__ import annotations
+
+
+def _probe_nb(x):  # pragma: no cover - compiled
+    return x + 1.0
+
+
+def _can_make_executable() -> bool:
+    """False if this process may not turn writable memory executable (systemd
+    MemoryDenyWriteExecute=yes: a seccomp filter or the kernel's PR_SET_MDWE), as every
+    JIT must: one anonymous page mapped read-write, then mprotect'ed read-execute.
+    True when allowed or when this cannot be checked here (not POSIX)."""
+    try:
+        import ctypes
+        import mmap
+
+        mprotect = ctypes.CDLL(None, use_errno=True).mprotect
+        page = mmap.mmap(-1, mmap.PAGESIZE, prot=mmap.PROT_READ | mmap.PROT_WRITE)
+    except (ImportError, OSError, AttributeError, TypeError):
+        return True
+    mprotect.argtypes = (ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int)
+    mprotect.restype = ctypes.c_int
+    try:
+        buf = ctypes.c_char.from_buffer(page)
+        ok = mprotect(ctypes.addressof(buf), mmap.PAGESIZE,
+                      mmap.PROT_READ | mmap.PROT_EXEC) == 0
+        del buf
+    finally:
+        page.close()
+    return ok
+
+
+def _usable_njit():
+    """numba's njit if it can compile and run code here, else None. numba is optional:
+    the numpy path gives the same numbers, only slower. Where code cannot be made
+    executable (systemd MemoryDenyWriteExecute=yes) numba is not even imported: it would
+    fail anyway (at the import or at the first compiled call) and leave LLVM, llvmlite
+    and scipy.linalg loaded, about 117 MB of the daemon's RSS. Otherwise importing it is
+    not enough either, so a tiny kernel is compiled and run here, and any failure
+    selects the numpy path."""
+    if not _can_make_executable():
+        return None
+    try:
+        from numba import njit
+
+        # cached like the kernels (compiling it afresh cost 0.3-0.6 s at every start);
+        # loading cached machine code needs executable memory too, so it still probes
+        if njit(cache=True)(_probe_nb)(1.0) != 2.0:
+            return None
+        return njit
+    except Exception:  # ImportError, OSError/PermissionError from the JIT, numba errors
+        return None
+
+
+njit = _usable_njit()
+HAVE_NUMBA = njit is not None
+
+
+_DIRECT: dict[object, object] = {}
+
+
+def direct(kernel):
+    """``kernel``'s compiled entry point, once the kernel has been compiled for
+    exactly one signature; else ``kernel`` itself. Calling the entry point skips the
+    dispatcher's per-call typing of every argument (about 4 us a filter step at the
+    step kernel's fifty arguments). Its callers must pass the types of that one
+    signature: arrays of the dtype and layout they were compiled for (the pipeline's
+    and the detectors' own buffers) and Python scalars; the first call, through the
+    dispatcher, compiles or loads that signature."""
+    fn = _DIRECT.get(kernel)
+    if fn is not None:
+        return fn
+    overloads = getattr(kernel, "overloads", None)
+    if not overloads or len(overloads) != 1:
+        return kernel
+    fn = getattr(next(iter(overloads.values())), "entry_point", None)
+    if not callable(fn):
+        return kernel
+    _DIRECT[kernel] = fn
+    return fn
