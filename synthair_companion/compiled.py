@@ -65,6 +65,19 @@ def _usable_njit():
 njit = _usable_njit()
 HAVE_NUMBA = njit is not None
 
+#: compiled functions that only other compiled kernels call (they are compiled into
+#: their callers; the daemon's warm-up, service/warmup.py, need not reach them)
+HELPERS: set = set()
+
+
+def compiled_helper(fn):
+    """``fn`` compiled as a helper of other kernels (None without numba)."""
+    if njit is None:
+        return None
+    d = njit(cache=True, nogil=True)(fn)
+    HELPERS.add(d)
+    return d
+
 
 _DIRECT: dict[object, object] = {}
 

@@ -12,18 +12,115 @@ import math
 
 import numpy as np
 
+from synthair_companion.compiled import HAVE_NUMBA, compiled_helper
 
-def butter2_coefficients(cutoff_hz: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
-    """(b, a) of the 2nd-order low-pass; a[0] = 1."""
-    if not 0 < cutoff_hz < rate_hz / 2:
-        raise ValueError(f"cutoff {cutoff_hz} Hz must be in (0, {rate_hz / 2}) Hz")
+# The one source of the filter: the design, the biquad step and its priming, and the
+# adaptive scalar low-pass on a state block, plain Python on floats. The compiled
+# kernels (step_kernel, pitot_kernel, detector_kernel) call the compiled versions of
+# these very functions; the objects below call them uncompiled.
+
+
+def butter2_design(cutoff_hz: float, rate_hz: float) -> tuple[float, float, float, float,
+                                                              float]:
+    """(b0, b1, b2, a1, a2) of the 2nd-order low-pass (a0 = 1): bilinear transform with
+    pre-warping, k = tan(pi fc / fs). The caller checks 0 < fc < fs / 2."""
     k = math.tan(math.pi * cutoff_hz / rate_hz)
     k2 = k * k
     sqrt2 = math.sqrt(2.0)
     norm = 1.0 / (1.0 + sqrt2 * k + k2)
-    b = np.array((k2 * norm, 2.0 * k2 * norm, k2 * norm))
-    a = np.array((1.0, 2.0 * (k2 - 1.0) * norm, (1.0 - sqrt2 * k + k2) * norm))
-    return b, a
+    return (k2 * norm, 2.0 * k2 * norm, k2 * norm, 2.0 * (k2 - 1.0) * norm,
+            (1.0 - sqrt2 * k + k2) * norm)
+
+
+def biquad_prime(b1: float, b2: float, a1: float, a2: float, x: float
+                 ) -> tuple[float, float]:
+    """The state (z1, z2) at steady state for a constant input x (so y = x from the
+    first sample, not a start from zero)."""
+    return (b1 + b2 - a1 - a2) * x, (b2 - a2) * x
+
+
+def biquad_step(b0: float, b1: float, b2: float, a1: float, a2: float, z1: float,
+                z2: float, x: float) -> tuple[float, float, float]:
+    """One sample of the direct form II transposed biquad: (y, z1', z2')."""
+    y = b0 * x + z1
+    return y, b1 * x - a1 * y + z2, b2 * x - a2 * y
+
+
+#: The adaptive scalar low-pass's state block (``adaptive_lowpass``): the running mean
+#: of dt and whether it is known, the rate the filter was designed for and whether there
+#: is one, the coefficients, the biquad state and whether it is primed.
+(LP_DT, LP_HAVE_DT, LP_RATE, LP_HAVE_RATE, LP_B0, LP_B1, LP_B2, LP_A1, LP_A2, LP_Z1,
+ LP_Z2, LP_PRIMED) = range(12)
+LP_SIZE = 12
+
+
+def learn_rate(st, o: int, dt: float) -> bool:
+    """The sample rate learnt from the intervals, in ``st[o + LP_DT .. o + LP_HAVE_RATE]``:
+    a slow running mean of dt (deterministic and stable). True when the rate is new or
+    has moved by more than 20 % since the filter was designed: design it anew."""
+    if dt > 0:
+        if st[o + LP_HAVE_DT] == 0.0:
+            st[o + LP_DT] = dt
+        else:
+            st[o + LP_DT] = 0.95 * st[o + LP_DT] + 0.05 * dt
+        st[o + LP_HAVE_DT] = 1.0
+    have_dt = st[o + LP_HAVE_DT] != 0.0
+    lp_dt = st[o + LP_DT]
+    rate = st[o + LP_RATE]
+    if st[o + LP_HAVE_RATE] == 0.0 or (have_dt and abs(1.0 / lp_dt - rate) > 0.2 * rate):
+        st[o + LP_RATE] = 1.0 / lp_dt if (have_dt and lp_dt != 0.0) else 25.0
+        st[o + LP_HAVE_RATE] = 1.0
+        return True
+    return False
+
+
+def adaptive_lowpass(st, o: int, cutoff_hz: float, max_fraction: float, x: float,
+                     dt: float) -> tuple[float, bool]:
+    """The low-pass of ``x`` a sample ``dt`` after the previous one, on the state block
+    at ``st[o:o + LP_SIZE]``. The rate is a slow running mean of dt (deterministic and
+    stable); the filter is redesigned when the rate moves by more than 20 %, with the
+    cutoff capped at ``max_fraction`` of it (a 5 Hz cutoff cannot run on a 10 Hz
+    stream). (y, True), or (NaN, False) when no filter can be designed (the cutoff not
+    in (0, rate / 2))."""
+    if _learn_rate(st, o, dt):
+        rate = st[o + LP_RATE]
+        fc = max_fraction * rate
+        if not fc < cutoff_hz:  # min(cutoff_hz, max_fraction * rate), as Python's min
+            fc = cutoff_hz
+        if not (0 < fc and fc < rate / 2):
+            return math.nan, False
+        (st[o + LP_B0], st[o + LP_B1], st[o + LP_B2], st[o + LP_A1],
+         st[o + LP_A2]) = _design(fc, rate)
+    b0, b1, b2 = st[o + LP_B0], st[o + LP_B1], st[o + LP_B2]
+    a1, a2 = st[o + LP_A1], st[o + LP_A2]
+    if st[o + LP_PRIMED] == 0.0:
+        st[o + LP_Z1], st[o + LP_Z2] = _prime(b1, b2, a1, a2, x)
+        st[o + LP_PRIMED] = 1.0
+    y, st[o + LP_Z1], st[o + LP_Z2] = _step(b0, b1, b2, a1, a2, st[o + LP_Z1],
+                                             st[o + LP_Z2], x)
+    return y, True
+
+
+# the names the functions above call: the compiled versions where numba runs
+_design, _prime, _step, _learn_rate = butter2_design, biquad_prime, biquad_step, learn_rate
+adaptive_lowpass_compiled = None
+if HAVE_NUMBA:
+    _learn_rate = compiled_helper(learn_rate)
+    _design = compiled_helper(butter2_design)
+    _prime = compiled_helper(biquad_prime)
+    _step = compiled_helper(biquad_step)
+    #: for the compiled kernels (with their own state arrays)
+    adaptive_lowpass_compiled = compiled_helper(adaptive_lowpass)
+#: what the compiled kernels call for one biquad sample and its priming
+biquad_step_compiled, biquad_prime_compiled = _step, _prime
+
+
+def butter2_coefficients(cutoff_hz: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """(b, a) of the 2nd-order low-pass as arrays; a[0] = 1."""
+    if not 0 < cutoff_hz < rate_hz / 2:
+        raise ValueError(f"cutoff {cutoff_hz} Hz must be in (0, {rate_hz / 2}) Hz")
+    b0, b1, b2, a1, a2 = butter2_design(cutoff_hz, rate_hz)
+    return np.array((b0, b1, b2)), np.array((1.0, a1, a2))
 
 
 class Butter2:
@@ -51,18 +148,7 @@ class Butter2:
     def __call__(self, x: np.ndarray) -> np.ndarray:
         if not self.enabled:
             return x
-        b0, b1, b2 = self.b
-        _, a1, a2 = self.a
-        if not self.primed:
-            # steady state for a constant input x: y = x
-            self.z1 = (b1 + b2 - a1 - a2) * x
-            self.z2 = (b2 - a2) * x
-            self.primed = True
-        y = b0 * x + self.z1
-        self.z1 = b1 * x - a1 * y + self.z2
-        self.z2 = b2 * x - a2 * y
-        self._own_arrays = False
-        return y
+        return np.array(self.filter_values(np.asarray(x, dtype=float).tolist()))
 
     def filter_values(self, x: list[float]) -> list[float]:
         """The same filter on a list of floats, channel by channel: for nine channels
@@ -72,25 +158,19 @@ class Butter2:
             return list(x)
         b0, b1, b2, a1, a2 = self._c
         if not self.primed:
-            k1, k2 = b1 + b2 - a1 - a2, b2 - a2
-            self.z1 = [k1 * v for v in x]
-            self.z2 = [k2 * v for v in x]
+            primed = [biquad_prime(b1, b2, a1, a2, v) for v in x]
+            self.z1 = [p[0] for p in primed]
+            self.z2 = [p[1] for p in primed]
             self.primed = True
             self._own_arrays = False
         z1, z2 = self.z1, self.z2
-        if type(z1) is np.ndarray:  # the state the compiled step (or __call__) left
+        if type(z1) is np.ndarray:  # the state the compiled step left
             z1, z2 = z1.tolist(), z2.tolist()
-        y = [0.0] * len(x)
-        n1 = [0.0] * len(x)
-        n2 = [0.0] * len(x)
-        for i, xi in enumerate(x):
-            yi = b0 * xi + z1[i]
-            y[i] = yi
-            n1[i] = b1 * xi - a1 * yi + z2[i]
-            n2[i] = b2 * xi - a2 * yi
-        self.z1, self.z2 = n1, n2
+        out = [biquad_step(b0, b1, b2, a1, a2, z1[i], z2[i], xi) for i, xi in enumerate(x)]
+        self.z1 = [o[1] for o in out]
+        self.z2 = [o[2] for o in out]
         self._own_arrays = False
-        return y
+        return [o[0] for o in out]
 
 
     def state_arrays(self) -> tuple[np.ndarray, np.ndarray]:
@@ -105,25 +185,20 @@ class Butter2:
 
 
 class _LearntRate:
-    """The sample rate learnt from the intervals: a slow running mean of dt (so it is
-    deterministic and stable). ``update`` says when it has moved by more than 20 % since
-    the filter was designed, i.e. when the filter must be redesigned."""
+    """``learn_rate`` on its own four slots: ``update`` says when the filter must be
+    (re)designed."""
 
-    __slots__ = ("rate_hz", "_dt")
+    __slots__ = ("_st",)
 
     def __init__(self):
-        self.rate_hz: float | None = None
-        self._dt: float | None = None
+        self._st = [0.0] * (LP_HAVE_RATE + 1)
+
+    @property
+    def rate_hz(self) -> float | None:
+        return self._st[LP_RATE] if self._st[LP_HAVE_RATE] != 0.0 else None
 
     def update(self, dt: float) -> bool:
-        if dt > 0:
-            self._dt = dt if self._dt is None else 0.95 * self._dt + 0.05 * dt
-        if self.rate_hz is None or (
-            self._dt is not None and abs(1.0 / self._dt - self.rate_hz) > 0.2 * self.rate_hz
-        ):
-            self.rate_hz = 1.0 / self._dt if self._dt else 25.0
-            return True
-        return False
+        return learn_rate(self._st, 0, dt)
 
 
 class AdaptiveButter2:
@@ -172,37 +247,27 @@ class AdaptiveButter2:
 
 
 class ScalarButter2:
-    """The same adaptive 2nd-order low-pass for one channel, on Python floats (numpy's
-    per-call overhead dominates for a single value)."""
+    """The same adaptive 2nd-order low-pass for one channel (``adaptive_lowpass`` on its
+    own state block)."""
 
-    __slots__ = ("cutoff_hz", "max_fraction", "_rate", "_c", "_z1", "_z2", "_primed")
+    __slots__ = ("cutoff_hz", "max_fraction", "_st")
 
     def __init__(self, cutoff_hz: float, max_fraction: float = 0.4):
         self.cutoff_hz = cutoff_hz
         self.max_fraction = max_fraction
-        self._rate = _LearntRate()
-        self._c: tuple[float, float, float, float, float] | None = None
-        self._z1 = self._z2 = 0.0
-        self._primed = False
+        self._st = [0.0] * LP_SIZE
 
     def reset(self) -> None:
-        self._primed = False
+        self._st[LP_PRIMED] = 0.0
 
     @property
     def rate_hz(self) -> float | None:
-        return self._rate.rate_hz
+        return self._st[LP_RATE] if self._st[LP_HAVE_RATE] != 0.0 else None
 
     def __call__(self, x: float, dt: float) -> float:
-        if self._rate.update(dt):
-            rate = self._rate.rate_hz
-            b, a = butter2_coefficients(min(self.cutoff_hz, self.max_fraction * rate), rate)
-            self._c = (float(b[0]), float(b[1]), float(b[2]), float(a[1]), float(a[2]))
-        b0, b1, b2, a1, a2 = self._c
-        if not self._primed:
-            self._z1 = (b1 + b2 - a1 - a2) * x
-            self._z2 = (b2 - a2) * x
-            self._primed = True
-        y = b0 * x + self._z1
-        self._z1 = b1 * x - a1 * y + self._z2
-        self._z2 = b2 * x - a2 * y
+        y, designed = adaptive_lowpass(self._st, 0, self.cutoff_hz, self.max_fraction, x, dt)
+        if not designed:
+            rate = self._st[LP_RATE]
+            fc = min(self.cutoff_hz, self.max_fraction * rate)
+            raise ValueError(f"cutoff {fc} Hz must be in (0, {rate / 2}) Hz")
         return y

@@ -40,6 +40,8 @@ import math
 import numpy as np
 
 from synthair_companion.compiled import HAVE_NUMBA, njit
+from synthair_companion.core.butterworth import biquad_prime_compiled as biquad_prime
+from synthair_companion.core.butterworth import biquad_step_compiled as biquad_step
 from synthair_companion.core.ekf_kernels import (
     GUST_AT,
     PREDICT_PARAMS,
@@ -83,18 +85,11 @@ def _prefilter_nb(xs, z1, z2, primed, c):  # pragma: no cover - compiled
     b0, b1, b2, a1, a2 = c[0], c[1], c[2], c[3], c[4]
     n = xs.shape[0]
     if not primed:
-        k1, k2 = b1 + b2 - a1 - a2, b2 - a2
         for i in range(n):
-            z1[i] = k1 * xs[i]
-            z2[i] = k2 * xs[i]
+            z1[i], z2[i] = biquad_prime(b1, b2, a1, a2, xs[i])
     y = np.empty(n)
     for i in range(n):
-        xi = xs[i]
-        yi = b0 * xi + z1[i]
-        y[i] = yi
-        n1 = b1 * xi - a1 * yi + z2[i]
-        z2[i] = b2 * xi - a2 * yi
-        z1[i] = n1
+        y[i], z1[i], z2[i] = biquad_step(b0, b1, b2, a1, a2, z1[i], z2[i], xs[i])
     return y
 
 

@@ -18,6 +18,22 @@ from __future__ import annotations
 import math
 
 from synthair_companion.compiled import HAVE_NUMBA, njit
+from synthair_companion.core.butterworth import (
+    LP_A1,
+    LP_A2,
+    LP_B0,
+    LP_B1,
+    LP_B2,
+    LP_DT,
+    LP_HAVE_DT,
+    LP_HAVE_RATE,
+    LP_PRIMED,
+    LP_RATE,
+    LP_SIZE,
+    LP_Z1,
+    LP_Z2,
+)
+from synthair_companion.core.butterworth import adaptive_lowpass_compiled as _adaptive_lowpass
 
 # State layout (one float array): FilteredSignal, its ScalarButter2 (learnt rate,
 # coefficients b0 b1 b2 a1 a2, state), the Persistence of the derivative, magnitude
@@ -33,19 +49,21 @@ S_MS = 6
 S_VS = 7
 S_N = 8
 S_LEARNT_S = 9
-S_LP_DT = 10
-S_HAVE_LP_DT = 11
-S_RATE_HZ = 12
-S_HAVE_RATE_HZ = 13
-S_B0 = 14
-S_B1 = 15
-S_B2 = 16
-S_A1 = 17
-S_A2 = 18
-S_Z1 = 19
-S_Z2 = 20
-S_PRIMED = 21
-S_DER_SINCE = 22
+# the low-pass's block (butterworth.adaptive_lowpass), slots 10-21
+LP_BLOCK = 10
+S_LP_DT = LP_BLOCK + LP_DT
+S_HAVE_LP_DT = LP_BLOCK + LP_HAVE_DT
+S_RATE_HZ = LP_BLOCK + LP_RATE
+S_HAVE_RATE_HZ = LP_BLOCK + LP_HAVE_RATE
+S_B0 = LP_BLOCK + LP_B0
+S_B1 = LP_BLOCK + LP_B1
+S_B2 = LP_BLOCK + LP_B2
+S_A1 = LP_BLOCK + LP_A1
+S_A2 = LP_BLOCK + LP_A2
+S_Z1 = LP_BLOCK + LP_Z1
+S_Z2 = LP_BLOCK + LP_Z2
+S_PRIMED = LP_BLOCK + LP_PRIMED
+S_DER_SINCE = LP_BLOCK + LP_SIZE
 S_HAVE_DER_SINCE = 23
 S_DER_LAST = 24
 S_HAVE_DER_LAST = 25
@@ -100,48 +118,10 @@ def _persist_nb(st, since, last, t_s, condition, time_s):  # pragma: no cover - 
 
 
 def _lowpass_nb(st, cfg, x, dt):  # pragma: no cover - compiled
-    """``ScalarButter2.__call__`` (with ``_LearntRate.update``): (output, True), or
-    (NaN, False) for a cutoff the filter cannot have (``butter2_coefficients`` raises
-    on the object path)."""
-    if dt > 0:
-        if st[S_HAVE_LP_DT] == 0.0:
-            st[S_LP_DT] = dt
-        else:
-            st[S_LP_DT] = 0.95 * st[S_LP_DT] + 0.05 * dt
-        st[S_HAVE_LP_DT] = 1.0
-    have_dt = st[S_HAVE_LP_DT] != 0.0
-    lp_dt = st[S_LP_DT]
-    rate = st[S_RATE_HZ]
-    if st[S_HAVE_RATE_HZ] == 0.0 or (
-            have_dt and abs(1.0 / lp_dt - rate) > 0.2 * rate):
-        rate = 1.0 / lp_dt if (have_dt and lp_dt != 0.0) else 25.0
-        st[S_RATE_HZ] = rate
-        st[S_HAVE_RATE_HZ] = 1.0
-        # butter2_coefficients(min(cutoff, max_fraction * rate), rate)
-        fc = cfg[C_MAX_FRACTION] * rate
-        if not fc < cfg[C_CUTOFF_HZ]:
-            fc = cfg[C_CUTOFF_HZ]
-        if not 0 < fc < rate / 2:
-            return math.nan, False
-        k = math.tan(math.pi * fc / rate)
-        k2 = k * k
-        sqrt2 = math.sqrt(2.0)
-        norm = 1.0 / (1.0 + sqrt2 * k + k2)
-        st[S_B0] = k2 * norm
-        st[S_B1] = 2.0 * k2 * norm
-        st[S_B2] = k2 * norm
-        st[S_A1] = 2.0 * (k2 - 1.0) * norm
-        st[S_A2] = (1.0 - sqrt2 * k + k2) * norm
-    b0, b1, b2 = st[S_B0], st[S_B1], st[S_B2]
-    a1, a2 = st[S_A1], st[S_A2]
-    if st[S_PRIMED] == 0.0:
-        st[S_Z1] = (b1 + b2 - a1 - a2) * x
-        st[S_Z2] = (b2 - a2) * x
-        st[S_PRIMED] = 1.0
-    y = b0 * x + st[S_Z1]
-    st[S_Z1] = b1 * x - a1 * y + st[S_Z2]
-    st[S_Z2] = b2 * x - a2 * y
-    return y, True
+    """``ScalarButter2.__call__`` on the block at LP_BLOCK (butterworth.adaptive_lowpass):
+    (output, True), or (NaN, False) for a cutoff the filter cannot have (the object path
+    raises)."""
+    return _adaptive_lowpass(st, LP_BLOCK, cfg[C_CUTOFF_HZ], cfg[C_MAX_FRACTION], x, dt)
 
 
 def _update_nb(st, cfg, t_s, x, floor, rate_floor):  # pragma: no cover - compiled

@@ -32,6 +32,8 @@ from __future__ import annotations
 import math
 
 from synthair_companion.compiled import HAVE_NUMBA, njit
+from synthair_companion.core.butterworth import LP_PRIMED, LP_SIZE
+from synthair_companion.core.butterworth import adaptive_lowpass_compiled as _adaptive_lowpass
 
 # ---------------------------------------------------------------- state layout
 # numba reads module constants, not dict entries: hence one name per slot.
@@ -75,20 +77,7 @@ R_MS = 46
 R_VS = 47
 R_N = 48
 R_LEARNT_S = 49
-# ScalarButter2 blocks (learnt rate, coefficients, state): 12 slots each
-LP_DT = 0
-LP_HAVE_DT = 1
-LP_RATE = 2
-LP_HAVE_RATE = 3
-LP_B0 = 4
-LP_B1 = 5
-LP_B2 = 6
-LP_A1 = 7
-LP_A2 = 8
-LP_Z1 = 9
-LP_Z2 = 10
-LP_PRIMED = 11
-LP_SIZE = 12
+# ScalarButter2 blocks (butterworth.adaptive_lowpass's: LP_SIZE slots each)
 R_LP = 50
 # Cusum
 C_BASELINE = 62
@@ -284,44 +273,11 @@ def _held_nb(st, o):  # pragma: no cover - compiled
 
 
 def _lowpass_nb(st, o, cutoff_hz, max_fraction, x, dt):  # pragma: no cover - compiled
-    """``ScalarButter2.__call__`` on the block at ``o`` (``_LearntRate.update``, the
-    redesign by ``butter2_coefficients`` when the rate moved by 20 %, then the
-    biquad). A cutoff the filter cannot have sets M_BAD_CUTOFF and gives NaN."""
-    if dt > 0:
-        if st[o + LP_HAVE_DT] == 0.0:
-            st[o + LP_DT] = dt
-        else:
-            st[o + LP_DT] = 0.95 * st[o + LP_DT] + 0.05 * dt
-        st[o + LP_HAVE_DT] = 1.0
-    have_dt = st[o + LP_HAVE_DT] != 0.0
-    lp_dt = st[o + LP_DT]
-    rate = st[o + LP_RATE]
-    if st[o + LP_HAVE_RATE] == 0.0 or (have_dt and abs(1.0 / lp_dt - rate) > 0.2 * rate):
-        rate = 1.0 / lp_dt if (have_dt and lp_dt != 0.0) else 25.0
-        st[o + LP_RATE] = rate
-        st[o + LP_HAVE_RATE] = 1.0
-        fc = _pmin(cutoff_hz, max_fraction * rate)
-        if not (0 < fc and fc < rate / 2):
-            st[M_BAD_CUTOFF] = 1.0
-            return math.nan
-        k = math.tan(math.pi * fc / rate)
-        k2 = k * k
-        sqrt2 = math.sqrt(2.0)
-        norm = 1.0 / (1.0 + sqrt2 * k + k2)
-        st[o + LP_B0] = k2 * norm
-        st[o + LP_B1] = 2.0 * k2 * norm
-        st[o + LP_B2] = k2 * norm
-        st[o + LP_A1] = 2.0 * (k2 - 1.0) * norm
-        st[o + LP_A2] = (1.0 - sqrt2 * k + k2) * norm
-    b0, b1, b2 = st[o + LP_B0], st[o + LP_B1], st[o + LP_B2]
-    a1, a2 = st[o + LP_A1], st[o + LP_A2]
-    if st[o + LP_PRIMED] == 0.0:
-        st[o + LP_Z1] = (b1 + b2 - a1 - a2) * x
-        st[o + LP_Z2] = (b2 - a2) * x
-        st[o + LP_PRIMED] = 1.0
-    y = b0 * x + st[o + LP_Z1]
-    st[o + LP_Z1] = b1 * x - a1 * y + st[o + LP_Z2]
-    st[o + LP_Z2] = b2 * x - a2 * y
+    """``ScalarButter2.__call__`` on the block at ``o`` (butterworth.adaptive_lowpass). A
+    cutoff the filter cannot have sets M_BAD_CUTOFF and gives NaN."""
+    y, designed = _adaptive_lowpass(st, o, cutoff_hz, max_fraction, x, dt)
+    if not designed:
+        st[M_BAD_CUTOFF] = 1.0
     return y
 
 

@@ -255,8 +255,22 @@ def _pitot_monitor(cfg, compiled: bool):
         pitot_kernel.sample_kernel = kernel
 
 
+def _lowpass_block(st, o: int):
+    """butterworth.adaptive_lowpass's block at ``o`` (a value whose HAVE_ flag is 0.0 is
+    None; the coefficients None before the first design)."""
+    from synthair_companion.core import butterworth as B
+
+    def opt(slot, have):
+        return st[o + slot] if st[o + have] else None
+
+    designed = bool(st[o + B.LP_HAVE_RATE])
+    return (opt(B.LP_DT, B.LP_HAVE_DT), opt(B.LP_RATE, B.LP_HAVE_RATE),
+            tuple(st[o + B.LP_B0:o + B.LP_A2 + 1]) if designed else None,
+            st[o + B.LP_Z1], st[o + B.LP_Z2], bool(st[o + B.LP_PRIMED]))
+
+
 def _lowpass_state(f):
-    return (f._rate._dt, f._rate.rate_hz, f._c, f._z1, f._z2, f._primed)
+    return _lowpass_block(f._st, 0)
 
 
 def _persistence_state(p):
@@ -301,10 +315,7 @@ def _compiled_pitot_state(pm) -> dict:
         return st[slot] if st[have] else None
 
     def lp(o):
-        designed = bool(st[o + K.LP_HAVE_RATE])
-        return (opt(o + K.LP_DT, o + K.LP_HAVE_DT), opt(o + K.LP_RATE, o + K.LP_HAVE_RATE),
-                tuple(st[o + K.LP_B0:o + K.LP_A2 + 1]) if designed else None,
-                st[o + K.LP_Z1], st[o + K.LP_Z2], bool(st[o + K.LP_PRIMED]))
+        return _lowpass_block(st, o)
 
     def persistence(o):
         return (opt(o + K.PS_SINCE, o + K.PS_HAVE_SINCE), opt(o + K.PS_LAST, o + K.PS_HAVE_LAST))

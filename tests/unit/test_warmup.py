@@ -15,6 +15,8 @@ from synthair_companion.service.warmup import prime_compiled_paths
 def _dispatchers():
     from numba.core.registry import CPUDispatcher
 
+    from synthair_companion.compiled import HELPERS
+
     found = {}
     for mod in pkgutil.walk_packages(synthair_companion.__path__, "synthair_companion."):
         if mod.name.endswith("__main__"):  # runs the command line when imported
@@ -24,7 +26,7 @@ def _dispatchers():
             # entry kernels: the ones Python code calls (the private ones are called
             # from compiled code and compiled into their callers)
             if (isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == m.__name__
-                    and not name.startswith("_")):
+                    and not name.startswith("_") and obj not in HELPERS):
                 found[f"{m.__name__}.{obj.py_func.__name__}"] = obj
     return found
 
