@@ -43,7 +43,7 @@ from synthair_companion.sim import PROFILE_OF, SimConfig, build_scenario, simula
 #: fixed-wing and quadplane in light turbulence (the lift test is offered there), and
 #: the VSQP's hover, transitions and forward flight. fixedwing-loiter's moderate
 #: turbulence turns the lift reference off (gap RMS above max_rms_mps) and has its own
-#: known alarm (tests/test_sim_no_false_alarms.py).
+#: known alarm (tests/acceptance/test_sim_no_false_alarms.py).
 SCENARIOS = ("fixedwing-straight", "quadplane-mission", "vsqp-transition")
 
 

@@ -25,7 +25,7 @@ filter.
 * :func:`quad_forms` -- diag(H P H^T) (innovation variances of rows not fused).
 
 They differ from the numpy path only by the order of floating-point summation
-(``tests/test_hot_path_equivalence.py`` holds them to 1e-12). Without numba the same
+(``tests/acceptance/test_hot_path_equivalence.py`` holds them to 1e-12). Without numba the same
 names are the numpy implementations, so results do not depend on whether it is
 installed; ``HAVE_NUMBA`` says which path runs.
 """

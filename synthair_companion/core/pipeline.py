@@ -446,7 +446,7 @@ class Pipeline:
         # The per-step hot path: scalar Python for the 3-vectors and the structured
         # rows, the 6x6 algebra in the EKF kernels (see ekf_kernels). Every number is
         # the same as the straightforward numpy formulation up to summation order
-        # (tests/test_hot_path_equivalence.py).
+        # (tests/acceptance/test_hot_path_equivalence.py).
         if not in_air:
             self._started_t = None
             return None
@@ -518,7 +518,7 @@ class Pipeline:
         """The numeric body of a step: prefilter the raw accel, gyro, RPMs and skew,
         track the vibration noise, predict, then :meth:`_measure`.
         :meth:`_filter_compiled` is the same in one compiled call (``step_kernel``):
-        a change here needs the same change there (tests/test_compiled_paths.py)."""
+        a change here needs the same change there (tests/acceptance/test_compiled_paths.py)."""
         dt = inp.dt_s
         ax, ay, az, fgx, fgy, fgz, rpm_pf, rpm_hf, skew_f = self._prefilter.filter_values(
             [float(v) for v in raw], dt)

@@ -11,7 +11,7 @@ kernel does the same operations, in the same order, on the same kernels
 (``ekf_kernels.predict_kernel``, ``update_kernel``, ``update_packed_kernel``,
 ``quad_forms``, ``outputs_kernel``, ``force_kernel.specific_force_kernel``), so the
 numbers are those of the Python path (``Pipeline._filter``) to the last bit
-(``tests/test_compiled_paths.py``). A change to one path needs the same change to
+(``tests/acceptance/test_compiled_paths.py``). A change to one path needs the same change to
 the other. Without numba ``step_kernel`` is None and only the Python path runs.
 
 Python keeps what is not arithmetic: the prefilter's rate learning and redesign,

@@ -8,7 +8,7 @@ per GNSS fix), so this kernel keeps the same state in one float array and does t
 same operations in the same order (``FilteredSignal.update``, ``learn_noise``,
 ``Persistence.update``, ``butter2_coefficients``); ``sensors.InnovationDetector``
 uses it when numba is installed and the object implementation otherwise, with the
-same numbers (``tests/test_detector_kernel.py``).
+same numbers (``tests/acceptance/test_compiled_paths.py``).
 
 A ``None`` of the object implementation is a 0.0 in the slot's ``HAVE_`` flag.
 """

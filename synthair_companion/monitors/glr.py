@@ -63,7 +63,8 @@ def glr_evaluate_py(t_abs: np.ndarray, d: np.ndarray, w: np.ndarray,
 
 def _glr_evaluate_nb(t_abs, d, w, min_duration_s, sigma):
     """``glr_evaluate_py`` as one loop (compiled): the same additions in the same order
-    (numpy's cumsum is sequential), so the same numbers (tests/test_compiled_paths.py)."""
+    (numpy's cumsum is sequential), so the same numbers
+    (tests/acceptance/test_compiled_paths.py)."""
     n = t_abs.shape[0]
     if n < 3:
         return 0.0, 0.0, 0.0, 0.0

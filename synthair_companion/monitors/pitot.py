@@ -26,7 +26,7 @@ latches until the residual has been healthy for ``recovery_s``.
 With numba, ``sample``'s numeric core is one compiled call on the same state in one
 array (pitot_kernel.py; the objects' readings through pitot_compiled.py's views), with
 the same numbers as the objects below, which stay the implementation without numba
-(tests/test_compiled_paths.py holds the two to the bit, state and events).
+(tests/acceptance/test_compiled_paths.py holds the two to the bit, state and events).
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ LIFT_HOLD_S = 3.0
 #: 2 T s^2 times tau / (tau + T). 10 s is long against the real flight's residual
 #: correlation (about 1 s, 4.4 s integral time around the flight's mean: 0.7-0.9 of the
 #: long-run variance) and short enough to be learnt within the first 20 s of verdicts.
-#: Measured over the 12 simulated healthy flights (tests/test_sim_no_false_alarms.py)
+#: Measured over the 12 simulated healthy flights (tests/acceptance/test_sim_no_false_alarms.py)
 #: and the real one: 5 s under-reads Dryden gusts (T 5-14 s; quadplane-mission seed 1
 #: still alarms, cusum 171.5 s), 20 s learns too late (seed 2, cusum 161.6 s).
 LR_TAU_S = 10.0

@@ -9,7 +9,7 @@ Python. This kernel keeps the same state in one float array (plus the GLR window
 (``criteria.FilteredSignal`` and ``Persistence``, ``glr.RampGlr``, ``cusum.Cusum``,
 ``lift.LiftReference``, ``core.butterworth.ScalarButter2`` with
 ``butter2_coefficients``, and ``pitot.PitotMonitor`` itself), so the numbers are the
-same to the last bit (``tests/test_compiled_paths.py``). It returns which criterion
+same to the last bit (``tests/acceptance/test_compiled_paths.py``). It returns which criterion
 fired (or that a latched fault cleared) and why verdicts are suspended;
 ``PitotMonitor`` builds the events, and only when one fires.
 
