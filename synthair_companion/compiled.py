@@ -10,6 +10,8 @@ is None, ``HAVE_NUMBA`` is False, and the callers take their uncompiled path
 
 from __future__ import annotations
 
+import types
+
 
 def _probe_nb(x):  # pragma: no cover - compiled
     return x + 1.0
@@ -70,10 +72,16 @@ HAVE_NUMBA = njit is not None
 HELPERS: set = set()
 
 
-def compiled_helper(fn):
-    """``fn`` compiled as a helper of other kernels (None without numba)."""
+def compiled_helper(fn, **callees):
+    """``fn`` compiled as a helper of other kernels (None without numba). ``callees``:
+    names ``fn`` calls, bound to their compiled versions for the compiled copy only, so
+    that the uncompiled ``fn`` keeps calling the plain Python functions (numba resolves
+    a global when it compiles; Python when it calls)."""
     if njit is None:
         return None
+    if callees:
+        fn = types.FunctionType(fn.__code__, {**fn.__globals__, **callees}, fn.__name__,
+                                fn.__defaults__, fn.__closure__)
     d = njit(cache=True, nogil=True)(fn)
     HELPERS.add(d)
     return d

@@ -82,7 +82,7 @@ def adaptive_lowpass(st, o: int, cutoff_hz: float, max_fraction: float, x: float
     cutoff capped at ``max_fraction`` of it (a 5 Hz cutoff cannot run on a 10 Hz
     stream). (y, True), or (NaN, False) when no filter can be designed (the cutoff not
     in (0, rate / 2))."""
-    if _learn_rate(st, o, dt):
+    if learn_rate(st, o, dt):
         rate = st[o + LP_RATE]
         fc = max_fraction * rate
         if not fc < cutoff_hz:  # min(cutoff_hz, max_fraction * rate), as Python's min
@@ -90,29 +90,27 @@ def adaptive_lowpass(st, o: int, cutoff_hz: float, max_fraction: float, x: float
         if not (0 < fc and fc < rate / 2):
             return math.nan, False
         (st[o + LP_B0], st[o + LP_B1], st[o + LP_B2], st[o + LP_A1],
-         st[o + LP_A2]) = _design(fc, rate)
+         st[o + LP_A2]) = butter2_design(fc, rate)
     b0, b1, b2 = st[o + LP_B0], st[o + LP_B1], st[o + LP_B2]
     a1, a2 = st[o + LP_A1], st[o + LP_A2]
     if st[o + LP_PRIMED] == 0.0:
-        st[o + LP_Z1], st[o + LP_Z2] = _prime(b1, b2, a1, a2, x)
+        st[o + LP_Z1], st[o + LP_Z2] = biquad_prime(b1, b2, a1, a2, x)
         st[o + LP_PRIMED] = 1.0
-    y, st[o + LP_Z1], st[o + LP_Z2] = _step(b0, b1, b2, a1, a2, st[o + LP_Z1],
-                                             st[o + LP_Z2], x)
+    y, st[o + LP_Z1], st[o + LP_Z2] = biquad_step(b0, b1, b2, a1, a2, st[o + LP_Z1],
+                                                   st[o + LP_Z2], x)
     return y, True
 
 
-# the names the functions above call: the compiled versions where numba runs
-_design, _prime, _step, _learn_rate = butter2_design, biquad_prime, biquad_step, learn_rate
-adaptive_lowpass_compiled = None
+#: The compiled versions, for the compiled kernels (None without numba): the
+#: adaptive low-pass with its callees compiled too, the biquad for the prefilter.
+adaptive_lowpass_compiled = biquad_step_compiled = biquad_prime_compiled = None
 if HAVE_NUMBA:
-    _learn_rate = compiled_helper(learn_rate)
-    _design = compiled_helper(butter2_design)
-    _prime = compiled_helper(biquad_prime)
-    _step = compiled_helper(biquad_step)
-    #: for the compiled kernels (with their own state arrays)
-    adaptive_lowpass_compiled = compiled_helper(adaptive_lowpass)
-#: what the compiled kernels call for one biquad sample and its priming
-biquad_step_compiled, biquad_prime_compiled = _step, _prime
+    biquad_step_compiled = compiled_helper(biquad_step)
+    biquad_prime_compiled = compiled_helper(biquad_prime)
+    adaptive_lowpass_compiled = compiled_helper(
+        adaptive_lowpass, learn_rate=compiled_helper(learn_rate),
+        butter2_design=compiled_helper(butter2_design), biquad_prime=biquad_prime_compiled,
+        biquad_step=biquad_step_compiled)
 
 
 def butter2_coefficients(cutoff_hz: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:

@@ -79,14 +79,19 @@ def test_replay_sends_identical_frames_with_scaled_timing():
     assert len(exp) > 500
     assert stats.frames == len(exp) and stats.dropped == 0 and stats.loops == 1
     assert [d for _, d in rx.got] == [raw for _, raw in exp]  # byte for byte, in order
-    # timing: arrival offsets against (t_record - t_first) / speed
+    # timing: arrival offsets against (t_record - t_first) / speed, around their median
+    # (the first frame leaves at once, the next ones on the schedule: a constant lag of a
+    # few ms on a loaded machine is not a timing error)
     a0, r0 = rx.got[0][0], exp[0][0]
-    err = [abs((a - a0) - (r - r0) / speed) for (a, _), (r, _) in zip(rx.got, exp, strict=True)]
-    err.sort()
+    off = [(a - a0) - (r - r0) / speed for (a, _), (r, _) in zip(rx.got, exp, strict=True)]
+    lag = statistics.median(off)
+    err = sorted(abs(d - lag) for d in off)
     p95 = err[int(0.95 * len(err))]
-    print(f"replay timing error: median {statistics.median(err) * 1e3:.2f} ms, "
-          f"p95 {p95 * 1e3:.2f} ms, max {err[-1] * 1e3:.2f} ms over {len(err)} frames")
+    print(f"replay timing: lag {lag * 1e3:.2f} ms, error median "
+          f"{statistics.median(err) * 1e3:.2f} ms, p95 {p95 * 1e3:.2f} ms, "
+          f"max {err[-1] * 1e3:.2f} ms over {len(err)} frames")
     # bounds with room for a loaded 2-core machine (typical: 0.5 / 1-4 / 5 ms)
+    assert abs(lag) < 0.05
     assert statistics.median(err) < 0.003
     assert p95 < 0.010
     assert err[-1] < 0.10
