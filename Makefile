@@ -29,12 +29,14 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/synthair demo
 
-# The whole suite: tests/unit, tests/acceptance (simulated flights, the logs in tests/data)
-# and tests/integration (sockets, Zenoh, the daemon, MAVSDK, ArduPilot SITL when present),
-# one test file per worker on the two cores.
+# The whole suite: tests/unit and tests/acceptance (simulated flights, the logs in
+# tests/data) one test file per worker on the two cores, then tests/integration (sockets,
+# Zenoh, the daemon, MAVSDK, ArduPilot SITL when present) alone: its timing and
+# liveliness checks want the machine to themselves.
 test: $(STAMP)
 	$(VENV)/bin/ruff check synthair_companion tests tools benchmarks
-	$(PY) -m pytest -q -n 2 --dist loadfile
+	$(PY) -m pytest -q -n 2 --dist loadfile tests/unit tests/acceptance
+	$(PY) -m pytest -q tests/integration
 
 # The edit loop: lint and tests/unit, in seconds.
 check: $(STAMP)
