@@ -144,8 +144,9 @@ class Sitl:
             self.mav.setup_logfile(str(self.tlog), "wb")
         self.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 30,
                   "the autopilot's HEARTBEAT")
-        # the truth at 10 Hz, the rest at the rates the checks need
-        for name, hz in (("SIM_STATE", 10), ("VFR_HUD", 10), ("AIRSPEED", 5),
+        # the truth at 25 Hz (it also times the messages to 40 ms), the rest at the
+        # rates the checks need
+        for name, hz in (("SIM_STATE", 25), ("VFR_HUD", 10), ("AIRSPEED", 5),
                          ("GLOBAL_POSITION_INT", 5)):
             self.message_interval(name, hz)
         return self
