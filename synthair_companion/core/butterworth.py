@@ -143,15 +143,8 @@ class Butter2:
     def reset(self) -> None:
         self.primed = False
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        if not self.enabled:
-            return x
-        return np.array(self.filter_values(np.asarray(x, dtype=float).tolist()))
-
     def filter_values(self, x: list[float]) -> list[float]:
-        """The same filter on a list of floats, channel by channel: for nine channels
-        this is faster than the six numpy calls of ``__call__`` and gives the same
-        numbers (the same IEEE operations in the same order)."""
+        """The filter on a list of floats, channel by channel (``biquad_step``)."""
         if not self.enabled:
             return list(x)
         b0, b1, b2, a1, a2 = self._c
@@ -174,7 +167,7 @@ class Butter2:
     def state_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """The state as contiguous float64 arrays (the compiled filter step,
         ``step_kernel``, updates them in place): the same filter as
-        :meth:`filter_values`, whose lists (or ``__call__``'s arrays) are copied once."""
+        :meth:`filter_values`, whose lists are copied once."""
         if not self._own_arrays:
             self.z1 = np.array(self.z1, dtype=np.float64).ravel()
             self.z2 = np.array(self.z2, dtype=np.float64).ravel()
@@ -224,16 +217,13 @@ class AdaptiveButter2:
         if self._f is not None:
             self._f.reset()
 
-    def __call__(self, x: np.ndarray, dt: float) -> np.ndarray:
-        return self.design(dt)(x)
-
     def filter_values(self, x: list[float], dt: float) -> list[float]:
-        """``__call__`` on a list of floats (see Butter2.filter_values)."""
+        """The filter of ``design(dt)`` on a list of floats (Butter2.filter_values)."""
         return self.design(dt).filter_values(x)
 
     def design(self, dt: float) -> Butter2:
         """The filter for a sample ``dt`` after the previous one: the rate learnt and
-        the filter redesigned when it moved (what ``__call__`` runs; the compiled filter
+        the filter redesigned when it moved (what ``filter_values`` runs; the compiled filter
         step, ``step_kernel``, runs the filter itself)."""
         if self._rate.update(dt):
             rate = self._rate.rate_hz

@@ -491,8 +491,9 @@ class Pipeline:
         raw = (*inp.accel, *inp.gyro, rpm_p, rpm_h, skew)
         converging = t - self._started_t < f.quick_convergence_s
         wind_q_gain = f.quick_convergence_gain if converging else 1.0
-        u, v, w = self.ekf.x[:3].tolist()
-        self._sideslip_on = u * u + v * v + w * w >= f.sideslip_min_airspeed_mps ** 2
+        if f.sideslip_min_airspeed_mps > 0.0:
+            u, v, w = self.ekf.x[:3].tolist()
+            self._sideslip_on = u * u + v * v + w * w >= f.sideslip_min_airspeed_mps ** 2
         if compiled:
             names, diag, gated, out, flow = self._filter_compiled(inp, r_eb, wind_q_gain, raw,
                                                                   vertical_wind)

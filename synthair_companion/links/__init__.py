@@ -34,7 +34,7 @@ from synthair_companion.links.signing import (
 )
 from synthair_companion.links.stream import SerialLink, TcpClientLink, TcpServerLink
 from synthair_companion.links.udp import UdpInLink, UdpOutLink
-from synthair_companion.links.url import LinkUrl, LinkUrlError, parse_link_url
+from synthair_companion.links.url import LinkUrl, LinkUrlError, is_device_path, parse_link_url
 
 _CLASSES: dict[str, type[Link]] = {
     "udpin": UdpInLink,
@@ -76,6 +76,7 @@ __all__ = [
     "key_file_warning",
     "load_signing_key",
     "open_link",
+    "is_device_path",
     "parse_link_url",
     "parse_signing_key",
 ]

@@ -87,6 +87,11 @@ def _serial(rest: str, url: str) -> LinkUrl:
     return LinkUrl("serial", device=device, baud=baud, text=url)
 
 
+def is_device_path(text: str) -> bool:
+    """A serial device given by its path (``/dev/ttyS1``, ``COM3``), not a URL."""
+    return text.startswith("/") or text.upper().startswith("COM")
+
+
 def parse_link_url(url: str) -> LinkUrl:
     """Parse a link URL (see module doc); raises :class:`LinkUrlError`."""
     text = url.strip()
@@ -104,7 +109,7 @@ def parse_link_url(url: str) -> LinkUrl:
         return LinkUrl(scheme, host, port, text=text)
     if scheme == "serial":
         return _serial(rest, text)
-    if text.startswith("/") or text.upper().startswith("COM"):
+    if is_device_path(text):
         return _serial(text, text)
     raise LinkUrlError(
         f"{url!r}: unknown link type (use udpin:, udpout:, tcp:, tcpin:, serial: or a device path)"

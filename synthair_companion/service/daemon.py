@@ -54,6 +54,7 @@ from synthair_companion.links import (
     Received,
     Router,
     SigningConfig,
+    is_device_path,
     key_file_warning,
     open_link,
 )
@@ -98,13 +99,11 @@ DATA_STREAM_OF: dict[str, int] = {
 
 
 def msp_link_url(port: str, baud: int) -> str:
-    """The link URL of ``outputs.msp_port``: a link URL as it is (``tcp:HOST:PORT``, e.g.
-    an ArduPilot SITL ``--serialN tcp:PORT``, ``udpout:``, ``serial:DEV:BAUD``), else a
-    serial device at ``baud`` (``/dev/ttyS2`` -> ``serial:/dev/ttyS2:BAUD``)."""
-    scheme, sep, _ = port.strip().partition(":")
-    if sep and scheme.lower() in ("udpin", "udp", "udpout", "tcp", "tcpin", "serial"):
-        return port.strip()
-    return f"serial:{port.strip()}:{baud}"
+    """The link URL of ``outputs.msp_port``: a serial device at ``baud``
+    (``/dev/ttyS2`` -> ``serial:/dev/ttyS2:BAUD``), else the link URL it is
+    (``tcp:HOST:PORT``, e.g. an ArduPilot SITL ``--serialN tcp:PORT``)."""
+    text = port.strip()
+    return f"serial:{text}:{baud}" if is_device_path(text) else text
 
 
 #: Sample class -> input name in the health report.

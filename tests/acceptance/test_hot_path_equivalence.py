@@ -232,16 +232,21 @@ def test_force_model_paths_match(profile):
             assert _close(out[:3], f_ref, 1e-14) and _close(out[3:], j_ref.ravel(), 1e-14)
 
 
-def test_list_prefilter_is_the_numpy_filter():
+def test_prefilter_is_scipys_filter_started_at_steady_state():
+    """The prefilter against an independent implementation: scipy's lfilter with the
+    steady-state initial condition of the first sample (lfilter_zi), at two rates (a
+    5 Hz cutoff at 25 Hz; capped at 0.4 x 10 Hz = 4 Hz)."""
+    from scipy.signal import butter, lfilter, lfilter_zi
+
     rng = np.random.default_rng(9)
-    a, b = AdaptiveButter2(9, 5.0), AdaptiveButter2(9, 5.0)
-    for k in range(400):
-        x = rng.normal(0, 5, 9)
-        dt = 0.04 if k < 200 else 0.1  # the rate change redesigns the filter
-        if k == 300:
-            a.reset()
-            b.reset()
-        assert a(x, dt).tolist() == b.filter_values(x.tolist(), dt)
+    for dt, fc in ((0.04, 5.0), (0.1, 4.0)):
+        f = AdaptiveButter2(9, 5.0)
+        x = rng.normal(0, 5, (200, 9))
+        got = np.array([f.filter_values(row.tolist(), dt) for row in x])
+        b, a = butter(2, fc, fs=1.0 / dt)
+        for ch in range(9):
+            ref, _ = lfilter(b, a, x[:, ch], zi=lfilter_zi(b, a) * x[0, ch])
+            np.testing.assert_allclose(got[:, ch], ref, rtol=0, atol=1e-12)
 
 
 # ------------------------------------------------------------- shared-log segments
