@@ -55,6 +55,12 @@ def isa_eas2tas(alt_amsl_m: float) -> float:
     return 1.0 / math.sqrt(rho_ratio)
 
 
+def wind_ned(speed_mps: float, from_deg: float) -> tuple[float, float]:
+    """(north, east) of a wind blowing from ``from_deg`` (SIM_WIND_DIR's convention)."""
+    d = math.radians(from_deg)
+    return -speed_mps * math.cos(d), -speed_mps * math.sin(d)
+
+
 @dataclass
 class Truth:
     t_s: float  # SITL boot time [s] (simulated)
@@ -73,12 +79,9 @@ class Record:
     texts: list[tuple[float, int, int, str]] = field(default_factory=list)
     #: (t, source component, AIRSPEED.id, airspeed [m/s, EAS from ArduPilot], flags)
     airspeed_msgs: list[tuple[float, int, int, float, int]] = field(default_factory=list)
-    primary: list[tuple[float, float]] = field(default_factory=list)
-    params: dict[str, float] = field(default_factory=dict)
     alt_rel_m: list[tuple[float, float]] = field(default_factory=list)
     #: the daemon's NAMED_VALUE_FLOATs as ArduPilot forwards them: name -> [(t, value)]
     nvf: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
-    heartbeat_mode: list[tuple[float, int]] = field(default_factory=list)
 
 
 class Sitl:
@@ -105,7 +108,9 @@ class Sitl:
         self.proc: subprocess.Popen | None = None
         self.mav: mavutil.mavfile | None = None
         self.rec = Record()
-        self.wind_ned = (0.0, 0.0)
+        # the mean wind the truth is taken against (SIM_WIND_SPD/DIR; set_wind changes it)
+        self.wind_ned = wind_ned(self.params.get("SIM_WIND_SPD", 0.0),
+                                 self.params.get("SIM_WIND_DIR", 0.0))
         self._boot_s = 0.0
         self._listeners: list[Callable] = []
 
@@ -200,17 +205,10 @@ class Sitl:
             r.texts.append((now, m.get_srcComponent(), m.severity, m.text))
         elif t == "AIRSPEED":
             r.airspeed_msgs.append((now, m.get_srcComponent(), m.id, m.airspeed, m.flags))
-        elif t == "PARAM_VALUE":
-            name = m.param_id
-            r.params[name] = m.param_value
-            if name == "ARSPD_PRIMARY":
-                r.primary.append((now, m.param_value))
         elif t == "NAMED_VALUE_FLOAT" and m.get_srcComponent() == 191:
             r.nvf.setdefault(m.name, []).append((now, m.value))
         elif t == "GLOBAL_POSITION_INT":
             r.alt_rel_m.append((now, m.relative_alt * 1e-3))
-        elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
-            r.heartbeat_mode.append((now, m.custom_mode))
         for fn in self._listeners:
             fn(m)
 
@@ -287,8 +285,7 @@ class Sitl:
         self.set_param("SIM_WIND_DIR", from_deg)
         self.set_param("SIM_WIND_TURB", turbulence)
         self.set_param("SIM_WIND_SPD", speed_mps)
-        d = math.radians(from_deg)
-        self.wind_ned = (-speed_mps * math.cos(d), -speed_mps * math.sin(d))
+        self.wind_ned = wind_ned(speed_mps, from_deg)
 
     def set_mode(self, name: str) -> None:
         mapping = self.mav.mode_mapping()
@@ -327,10 +324,6 @@ class Sitl:
                     raise RuntimeError(f"mission refused: MISSION_ACK type {m.type}")
                 return
         raise TimeoutError(f"mission upload: sent {sorted(sent)} of {len(items)}")
-
-    # -- helpers for the checks ------------------------------------------------------
-    def texts_since(self, t0: float, needle: str = "") -> list[tuple[float, int, int, str]]:
-        return [x for x in self.rec.texts if x[0] >= t0 and needle in x[3]]
 
 
 def offset_ne(lat: float, lon: float, north_m: float, east_m: float) -> tuple[float, float]:

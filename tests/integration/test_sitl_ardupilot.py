@@ -107,11 +107,15 @@ def _blocked_pitot_replaced(s: Sitl, hold_s: float) -> dict[str, float]:
                 back_s=t_back - t_clear)
 
 
+def _plane(tmp_path) -> Sitl:
+    """The plane in 6 m/s of wind from 240 deg with turbulence, the script installed."""
+    return Sitl(tmp_path, params=dict(SCRIPT_PARAMS, SIM_WIND_SPD=6, SIM_WIND_DIR=240,
+                                      SIM_WIND_TURB=1),
+                speedup=SPEEDUP, tlog=tmp_path / "gcs.tlog")
+
+
 def test_plane_blocked_pitot_flies_on_the_synthetic_airspeed(tmp_path):
-    s = Sitl(tmp_path, params=dict(SCRIPT_PARAMS, SIM_WIND_SPD=6, SIM_WIND_DIR=240,
-                                   SIM_WIND_TURB=1),
-             speedup=SPEEDUP, tlog=tmp_path / "gcs.tlog")
-    s.wind_ned = (-6 * math.cos(math.radians(240)), -6 * math.sin(math.radians(240)))
+    s = _plane(tmp_path)
     with Daemon(tmp_path, s.daemon_port) as d, s:
         s.upload_mission(circuit(80))
         s.set_mode("AUTO")
@@ -149,10 +153,7 @@ def test_plane_slow_drift_is_caught_before_4_mps(tmp_path):
     """SIM_ARSPD_RATIO stepped over 60 s: the pitot reads 0.6 %/s lower (about 0.14
     m/s per second at cruise); caught, and the synthetic sensor switched in, before the
     reading is 4 m/s wrong."""
-    s = Sitl(tmp_path, params=dict(SCRIPT_PARAMS, SIM_WIND_SPD=6, SIM_WIND_DIR=240,
-                                   SIM_WIND_TURB=1),
-             speedup=SPEEDUP, tlog=tmp_path / "gcs.tlog")
-    s.wind_ned = (-6 * math.cos(math.radians(240)), -6 * math.sin(math.radians(240)))
+    s = _plane(tmp_path)
     ratio0 = 1.99
     with Daemon(tmp_path, s.daemon_port), s:
         s.upload_mission(circuit(80))
