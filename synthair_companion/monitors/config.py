@@ -140,6 +140,55 @@ class DeadSection(_Strict):
     max_reading_mps: Pos = 4.0
 
 
+class DriftSection(_Strict):
+    """The ``drift`` criterion (drift.py): the residual's slow level against its level
+    ``delay_s`` ago, in units of its healthy wander then, in either direction:
+
+        fire when |lowpass(r) - b(t - D)| >= max(k_sigma max(s(t - D), noise_floor_mps),
+        min_error_mps) for time_s
+
+    Where the lift reference is quiet enough it must agree. Measured in ArduPlane SITL
+    (6-10 m/s of wind, SITL turbulence; the pitot drifting 0.5-0.6 %/s, 0.11-0.13 m/s
+    per second, either way, tests/integration): caught 2.8-3.8 m/s wrong; in those
+    flights and three healthy ones, and on the shared logs and 24 simulated healthy
+    flights (seeds 1-4), no alarm (docs/fault-detection.md).
+    """
+
+    enabled: bool = True
+    #: Time constant of the residual's low-pass [s]: gusts and pitot noise averaged out
+    #: (SITL's pitot: 0.8 m/s RMS; its 5 s low-pass wanders 0.5 m/s).
+    lowpass_s: Pos = 5.0
+    #: The baseline and the wander are read as they were this long ago [s]: a drift
+    #: does not teach the judge before it is caught (4 m/s at 0.13 m/s^2 is 30 s).
+    delay_s: Pos = 30.0
+    #: The residual's baseline: a running mean, then an EMA of this time constant [s].
+    baseline_tau_s: Pos = 60.0
+    #: The wander's mean square: a running mean, then an EMA of this time constant [s].
+    noise_tau_s: Pos = 180.0
+    #: Learnt for this long (at the delayed snapshot) before the first verdict [s].
+    warmup_s: Pos = 30.0
+    k_sigma: Pos = 4.0
+    #: [m/s]: the wander is at least this (a very quiet flight would judge on noise)
+    noise_floor_mps: Pos = 0.5
+    #: [m/s]: never a smaller error (the estimate's own slow bias moves 1-2 m/s)
+    min_error_mps: Pos = 2.0
+    time_s: NonNeg = 3.0
+    #: No verdict before the filter's ground course has swept this much [deg]: the wind
+    #: seen from every side (a healthy SITL circuit: 2.4 m/s of residual shift between
+    #: 180 and 270 deg, none after 360).
+    min_course_change_deg: NonNeg = 360.0
+    #: The lift reference takes part where its healthy gap RMS is at most this [m/s]
+    #: (moderate Dryden turbulence: 2.0; SITL's vibrating accelerometers: 5-6).
+    lift_max_rms_mps: Pos = 3.0
+    #: ... and then the gap must have moved at least this fraction of the residual's
+    #: change, the same way (the lift fit itself follows the pitot over 20 s, so a real
+    #: drift shows in the gap only in part).
+    lift_agreement: NonNeg = 0.3
+    #: A fault this criterion latched is not healthy again while |e| is at least this
+    #: fraction of the threshold (with the monitor's own recovery test).
+    recovery_fraction: Annotated[float, Field(gt=0, le=1)] = 0.75
+
+
 class PitotSection(_Strict):
     lowpass_hz: Pos = 5.0
     #: Table 3: residual 5.5 m/s for 0.25 s.
@@ -152,6 +201,7 @@ class PitotSection(_Strict):
     cusum: CusumSection = CusumSection()
     lift: LiftSection = LiftSection()
     dead: DeadSection = DeadSection()
+    drift: DriftSection = DriftSection()
     #: The derivative threshold is at least this many times the running RMS of the
     #: healthy residual derivative (pitot noise differs by airframe and sensor).
     noise_gain: Pos = 6.0

@@ -16,6 +16,8 @@ Criteria, each with a persistence time (defaults from Table 3 / vsqp_model.md):
   lift-implied airspeed both exceed it by the ``high`` threshold: one sample suffices
   (config.DeadSection)
 * ``cusum``: two-sided CUSUM on r minus its long-term baseline (slow drift), cusum.py
+* ``drift``: r's slow level against its level 30 s before, in units of its healthy
+  wander then (slow drift either way, where the CUSUM learns the drift as noise), drift.py
 * ``stuck``: identical readings for 2 s (PX4's check), ``missing``: no data for 1 s
 
 A verdict needs: the filter running long enough and converged (sigma below
@@ -42,6 +44,16 @@ from synthair_companion.monitors import pitot_kernel as K
 from synthair_companion.monitors.config import PitotSection
 from synthair_companion.monitors.criteria import FilteredSignal, Persistence
 from synthair_companion.monitors.cusum import Cusum
+from synthair_companion.monitors.drift import (
+    S_HAVE_SINCE,
+    S_HELD,
+    S_LATCHED,
+    drift_config,
+    drift_detail,
+    drift_settled,
+    drift_state,
+    drift_step,
+)
 from synthair_companion.monitors.events import Event
 from synthair_companion.monitors.glr import RampGlr
 from synthair_companion.monitors.lift import LiftReference
@@ -72,7 +84,8 @@ _REASONS = {K.NO_REASON: None, K.NO_ESTIMATE: NO_ESTIMATE, K.NOT_JUDGEABLE: NOT_
             K.TOO_SLOW: TOO_SLOW, K.FLOW_ANGLE: FLOW_ANGLE}
 #: the kernel's event codes: the criterion that fired
 _CRITERIA = {K.EV_DEAD: "dead", K.EV_DERIVATIVE: "derivative", K.EV_HIGH: "high", K.EV_LIFT: "lift",
-             K.EV_GLR: "glr", K.EV_LOW: "low", K.EV_CUSUM: "cusum", K.EV_STUCK: "stuck"}
+             K.EV_GLR: "glr", K.EV_LOW: "low", K.EV_CUSUM: "cusum", K.EV_STUCK: "stuck",
+             K.EV_DRIFT: "drift"}
 
 
 class SyntheticView(NamedTuple):
@@ -89,6 +102,9 @@ class SyntheticView(NamedTuple):
     #: the profile has no hover rotors), for the lift reference
     fz_mps2: float | None = None
     hover_rpm: float | None = None
+    #: how far the filter's ground course has swept [deg] (the ``drift`` criterion
+    #: judges from DriftSection.min_course_change_deg; 0: not known, never judged)
+    course_span_deg: float = 0.0
 
 
 class PitotMonitor:
@@ -144,6 +160,9 @@ class PitotMonitor:
         self._lr_ms = 0.0
         self._lr_m = 0.0
         self.detections = 0
+        # the drift criterion's state and configuration (drift.py), on both paths
+        self._drift = drift_state()
+        self._drift_cfg = drift_config(cfg.drift)
         self._state = None
         if K.sample_kernel is not None:
             self._compile()
@@ -210,6 +229,7 @@ class PitotMonitor:
             # windows must not hold data the estimate could not be trusted on
             self.glr.reset()
             self.cusum.reset()
+            drift_step(self._drift, self._drift_cfg, t_s, rf, False, False, False, 0.0)
             if syn.airspeed_mps >= cfg.min_airspeed_mps:
                 self.res.learn_noise(dt_prev)
             self._prev_t = t_s
@@ -250,6 +270,13 @@ class PitotMonitor:
                      and cs >= cfg.cusum.threshold)
         hit_lift, lift_detail = self._lift_test(t_s, pitot_tas, rf, syn)
         hit_dead = self._dead_test(pitot_tas, syn, z_high)
+        gap, gap_rms = self.lift.gap_mps, self.lift.gap_rms_mps
+        lift_ok = (gap is not None and gap_rms is not None
+                   and gap_rms <= cfg.drift.lift_max_rms_mps)
+        hit_drift = drift_step(
+            self._drift, self._drift_cfg, t_s, rf,
+            reason is None and syn.course_span_deg >= cfg.drift.min_course_change_deg,
+            not self.faulty, lift_ok, gap if lift_ok else 0.0)
         if not self.faulty and not hit_der and not hit_high and not hit_dead:
             self.res.learn_noise(dt_prev)
             # learnt while the CUSUM's sum is below a quarter of its threshold, as its
@@ -288,6 +315,10 @@ class PitotMonitor:
                 extra = dict(glr_statistic=g.statistic, glr_threshold=h_glr,
                              ramp_rate_mps2=g.slope_mps2,
                              ramp_error_mps=g.error_mps)
+            elif hit_drift:
+                crit, held = "drift", float(self._drift[S_HELD])
+                self._drift[S_LATCHED] = 1.0
+                extra = drift_detail(self._drift)
             elif hit_low:
                 crit, held = "low", self.p_low.held_s
             elif hit_cusum:
@@ -327,6 +358,7 @@ class PitotMonitor:
         healthy = (
             toward < rec_bound and -side * y < z_low and abs(d) < z_high
             and abs(drf) < z_der and not stuck and reason is None
+            and drift_settled(self._drift, self._drift_cfg)
         )
         if self.p_healthy.update(t_s, healthy):
             return [self._clear(t_s, self._detail(rf, drf, z_der, pitot_tas, syn))]
@@ -340,27 +372,28 @@ class PitotMonitor:
         st = self._state
         kernel = direct(K.sample_kernel)
         if syn is None:
-            args = (t_s, pitot_tas, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            args = (t_s, pitot_tas, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                    0.0)
         else:
             fz, hover = syn.fz_mps2, syn.hover_rpm
             args = (t_s, pitot_tas, 1.0, syn.airspeed_mps, syn.sigma_mps, syn.alpha_deg,
                     syn.beta_deg, 1.0 if syn.converging else 0.0,
                     1.0 if syn.judgeable else 0.0, 0.0 if fz is None else fz,
                     0.0 if fz is None else 1.0, 0.0 if hover is None else hover,
-                    0.0 if hover is None else 1.0)
+                    0.0 if hover is None else 1.0, syn.course_span_deg)
             self.residual_mps = pitot_tas - syn.airspeed_mps
         if kernel is K.sample_kernel:
             # the dispatcher: this call compiles (or loads) the kernel's one signature,
             # which must be all float64 (the entry point ``direct`` gives from then on
             # converts ints and numpy scalars; compiled for an int, it would truncate)
             args = tuple(float(a) for a in args)
-        code = kernel(st, self._config, self._buf, *args)
+        code = kernel(st, self._config, self._buf, self._drift, self._drift_cfg, *args)
         if code < 0:
             if code != K.NEED_ROOM:
                 raise ValueError("pitot monitor: a low-pass cutoff that the sample rate "
                                  "cannot have (butter2_coefficients)")
             self._buf = PC.make_room(st, self._buf)
-            code = kernel(st, self._config, self._buf, *args)
+            code = kernel(st, self._config, self._buf, self._drift, self._drift_cfg, *args)
         reason = code & K.REASON_MASK
         self.suspended_reason = (_REASONS[reason] if reason != K.SIGMA_HIGH
                                  else self._sigma_reason(syn))
@@ -387,6 +420,8 @@ class PitotMonitor:
                           glr_threshold=float(st[K.E_GLR_THRESHOLD]),
                           ramp_rate_mps2=float(st[K.G_SLOPE]),
                           ramp_error_mps=float(st[K.G_ERROR]))
+        elif event == K.EV_DRIFT:
+            detail.update(drift_detail(self._drift))
         elif event == K.EV_CUSUM:
             detail.update(cusum_statistic=float(st[K.E_CUSUM]),
                           baseline_mps=float(st[K.C_BASELINE]))
@@ -586,6 +621,7 @@ class PitotMonitor:
                 p.reset()
             self.glr.reset()
             self.cusum.g_pos = self.cusum.g_neg = 0.0
+        self._drift[S_HAVE_SINCE] = self._drift[S_LATCHED] = 0.0
         detail = dict(detail, fault_duration_s=t_s - (self.detected_at or t_s),
                       healthy_for_s=self.cfg.recovery_s, was=crit)
         detail["t_sample_s"] = t_s

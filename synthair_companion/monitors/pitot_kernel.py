@@ -34,6 +34,11 @@ import math
 from synthair_companion.compiled import HAVE_NUMBA, njit
 from synthair_companion.core.butterworth import LP_PRIMED, LP_SIZE
 from synthair_companion.core.butterworth import adaptive_lowpass_compiled as _adaptive_lowpass
+from synthair_companion.monitors.drift import C_LIFT_MAX_RMS as DC_LIFT_MAX_RMS
+from synthair_companion.monitors.drift import C_MIN_COURSE as DC_MIN_COURSE
+from synthair_companion.monitors.drift import S_HELD as DS_HELD
+from synthair_companion.monitors.drift import S_LATCHED as DS_LATCHED
+from synthair_companion.monitors.drift import drift_settled_compiled, drift_step_compiled
 
 # ---------------------------------------------------------------- state layout
 # numba reads module constants, not dict entries: hence one name per slot.
@@ -231,7 +236,7 @@ REASON_MASK = 7
 #: ``code >> EVENT_SHIFT``: the criterion that fired, or a latched fault cleared
 EVENT_SHIFT = 4
 (EV_NONE, EV_DERIVATIVE, EV_HIGH, EV_LIFT, EV_GLR, EV_LOW, EV_CUSUM, EV_STUCK,
- EV_CLEARED, EV_DEAD) = range(10)
+ EV_CLEARED, EV_DEAD, EV_DRIFT) = range(11)
 #: result when a low-pass cannot be designed (``butter2_coefficients`` raises)
 BAD_CUTOFF = -1
 #: result, the state untouched, when the GLR window array has no free column: the
@@ -534,9 +539,9 @@ def _lr_sigma_nb(st, cf):  # pragma: no cover - compiled
 
 
 # ---------------------------------------------------------------- the sample
-def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_deg,
+def _sample_core_nb(st, cf, buf, ds, dc, t_s, pitot, have_syn, airspeed, sigma, alpha_deg,
                     beta_deg, converging, judgeable, fz, have_fz, hover,
-                    have_hover):  # pragma: no cover - compiled
+                    have_hover, course_deg):  # pragma: no cover - compiled
     """``PitotMonitor.sample`` up to the events: ``(event << EVENT_SHIFT) | reason``."""
     stuck = False
     have_prev_reading = st[M_HAVE_LAST_READING] != 0.0
@@ -573,6 +578,7 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
             st[o + PS_HAVE_SINCE] = 0.0
         _glr_reset(st)
         _cusum_reset(st)
+        _drift_step(ds, dc, t_s, rf, False, False, False, 0.0)
         if airspeed >= cf[K_MIN_AIRSPEED]:
             _learn_noise(st, cf, dt_prev)
         st[M_PREV_T], st[M_HAVE_PREV_T] = t_s, 1.0
@@ -610,6 +616,12 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
     hit_dead = (cf[K_DEAD_ENABLED] != 0.0 and st[M_LIFT_OFFERED] != 0.0
                 and st[L_HAVE_GAP] != 0.0 and pitot <= cf[K_DEAD_MAX_READING]
                 and airspeed - pitot >= z_high and st[L_VLIFT] - pitot >= z_high)
+    # the drift criterion (drift.py) with the lift reference where it is quiet enough
+    lift_ok = (st[L_HAVE_GAP] != 0.0 and st[L_MS_N] >= cf[K_LIFT_WARMUP_S] / 2
+               and math.sqrt(st[L_MS]) <= dc[DC_LIFT_MAX_RMS])
+    judged = reason == NO_REASON and course_deg >= dc[DC_MIN_COURSE]
+    hit_drift = _drift_step(ds, dc, t_s, rf, judged, not faulty, lift_ok,
+                            st[L_GAP] if lift_ok else 0.0)
     if not faulty and not hit_der and not hit_high and not hit_dead:
         _learn_noise(st, cf, dt_prev)
         if (st[C_HAVE_BASELINE] != 0.0 and 0 < dt_prev and dt_prev < 1.0
@@ -639,6 +651,9 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
         elif hit_glr:
             ev, held = EV_GLR, -g_onset
             st[E_GLR_THRESHOLD] = h_glr
+        elif hit_drift:
+            ev, held = EV_DRIFT, ds[DS_HELD]
+            ds[DS_LATCHED] = 1.0
         elif hit_low:
             ev, held = EV_LOW, _held(st, P_LOW)
         elif hit_cusum:
@@ -666,21 +681,23 @@ def _sample_core_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
     y = st[M_REC_Y]
     toward = side * y if side != 0.0 else abs(y)
     healthy = (toward < rec_bound and -side * y < z_low and abs(d) < z_high
-               and abs(drf) < z_der and not stuck and reason == NO_REASON)
+               and abs(drf) < z_der and not stuck and reason == NO_REASON
+               and _drift_settled(ds, dc))
     if _persist(st, P_HEALTHY, t_s, healthy, cf[K_RECOVERY_S]):
         return (EV_CLEARED << EVENT_SHIFT) | reason
     return reason
 
 
-def _sample_nb(st, cf, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_deg, beta_deg,
-               converging, judgeable, fz, have_fz, hover, have_hover):  # pragma: no cover
+def _sample_nb(st, cf, buf, ds, dc, t_s, pitot, have_syn, airspeed, sigma, alpha_deg,
+               beta_deg, converging, judgeable, fz, have_fz, hover, have_hover,
+               course_deg):  # pragma: no cover
     """One pitot sample (the flags are 0.0/1.0): ``(event << EVENT_SHIFT) | reason``;
     NEED_ROOM, or BAD_CUTOFF when a low-pass could not be designed."""
     if st[G_I1] >= buf.shape[1]:  # numba does not check bounds: never write past it
         return NEED_ROOM
-    code = _sample_core(st, cf, buf, t_s, pitot, have_syn != 0.0, airspeed, sigma,
+    code = _sample_core(st, cf, buf, ds, dc, t_s, pitot, have_syn != 0.0, airspeed, sigma,
                         alpha_deg, beta_deg, converging != 0.0, judgeable != 0.0, fz,
-                        have_fz != 0.0, hover, have_hover != 0.0)
+                        have_fz != 0.0, hover, have_hover != 0.0, course_deg)
     if st[M_BAD_CUTOFF] != 0.0:
         return BAD_CUTOFF
     return code
@@ -708,6 +725,8 @@ if HAVE_NUMBA:
     _suspension = njit(cache=True, nogil=True)(_suspension_nb)
     _dev_rms = njit(cache=True, nogil=True)(_dev_rms_nb)
     _lr_sigma = njit(cache=True, nogil=True)(_lr_sigma_nb)
+    _drift_step = drift_step_compiled
+    _drift_settled = drift_settled_compiled
     _sample_core = njit(cache=True, nogil=True)(_sample_core_nb)
     sample_kernel = njit(cache=True, nogil=True)(_sample_nb)
 else:  # pragma: no cover - depends on the environment

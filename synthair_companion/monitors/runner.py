@@ -186,7 +186,8 @@ class MonitoredPipeline:
             syn = SyntheticView(res.airspeed_mps, res.airspeed_sigma_mps, res.alpha_deg,
                                 res.beta_deg, res.converging, judgeable,
                                 inp.accel[2] if inp is not None else None,
-                                inp.hover_rpm if inp is not None else None)
+                                inp.hover_rpm if inp is not None else None,
+                                res.course_change_deg)
         for ev in self.pitot.sample(s.t_s, s.tas_mps, syn, s.rx_s):
             self._emit(ev)
 

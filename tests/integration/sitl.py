@@ -23,6 +23,8 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
+from synthair_companion.settings.service import DEFAULT_STREAM_RATES_HZ
+
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "tools" / "ardupilot" / "synthair_airspeed.lua"
 ENV_VAR = "SYNTHAIR_ARDUPILOT_SITL"
@@ -150,9 +152,14 @@ class Sitl:
         self.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 30,
                   "the autopilot's HEARTBEAT")
         # the truth at 25 Hz (it also times the messages to 40 ms), the rest at the
-        # rates the checks need
-        for name, hz in (("SIM_STATE", 25), ("VFR_HUD", 10), ("AIRSPEED", 5),
-                         ("GLOBAL_POSITION_INT", 5)):
+        # rates the checks need; with a tlog, also every stream the daemon asks for at
+        # its rate, so that `synthair process` of the tlog sees the daemon's input
+        rates = {"SIM_STATE": 25.0, "VFR_HUD": 10.0, "AIRSPEED": 5.0,
+                 "GLOBAL_POSITION_INT": 5.0}
+        if self.tlog is not None:
+            for name, hz in DEFAULT_STREAM_RATES_HZ.items():
+                rates[name] = max(hz, rates.get(name, 0.0))
+        for name, hz in rates.items():
             self.message_interval(name, hz)
         return self
 

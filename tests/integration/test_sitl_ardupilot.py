@@ -146,20 +146,23 @@ def test_plane_blocked_pitot_flies_on_the_synthetic_airspeed(tmp_path):
     assert "Traceback" not in d.log()
 
 
-@pytest.mark.xfail(strict=True, reason="a slow drift on the SITL pitot is not caught before "
-                   "it is 4 m/s wrong: the monitor learns the drift as residual noise "
-                   "(the low threshold rises with it); the detection is issue 17's")
 def test_plane_slow_drift_is_caught_before_4_mps(tmp_path):
-    """SIM_ARSPD_RATIO stepped over 60 s: the pitot reads 0.6 %/s lower (about 0.14
-    m/s per second at cruise); caught, and the synthetic sensor switched in, before the
-    reading is 4 m/s wrong."""
+    """SIM_ARSPD_RATIO stepped every second over 60 s: the pitot reads 0.6 %/s lower
+    (about 0.13 m/s per second at cruise). Caught, and the synthetic sensor switched
+    in, before the reading is 4 m/s wrong; given back when the pitot is restored.
+
+    The drift starts in cruise after two laps of the circuit: the ``drift`` criterion
+    judges once the ground course has swept 360 deg and it has learnt the residual's
+    wander for 30 s, read 30 s late (monitors/drift.py; here from about 200 s after
+    arming). Measured in five such flights, either direction, 6-10 m/s of wind: caught
+    2.8-3.8 m/s wrong (docs/fault-detection.md)."""
     s = _plane(tmp_path)
     ratio0 = 1.99
-    with Daemon(tmp_path, s.daemon_port), s:
+    with Daemon(tmp_path, s.daemon_port) as d, s:
         s.upload_mission(circuit(80))
         s.set_mode("AUTO")
         _arm(s)
-        s.run_for(70)
+        s.run_for(200)
         t0 = s.boot_s
         err_at = []
         for k in range(1, 61):
@@ -170,10 +173,25 @@ def test_plane_slow_drift_is_caught_before_4_mps(tmp_path):
             if _first(s.rec.texts, t0, "ARSPD_PRIMARY 0 -> 1", comp=1) is not None:
                 break
         t_det = _first(s.rec.texts, t0, "PITOT FAIL", comp=191)
+        t_switch = _first(s.rec.texts, t0, "ARSPD_PRIMARY 0 -> 1", comp=1)
         s.set_param("SIM_ARSPD_RATIO", ratio0)
+        t_restore = s.boot_s
+        s.run_for(20)
+        t_ok = _first(s.rec.texts, t_restore, "PITOT OK", comp=191)
+        t_back = _first(s.rec.texts, t_restore, "ARSPD_PRIMARY back to 0", comp=1)
+        d.stop()
     assert t_det is not None, f"drift not caught; reading {err_at[-1][1]:.1f} m/s low"
     wrong = max(e for t, e in err_at if t <= t_det)
+    print(f"caught {t_det - t0:.1f} s after the onset, {wrong:.2f} m/s wrong; "
+          f"switched {t_switch - t_det:.2f} s later")
     assert wrong < 4.0
+    assert t_switch is not None and t_switch - t_det <= 1.0
+    assert "PITOT FAIL drift" in " ".join(x[3] for x in s.rec.texts if x[1] == 191)
+    # not re-admitted while the pitot was still wrong, given back once it was right
+    assert _first(s.rec.texts, t0, "PITOT OK", comp=191) == t_ok
+    assert t_ok is not None and t_ok - t_restore <= 15.0
+    assert t_back is not None and t_back - t_ok <= 1.0
+    assert "Traceback" not in d.log()
 
 
 def _quadplane_mission(alt_m: float) -> list[tuple]:

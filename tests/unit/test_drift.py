@@ -1,0 +1,132 @@
+"""The ``drift`` criterion (monitors/drift.py) on residuals with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from synthair_companion.compiled import HAVE_NUMBA
+from synthair_companion.monitors import drift as D
+from synthair_companion.monitors.config import DriftSection
+
+RATE_HZ = 10.0
+
+
+def _residual(seed: int, n: int, sigma: float = 0.8, tau_s: float = 1.0) -> np.ndarray:
+    """A pitot-like residual: -1 m/s of estimator bias plus noise correlated over
+    ``tau_s`` with RMS ``sigma`` (SITL's pitot: 0.8 m/s)."""
+    rng = np.random.default_rng(seed)
+    a = np.exp(-1.0 / (RATE_HZ * tau_s))
+    x = np.empty(n)
+    x[0] = 0.0
+    w = rng.normal(0.0, sigma * np.sqrt(1 - a * a), n)
+    for i in range(1, n):
+        x[i] = a * x[i - 1] + w[i]
+    return x - 1.0
+
+
+def _run(rf, cfg=DriftSection(), step=D.drift_step, lift=None, judged=None):
+    """Feed ``rf`` at RATE_HZ; the index of the first firing sample (None) and state."""
+    s, c = D.drift_state(), D.drift_config(cfg)
+    fired = None
+    for i, r in enumerate(rf):
+        ok = lift is not None
+        gap = float(lift[i]) if ok else 0.0
+        j = True if judged is None else bool(judged[i])
+        if step(s, c, i / RATE_HZ, float(r), j, fired is None, ok, gap) and fired is None:
+            fired = i
+    return fired, s
+
+
+def _ramp(n0: int, n: int, rate_mps2: float) -> np.ndarray:
+    t = (np.arange(n) - n0) / RATE_HZ
+    return np.where(t > 0, rate_mps2 * t, 0.0)
+
+
+@pytest.mark.parametrize("seed", range(1, 9))
+def test_healthy_residual_never_fires(seed):
+    fired, s = _run(_residual(seed, int(600 * RATE_HZ)))
+    assert fired is None
+    # the learnt wander is the 5 s low-pass's: well below the raw 0.8 m/s
+    assert 0.1 < np.sqrt(s[D.S_MS]) < 0.6
+
+
+@pytest.mark.parametrize("rate", [-0.13, 0.13, -0.1])
+@pytest.mark.parametrize("seed", range(1, 5))
+def test_drift_either_way_is_caught_before_4_mps(seed, rate):
+    n0, n = int(150 * RATE_HZ), int(250 * RATE_HZ)
+    drift = _ramp(n0, n, rate)
+    fired, s = _run(_residual(seed, n) + drift)
+    assert fired is not None and fired > n0
+    assert 2.0 <= abs(drift[fired]) < 4.0
+    assert np.sign(s[D.S_E]) == np.sign(rate)
+    # judged against the wander before the drift, not one the drift taught
+    assert s[D.S_NOISE] < 0.6
+
+
+def test_a_drift_is_not_learnt_as_noise():
+    """Without the delay (0.1 s) the judge learns a slow drift as it grows."""
+    n0, n = int(150 * RATE_HZ), int(300 * RATE_HZ)
+    rf = _residual(3, n) + _ramp(n0, n, -0.05)
+    late = DriftSection(delay_s=0.1)
+    f_delay, _ = _run(rf)
+    f_none, s_none = _run(rf, late)
+    assert f_delay is not None
+    assert f_none is None or f_none > f_delay
+    assert s_none[D.S_NOISE] > 0.6
+
+
+def test_the_lift_reference_vetoes_what_it_does_not_see():
+    n0, n = int(150 * RATE_HZ), int(250 * RATE_HZ)
+    drift = _ramp(n0, n, -0.13)
+    rf = _residual(2, n) + drift
+    quiet = 2.0 + 0.3 * np.random.default_rng(5).standard_normal(n)
+    assert _run(rf, lift=quiet)[0] is None  # a gust: the wing saw nothing
+    # the pitot low against the lift as well (half of the residual's drop)
+    fired, s = _run(rf, lift=quiet - 0.5 * drift)
+    assert fired is not None and abs(drift[fired]) < 4.5
+    assert s[D.S_GAP_DEV] > 0
+
+
+def test_no_verdict_before_the_warm_up_and_none_while_not_judged():
+    n = int(200 * RATE_HZ)
+    rf = _residual(4, n) + _ramp(int(20 * RATE_HZ), n, -0.13)
+    fired, _ = _run(rf, judged=np.zeros(n))
+    assert fired is None
+    # the first verdict needs 30 s learnt, read 30 s late (plus a snapshot interval)
+    fired, _ = _run(rf)
+    assert fired is None or fired / RATE_HZ >= 60.0
+    fired, _ = _run(rf, DriftSection(warmup_s=5.0, delay_s=5.0))
+    assert fired is not None and fired / RATE_HZ < 60.0
+
+
+def test_a_latched_drift_settles_only_when_the_residual_is_back():
+    n0, n = int(150 * RATE_HZ), int(400 * RATE_HZ)
+    drift = _ramp(n0, n, -0.13)
+    back = int(230 * RATE_HZ)
+    drift[back:] = 0.0  # the pitot restored
+    rf = _residual(6, n) + drift
+    s, c = D.drift_state(), D.drift_config(DriftSection())
+    settled_while_wrong = settled_after = False
+    latched = False
+    for i, r in enumerate(rf):
+        if D.drift_step(s, c, i / RATE_HZ, float(r), True, not latched, False, 0.0):
+            latched = True
+            s[D.S_LATCHED] = 1.0
+        if latched:
+            ok = D.drift_settled(s, c)
+            if i < back:
+                settled_while_wrong |= ok
+            elif i > back + 10 * RATE_HZ:
+                settled_after |= ok
+    assert latched and not settled_while_wrong and settled_after
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba cannot run here")
+def test_compiled_and_plain_agree():
+    n0, n = int(150 * RATE_HZ), int(250 * RATE_HZ)
+    rf = _residual(7, n) + _ramp(n0, n, 0.13)
+    f_py, s_py = _run(rf)
+    f_nb, s_nb = _run(rf, step=D.drift_step_compiled)
+    assert f_py == f_nb
+    np.testing.assert_allclose(s_nb, s_py, rtol=1e-12, atol=1e-12)
