@@ -149,9 +149,9 @@ class DriftSection(_Strict):
 
     Where the lift reference is quiet enough it must agree. Measured in ArduPlane SITL
     (6-10 m/s of wind, SITL turbulence; the pitot drifting 0.5-0.6 %/s, 0.11-0.13 m/s
-    per second, either way, tests/integration): caught 2.8-3.8 m/s wrong; in those
-    flights and three healthy ones, and on the shared logs and 24 simulated healthy
-    flights (seeds 1-4), no alarm (docs/fault-detection.md).
+    per second, either way): caught 2.6-3.5 m/s wrong; no alarm on the shared logs,
+    two healthy SITL flights, 24 short simulated flights (seeds 1-4) and 15 hours of
+    simulated flight (docs/fault-detection.md).
     """
 
     enabled: bool = True
@@ -167,11 +167,14 @@ class DriftSection(_Strict):
     noise_tau_s: Pos = 180.0
     #: Learnt for this long (at the delayed snapshot) before the first verdict [s].
     warmup_s: Pos = 30.0
-    k_sigma: Pos = 4.0
+    #: The healthy wander of the 5 s low-pass: 0.12-0.32 m/s on healthy SITL flights,
+    #: 0.49 on the real flight, 0.57-0.74 in light Dryden turbulence (an hour of
+    #: fixedwing-straight, seed 3), where 4 sigma fired once.
+    k_sigma: Pos = 5.0
     #: [m/s]: the wander is at least this (a very quiet flight would judge on noise)
-    noise_floor_mps: Pos = 0.5
-    #: [m/s]: never a smaller error (the estimate's own slow bias moves 1-2 m/s)
-    min_error_mps: Pos = 2.0
+    noise_floor_mps: Pos = 0.3
+    #: [m/s]: never a smaller error (the smallest drift worth replacing the pitot for)
+    min_error_mps: Pos = 1.5
     time_s: NonNeg = 3.0
     #: No verdict before the filter's ground course has swept this much [deg]: the wind
     #: seen from every side (a healthy SITL circuit: 2.4 m/s of residual shift between

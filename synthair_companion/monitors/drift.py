@@ -70,8 +70,9 @@ S_BASE = 18  # the delayed baseline [m/s]
 S_GAP_DEV = 19  # the gap's low-pass minus its delayed baseline [m/s] (NaN: no lift)
 S_HELD = 20  # [s]
 S_LATCHED = 21  # the monitor's latched fault is this criterion's
+S_RUN = 22  # time the low-pass has run since it last restarted [s]
 # the ring of snapshots (RING_N slots of RING_W values), one every delay / (RING_N - 2)
-S_RING = 22
+S_RING = 23
 RING_N = 8
 RING_W = 6
 R_T, R_B, R_MS, R_GB, R_HAVE_GB, R_NN = range(RING_W)
@@ -136,14 +137,19 @@ def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap):
         s[S_HAVE_PREV_T] = 0.0
         s[S_HAVE_SINCE] = 0.0
         return False
-    dt = t_s - s[S_PREV_T] if s[S_HAVE_PREV_T] != 0.0 else 0.0
+    have_prev = s[S_HAVE_PREV_T] != 0.0
+    dt = t_s - s[S_PREV_T] if have_prev else 0.0
+    if have_prev and dt <= 0.0:
+        # a repeated (or older) time stamp: nothing new to judge, and no restart
+        return False
     s[S_PREV_T] = t_s
     s[S_HAVE_PREV_T] = 1.0
     if not lift_ok:
         s[S_HAVE_G] = 0.0
-    if not (0.0 < dt and dt < 1.0):
+    if dt >= 1.0 or not have_prev:
         # the first judged sample, or one after a gap: the low-passes restart here
         s[S_Y] = rf
+        s[S_RUN] = 0.0
         if s[S_NB] == 0.0:
             s[S_B] = rf
         if lift_ok:
@@ -155,6 +161,7 @@ def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap):
         return False
     a = min(dt / c[C_TAU], 1.0)
     s[S_Y] += a * (rf - s[S_Y])  # first-order low-pass, time constant tau
+    s[S_RUN] += dt
     if lift_ok:
         if s[S_HAVE_G] != 0.0:
             s[S_G] += a * (gap - s[S_G])
@@ -183,7 +190,10 @@ def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap):
             best = j
             t_best = tj
     hit = False
-    if best >= 0 and s[S_RING + best * RING_W + R_NN] >= c[C_WARMUP]:
+    # judged once the low-pass has run one time constant since its restart (it starts
+    # at one noisy sample) and the delayed snapshot had learnt for warmup_s
+    if (best >= 0 and s[S_RUN] >= c[C_TAU]
+            and s[S_RING + best * RING_W + R_NN] >= c[C_WARMUP]):
         o = S_RING + best * RING_W
         noise = max(math.sqrt(s[o + R_MS]), c[C_FLOOR])
         e = s[S_Y] - s[o + R_B]

@@ -305,12 +305,24 @@ class Sitl:
                             21196 if force else 0)
 
     def upload_mission(self, items: Iterable[tuple]) -> None:
-        """``items``: (command, lat, lon, alt_rel, p1, p2, p3, p4); item 0 (home) added."""
+        """``items``: (command, lat, lon, alt_rel, p1, p2, p3, p4); item 0 (home) added.
+        A refusal before any item was asked for is retried: just after boot (``--wipe``)
+        the autopilot may answer MAV_MISSION_NO_SPACE while its storage initialises."""
         items = [(mavutil.mavlink.MAV_CMD_NAV_WAYPOINT, HOME[0], HOME[1], 0, 0, 0, 0, 0),
                  *items]
+        for _ in range(10):
+            acked, sent = self._upload(items)
+            if acked == 0:
+                return
+            if sent:
+                raise RuntimeError(f"mission refused: MISSION_ACK type {acked}")
+            self.run_for(1.0)
+        raise RuntimeError(f"mission refused: MISSION_ACK type {acked}, 10 tries")
+
+    def _upload(self, items: list[tuple]) -> tuple[int, set]:
         mav = self.mav.mav
         mav.mission_count_send(1, 1, len(items), mavutil.mavlink.MAV_MISSION_TYPE_MISSION)
-        sent = set()
+        sent: set = set()
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline:
             m = self.pump(0.2)
@@ -327,9 +339,7 @@ class Sitl:
                                           mavutil.mavlink.MAV_MISSION_TYPE_MISSION)
                 sent.add(seq)
             elif t == "MISSION_ACK":
-                if m.type != 0:
-                    raise RuntimeError(f"mission refused: MISSION_ACK type {m.type}")
-                return
+                return m.type, sent
         raise TimeoutError(f"mission upload: sent {sorted(sent)} of {len(items)}")
 
 

@@ -25,7 +25,10 @@ def _residual(seed: int, n: int, sigma: float = 0.8, tau_s: float = 1.0) -> np.n
     return x - 1.0
 
 
-def _run(rf, cfg=DriftSection(), step=D.drift_step, lift=None, judged=None):
+DEFAULT = DriftSection()
+
+
+def _run(rf, cfg=DEFAULT, step=D.drift_step, lift=None, judged=None):
     """Feed ``rf`` at RATE_HZ; the index of the first firing sample (None) and state."""
     s, c = D.drift_state(), D.drift_config(cfg)
     fired = None
@@ -58,7 +61,7 @@ def test_drift_either_way_is_caught_before_4_mps(seed, rate):
     drift = _ramp(n0, n, rate)
     fired, s = _run(_residual(seed, n) + drift)
     assert fired is not None and fired > n0
-    assert 2.0 <= abs(drift[fired]) < 4.0
+    assert 1.5 <= abs(drift[fired]) < 4.0
     assert np.sign(s[D.S_E]) == np.sign(rate)
     # judged against the wander before the drift, not one the drift taught
     assert s[D.S_NOISE] < 0.6
@@ -130,3 +133,17 @@ def test_compiled_and_plain_agree():
     f_nb, s_nb = _run(rf, step=D.drift_step_compiled)
     assert f_py == f_nb
     np.testing.assert_allclose(s_nb, s_py, rtol=1e-12, atol=1e-12)
+
+
+def test_a_repeated_time_stamp_neither_restarts_nor_moves_the_judge():
+    n = int(250 * RATE_HZ)
+    rf = _residual(8, n)
+    s1, c = D.drift_state(), D.drift_config(DriftSection())
+    s2 = D.drift_state()
+    for i, r in enumerate(rf):
+        t = i / RATE_HZ
+        D.drift_step(s1, c, t, float(r), True, True, False, 0.0)
+        D.drift_step(s2, c, t, float(r), True, True, False, 0.0)
+        # the same time again, with an outlier: ignored
+        assert not D.drift_step(s2, c, t, float(r) + 8.0, True, True, False, 0.0)
+    np.testing.assert_array_equal(s1, s2)
