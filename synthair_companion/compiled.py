@@ -6,11 +6,24 @@ sandbox that forbids executable memory: systemd ``MemoryDenyWriteExecute=yes``) 
 is None, ``HAVE_NUMBA`` is False, and the callers take their uncompiled path
 (tests/acceptance/test_hot_path_equivalence.py holds the two to float tolerance).
 ``direct`` hands out a compiled kernel's entry point.
+
+The compiled kernels are cached (``cache=True``) in a directory named by a hash of the
+package's sources (``_cache_dir``). numba checks a cached function against its own
+file's content only, and a kernel that calls a helper from another module (the pitot
+kernel calls ``monitors/drift.py``, ``butterworth.py``, ``glr.py``) would otherwise
+load its old compiled copy of a helper that has since changed.
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
+import shutil
+import sys
 import types
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parent
 
 
 def _probe_nb(x):  # pragma: no cover - compiled
@@ -42,6 +55,37 @@ def _can_make_executable() -> bool:
     return ok
 
 
+def _sources_hash() -> str:
+    """A hash of every Python source of the package (about 5 ms)."""
+    h = hashlib.sha256()
+    for path in sorted(PACKAGE.rglob("*.py")):
+        h.update(str(path.relative_to(PACKAGE)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _cache_dir() -> None:
+    """Point numba's cache (NUMBA_CACHE_DIR, a documented setting) at a directory of
+    this very source tree: ``<NUMBA_CACHE_DIR or the package's __pycache__>/numba-<hash>``.
+    Directories of other hashes beside it are removed (every edit makes one). Where
+    nothing can be written numba runs uncached."""
+    base = Path(os.environ.get("NUMBA_CACHE_DIR") or PACKAGE / "__pycache__")
+    if base.name.startswith("numba-"):  # already ours (a child process inherits it)
+        return
+    target = base / f"numba-{_sources_hash()}"
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+        for old in base.glob("numba-*"):
+            if old != target and old.is_dir():
+                shutil.rmtree(old, ignore_errors=True)
+    except OSError:
+        return
+    os.environ["NUMBA_CACHE_DIR"] = str(target)
+    config = getattr(sys.modules.get("numba"), "config", None)
+    if config is not None:  # imported before us: its config has read the environment
+        config.CACHE_DIR = str(target)
+
+
 def _usable_njit():
     """numba's njit if it can compile and run code here, else None. numba is optional:
     the numpy path gives the same numbers, only slower. Where code cannot be made
@@ -52,6 +96,7 @@ def _usable_njit():
     selects the numpy path."""
     if not _can_make_executable():
         return None
+    _cache_dir()
     try:
         from numba import njit
 

@@ -149,9 +149,9 @@ class DriftSection(_Strict):
 
     Where the lift reference is quiet enough it must agree. Measured in ArduPlane SITL
     (6-10 m/s of wind, SITL turbulence; the pitot drifting 0.5-0.6 %/s, 0.11-0.13 m/s
-    per second, either way): caught 2.6-3.5 m/s wrong; no alarm on the shared logs,
-    two healthy SITL flights, 24 short simulated flights (seeds 1-4) and 15 hours of
-    simulated flight (docs/fault-detection.md).
+    per second, either way, from a learnt baseline): caught 2.8 m/s wrong; no alarm on
+    the shared logs, two healthy SITL flights, 24 short simulated flights (seeds 1-4)
+    and 15 hours of simulated flight (docs/fault-detection.md).
     """
 
     enabled: bool = True

@@ -22,9 +22,9 @@ and ``sqrt`` are libm's and IEEE's on both sides.
 
 A ``None`` of the object implementation is a 0.0 in the slot's ``HAVE_`` flag.
 
-The GLR evaluation is ``glr._glr_evaluate_nb``, compiled into this kernel: numba's
-cache checks this file's time stamp only, so a change to that function needs this
-file touched (or ``__pycache__`` cleared) to reach the cached kernel.
+The GLR evaluation is ``glr._glr_evaluate_nb`` and the drift criterion
+``drift.drift_step``, compiled into this kernel (its cache follows every source of the
+package: compiled.py).
 """
 
 from __future__ import annotations

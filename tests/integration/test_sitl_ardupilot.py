@@ -154,8 +154,8 @@ def test_plane_slow_drift_is_caught_before_4_mps(tmp_path):
     The drift starts in cruise after two laps of the circuit: the ``drift`` criterion
     judges once the ground course has swept 360 deg and it has learnt the residual's
     wander for 30 s, read 30 s late (monitors/drift.py; here from about 200 s after
-    arming). Measured in five such flights, either direction, 6-10 m/s of wind: caught
-    2.8-3.8 m/s wrong (docs/fault-detection.md)."""
+    arming). Measured: caught 18.2-19.0 s after the onset, 2.7-2.8 m/s wrong; in recorded
+    flights with 6-10 m/s of wind, either direction, 2.8 m/s (docs/fault-detection.md)."""
     s = _plane(tmp_path)
     ratio0 = 1.99
     with Daemon(tmp_path, s.daemon_port) as d, s:
