@@ -198,6 +198,9 @@ def read_toml(path: Path) -> dict:
 #: the file, which wins over the defaults; an unknown name is an error, as in the file.
 ENV_PREFIX = "SYNTHAIR_"
 ENV_NESTED_DELIMITER = "__"
+#: the project's variables under the same prefix that are not settings (the test
+#: suite's ArduPilot SITL binary, README): ignored here, not rejected
+NOT_SETTINGS = frozenset({"ARDUPILOT_SITL"})
 
 
 class _EnvView(BaseSettings):
@@ -225,7 +228,7 @@ def environment_overrides(environ: Mapping[str, str] | None = None) -> dict[str,
     env = dict(os.environ if environ is None else environ)
     known = {f.upper() for f in ServiceConfig.model_fields}
     for k in env:
-        if k.upper().startswith(ENV_PREFIX):
+        if k.upper().startswith(ENV_PREFIX) and k.upper()[len(ENV_PREFIX):] not in NOT_SETTINGS:
             top = k[len(ENV_PREFIX):].split(ENV_NESTED_DELIMITER)[0].upper()
             if top not in known:
                 raise ValueError(f"environment {k}: unknown setting {top.lower()!r}")

@@ -51,6 +51,9 @@ def test_unknown_names_are_rejected_with_their_path(tmp_path, capsys):
     assert "outputs.airspeed_hzz" in capsys.readouterr().err
     with pytest.raises(ValueError, match="SYNTHAIR_MAVLNK__LINKS"):
         load_service(None, {"SYNTHAIR_MAVLNK__LINKS": "x"})
+    # the test suite's SITL binary shares the prefix and is not a setting
+    cfg = load_service(None, {"SYNTHAIR_ARDUPILOT_SITL": "/opt/ardupilot/arduplane"})
+    assert cfg == load_service(None, {})
     with pytest.raises(ValueError, match="outputs.wind_hz"):
         load_service(None, {"SYNTHAIR_OUTPUTS__WIND_HZ": "-1"})
 
