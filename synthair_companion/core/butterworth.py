@@ -101,6 +101,9 @@ def adaptive_lowpass(st, o: int, cutoff_hz: float, max_fraction: float, x: float
     return y, True
 
 
+#: The default cap of a low-pass cutoff, as a fraction of the sample rate.
+MAX_FRACTION = 0.4
+
 #: The compiled versions, for the compiled kernels (None without numba): the
 #: adaptive low-pass with its callees compiled too, the biquad for the prefilter.
 adaptive_lowpass_compiled = biquad_step_compiled = biquad_prime_compiled = None
@@ -202,7 +205,7 @@ class AdaptiveButter2:
 
     __slots__ = ("n", "cutoff_hz", "max_fraction", "_rate", "_f")
 
-    def __init__(self, n: int, cutoff_hz: float | None, max_fraction: float = 0.4):
+    def __init__(self, n: int, cutoff_hz: float | None, max_fraction: float = MAX_FRACTION):
         self.n = n
         self.cutoff_hz = cutoff_hz
         self.max_fraction = max_fraction
@@ -240,7 +243,7 @@ class ScalarButter2:
 
     __slots__ = ("cutoff_hz", "max_fraction", "_st")
 
-    def __init__(self, cutoff_hz: float, max_fraction: float = 0.4):
+    def __init__(self, cutoff_hz: float, max_fraction: float = MAX_FRACTION):
         self.cutoff_hz = cutoff_hz
         self.max_fraction = max_fraction
         self._st = [0.0] * LP_SIZE

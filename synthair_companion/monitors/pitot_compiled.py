@@ -1,14 +1,14 @@
 """The compiled pitot monitor's state (pitot_kernel.py) seen from Python.
 
-* :func:`kernel_config` -- the configuration array, read from the very objects the
-  Python implementation runs (so both use the same constants);
-* :func:`initial_state` -- the state of freshly made objects;
+* :func:`kernel_config` -- the configuration array;
+* :func:`initial_state` -- a fresh state;
 * :func:`detect_state` / :func:`clear_state` -- what ``PitotMonitor._detect`` and
-  ``_clear`` do to the objects;
-* :func:`make_room` -- a free column in the GLR window array (``RampGlr._append``'s
-  policy: compact when the live part is at most half of it, else double it);
+  ``_clear`` do to it;
+* :func:`make_room` -- a free column in the GLR window array (compact when the
+  live part is at most half of it, else double it);
 * the views ``res``, ``cusum``, ``lift`` and ``glr`` that give callers (``synthair
-  thresholds``, the tests) the objects' readings.
+  thresholds``, the tests) the readings of those parts of the state;
+* :func:`lift_reference` -- the lift reference alone, for tests and tools.
 """
 
 from __future__ import annotations
@@ -17,36 +17,34 @@ import math
 
 import numpy as np
 
+from synthair_companion.core.butterworth import MAX_FRACTION
+from synthair_companion.monitors import glr as GLR
+from synthair_companion.monitors import lift as LIFT
 from synthair_companion.monitors import pitot_kernel as K
 from synthair_companion.monitors.config import PitotSection
 from synthair_companion.monitors.criteria import FilteredSignal
-from synthair_companion.monitors.glr import GlrState, RampGlr
-from synthair_companion.monitors.lift import LiftReference
+from synthair_companion.monitors.glr import GlrState
 
-#: the GLR window array's first capacity (RampGlr's)
-GLR_COLUMNS = 256
+#: the GLR window array's first capacity
+GLR_COLUMNS = GLR.WINDOW_COLUMNS
 
 
-def kernel_config(cfg: PitotSection, glr: RampGlr, lift: LiftReference,
-                  res_max_fraction: float, lift_max_fraction: float,
-                  dev_rms_tau_s: float, dev_rms_warmup_s: float,
+def kernel_config(cfg: PitotSection, dev_rms_tau_s: float, dev_rms_warmup_s: float,
                   lift_baseline_tau_s: float, lift_hold_s: float,
                   lr_tau_s: float) -> np.ndarray:
-    """The configuration array of ``cfg`` and the objects' own constants."""
-    if res_max_fraction != lift_max_fraction:
-        raise ValueError("the kernel has one low-pass cutoff cap for all its filters")
+    """The configuration array of ``cfg`` and the components' constants."""
     gc, cc, lc = cfg.glr, cfg.cusum, cfg.lift
     on = {True: 1.0, False: 0.0}
     values = {
         "stuck_tol": cfg.stuck_tolerance_mps, "min_airspeed": cfg.min_airspeed_mps,
         "stuck_time": cfg.stuck_time_s, "lowpass_hz": cfg.lowpass_hz,
-        "max_fraction": res_max_fraction, "rms_tau_s": FilteredSignal.RMS_TAU_S,
+        "max_fraction": MAX_FRACTION, "rms_tau_s": FilteredSignal.RMS_TAU_S,
         "noise_warmup_s": FilteredSignal.WARMUP_S,
         "glr_noise": gc.noise_mps, "glr_threshold": gc.threshold,
         "glr_enabled": on[gc.enabled], "glr_both": on[gc.direction == "both"],
         "glr_min_rate": gc.min_rate_mps2, "glr_min_error": gc.min_error_mps,
-        "glr_window": glr.window_s, "glr_baseline_tau": glr.baseline_tau_s,
-        "glr_period": glr.eval_period_s, "glr_min_duration": glr.min_duration_s,
+        "glr_window": gc.window_s, "glr_baseline_tau": GLR.BASELINE_TAU_S,
+        "glr_period": GLR.EVAL_PERIOD_S, "glr_min_duration": GLR.MIN_DURATION_S,
         "cusum_k": cc.k_sigma, "cusum_h": cc.threshold, "cusum_tau": cc.baseline_tau_s,
         "cusum_two_sided": on[cc.direction == "both"], "cusum_enabled": on[cc.enabled],
         "high_threshold": cfg.high.threshold, "high_time": cfg.high.time_s,
@@ -60,8 +58,8 @@ def kernel_config(cfg: PitotSection, glr: RampGlr, lift: LiftReference,
         "max_sigma": cfg.max_sigma_mps, "max_flow_angle": cfg.max_flow_angle_deg,
         "recovery_s": cfg.recovery_s,
         "lift_enabled": on[lc.enabled], "lift_lowpass_hz": lc.lowpass_hz,
-        "lift_tau_s": lift.tau_s, "lift_min_fz": lift.min_fz,
-        "lift_warmup_s": lift.warmup_s, "lift_rms_tau_s": lift.rms_tau_s,
+        "lift_tau_s": lc.tau_s, "lift_min_fz": lc.min_load_g * LIFT.G0,
+        "lift_warmup_s": lc.warmup_s, "lift_rms_tau_s": LIFT.RMS_TAU_S,
         "lift_max_hover_rpm": lc.max_hover_rpm, "lift_max_rms": lc.max_rms_mps,
         "lift_k_sigma": lc.k_sigma, "lift_min_mps": lc.min_mps, "lift_time": lc.time_s,
         "dev_rms_tau_s": dev_rms_tau_s, "dev_rms_warmup_s": dev_rms_warmup_s,
@@ -78,14 +76,24 @@ def kernel_config(cfg: PitotSection, glr: RampGlr, lift: LiftReference,
     return out
 
 
-def initial_state(lift: LiftReference) -> np.ndarray:
-    """The state of new objects: all None / zero but the GLR's next evaluation (now)
-    and the lift fit's prior."""
+def initial_state() -> np.ndarray:
+    """A fresh state: all None / zero but the GLR's next evaluation (now) and the lift
+    fit's prior."""
     st = np.zeros(K.N_STATE)
     st[K.G_NEXT_EVAL] = -math.inf
-    st[K.L_TH0], st[K.L_TH1] = lift._th0, lift._th1
-    st[K.L_P00], st[K.L_P01], st[K.L_P11] = lift._p00, lift._p01, lift._p11
+    st[K.L_TH0], st[K.L_TH1] = LIFT.PRIOR_TH0, LIFT.PRIOR_TH1
+    st[K.L_P00], st[K.L_P01], st[K.L_P11] = LIFT.PRIOR_P
     return st
+
+
+def lift_reference(st: np.ndarray, cf: np.ndarray, t_s: float, pitot_tas: float,
+                   fz_mps2: float, alpha_rad: float, wingborne: bool,
+                   learn: bool) -> float | None:
+    """One step of the kernel's lift reference alone (lift.py): V_lift - V_pitot [m/s],
+    or None where there is none at this sample. For tests and tools."""
+    K.plain_lift_reference(st, cf, float(t_s), float(pitot_tas), float(fz_mps2),
+                           float(alpha_rad), bool(wingborne), bool(learn))
+    return _optional(st, K.L_HAVE_GAP, K.L_GAP)
 
 
 def detect_state(st: np.ndarray, d0: float) -> None:
@@ -133,7 +141,7 @@ def _optional(st: np.ndarray, have: int, at: int) -> float | None:
 
 
 class ResidualView:
-    """``FilteredSignal``'s readings of the residual (read-only)."""
+    """The filtered residual's readings (read-only)."""
 
     __slots__ = ("_st", "_cfg")
 
@@ -162,7 +170,7 @@ class ResidualView:
 
 
 class CusumView:
-    """``Cusum``'s readings (read-only)."""
+    """The CUSUM's readings (read-only)."""
 
     __slots__ = ("_st",)
 
@@ -187,7 +195,7 @@ class CusumView:
 
 
 class LiftView:
-    """``LiftReference``'s readings (read-only)."""
+    """The lift reference's readings (read-only)."""
 
     __slots__ = ("_st", "_cfg")
 
@@ -211,7 +219,7 @@ class LiftView:
 
 
 class GlrView:
-    """``RampGlr``'s readings (read-only)."""
+    """The ramp GLR's readings (read-only)."""
 
     __slots__ = ("_st",)
 

@@ -1,44 +1,52 @@
-"""``PitotMonitor.sample``'s numeric core as one compiled call (numba).
+"""The pitot monitor's numeric core (``PitotMonitor.sample``): one source, compiled by
+numba where it can run, run as plain Python where it cannot.
 
 A pitot sample runs the residual low-pass and its noise RMS, the ramp GLR (window,
-periodic evaluation, baseline), the CUSUM, the lift reference (three low-passes and
-an RLS fit), the lift test, the dead-pitot test and six persistence criteria: some
-two hundred attribute reads and writes across a dozen objects, 57 us a sample in
-Python. This kernel keeps the same state in one float array (plus the GLR window's
-3 x n array) and does the same operations in the same order as the objects
-(``criteria.FilteredSignal`` and ``Persistence``, ``glr.RampGlr``, ``cusum.Cusum``,
-``lift.LiftReference``, ``core.butterworth.ScalarButter2`` with
-``butter2_coefficients``, and ``pitot.PitotMonitor`` itself), so the numbers are the
-same to the last bit (``tests/acceptance/test_compiled_paths.py``). It returns which criterion
-fired (or that a latched fault cleared) and why verdicts are suspended;
-``PitotMonitor`` builds the events, and only when one fires.
+periodic evaluation, baseline), the CUSUM, the lift reference (three low-passes and an
+RLS fit), the lift test, the dead-pitot test, the drift criterion (drift.py) and six
+persistence criteria. The state is one float array (plus the GLR window's 3 x n array)
+and the configuration another; ``pitot_compiled.py`` builds them and reads them back.
+It returns which criterion fired (or that a latched fault cleared) and why verdicts
+are suspended; ``PitotMonitor`` builds the events, and only when one fires.
 
-Bit-identical floating point: no fastmath; Python's ``min``/``max`` are ``_pmin``/
-``_pmax`` (the first argument unless the second compares smaller/larger, so NaN
-behaves as in Python); ``x ** 2`` is libm's ``pow`` as in Python (the exponent comes
-from the configuration array: a literal 2 would compile to ``x * x``, which differs
-from glibc's ``pow(x, 2)`` in about one value in a thousand); ``math.exp``, ``tan``
-and ``sqrt`` are libm's and IEEE's on both sides.
+The functions are written for numba and read as Python: a ``None`` is a 0.0 in the
+slot's ``HAVE_`` flag; Python's ``min``/``max`` are ``_pmin``/``_pmax`` (the first
+argument unless the second compares smaller/larger, so NaN behaves as in Python);
+``x ** 2`` takes its exponent from the configuration (a literal 2 would compile to
+``x * x``, which differs from libm's ``pow(x, 2)`` in about one value in a thousand),
+so the compiled and the plain runs give the same numbers
+(tests/acceptance/test_compiled_paths.py). ``plain_sample_kernel`` is the plain run
+in a namespace of its own, for that test; ``sample_kernel`` is what the monitor calls.
 
-A ``None`` of the object implementation is a 0.0 in the slot's ``HAVE_`` flag.
-
-The GLR evaluation is ``glr._glr_evaluate_nb`` and the drift criterion
-``drift.drift_step``, compiled into this kernel (its cache follows every source of the
-package: compiled.py).
+The GLR evaluation (``glr.glr_evaluate``), the adaptive low-pass
+(``butterworth.adaptive_lowpass``) and the drift criterion (``drift.drift_step``) are
+each one function of their own module, compiled into this kernel (its cache follows
+every source of the package: compiled.py).
 """
 
 from __future__ import annotations
 
 import math
+import types
 
 from synthair_companion.compiled import HAVE_NUMBA, njit
-from synthair_companion.core.butterworth import LP_PRIMED, LP_SIZE
-from synthair_companion.core.butterworth import adaptive_lowpass_compiled as _adaptive_lowpass
+from synthair_companion.core.butterworth import (
+    LP_PRIMED,
+    LP_SIZE,
+    adaptive_lowpass,
+    adaptive_lowpass_compiled,
+)
 from synthair_companion.monitors.drift import C_LIFT_MAX_RMS as DC_LIFT_MAX_RMS
 from synthair_companion.monitors.drift import C_MIN_COURSE as DC_MIN_COURSE
 from synthair_companion.monitors.drift import S_HELD as DS_HELD
 from synthair_companion.monitors.drift import S_LATCHED as DS_LATCHED
-from synthair_companion.monitors.drift import drift_settled_compiled, drift_step_compiled
+from synthair_companion.monitors.drift import (
+    drift_settled,
+    drift_settled_compiled,
+    drift_step,
+    drift_step_compiled,
+)
+from synthair_companion.monitors.glr import glr_evaluate
 
 # ---------------------------------------------------------------- state layout
 # numba reads module constants, not dict entries: hence one name per slot.
@@ -58,7 +66,7 @@ M_HAVE_LIFT_BASE = 11
 M_LIFT_HOLD_S = 12
 M_LIFT_DEV_MS = 13
 M_LIFT_DEV_N = 14
-M_BAD_CUTOFF = 15  # a low-pass could not be designed (the object path raises)
+M_BAD_CUTOFF = 15  # a low-pass could not be designed (PitotMonitor raises)
 # Persistence blocks (stuck, high, low, derivative, lift, healthy): 4 slots each
 PS_SINCE = 0
 PS_HAVE_SINCE = 1
@@ -84,14 +92,14 @@ R_N = 48
 R_LEARNT_S = 49
 # ScalarButter2 blocks (butterworth.adaptive_lowpass's: LP_SIZE slots each)
 R_LP = 50
-# Cusum
+# the CUSUM
 C_BASELINE = 62
 C_HAVE_BASELINE = 63
 C_G_POS = 64
 C_G_NEG = 65
 C_T = 66
 C_LEARNT = 67
-# RampGlr (the window itself is the separate 3 x n array: rows t [s], d [m/s], dt [s])
+# the ramp GLR (the window itself is the separate 3 x n array: rows t [s], d [m/s], dt [s])
 G_I0 = 68
 G_I1 = 69
 G_LAST_T = 70
@@ -103,7 +111,7 @@ G_SLOPE = 75
 G_ERROR = 76
 G_ONSET = 77
 G_NEXT_EVAL = 78
-# LiftReference
+# the lift reference
 L_PREV_T = 79
 L_HAVE_PREV_T = 80
 L_TH0 = 81
@@ -138,7 +146,7 @@ M_LR_N = 140
 M_LR_MS = 141
 M_LR_M = 142
 # the dead-pitot test: the lift reference was offered at this sample (``_lift_offered``),
-# V_lift [m/s] (``LiftReference.v_lift_mps``, valid with L_HAVE_GAP), and the margin its
+# V_lift [m/s] (valid with L_HAVE_GAP), and the margin its
 # event reports
 M_LIFT_OFFERED = 143
 L_VLIFT = 144
@@ -322,7 +330,21 @@ def _learn_noise_nb(st, cf, dt):  # pragma: no cover - compiled
 
 
 def _cusum_update_nb(st, cf, t_s, residual, sigma, learn):  # pragma: no cover - compiled
-    """``Cusum.update``: the statistic max(g+, g-)."""
+    """Two-sided CUSUM (Page 1954) for a slow drift of the pitot residual: the
+    statistic max(g+, g-).
+
+        d   = r - b                      b: long-term baseline (the estimator's bias)
+        g+ <- max(0, g+ + ( d/sigma - k) dt)
+        g- <- max(0, g- + (-d/sigma - k) dt)          fire when max(g+, g-) >= h
+
+    (g- alone when only a pitot reading low is tested: r = pitot - synthetic < 0.)
+    sigma = sqrt(sigma_synthetic^2 + noise^2) [m/s]; k [sigma]; h [sigma s]. Weighting
+    by dt makes h independent of the sample rate, and reads sigma^2 as the residual's
+    variance per second: the noise is the larger of the healthy residual's RMS and its
+    long-run sigma (``_lr_sigma_nb``), so a residual correlated over tens of seconds
+    (gusts) does not accumulate like a drift. The baseline follows r with time constant
+    ``baseline_tau_s`` only while both sums are below h/4, so a drift is not learnt
+    away; over its first tau seconds it is the running mean."""
     if st[C_HAVE_BASELINE] == 0.0:
         st[C_BASELINE], st[C_HAVE_BASELINE], st[C_T] = residual, 1.0, t_s
         return 0.0
@@ -351,8 +373,8 @@ def _cusum_reset_nb(st):  # pragma: no cover - compiled
 
 
 def glr_reset(st) -> None:
-    """``RampGlr.reset`` (compiled into the kernel; also what ``PitotMonitor`` calls
-    when a latched fault clears)."""
+    """The ramp GLR starts afresh: an empty window, no baseline (compiled into the
+    kernel; also what ``PitotMonitor`` calls when a latched fault clears)."""
     st[G_I0] = 0.0
     st[G_I1] = 0.0
     st[G_HAVE_LAST_T] = 0.0
@@ -365,9 +387,11 @@ def glr_reset(st) -> None:
 
 
 def _glr_update_nb(st, cf, buf, t_s, residual, sigma, freeze):  # pragma: no cover
-    """``RampGlr.update``: append, trim the window, evaluate every ``eval_period_s``
-    (``glr._glr_evaluate_nb``), follow the baseline. ``buf`` has a free column
-    (``_sample_nb`` sees to it)."""
+    """The ramp GLR (glr.py) on one sample: append d = r - baseline to the window (the
+    array grows or compacts in ``pitot_compiled.make_room``), trim it to ``window_s``,
+    evaluate every ``eval_period_s`` (``glr.glr_evaluate``), and follow the baseline
+    (time constant BASELINE_TAU_S) unless frozen: a slow fault is not absorbed. ``buf``
+    has a free column (``_sample_nb`` sees to it)."""
     if st[G_HAVE_BASELINE] == 0.0:
         st[G_BASELINE], st[G_HAVE_BASELINE] = residual, 1.0
     have_prev = st[G_HAVE_LAST_T] != 0.0
@@ -399,7 +423,8 @@ def _glr_update_nb(st, cf, buf, t_s, residual, sigma, freeze):  # pragma: no cov
 
 
 def _rls_nb(st, cf, dt, y, a):  # pragma: no cover - compiled
-    """``LiftReference._rls``: forgetting RLS on y = th0 + th1 a."""
+    """Exponentially forgetting RLS on y = th0 + th1 a (forgetting exp(-dt/tau));
+    r: the measurement noise of y relative to its size (the scale of theta)."""
     lam = math.exp(-dt / cf[K_LIFT_TAU_S])
     p00, p01, p11 = st[L_P00] / lam, st[L_P01] / lam, st[L_P11] / lam
     r = 1e-6
@@ -418,8 +443,9 @@ def _rls_nb(st, cf, dt, y, a):  # pragma: no cover - compiled
 
 def _lift_reference_nb(st, cf, t_s, pitot, fz_in, alpha_rad, wingborne,
                        learn):  # pragma: no cover - compiled
-    """``LiftReference.update``: the gap V_lift - V_pitot [m/s] in L_GAP (L_HAVE_GAP
-    0.0 for None)."""
+    """The lift reference (lift.py, Wenz & Johansen Eq. 8) on one sample: V_lift in
+    L_VLIFT and the gap V_lift - V_pitot [m/s] in L_GAP (L_HAVE_GAP 0.0: none here, not
+    wing-borne, under ``min_load_g`` or not yet fitted); fits theta while ``learn``."""
     have_prev = st[L_HAVE_PREV_T] != 0.0
     dt = t_s - st[L_PREV_T] if have_prev else 0.0
     st[L_PREV_T], st[L_HAVE_PREV_T] = t_s, 1.0
@@ -451,7 +477,7 @@ def _lift_reference_nb(st, cf, t_s, pitot, fz_in, alpha_rad, wingborne,
 
 def _lift_update_nb(st, cf, t_s, pitot, fz, have_fz, hover, have_hover, alpha_deg,
                     learn):  # pragma: no cover - compiled
-    """``PitotMonitor._lift_update``: True when the lift reference ran (its gap, or
+    """The lift reference's update: True when it ran (its gap, or
     None, then in L_GAP / L_HAVE_GAP); False: no reference, L_GAP left as it was."""
     if cf[K_LIFT_ENABLED] == 0.0 or not have_fz:
         return False
@@ -462,8 +488,15 @@ def _lift_update_nb(st, cf, t_s, pitot, fz, have_fz, hover, have_hover, alpha_de
 
 def _lift_test_nb(st, cf, t_s, pitot, rf, faulty, noise_known, converging, fz, have_fz,
                   hover, have_hover, alpha_deg):  # pragma: no cover - compiled
-    """``PitotMonitor._lift_test``: whether the lift criterion fires; its event's
-    numbers in the E_LIFT_ slots (and L_GAP) when it does."""
+    """The ``lift`` criterion (LiftSection): both references say the pitot is low.
+    Whether it fires; its event's numbers in the E_LIFT_ slots (and L_GAP) when it does.
+
+    Its residual baseline (the estimator's slow bias, time constant
+    LIFT_BASELINE_TAU_S) and the lift fit hold still while a drop builds up, so a
+    fault is not absorbed into them, but for LIFT_HOLD_S at most: this test is for
+    fast faults, and a hold that never ends would make its own drop. The drop's
+    threshold is ``k_sigma`` times the healthy RMS of the drop itself (residual
+    minus this baseline), learnt on the samples the lift fit learns from."""
     have_t = st[M_HAVE_LIFT_T] != 0.0
     dt = t_s - st[M_LIFT_T] if have_t else 0.0
     st[M_LIFT_T], st[M_HAVE_LIFT_T] = t_s, 1.0
@@ -496,6 +529,14 @@ def _lift_test_nb(st, cf, t_s, pitot, rf, faulty, noise_known, converging, fz, h
         _persist(st, P_LIFT, t_s, False, cf[K_LIFT_TIME])
         return False
     st[M_LIFT_OFFERED] = 1.0
+    # each reference on its own: the pitot below the synthetic airspeed by z_dev (a
+    # gust does that too) and below the lift-implied airspeed by z_gap (a gust does
+    # not: the wing sees it). A fault is the one thing that does both. Each threshold
+    # is k_sigma times the healthy RMS of the quantity it is compared with: dev is
+    # taken around a 10 s baseline, so its spread is that of the residual around a 10 s
+    # mean, not _dev_rms (around the CUSUM's 60 s baseline, which also holds the 10-60 s
+    # wander that the 10 s baseline takes out: 0.93 against 1.20 m/s at 105 s of the
+    # real flight).
     dev_rms = math.sqrt(st[M_LIFT_DEV_MS])
     z_dev = _pmax(cf[K_LIFT_MIN_MPS], cf[K_LIFT_K_SIGMA] * dev_rms)
     z_gap = _pmax(cf[K_LIFT_MIN_MPS], cf[K_LIFT_K_SIGMA] * gap_rms)
@@ -514,7 +555,9 @@ def _lift_test_nb(st, cf, t_s, pitot, rf, faulty, noise_known, converging, fz, h
 
 def _suspension_nb(cf, pitot, airspeed, sigma, alpha_deg, beta_deg,
                    judgeable):  # pragma: no cover - compiled
-    """``PitotMonitor._suspension`` as a reason code (NO_REASON: verdicts possible)."""
+    """Why no verdict is possible, as a reason code (NO_REASON: verdicts possible): the
+    estimate not judgeable, its sigma too high, too slow for a pitot, flow angles
+    outside the pitot's range."""
     if not judgeable:
         return NOT_JUDGEABLE
     if sigma > cf[K_MAX_SIGMA]:
@@ -527,12 +570,19 @@ def _suspension_nb(cf, pitot, airspeed, sigma, alpha_deg, beta_deg,
 
 
 def _dev_rms_nb(st, cf):  # pragma: no cover - compiled
-    """``PitotMonitor._dev_rms``."""
+    """RMS of the healthy filtered residual around its baseline [m/s], once known."""
     return math.sqrt(st[M_DEV_MS]) if st[M_DEV_N] >= cf[K_DEV_RMS_WARMUP_S] else 0.0
 
 
 def _lr_sigma_nb(st, cf):  # pragma: no cover - compiled
-    """``PitotMonitor._lr_sigma``."""
+    """Long-run sigma of the healthy residual around its baseline [m/s], once known.
+
+    The CUSUM and GLR weight each sample by its interval, so they read sigma^2 as the
+    residual's variance per second (its spectral density at zero frequency, glr.py): a
+    white residual of that density has the statistics' healthy distribution. A residual
+    correlated over T seconds has the density 2 T s^2 (s its RMS), not s^2: with gusts
+    correlated over tens of seconds its sums grow like a drift. The density is measured
+    as 2 tau Var(low-pass_tau(residual)) (LR_TAU_S)."""
     if st[M_LR_M] < cf[K_DEV_RMS_WARMUP_S]:
         return 0.0
     return math.sqrt(2.0 * cf[K_LR_TAU_S] * st[M_LR_MS])
@@ -561,8 +611,9 @@ def _sample_core_nb(st, cf, buf, ds, dc, t_s, pitot, have_syn, airspeed, sigma, 
     drf = st[R_DERIVATIVE]
     reason = _suspension(cf, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable)
     faulty = st[M_FAULTY] != 0.0
-    # residual noise: the configured floor, the flight's healthy residual RMS or its
-    # long-run sigma
+    # residual noise: the configured floor, what this flight's healthy residual shows
+    # around its baseline, or its long-run sigma (gusts correlated over tens of seconds:
+    # the CUSUM and GLR sums treat the normalised residual as white)
     noise = _pmax(_pmax(cf[K_GLR_NOISE], _dev_rms(st, cf)), _lr_sigma(st, cf))
     sigma_total = math.sqrt(sigma ** cf[K_TWO] + noise ** cf[K_TWO])
     freeze = (reason != NO_REASON or faulty
@@ -583,6 +634,9 @@ def _sample_core_nb(st, cf, buf, ds, dc, t_s, pitot, have_syn, airspeed, sigma, 
             _learn_noise(st, cf, dt_prev)
         st[M_PREV_T], st[M_HAVE_PREV_T] = t_s, 1.0
         return reason
+    # Gusts: an estimator that cannot follow them (GNSS and inertia only) leaves the
+    # along-flow gust in the residual; where this flight's healthy residual is rougher
+    # than the paper's conditions, the magnitude thresholds rise with it.
     dev_rms = _dev_rms(st, cf)
     noise_known = st[M_DEV_N] >= cf[K_DEV_RMS_WARMUP_S]
     z_high = _pmax(_pmax(cf[K_HIGH_THRESHOLD], cf[K_SIGMA_GAIN] * sigma),
@@ -596,11 +650,24 @@ def _sample_core_nb(st, cf, buf, ds, dc, t_s, pitot, have_syn, airspeed, sigma, 
     if der and st[P_DER + PS_HAVE_SINCE] == 0.0:  # it starts: the readings before it
         st[M_DER_P0] = prev_reading if have_prev_reading else pitot
         st[M_DER_S0] = prev_syn if have_prev_syn else airspeed
+    # the derivative criterion's isolation: since the condition started, the pitot
+    # reading must have moved at least as far as the synthetic airspeed (paper Table 4's
+    # logic: a failed sensor disturbs its own signal). A blocked tube moves the reading
+    # by 10-20 m/s and leaves the estimate; a force model that is wrong for a moment
+    # moves the estimate and leaves the pitot: on the simulated VSQP's back-transition
+    # (vsqp-transition seed 3, 3516 s) the hover rotors spinning up stepped the
+    # force-model estimate 16.7 -> 18.4 -> 13.0 m/s in 0.4 s, the pitot moving 1 m/s, and
+    # the residual's rate passed 37 m/s^2 (threshold 27): a pitot alarm on a healthy pitot.
     hit_der = (cf[K_DER_ENABLED] != 0.0 and _persist(st, P_DER, t_s, der, cf[K_DER_TIME])
                and abs(pitot - st[M_DER_P0]) >= abs(airspeed - st[M_DER_S0]))
     hit_low = (cf[K_LOW_ENABLED] != 0.0 and not converging
                and _persist(st, P_LOW, t_s, abs(rf) >= z_low, cf[K_LOW_TIME]))
+    # Gusts: where the residual is rougher than the conditions the paper's 25 m/s^2
+    # derivative threshold was set for (its learnt floor is higher), gusts also make
+    # ramps; the ramp test's threshold rises by the same ratio (no false alarms in strong
+    # turbulence, peers.md), and is the configured one in calm air.
     h_glr = cf[K_GLR_THRESHOLD] * _pmax(1.0, z_der / cf[K_DER_THRESHOLD])
+    # the ramp must also be visible in the residual now: same sign, large enough
     dev = rf - (st[G_BASELINE] if st[G_HAVE_BASELINE] != 0.0 else rf)
     hit_glr = (
         cf[K_GLR_ENABLED] != 0.0 and not converging and noise_known and g_stat >= h_glr
@@ -612,7 +679,11 @@ def _sample_core_nb(st, cf, buf, ds, dc, t_s, pitot, have_syn, airspeed, sigma, 
                  and cs >= cf[K_CUSUM_H])
     hit_lift = _lift_test(st, cf, t_s, pitot, rf, faulty, noise_known, converging, fz,
                           have_fz, hover, have_hover, alpha_deg)
-    # PitotMonitor._dead_test (M_LIFT_OFFERED implies L_HAVE_GAP, so L_VLIFT is current)
+    # the dead criterion (DeadSection) on this sample: a reading near zero that both
+    # references, the synthetic airspeed and the lift-implied one, put at least z_high
+    # (the high criterion's threshold) below them. The lift reference must have been
+    # offered at this sample (fitted, quiet, the filter converged), so this runs only in
+    # wing-borne flight (M_LIFT_OFFERED implies L_HAVE_GAP, so L_VLIFT is current).
     hit_dead = (cf[K_DEAD_ENABLED] != 0.0 and st[M_LIFT_OFFERED] != 0.0
                 and st[L_HAVE_GAP] != 0.0 and pitot <= cf[K_DEAD_MAX_READING]
                 and airspeed - pitot >= z_high and st[L_VLIFT] - pitot >= z_high)
@@ -624,6 +695,11 @@ def _sample_core_nb(st, cf, buf, ds, dc, t_s, pitot, have_syn, airspeed, sigma, 
                             st[L_GAP] if lift_ok else 0.0)
     if not faulty and not hit_der and not hit_high and not hit_dead:
         _learn_noise(st, cf, dt_prev)
+        # learnt while the CUSUM's sum is below a quarter of its threshold, as its
+        # baseline is: a slow fault is not learnt away. (Gating on the GLR statistic,
+        # normalised by this very RMS, excluded the largest healthy excursions of a
+        # correlated residual and biased it low: 0.49 m/s on quadplane-mission seed 2,
+        # whose residual's standard deviation is 1.0 m/s.)
         if (st[C_HAVE_BASELINE] != 0.0 and 0 < dt_prev and dt_prev < 1.0
                 and cs < cf[K_CUSUM_H] / 4):
             d = rf - st[C_BASELINE]
@@ -668,7 +744,18 @@ def _sample_core_nb(st, cf, buf, ds, dc, t_s, pitot, have_syn, airspeed, sigma, 
     # latched: healthy again when the filtered residual is back near the estimator's
     # own bias and steady
     base = st[C_BASELINE] if st[C_HAVE_BASELINE] != 0.0 and st[C_BASELINE] != 0.0 else 0.0
-    # (PitotMonitor.sample's comment says why each bound)
+    # Healthy is judged on the residual's low-pass (recovery_lowpass_s), restarted at
+    # every sample beyond the high threshold so that it holds the healthy readings, not
+    # the fault's level: a noisy but healthy pitot (the SITL plane's passes the low
+    # threshold in 5-10 % of its samples) would otherwise restart the period at every
+    # excursion (a 5 s fault stayed latched 60 s). Toward the side the fault read, the
+    # bound is half the residual at detection, at least recovery_k_sigma healthy RMS
+    # (the configured noise until that is learnt), at most the low threshold: a drift
+    # the lift test caught at 1.9 m/s is not healthy while it grows, while after a
+    # 10-20 m/s drop a gust may move the healthy residual a few m/s that way. Away from
+    # it the bound is the low threshold: the estimator's bias wanders while the
+    # baseline is frozen (SITL plane: 2.3 m/s in the 12 s of a ramp fault). A fault the
+    # drift criterion latched also waits for it (drift.drift_settled).
     d0 = st[M_REC_D0]
     side = 1.0 if d0 > 0.0 else -1.0 if d0 < 0.0 else 0.0
     rec_noise = dev_rms if noise_known else cf[K_GLR_NOISE]
@@ -703,9 +790,32 @@ def _sample_nb(st, cf, buf, ds, dc, t_s, pitot, have_syn, airspeed, sigma, alpha
     return code
 
 
-if HAVE_NUMBA:
-    from synthair_companion.monitors.glr import _glr_evaluate_nb
+# ---------------------------------------------------------------- the one source, run
+#: the kernel's own helpers, by the names its functions call them (each is the
+#: ``_nb`` function of that name; ``_glr_reset`` is ``glr_reset``)
+_LOCAL = ("_pmax", "_pmin", "_persist", "_held", "_lowpass", "_signal_update",
+          "_learn_noise", "_cusum_update", "_cusum_reset", "_glr_update", "_rls",
+          "_lift_reference", "_lift_update", "_lift_test", "_suspension", "_dev_rms",
+          "_lr_sigma", "_sample_core")
 
+
+def _plain_kernel():
+    """``_sample_nb`` as plain Python calling plain helpers, in a namespace of its own
+    (whatever this module binds for numba): what runs where numba cannot."""
+    ns = dict(globals())
+    for name in _LOCAL:
+        ns[name] = types.FunctionType(ns[name + "_nb"].__code__, ns, name)
+    ns["_glr_reset"] = types.FunctionType(glr_reset.__code__, ns, "glr_reset")
+    ns.update(_adaptive_lowpass=adaptive_lowpass, _glr_evaluate=glr_evaluate,
+              _drift_step=drift_step, _drift_settled=drift_settled)
+    return types.FunctionType(_sample_nb.__code__, ns, "_sample_nb")
+
+
+plain_sample_kernel = _plain_kernel()
+#: the lift reference alone, plain (pitot_compiled.lift_reference)
+plain_lift_reference = plain_sample_kernel.__globals__["_lift_reference"]
+
+if HAVE_NUMBA:
     _pmax = njit(cache=True, nogil=True)(_pmax_nb)
     _pmin = njit(cache=True, nogil=True)(_pmin_nb)
     _persist = njit(cache=True, nogil=True)(_persist_nb)
@@ -715,8 +825,6 @@ if HAVE_NUMBA:
     _learn_noise = njit(cache=True, nogil=True)(_learn_noise_nb)
     _cusum_update = njit(cache=True, nogil=True)(_cusum_update_nb)
     _cusum_reset = njit(cache=True, nogil=True)(_cusum_reset_nb)
-    _glr_reset = njit(cache=True, nogil=True)(glr_reset)
-    _glr_evaluate = njit(cache=True, nogil=True)(_glr_evaluate_nb)
     _glr_update = njit(cache=True, nogil=True)(_glr_update_nb)
     _rls = njit(cache=True, nogil=True)(_rls_nb)
     _lift_reference = njit(cache=True, nogil=True)(_lift_reference_nb)
@@ -725,9 +833,35 @@ if HAVE_NUMBA:
     _suspension = njit(cache=True, nogil=True)(_suspension_nb)
     _dev_rms = njit(cache=True, nogil=True)(_dev_rms_nb)
     _lr_sigma = njit(cache=True, nogil=True)(_lr_sigma_nb)
+    _sample_core = njit(cache=True, nogil=True)(_sample_core_nb)
+    _glr_reset = njit(cache=True, nogil=True)(glr_reset)
+    _glr_evaluate = njit(cache=True, nogil=True)(glr_evaluate)
+    _adaptive_lowpass = adaptive_lowpass_compiled
     _drift_step = drift_step_compiled
     _drift_settled = drift_settled_compiled
-    _sample_core = njit(cache=True, nogil=True)(_sample_core_nb)
     sample_kernel = njit(cache=True, nogil=True)(_sample_nb)
 else:  # pragma: no cover - depends on the environment
-    sample_kernel = None
+    _pmax = _pmax_nb
+    _pmin = _pmin_nb
+    _persist = _persist_nb
+    _held = _held_nb
+    _lowpass = _lowpass_nb
+    _signal_update = _signal_update_nb
+    _learn_noise = _learn_noise_nb
+    _cusum_update = _cusum_update_nb
+    _cusum_reset = _cusum_reset_nb
+    _glr_update = _glr_update_nb
+    _rls = _rls_nb
+    _lift_reference = _lift_reference_nb
+    _lift_update = _lift_update_nb
+    _lift_test = _lift_test_nb
+    _suspension = _suspension_nb
+    _dev_rms = _dev_rms_nb
+    _lr_sigma = _lr_sigma_nb
+    _sample_core = _sample_core_nb
+    _glr_reset = glr_reset
+    _glr_evaluate = glr_evaluate
+    _adaptive_lowpass = adaptive_lowpass
+    _drift_step = drift_step
+    _drift_settled = drift_settled
+    sample_kernel = _sample_nb

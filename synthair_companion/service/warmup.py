@@ -35,9 +35,6 @@ def prime_compiled_paths() -> float:
         return 0.0
     import io
 
-    import numpy as np
-
-    from synthair_companion.monitors.glr import glr_evaluate
     from synthair_companion.monitors.runner import MonitoredPipeline
     from synthair_companion.offline import process_tlog
     from synthair_companion.outputs.csv_writer import CsvWriter
@@ -53,9 +50,5 @@ def prime_compiled_paths() -> float:
         csv = CsvWriter(io.StringIO(), block_rows=1)  # the daemon's --record rows
         process_tlog(log, prof, "force-model", pipeline=MonitoredPipeline(prof, "force-model"),
                      keep_results=False, parallel=False, on_result=csv.write)
-    # The pipeline's pitot monitor runs its GLR inside the compiled pitot kernel; the
-    # ramp GLR object (glr.RampGlr: the monitor's object implementation, tools) calls
-    # the evaluation itself.
-    glr_evaluate(np.zeros(3), np.zeros(3), np.zeros(3), 1.2, 1.0)
     _done = True
     return time.perf_counter() - t0

@@ -147,18 +147,37 @@ def test_norm_threshold_shortcut_answers_as_numpy():
         assert _norm3_below(a, b, c, lim) == (_norm3(a, b, c) < lim), (a, b, c, lim)
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_compiled_glr_equals_the_numpy_glr(seed):
-    """The ramp GLR's compiled evaluation adds in numpy's cumsum order: same numbers,
-    first maximum included (ties, windows too young for any onset, constant data)."""
-    from synthair_companion.compiled import HAVE_NUMBA
-    from synthair_companion.monitors.glr import glr_evaluate, glr_evaluate_py
+def _glr_by_definition(t_abs, d, w, min_duration_s, sigma):
+    """glr.py's definition, onset by onset: s_hat(t0) = sum(d tau dt) / sum(tau^2 dt),
+    L(t0) = sum(d tau dt)^2 / (sigma^2 sum(tau^2 dt)), tau = t - t0 over t >= t0; the
+    first maximum over the onsets (L = 0 where an onset is not a candidate), zeros
+    where none is."""
+    rows = []
+    for j in range(len(t_abs)):
+        tau = t_abs[j:] - t_abs[j]
+        num = float(np.sum(d[j:] * tau * w[j:]))
+        den = float(np.sum(tau * tau * w[j:]))
+        ok = den > 1e-9 and t_abs[-1] - t_abs[j] >= min_duration_s
+        rows.append((num * num / den / sigma**2 if ok else 0.0, num / den if ok else 0.0,
+                     t_abs[j] - t_abs[-1], ok))
+    if not any(r[3] for r in rows):
+        return (0.0, 0.0, 0.0, 0.0)
+    lam, slope, onset, _ = max(rows, key=lambda r: r[0])  # the first of equal maxima
+    return (lam, slope, -slope * onset, onset)
 
-    if not HAVE_NUMBA:
-        pytest.skip("numba cannot run here: only the numpy path exists")
+
+@pytest.mark.parametrize("seed", range(6))
+def test_glr_evaluate_is_its_definition(seed):
+    """The ramp GLR's one implementation (suffix sums in one loop, compiled into the
+    pitot kernel) against the formula of glr.py evaluated onset by onset; ties, windows
+    too young for any onset and constant data included."""
+    from synthair_companion.compiled import HAVE_NUMBA, njit
+    from synthair_companion.monitors.glr import glr_evaluate
+
     rng = np.random.default_rng(seed)
-    for _ in range(400):
-        n = int(rng.integers(0, 200))
+    compiled = njit(glr_evaluate) if HAVE_NUMBA else None
+    for _ in range(200):
+        n = int(rng.integers(0, 120))
         w = rng.choice([0.05, 0.1, 0.126], n) * rng.uniform(0.9, 1.1, n)
         w[:1] = 0.0
         t = 1000.0 + np.cumsum(w)
@@ -167,38 +186,11 @@ def test_compiled_glr_equals_the_numpy_glr(seed):
              else -2.5 * np.maximum(t - t[n // 2], 0) if n else np.zeros(0))
         sigma = float(rng.uniform(0.3, 3.0))
         md = float(rng.choice([0.0, 1.2, 50.0]))
-        assert glr_evaluate(t, d, w, md, sigma) == glr_evaluate_py(t, d, w, md, sigma)
-
-
-def test_glr_window_buffer_matches_a_plain_window():
-    """RampGlr keeps its window in growing, compacted arrays; it must hold exactly the
-    samples of the last window_s seconds, as a plain list would."""
-    from synthair_companion.monitors.glr import RampGlr, glr_evaluate_py
-
-    rng = np.random.default_rng(7)
-    g = RampGlr(6.0)
-    ts, ds, ws = [], [], []
-    t = 0.0
-    for k in range(5000):
-        t += float(rng.choice([0.02, 0.05, 0.1])) if k % 997 else 1.5  # a gap resets
-        r = float(rng.normal())
-        base = g.baseline
-        g.update(t, r, 1.0, freeze_baseline=True)
-        if k % 997 == 0 or base is None:
-            ts, ds, ws = [], [], []
-            base = r
-        ws.append(t - ts[-1] if ts else 0.0)
-        ts.append(t)
-        ds.append(r - base)
-        while ts[0] < t - 6.0:
-            del ts[0], ds[0], ws[0]
-        i0, i1 = g._i0, g._i1
-        assert g._buf[0, i0:i1].tolist() == ts and g._buf[1, i0:i1].tolist() == ds
-        assert g._buf[2, i0:i1].tolist() == ws
-        if k % 10 == 0:
-            st = g._evaluate(1.0)
-            assert (st.statistic, st.slope_mps2, st.error_mps, st.onset_s) == glr_evaluate_py(
-                np.array(ts), np.array(ds), np.array(ws), g.min_duration_s, 1.0)
+        got = glr_evaluate(t, d, w, md, sigma)
+        want = _glr_by_definition(t, d, w, md, sigma) if n >= 3 else (0.0, 0.0, 0.0, 0.0)
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+        if compiled is not None:
+            assert compiled(t, d, w, md, sigma) == got
 
 
 @pytest.mark.parametrize("nd", [0, 1, 2, 3, 4, 6])
@@ -243,113 +235,19 @@ def test_compiled_fixed_point_text_is_pythons(nd):
 
 # ------------------------------------------------------------------ pitot kernel
 def _pitot_monitor(cfg, compiled: bool):
-    from synthair_companion.monitors import pitot_kernel
     from synthair_companion.monitors.pitot import PitotMonitor
 
-    kernel = pitot_kernel.sample_kernel
-    try:
-        if not compiled:
-            pitot_kernel.sample_kernel = None
-        return PitotMonitor(cfg)
-    finally:
-        pitot_kernel.sample_kernel = kernel
+    pm = PitotMonitor(cfg)
+    pm.plain = not compiled
+    return pm
 
 
-def _lowpass_block(st, o: int):
-    """butterworth.adaptive_lowpass's block at ``o`` (a value whose HAVE_ flag is 0.0 is
-    None; the coefficients None before the first design)."""
-    from synthair_companion.core import butterworth as B
-
-    def opt(slot, have):
-        return st[o + slot] if st[o + have] else None
-
-    designed = bool(st[o + B.LP_HAVE_RATE])
-    return (opt(B.LP_DT, B.LP_HAVE_DT), opt(B.LP_RATE, B.LP_HAVE_RATE),
-            tuple(st[o + B.LP_B0:o + B.LP_A2 + 1]) if designed else None,
-            st[o + B.LP_Z1], st[o + B.LP_Z2], bool(st[o + B.LP_PRIMED]))
-
-
-def _lowpass_state(f):
-    return _lowpass_block(f._st, 0)
-
-
-def _persistence_state(p):
-    return (p._since, p._last_t)
-
-
-def _object_pitot_state(pm) -> dict:
-    """Everything a PitotMonitor's objects hold (None where they hold None)."""
-    res, g, c, lift = pm.res, pm.glr, pm.cusum, pm.lift
-    i0, i1 = g._i0, g._i1
-    return {
-        "faulty": pm.faulty, "last_reading": pm._last_reading, "prev_t": pm._prev_t,
-        "dev": (pm._dev_ms, pm._dev_n),
-        "long_run": (pm._lr_y, pm._lr_n, pm._lr_ms, pm._lr_m),
-        "lift_test": (pm._lift_c, pm._lift_t, pm._lift_base, pm._lift_hold_s,
-                      pm._lift_dev_ms, pm._lift_dev_n, pm._lift_offered),
-        "recovery": (pm._rec_y, pm._rec_d0),
-        "derivative_isolation": (pm._prev_airspeed, pm._der_p0, pm._der_s0),
-        **{name: _persistence_state(getattr(pm, name))
-           for name in ("p_stuck", "p_high", "p_low", "p_der", "p_lift", "p_healthy")},
-        "res": (res.value, res.derivative, res._prev, res._prev_t, res._ms, res._vs,
-                float(res._n), res._learnt_s),
-        "res_lp": _lowpass_state(res._lp),
-        "cusum": (c.baseline, c.g_pos, c.g_neg, c._t, c._learnt),
-        "glr": (g._last_t, g.baseline, g.last.statistic, g.last.slope_mps2,
-                g.last.error_mps, g.last.onset_s, g._next_eval),
-        "glr_window": np.ascontiguousarray(g._buf[:, i0:i1]).tobytes(),
-        "lift": (lift._prev_t, lift._th0, lift._th1, lift._p00, lift._p01, lift._p11,
-                 lift._learnt_s, lift._ms, lift._ms_n, lift.gap_mps, lift.v_lift_mps),
-        **{name: _lowpass_state(getattr(lift, name)) for name in ("_lp_fz", "_lp_v", "_lp_a")},
-    }
-
-
-def _compiled_pitot_state(pm) -> dict:
-    """The same from the kernel's arrays (a value whose HAVE_ flag is 0.0 is None)."""
+def _pitot_state(pm) -> tuple:
+    """The kernel's arrays: the state, the GLR window's live columns, the drift state."""
     from synthair_companion.monitors import pitot_compiled as PC
-    from synthair_companion.monitors import pitot_kernel as K
 
-    st = pm._state.tolist()
-
-    def opt(slot, have):
-        return st[slot] if st[have] else None
-
-    def lp(o):
-        return _lowpass_block(st, o)
-
-    def persistence(o):
-        return (opt(o + K.PS_SINCE, o + K.PS_HAVE_SINCE), opt(o + K.PS_LAST, o + K.PS_HAVE_LAST))
-
-    have_base = K.C_HAVE_BASELINE
-    return {
-        "faulty": bool(st[K.M_FAULTY]),
-        "last_reading": opt(K.M_LAST_READING, K.M_HAVE_LAST_READING),
-        "prev_t": opt(K.M_PREV_T, K.M_HAVE_PREV_T), "dev": (st[K.M_DEV_MS], st[K.M_DEV_N]),
-        "long_run": (st[K.M_LR_Y], st[K.M_LR_N], st[K.M_LR_MS], st[K.M_LR_M]),
-        "lift_test": (st[K.M_LIFT_C], opt(K.M_LIFT_T, K.M_HAVE_LIFT_T),
-                      opt(K.M_LIFT_BASE, K.M_HAVE_LIFT_BASE), st[K.M_LIFT_HOLD_S],
-                      st[K.M_LIFT_DEV_MS], st[K.M_LIFT_DEV_N], bool(st[K.M_LIFT_OFFERED])),
-        "recovery": (opt(K.M_REC_Y, K.M_HAVE_REC_Y), st[K.M_REC_D0]),
-        "derivative_isolation": (opt(K.M_PREV_SYN, K.M_HAVE_PREV_SYN), st[K.M_DER_P0],
-                                 st[K.M_DER_S0]),
-        **{name: persistence(o) for name, o in (
-            ("p_stuck", K.P_STUCK), ("p_high", K.P_HIGH), ("p_low", K.P_LOW),
-            ("p_der", K.P_DER), ("p_lift", K.P_LIFT), ("p_healthy", K.P_HEALTHY))},
-        "res": (st[K.R_VALUE], st[K.R_DERIVATIVE], opt(K.R_PREV, K.R_HAVE_PREV),
-                opt(K.R_PREV_T, K.R_HAVE_PREV_T), st[K.R_MS], st[K.R_VS], st[K.R_N],
-                st[K.R_LEARNT_S]),
-        "res_lp": lp(K.R_LP),
-        "cusum": (opt(K.C_BASELINE, have_base), st[K.C_G_POS], st[K.C_G_NEG],
-                  opt(K.C_T, have_base), st[K.C_LEARNT]),
-        "glr": (opt(K.G_LAST_T, K.G_HAVE_LAST_T), opt(K.G_BASELINE, K.G_HAVE_BASELINE),
-                st[K.G_STATISTIC], st[K.G_SLOPE], st[K.G_ERROR], st[K.G_ONSET],
-                st[K.G_NEXT_EVAL]),
-        "glr_window": np.ascontiguousarray(PC.window(pm._state, pm._buf)).tobytes(),
-        "lift": (opt(K.L_PREV_T, K.L_HAVE_PREV_T), st[K.L_TH0], st[K.L_TH1], st[K.L_P00],
-                 st[K.L_P01], st[K.L_P11], st[K.L_LEARNT_S], st[K.L_MS], st[K.L_MS_N],
-                 opt(K.L_GAP, K.L_HAVE_GAP), opt(K.L_VLIFT, K.L_HAVE_GAP)),
-        "_lp_fz": lp(K.L_LP_FZ), "_lp_v": lp(K.L_LP_V), "_lp_a": lp(K.L_LP_A),
-    }
+    return (pm._state.tolist(), np.ascontiguousarray(PC.window(pm._state, pm._buf)).tobytes(),
+            pm._drift.tolist())
 
 
 def _python_side(pm) -> tuple:
@@ -438,35 +336,32 @@ def pitot_logs(tmp_path_factory):
     return out
 
 
-def test_compiled_pitot_monitor_equals_the_object_monitor(pitot_logs):
-    """pitot_kernel.py against the objects, sample by sample: the same events and the
-    same state to the last bit, for every criterion, every suspension and recovery;
-    a compiled monitor pickled mid-flight carries on the same."""
+def test_compiled_pitot_monitor_equals_the_plain_one(pitot_logs):
+    """pitot_kernel.py compiled and as plain Python, sample by sample: the same events
+    and the same state to the last bit, for every criterion, every suspension and
+    recovery; a compiled monitor pickled mid-flight carries on the same."""
     import pickle
 
     from synthair_companion.compiled import HAVE_NUMBA
 
     if not HAVE_NUMBA:
-        pytest.skip("numba cannot run here: only the object path exists")
+        pytest.skip("numba cannot run here: only the plain run exists")
     fired, reasons = set(), set()
     for name, (cfg0, calls) in pitot_logs.items():
         for variant, cfg in _pitot_variants(cfg0):
             fast, slow = _pitot_monitor(cfg, True), _pitot_monitor(cfg, False)
-            assert fast._state is not None and slow._state is None
             for k, (kind, args) in enumerate(calls):
                 ev_fast = getattr(fast, kind)(*args)
                 ev_slow = getattr(slow, kind)(*args)
                 where = (name, variant, k, kind, args[0])
                 assert _rep(ev_fast) == _rep(ev_slow), where
-                # == on every sample; to the bit (repr: a float's is its shortest round
-                # trip, so -0.0 and NaN count) on every 7th, at events and where ==
-                # fails (NaN); _rep on every sample would take minutes
+                # to the bit (repr: a float's is its shortest round trip, so -0.0 and
+                # NaN count) on every 7th sample and at events, == on the others
                 bits = k % 7 == 0 or ev_fast
                 a, b = _python_side(fast), _python_side(slow)
                 assert (a == b and not bits) or repr(a) == repr(b), where
-                if kind == "sample":  # check_timeout changes nothing the kernel holds
-                    a, b = _compiled_pitot_state(fast), _object_pitot_state(slow)
-                    assert (a == b and not bits) or repr(a) == repr(b), where
+                a, b = _pitot_state(fast), _pitot_state(slow)
+                assert (a == b and not bits) or repr(a) == repr(b), where
                 fired.update(e.criterion for e in ev_fast)
                 reasons.add((slow.suspended_reason or "")[:12])
                 if k == len(calls) // 2:
@@ -477,13 +372,13 @@ def test_compiled_pitot_monitor_equals_the_object_monitor(pitot_logs):
 
 
 def test_compiled_pitot_monitor_in_the_pipeline(pitot_logs, tmp_path):
-    """The monitored pipeline with the compiled pitot monitor and with the objects:
+    """The monitored pipeline with the compiled pitot monitor and with the plain one:
     the same results and events on a log with pitot faults."""
     from synthair_companion.compiled import HAVE_NUMBA
     from synthair_companion.faults import parse_fault, rewrite_tlog
 
     if not HAVE_NUMBA:
-        pytest.skip("numba cannot run here: only the object path exists")
+        pytest.skip("numba cannot run here: only the plain run exists")
     log = tmp_path / "f.tlog"
     rewrite_tlog(ALFA, log, [parse_fault("pitot-drop@40/6"), parse_fault("pitot-ramp@80:-2.5")],
                  seed=1)

@@ -7,7 +7,8 @@ import math
 import numpy as np
 from conftest import ALFA, ALFA_ENGINE_FAILURE_S, SITL_PLANE
 
-from synthair_companion.monitors.lift import LiftReference
+from synthair_companion.monitors import pitot_compiled as PC
+from synthair_companion.monitors.config import LiftSection, PitotSection
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
@@ -27,9 +28,27 @@ def _flight(seconds: float, rate_hz: float = 10.0, seed: int = 1):
     return t, v, alpha, fz
 
 
+class _Lift:
+    """The pitot kernel's lift reference alone (pitot_compiled.lift_reference)."""
+
+    def __init__(self, warmup_s: float):
+        cfg = PitotSection(lift=LiftSection(lowpass_hz=2.0, tau_s=20.0, min_load_g=0.3,
+                                            warmup_s=warmup_s))
+        self.cf = PC.kernel_config(cfg, 60.0, 10.0, 10.0, 3.0, 10.0)
+        self.st = PC.initial_state()
+        self.view = PC.LiftView(self.st, self.cf)
+
+    def update(self, *args, **kw):
+        return PC.lift_reference(self.st, self.cf, *args, **kw)
+
+    @property
+    def gap_rms_mps(self):
+        return self.view.gap_rms_mps
+
+
 def test_gusts_move_pitot_and_lift_together():
     t, v, alpha, fz = _flight(120.0)
-    ref = LiftReference(2.0, 20.0, 0.3, 20.0)
+    ref = _Lift(20.0)
     gaps = []
     for ti, vi, ai, fi in zip(t, v, alpha, fz, strict=True):
         g = ref.update(ti, vi, fi, ai, wingborne=True, learn=True)
@@ -44,7 +63,7 @@ def test_gusts_move_pitot_and_lift_together():
 
 def test_a_pitot_reading_low_opens_the_gap():
     t, v, alpha, fz = _flight(120.0)
-    ref = LiftReference(2.0, 20.0, 0.3, 20.0)
+    ref = _Lift(20.0)
     last = None
     for ti, vi, ai, fi in zip(t, v, alpha, fz, strict=True):
         faulty = ti >= 100.0
@@ -57,7 +76,7 @@ def test_a_pitot_reading_low_opens_the_gap():
 
 
 def test_no_reference_off_the_wing():
-    ref = LiftReference(2.0, 20.0, 0.3, 0.2)
+    ref = _Lift(0.2)
     for k in range(100):
         assert ref.update(k * 0.1, 15.0, -9.8, 0.05, wingborne=False, learn=True) is None
     # upside-down or unloaded wing: below 0.3 g of lift
