@@ -235,30 +235,3 @@ class AdaptiveButter2:
                 fc = min(fc, self.max_fraction * rate)
             self._f = Butter2(self.n, fc, rate)
         return self._f
-
-
-class ScalarButter2:
-    """The same adaptive 2nd-order low-pass for one channel (``adaptive_lowpass`` on its
-    own state block)."""
-
-    __slots__ = ("cutoff_hz", "max_fraction", "_st")
-
-    def __init__(self, cutoff_hz: float, max_fraction: float = MAX_FRACTION):
-        self.cutoff_hz = cutoff_hz
-        self.max_fraction = max_fraction
-        self._st = [0.0] * LP_SIZE
-
-    def reset(self) -> None:
-        self._st[LP_PRIMED] = 0.0
-
-    @property
-    def rate_hz(self) -> float | None:
-        return self._st[LP_RATE] if self._st[LP_HAVE_RATE] != 0.0 else None
-
-    def __call__(self, x: float, dt: float) -> float:
-        y, designed = adaptive_lowpass(self._st, 0, self.cutoff_hz, self.max_fraction, x, dt)
-        if not designed:
-            rate = self._st[LP_RATE]
-            fc = min(self.cutoff_hz, self.max_fraction * rate)
-            raise ValueError(f"cutoff {fc} Hz must be in (0, {rate / 2}) Hz")
-        return y

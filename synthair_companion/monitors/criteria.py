@@ -1,4 +1,6 @@
-"""Persistence criteria and residual conditioning shared by all monitors.
+"""Persistence criteria and residual conditioning shared by all monitors: one
+implementation each, on float state arrays, that the compiled kernels call compiled
+(``*_compiled``) and everything else calls as it is.
 
 Paper Section VI.A: a fault is declared when |r| >= Z for a time T (criterion 1) or
 |dr/dt| >= Z' for a time T' (criterion 2), on the low-pass filtered residual; dr/dt is
@@ -9,124 +11,148 @@ from __future__ import annotations
 
 import math
 
-from synthair_companion.core.butterworth import ScalarButter2
+from synthair_companion.compiled import compiled_helper
+from synthair_companion.core.butterworth import (
+    LP_PRIMED,
+    LP_SIZE,
+    adaptive_lowpass,
+    adaptive_lowpass_compiled,
+)
 
 
-class Persistence:
-    """Fires when a condition has held for ``time_s``.
+def persist(st, since, last, t_s, condition, time_s):
+    """A criterion's persistence on its state slots: True once ``condition`` has held
+    for ``time_s``. ``st[since]``, ``st[last]``: when the condition started and the
+    previous sample's time; ``st[since + 1]``, ``st[last + 1]``: 1.0 where they are set.
 
     Each sample stands for the interval since the previous one, so "held for T" at a
     10 Hz stream means two consecutive samples satisfy T = 0.12 s (the real shared
     flight's rates are 2.5-10 Hz; counting from the first sample's own time would add
-    a whole sample period to every detection).
-    """
+    a whole sample period to every detection). One function for every monitor: the
+    compiled kernels call ``persist_compiled``, the rest this."""
+    have_prev = st[last + 1] != 0.0
+    prev = st[last]
+    st[last] = t_s
+    st[last + 1] = 1.0
+    if not condition:
+        st[since + 1] = 0.0
+        return False
+    if st[since + 1] == 0.0:
+        # the condition is taken to have started one sample interval ago
+        st[since] = prev if have_prev and t_s - prev < 1.0 else t_s
+        st[since + 1] = 1.0
+    return t_s - st[since] >= time_s - 1e-9
 
-    __slots__ = ("time_s", "_since", "_last_t")
+
+def held(st, since, last):
+    """How long the condition of ``persist``'s slots has held [s]."""
+    if st[since + 1] == 0.0 or st[last + 1] == 0.0:
+        return 0.0
+    return st[last] - st[since]
+
+
+persist_compiled = compiled_helper(persist)
+held_compiled = compiled_helper(held)
+
+
+class Persistence:
+    """One criterion's persistence (``persist``) on a state of its own."""
+
+    __slots__ = ("time_s", "_st")
 
     def __init__(self, time_s: float):
         self.time_s = time_s
-        self._since: float | None = None
-        self._last_t: float | None = None
+        self._st = [0.0, 0.0, 0.0, 0.0]  # since, have since, last, have last
 
     def reset(self) -> None:
-        self._since = None
+        self._st[1] = 0.0
 
     def update(self, t_s: float, condition: bool) -> bool:
-        prev = self._last_t
-        self._last_t = t_s
-        if not condition:
-            self._since = None
-            return False
-        if self._since is None:
-            # the condition is taken to have started one sample interval ago
-            self._since = prev if prev is not None and t_s - prev < 1.0 else t_s
-        return t_s - self._since >= self.time_s - 1e-9
+        return persist(self._st, 0, 2, t_s, condition, self.time_s)
 
     @property
     def holding(self) -> bool:
         """The condition held at the last update (a hold in progress)."""
-        return self._since is not None
+        return self._st[1] != 0.0
 
     @property
     def held_s(self) -> float:
-        if self._since is None or self._last_t is None:
-            return 0.0
-        return self._last_t - self._since
+        return held(self._st, 0, 2)
 
 
-class FilteredSignal:
-    """Low-passed signal, its finite-difference derivative, and the running RMS of the
-    value and of the derivative (learnt only when the caller says the signal is
-    healthy): a threshold below a few times the healthy RMS would fire on noise alone,
-    whatever vehicle the paper's fixed value was set for."""
+#: A filtered signal (the innovation detectors, detector_kernel.py; the pitot residual,
+#: pitot_kernel.py) is low-passed (butterworth.adaptive_lowpass) and differentiated (the
+#: finite difference of the filtered value); the running RMS of the value and of the
+#: derivative is learnt while the caller says the signal is healthy: a threshold below a
+#: few times the healthy RMS would fire on noise alone, whatever vehicle the paper's
+#: fixed value was set for. The RMS follows with time constant SIGNAL_RMS_TAU_S [s] (a
+#: running mean over its first samples) and is trusted after SIGNAL_WARMUP_S [s].
+SIGNAL_RMS_TAU_S = 30.0
+SIGNAL_WARMUP_S = 2.0
+#: A filtered signal's state block (``signal_update``, ``signal_learn``): the filtered
+#: value and its derivative, the previous value and time (each with its HAVE_ flag), the
+#: mean squares of the derivative and the value, the samples and the time they were
+#: learnt from, then the low-pass's block (LP_SIZE slots).
+(SIG_VALUE, SIG_DERIVATIVE, SIG_PREV, SIG_HAVE_PREV, SIG_PREV_T, SIG_HAVE_PREV_T, SIG_MS,
+ SIG_VS, SIG_N, SIG_LEARNT_S, SIG_LP) = range(11)
+SIG_SIZE = SIG_LP + LP_SIZE
 
-    __slots__ = ("_lp", "value", "derivative", "_prev", "_prev_t", "_ms", "_vs", "_n",
-                 "_learnt_s")
 
-    #: time constant of the running derivative RMS [s]
-    RMS_TAU_S = 30.0
+def signal_update(st, o, cutoff_hz, max_fraction, t_s, x):
+    """One sample ``x`` at ``t_s`` into the filtered signal at ``st[o:o + SIG_SIZE]``:
+    (the filtered value, False where the low-pass cannot have that cutoff). A gap of a
+    second or more, or time going back, restarts the low-pass from this sample."""
+    have_prev_t = st[o + SIG_HAVE_PREV_T] != 0.0
+    dt = t_s - st[o + SIG_PREV_T] if have_prev_t else 0.0
+    if have_prev_t and not (0 < dt and dt < 1.0):
+        st[o + SIG_LP + LP_PRIMED] = 0.0
+        st[o + SIG_HAVE_PREV] = 0.0
+        st[o + SIG_HAVE_PREV_T] = 0.0
+        st[o + SIG_DERIVATIVE] = 0.0
+        dt = 0.0
+    y, designed = adaptive_lowpass(st, o + SIG_LP, cutoff_hz, max_fraction, x, dt)
+    if st[o + SIG_HAVE_PREV] != 0.0 and dt > 0:
+        st[o + SIG_DERIVATIVE] = (y - st[o + SIG_PREV]) / dt
+    else:
+        st[o + SIG_DERIVATIVE] = 0.0
+    st[o + SIG_PREV] = y
+    st[o + SIG_HAVE_PREV] = 1.0
+    st[o + SIG_PREV_T] = t_s
+    st[o + SIG_HAVE_PREV_T] = 1.0
+    st[o + SIG_VALUE] = y
+    return y, designed
 
-    def __init__(self, cutoff_hz: float):
-        self._lp = ScalarButter2(cutoff_hz)
-        self.value = 0.0
-        self.derivative = 0.0
-        self._prev: float | None = None
-        self._prev_t: float | None = None
-        self._ms = 0.0
-        self._vs = 0.0
-        self._n = 0
-        self._learnt_s = 0.0
 
-    def reset(self) -> None:
-        self._lp.reset()
-        self._prev = None
-        self._prev_t = None
-        self.derivative = 0.0
+def signal_reset(st, o):
+    """The low-pass restarts from the next sample; the learnt RMS is kept."""
+    st[o + SIG_LP + LP_PRIMED] = 0.0
+    st[o + SIG_HAVE_PREV] = 0.0
+    st[o + SIG_HAVE_PREV_T] = 0.0
+    st[o + SIG_DERIVATIVE] = 0.0
 
-    def update(self, t_s: float, x: float) -> float:
-        dt = t_s - self._prev_t if self._prev_t is not None else 0.0
-        if self._prev_t is not None and not 0 < dt < 1.0:
-            self.reset()
-            dt = 0.0
-        y = self._lp(x, dt)
-        if self._prev is not None and dt > 0:
-            self.derivative = (y - self._prev) / dt
-        else:
-            self.derivative = 0.0
-        self._prev, self._prev_t, self.value = y, t_s, y
-        return y
 
-    def learn_noise(self, dt: float) -> None:
-        """Fold the current derivative into the healthy RMS."""
-        if not 0 < dt < 1.0:
-            return
-        self._n += 1
-        self._learnt_s += dt
-        a = max(min(dt / self.RMS_TAU_S, 1.0), 1.0 / self._n)
-        self._ms += a * (self.derivative * self.derivative - self._ms)
-        self._vs += a * (self.value * self.value - self._vs)
+def signal_learn(st, o, rms_tau_s, dt):
+    """Fold the current value and derivative into their healthy mean squares
+    (``dt``: the time this sample stands for; nothing outside (0, 1) s)."""
+    if not (0 < dt and dt < 1.0):
+        return
+    st[o + SIG_N] += 1.0
+    st[o + SIG_LEARNT_S] += dt
+    a = dt / rms_tau_s  # max(min(dt / tau, 1), 1 / n): a running mean at first
+    if 1.0 < a:
+        a = 1.0
+    if 1.0 / st[o + SIG_N] > a:
+        a = 1.0 / st[o + SIG_N]
+    d = st[o + SIG_DERIVATIVE]
+    v = st[o + SIG_VALUE]
+    st[o + SIG_MS] += a * (d * d - st[o + SIG_MS])
+    st[o + SIG_VS] += a * (v * v - st[o + SIG_VS])
 
-    #: the RMS is trusted after this much healthy signal [s]
-    WARMUP_S = 2.0
 
-    @property
-    def noise_known(self) -> bool:
-        return self._learnt_s >= self.WARMUP_S
-
-    @property
-    def derivative_rms(self) -> float:
-        return math.sqrt(self._ms)
-
-    def rms(self) -> tuple[float, float]:
-        """(:attr:`value_rms`, :attr:`derivative_rms`): the detectors read both per
-        sample."""
-        return (math.sqrt(self._vs) if self._learnt_s >= self.WARMUP_S else 0.0,
-                math.sqrt(self._ms))
-
-    @property
-    def value_rms(self) -> float:
-        """RMS of the healthy filtered value (for innovations: their healthy size)."""
-        return math.sqrt(self._vs) if self.noise_known else 0.0
+signal_update_compiled = compiled_helper(signal_update,
+                                         adaptive_lowpass=adaptive_lowpass_compiled)
+signal_reset_compiled = compiled_helper(signal_reset)
+signal_learn_compiled = compiled_helper(signal_learn)
 
 
 def finite(x: float | None) -> bool:

@@ -1,21 +1,18 @@
-"""``InnovationDetector.update`` as one compiled call (numba).
+"""The innovation detector's update (``sensors.InnovationDetector.update``): one source,
+compiled by numba where it can run, run as plain Python where it cannot.
 
-A detector update is a low-pass (``ScalarButter2`` with its learnt rate), a finite
-difference, two running RMS values and three persistence criteria: some forty
-attribute reads and writes across five objects, which in Python cost more than the
-filter step's algebra. Each detector runs once per filter step and axis (and once
-per GNSS fix), so this kernel keeps the same state in one float array and does the
-same operations in the same order (``FilteredSignal.update``, ``learn_noise``,
-``Persistence.update``, ``butter2_coefficients``); ``sensors.InnovationDetector``
-uses it when numba is installed and the object implementation otherwise, with the
-same numbers (``tests/acceptance/test_compiled_paths.py``).
-
-A ``None`` of the object implementation is a 0.0 in the slot's ``HAVE_`` flag.
+A detector update is a filtered signal (criteria.signal_update: the low-pass with its
+learnt rate, the finite difference, the healthy RMS of both) and three persistence
+criteria (criteria.persist) on one float array. Each detector runs once per filter
+step and axis (and once per GNSS fix). ``plain_update_kernel`` is the plain run in a
+namespace of its own (tests/acceptance/test_compiled_paths.py holds the two equal);
+``update_kernel`` is what the detectors call.
 """
 
 from __future__ import annotations
 
 import math
+import types
 
 from synthair_companion.compiled import HAVE_NUMBA, njit
 from synthair_companion.core.butterworth import (
@@ -33,11 +30,18 @@ from synthair_companion.core.butterworth import (
     LP_Z1,
     LP_Z2,
 )
-from synthair_companion.core.butterworth import adaptive_lowpass_compiled as _adaptive_lowpass
+from synthair_companion.monitors.criteria import (
+    persist,
+    persist_compiled,
+    signal_learn,
+    signal_learn_compiled,
+    signal_update,
+    signal_update_compiled,
+)
 
-# State layout (one float array): FilteredSignal, its ScalarButter2 (learnt rate,
-# coefficients b0 b1 b2 a1 a2, state), the Persistence of the derivative, magnitude
-# and healthy criteria (since, last time), the detector's previous update time.
+# State layout (one float array): the filtered signal (criteria.SIG_*, its low-pass
+# block from slot 10), the persistence of the derivative, magnitude and healthy
+# criteria (since, last time, each with its HAVE_ flag), the previous update time.
 # numba reads module constants, not dict entries: hence one name per slot.
 S_VALUE = 0
 S_DERIVATIVE = 1
@@ -97,54 +101,20 @@ STATE = {name[2:].lower(): i for name, i in globals().items() if name.startswith
 CONFIG = {name[2:].lower(): i for name, i in globals().items() if name.startswith("C_")}
 #: ``update`` results: the criterion that fired (code // 2) and healthy (code % 2).
 FIRED_NONE, FIRED_DERIVATIVE, FIRED_HIGH = 0, 1, 2
-#: ``update`` result when the low-pass cannot be designed (the object path raises).
+#: ``update`` result when the low-pass cannot be designed (the detector raises).
 BAD_CUTOFF = -1
 
 
 
-def _persist_nb(st, since, last, t_s, condition, time_s):  # pragma: no cover - compiled
-    """``Persistence.update``; ``since``/``last``: the slots of its two times."""
-    have_prev = st[last + 1] != 0.0
-    prev = st[last]
-    st[last] = t_s
-    st[last + 1] = 1.0
-    if not condition:
-        st[since + 1] = 0.0
-        return False
-    if st[since + 1] == 0.0:
-        st[since] = prev if have_prev and t_s - prev < 1.0 else t_s
-        st[since + 1] = 1.0
-    return t_s - st[since] >= time_s - 1e-9
-
-
-def _lowpass_nb(st, cfg, x, dt):  # pragma: no cover - compiled
-    """``ScalarButter2.__call__`` on the block at LP_BLOCK (butterworth.adaptive_lowpass):
-    (output, True), or (NaN, False) for a cutoff the filter cannot have (the object path
-    raises)."""
-    return _adaptive_lowpass(st, LP_BLOCK, cfg[C_CUTOFF_HZ], cfg[C_MAX_FRACTION], x, dt)
-
-
 def _update_nb(st, cfg, t_s, x, floor, rate_floor):  # pragma: no cover - compiled
-    """``InnovationDetector.update``: ``2 * fired + healthy`` (see FIRED_*)."""
-    # FilteredSignal.update
-    have_prev_t = st[S_HAVE_PREV_T] != 0.0
-    dt = t_s - st[S_PREV_T] if have_prev_t else 0.0
-    if have_prev_t and not 0 < dt < 1.0:
-        st[S_PRIMED] = 0.0  # FilteredSignal.reset
-        st[S_HAVE_PREV] = 0.0
-        st[S_HAVE_PREV_T] = 0.0
-        st[S_DERIVATIVE] = 0.0
-        dt = 0.0
-    y, designed = _lowpass(st, cfg, x, dt)
+    """One innovation ``x`` at ``t_s``: ``2 * fired + healthy`` (see FIRED_*), or
+    BAD_CUTOFF. |x_f| >= Z for T, or |dx_f/dt| >= Z' for T' (Table 3), with
+    Z = max(threshold, floor, gain * value RMS) and Z' = max(threshold, gain *
+    derivative RMS, rate_floor); healthy again when both are below half their
+    thresholds for ``recovery_s``. The noise is learnt only while nothing fires."""
+    y, designed = _signal_update(st, 0, cfg[C_CUTOFF_HZ], cfg[C_MAX_FRACTION], t_s, x)
     if not designed:
         return BAD_CUTOFF
-    if st[S_HAVE_PREV] != 0.0 and dt > 0:
-        st[S_DERIVATIVE] = (y - st[S_PREV]) / dt
-    else:
-        st[S_DERIVATIVE] = 0.0
-    st[S_PREV], st[S_HAVE_PREV] = y, 1.0
-    st[S_PREV_T], st[S_HAVE_PREV_T] = t_s, 1.0
-    st[S_VALUE] = y
     dy = st[S_DERIVATIVE]
     known = st[S_LEARNT_S] >= cfg[C_WARMUP_S]
     value_rms = math.sqrt(st[S_VS]) if known else 0.0
@@ -173,27 +143,27 @@ def _update_nb(st, cfg, t_s, x, floor, rate_floor):  # pragma: no cover - compil
     quiet = abs(y) < z / 2 and abs(dy) < zd / 2
     healthy = _persist(st, S_OK_SINCE, S_OK_LAST, t_s, quiet, cfg[C_RECOVERY_S])
     if fired == FIRED_NONE and st[S_HAVE_T] != 0.0:
-        # FilteredSignal.learn_noise(t_s - t)
-        ldt = t_s - st[S_T]
-        if 0 < ldt < 1.0:
-            st[S_N] += 1.0
-            st[S_LEARNT_S] += ldt
-            a = ldt / cfg[C_RMS_TAU_S]
-            if 1.0 < a:  # max(min(ldt / tau, 1.0), 1.0 / n)
-                a = 1.0
-            if 1.0 / st[S_N] > a:
-                a = 1.0 / st[S_N]
-            d = st[S_DERIVATIVE]
-            v = st[S_VALUE]
-            st[S_MS] += a * (d * d - st[S_MS])
-            st[S_VS] += a * (v * v - st[S_VS])
+        _signal_learn(st, 0, cfg[C_RMS_TAU_S], t_s - st[S_T])
     st[S_T], st[S_HAVE_T] = t_s, 1.0
     return 2 * fired + (1 if healthy else 0)
 
 
+def _plain_kernel():
+    """``_update_nb`` as plain Python with plain helpers, in a namespace of its own."""
+    ns = dict(globals())
+    ns.update(_persist=persist, _signal_update=signal_update, _signal_learn=signal_learn)
+    return types.FunctionType(_update_nb.__code__, ns, "_update_nb")
+
+
+plain_update_kernel = _plain_kernel()
+
 if HAVE_NUMBA:
-    _persist = njit(cache=True, nogil=True)(_persist_nb)
-    _lowpass = njit(cache=True, nogil=True)(_lowpass_nb)
+    _persist = persist_compiled
+    _signal_update = signal_update_compiled
+    _signal_learn = signal_learn_compiled
     update_kernel = njit(cache=True, nogil=True)(_update_nb)
 else:  # pragma: no cover - depends on the environment
-    update_kernel = None
+    _persist = persist
+    _signal_update = signal_update
+    _signal_learn = signal_learn
+    update_kernel = _update_nb

@@ -41,7 +41,7 @@ def glr_evaluate(t_abs, d, w, min_duration_s, sigma):
     [m/s], ``w`` the sample intervals [s]; the onsets' suffix sums in one backward loop,
     times relative to the last sample (numerical conditioning); only onsets at least
     ``min_duration_s`` old are candidates (a ramp fitted to a few samples is noise)."""
-    n = t_abs.shape[0]
+    n = len(t_abs)
     if n < 3:
         return 0.0, 0.0, 0.0, 0.0
     t_last = t_abs[n - 1]

@@ -38,7 +38,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from synthair_companion.compiled import direct
+from synthair_companion.compiled import HAVE_NUMBA, direct
 from synthair_companion.monitors import pitot_compiled as PC
 from synthair_companion.monitors import pitot_kernel as K
 from synthair_companion.monitors.config import PitotSection
@@ -110,6 +110,10 @@ class PitotMonitor:
         # the drift criterion's state and configuration (drift.py)
         self._drift = drift_state()
         self._drift_cfg = drift_config(cfg.drift)
+        if not HAVE_NUMBA:  # plain Python indexes a list twice as fast as an array
+            self._state = st = st.tolist()
+            self._config = cf = cf.tolist()
+            self._drift, self._drift_cfg = self._drift.tolist(), self._drift_cfg.tolist()
         #: the readings of the residual, the CUSUM, the lift reference and the GLR
         self.res = PC.ResidualView(st, cf)
         self.cusum = PC.CusumView(st)

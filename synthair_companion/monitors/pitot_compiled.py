@@ -22,7 +22,7 @@ from synthair_companion.monitors import glr as GLR
 from synthair_companion.monitors import lift as LIFT
 from synthair_companion.monitors import pitot_kernel as K
 from synthair_companion.monitors.config import PitotSection
-from synthair_companion.monitors.criteria import FilteredSignal
+from synthair_companion.monitors.criteria import SIGNAL_RMS_TAU_S, SIGNAL_WARMUP_S
 from synthair_companion.monitors.glr import GlrState
 
 #: the GLR window array's first capacity
@@ -38,8 +38,8 @@ def kernel_config(cfg: PitotSection, dev_rms_tau_s: float, dev_rms_warmup_s: flo
     values = {
         "stuck_tol": cfg.stuck_tolerance_mps, "min_airspeed": cfg.min_airspeed_mps,
         "stuck_time": cfg.stuck_time_s, "lowpass_hz": cfg.lowpass_hz,
-        "max_fraction": MAX_FRACTION, "rms_tau_s": FilteredSignal.RMS_TAU_S,
-        "noise_warmup_s": FilteredSignal.WARMUP_S,
+        "max_fraction": MAX_FRACTION, "rms_tau_s": SIGNAL_RMS_TAU_S,
+        "noise_warmup_s": SIGNAL_WARMUP_S,
         "glr_noise": gc.noise_mps, "glr_threshold": gc.threshold,
         "glr_enabled": on[gc.enabled], "glr_both": on[gc.direction == "both"],
         "glr_min_rate": gc.min_rate_mps2, "glr_min_error": gc.min_error_mps,

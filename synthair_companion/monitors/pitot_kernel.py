@@ -36,6 +36,16 @@ from synthair_companion.core.butterworth import (
     adaptive_lowpass,
     adaptive_lowpass_compiled,
 )
+from synthair_companion.monitors.criteria import (
+    held,
+    held_compiled,
+    persist,
+    persist_compiled,
+    signal_learn,
+    signal_learn_compiled,
+    signal_update,
+    signal_update_compiled,
+)
 from synthair_companion.monitors.drift import C_LIFT_MAX_RMS as DC_LIFT_MAX_RMS
 from synthair_companion.monitors.drift import C_MIN_COURSE as DC_MIN_COURSE
 from synthair_companion.monitors.drift import S_HELD as DS_HELD
@@ -67,7 +77,7 @@ M_LIFT_HOLD_S = 12
 M_LIFT_DEV_MS = 13
 M_LIFT_DEV_N = 14
 M_BAD_CUTOFF = 15  # a low-pass could not be designed (PitotMonitor raises)
-# Persistence blocks (stuck, high, low, derivative, lift, healthy): 4 slots each
+# persistence blocks (criteria.persist: stuck, high, low, derivative, lift, healthy)
 PS_SINCE = 0
 PS_HAVE_SINCE = 1
 PS_LAST = 2
@@ -79,7 +89,7 @@ P_LOW = 24
 P_DER = 28
 P_LIFT = 32
 P_HEALTHY = 36
-# the residual's FilteredSignal
+# the filtered residual (criteria.py: value, derivative, their healthy RMS)
 R_VALUE = 40
 R_DERIVATIVE = 41
 R_PREV = 42
@@ -90,7 +100,7 @@ R_MS = 46
 R_VS = 47
 R_N = 48
 R_LEARNT_S = 49
-# ScalarButter2 blocks (butterworth.adaptive_lowpass's: LP_SIZE slots each)
+# low-pass blocks (butterworth.adaptive_lowpass's: LP_SIZE slots each)
 R_LP = 50
 # the CUSUM
 C_BASELINE = 62
@@ -174,9 +184,9 @@ K_STUCK_TOL = 0
 K_MIN_AIRSPEED = 1
 K_STUCK_TIME = 2
 K_LOWPASS_HZ = 3
-K_MAX_FRACTION = 4  # ScalarButter2's cap of the cutoff, as a fraction of the rate
-K_RMS_TAU_S = 5  # FilteredSignal.RMS_TAU_S
-K_NOISE_WARMUP_S = 6  # FilteredSignal.WARMUP_S
+K_MAX_FRACTION = 4  # the low-passes' cap of the cutoff, as a fraction of the rate
+K_RMS_TAU_S = 5  # criteria.SIGNAL_RMS_TAU_S
+K_NOISE_WARMUP_S = 6  # criteria.SIGNAL_WARMUP_S
 K_GLR_NOISE = 7
 K_GLR_THRESHOLD = 8
 K_GLR_ENABLED = 9
@@ -264,30 +274,18 @@ def _pmin_nb(a, b):  # pragma: no cover - compiled
 
 
 def _persist_nb(st, o, t_s, condition, time_s):  # pragma: no cover - compiled
-    """``Persistence.update`` on the block at ``o``."""
-    have_prev = st[o + PS_HAVE_LAST] != 0.0
-    prev = st[o + PS_LAST]
-    st[o + PS_LAST] = t_s
-    st[o + PS_HAVE_LAST] = 1.0
-    if not condition:
-        st[o + PS_HAVE_SINCE] = 0.0
-        return False
-    if st[o + PS_HAVE_SINCE] == 0.0:
-        st[o + PS_SINCE] = prev if have_prev and t_s - prev < 1.0 else t_s
-        st[o + PS_HAVE_SINCE] = 1.0
-    return t_s - st[o + PS_SINCE] >= time_s - 1e-9
+    """``criteria.persist`` on the persistence block at ``o``."""
+    return _persist_slots(st, o + PS_SINCE, o + PS_LAST, t_s, condition, time_s)
 
 
 def _held_nb(st, o):  # pragma: no cover - compiled
-    """``Persistence.held_s``: how long the condition has held [s]."""
-    if st[o + PS_HAVE_SINCE] == 0.0 or st[o + PS_HAVE_LAST] == 0.0:
-        return 0.0
-    return st[o + PS_LAST] - st[o + PS_SINCE]
+    """``criteria.held`` on the persistence block at ``o``: how long it has held [s]."""
+    return _held_slots(st, o + PS_SINCE, o + PS_LAST)
 
 
 def _lowpass_nb(st, o, cutoff_hz, max_fraction, x, dt):  # pragma: no cover - compiled
-    """``ScalarButter2.__call__`` on the block at ``o`` (butterworth.adaptive_lowpass). A
-    cutoff the filter cannot have sets M_BAD_CUTOFF and gives NaN."""
+    """butterworth.adaptive_lowpass on the block at ``o``. A cutoff the filter cannot
+    have sets M_BAD_CUTOFF and gives NaN."""
     y, designed = _adaptive_lowpass(st, o, cutoff_hz, max_fraction, x, dt)
     if not designed:
         st[M_BAD_CUTOFF] = 1.0
@@ -296,37 +294,17 @@ def _lowpass_nb(st, o, cutoff_hz, max_fraction, x, dt):  # pragma: no cover - co
 
 # ---------------------------------------------------------------- components
 def _signal_update_nb(st, cf, t_s, x):  # pragma: no cover - compiled
-    """``FilteredSignal.update`` of the residual: the filtered value."""
-    have_prev_t = st[R_HAVE_PREV_T] != 0.0
-    dt = t_s - st[R_PREV_T] if have_prev_t else 0.0
-    if have_prev_t and not (0 < dt and dt < 1.0):
-        st[R_LP + LP_PRIMED] = 0.0  # FilteredSignal.reset
-        st[R_HAVE_PREV] = 0.0
-        st[R_HAVE_PREV_T] = 0.0
-        st[R_DERIVATIVE] = 0.0
-        dt = 0.0
-    y = _lowpass(st, R_LP, cf[K_LOWPASS_HZ], cf[K_MAX_FRACTION], x, dt)
-    if st[R_HAVE_PREV] != 0.0 and dt > 0:
-        st[R_DERIVATIVE] = (y - st[R_PREV]) / dt
-    else:
-        st[R_DERIVATIVE] = 0.0
-    st[R_PREV], st[R_HAVE_PREV] = y, 1.0
-    st[R_PREV_T], st[R_HAVE_PREV_T] = t_s, 1.0
-    st[R_VALUE] = y
+    """The filtered residual (criteria.signal_update on the block at R_VALUE): its
+    value. A cutoff the low-pass cannot have sets M_BAD_CUTOFF (the value is NaN)."""
+    y, designed = _sig_update(st, R_VALUE, cf[K_LOWPASS_HZ], cf[K_MAX_FRACTION], t_s, x)
+    if not designed:
+        st[M_BAD_CUTOFF] = 1.0
     return y
 
 
 def _learn_noise_nb(st, cf, dt):  # pragma: no cover - compiled
-    """``FilteredSignal.learn_noise``: fold the derivative and value into their RMS."""
-    if not (0 < dt and dt < 1.0):
-        return
-    st[R_N] += 1.0
-    st[R_LEARNT_S] += dt
-    a = _pmax(_pmin(dt / cf[K_RMS_TAU_S], 1.0), 1.0 / st[R_N])
-    d = st[R_DERIVATIVE]
-    v = st[R_VALUE]
-    st[R_MS] += a * (d * d - st[R_MS])
-    st[R_VS] += a * (v * v - st[R_VS])
+    """criteria.signal_learn on the filtered residual."""
+    _sig_learn(st, R_VALUE, cf[K_RMS_TAU_S], dt)
 
 
 def _cusum_update_nb(st, cf, t_s, residual, sigma, learn):  # pragma: no cover - compiled
@@ -799,6 +777,12 @@ _LOCAL = ("_pmax", "_pmin", "_persist", "_held", "_lowpass", "_signal_update",
           "_lr_sigma", "_sample_core")
 
 
+def _glr_evaluate_lists(t_abs, d, w, min_duration_s, sigma):
+    """``glr.glr_evaluate`` on the window as lists: plain Python reads a list element
+    several times faster than an array's."""
+    return glr_evaluate(t_abs.tolist(), d.tolist(), w.tolist(), min_duration_s, sigma)
+
+
 def _plain_kernel():
     """``_sample_nb`` as plain Python calling plain helpers, in a namespace of its own
     (whatever this module binds for numba): what runs where numba cannot."""
@@ -806,7 +790,9 @@ def _plain_kernel():
     for name in _LOCAL:
         ns[name] = types.FunctionType(ns[name + "_nb"].__code__, ns, name)
     ns["_glr_reset"] = types.FunctionType(glr_reset.__code__, ns, "glr_reset")
-    ns.update(_adaptive_lowpass=adaptive_lowpass, _glr_evaluate=glr_evaluate,
+    ns.update(_adaptive_lowpass=adaptive_lowpass, _glr_evaluate=_glr_evaluate_lists,
+              _persist_slots=persist, _held_slots=held, _sig_update=signal_update,
+              _sig_learn=signal_learn,
               _drift_step=drift_step, _drift_settled=drift_settled)
     return types.FunctionType(_sample_nb.__code__, ns, "_sample_nb")
 
@@ -837,6 +823,10 @@ if HAVE_NUMBA:
     _glr_reset = njit(cache=True, nogil=True)(glr_reset)
     _glr_evaluate = njit(cache=True, nogil=True)(glr_evaluate)
     _adaptive_lowpass = adaptive_lowpass_compiled
+    _persist_slots = persist_compiled
+    _held_slots = held_compiled
+    _sig_update = signal_update_compiled
+    _sig_learn = signal_learn_compiled
     _drift_step = drift_step_compiled
     _drift_settled = drift_settled_compiled
     sample_kernel = njit(cache=True, nogil=True)(_sample_nb)
@@ -860,8 +850,12 @@ else:  # pragma: no cover - depends on the environment
     _lr_sigma = _lr_sigma_nb
     _sample_core = _sample_core_nb
     _glr_reset = glr_reset
-    _glr_evaluate = glr_evaluate
+    _glr_evaluate = _glr_evaluate_lists
     _adaptive_lowpass = adaptive_lowpass
+    _persist_slots = persist
+    _held_slots = held
+    _sig_update = signal_update
+    _sig_learn = signal_learn
     _drift_step = drift_step
     _drift_settled = drift_settled
     sample_kernel = _sample_nb

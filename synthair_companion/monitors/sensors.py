@@ -20,11 +20,11 @@ import math
 
 import numpy as np
 
-from synthair_companion.compiled import direct
-from synthair_companion.core.butterworth import butter2_coefficients
+from synthair_companion.compiled import HAVE_NUMBA, direct
+from synthair_companion.core.butterworth import MAX_FRACTION, butter2_coefficients
 from synthair_companion.monitors import detector_kernel as K
 from synthair_companion.monitors.config import AccelSection, Criterion, GnssSection
-from synthair_companion.monitors.criteria import FilteredSignal, Persistence
+from synthair_companion.monitors.criteria import SIGNAL_RMS_TAU_S, SIGNAL_WARMUP_S, Persistence
 
 
 def _same_reading(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
@@ -37,71 +37,40 @@ def _same_reading(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
 
 class InnovationDetector:
     """One scalar innovation: |x_f| >= Z for T, or |dx_f/dt| >= Z' for T' (Table 3);
-    healthy again when both are below half their thresholds for ``recovery_s``.
-
-    With numba the state lives in one array and ``detector_kernel`` updates it (the
-    same operations as the objects below, in one call: this runs for every filter
-    step); ``sig`` then reads it. The criteria are fixed at construction."""
+    healthy again when both are below half their thresholds for ``recovery_s``
+    (detector_kernel.py, on the state in one array; ``sig`` reads it). The criteria are
+    fixed at construction."""
 
     def __init__(self, lowpass_hz: float, high: Criterion, derivative: Criterion,
                  recovery_s: float, noise_gain: float = 6.0):
         self.noise_gain = noise_gain
-        self._t: float | None = None
         self.high, self.derivative = high, derivative
-        self._state = None
-        if K.update_kernel is not None:
-            self._state = np.zeros(K.N_STATE)
-            self._config = _kernel_config(lowpass_hz, high, derivative, recovery_s,
-                                          noise_gain)
-            self.sig: FilteredSignal | _SignalView = _SignalView(self._state, self._config)
-        else:
-            self.sig = FilteredSignal(lowpass_hz)
-            self.p_high = Persistence(high.time_s)
-            self.p_der = Persistence(derivative.time_s)
-            self.p_ok = Persistence(recovery_s)
+        self._state = np.zeros(K.N_STATE)
+        self._config = _kernel_config(lowpass_hz, high, derivative, recovery_s, noise_gain)
+        if not HAVE_NUMBA:  # plain Python indexes a list twice as fast as an array
+            self._state, self._config = self._state.tolist(), self._config.tolist()
+        self.sig = _SignalView(self._state, self._config)
+        #: run the kernel as plain Python even where numba compiles it (what runs
+        #: without numba; tests/acceptance/test_compiled_paths.py compares the two)
+        self.plain = False
 
     def reset(self) -> None:
-        st = self._state
-        if st is not None:
-            _reset_state(st)
-            return
-        self.sig.reset()
-        for p in (self.p_high, self.p_der, self.p_ok):
-            p.reset()
+        _reset_state(self._state)
 
     def update(self, t_s: float, x: float, floor: float = 0.0,
                rate_floor: float = 0.0) -> tuple[str | None, bool]:
         """(criterion fired or None, healthy-for-recovery). ``floor`` and ``rate_floor``
         raise the magnitude and derivative thresholds (e.g. to k sigma of the
         innovation, and k sigma per sample interval)."""
-        st = self._state
-        if st is not None:
-            r = direct(K.update_kernel)(st, self._config, float(t_s), float(x), float(floor),
-                                        float(rate_floor))
-            if r < 0:
-                self._refused_cutoff()
-            return _FIRED[r >> 1], bool(r & 1)
-        sig = self.sig
-        y = sig.update(t_s, x)
-        dy = sig.derivative
-        value_rms, derivative_rms = sig.rms()
-        z = max(self.high.threshold, floor, self.noise_gain * value_rms)
-        zd = max(self.derivative.threshold, self.noise_gain * derivative_rms, rate_floor)
-        fired = None
-        if self.derivative.enabled and self.p_der.update(
-                t_s, abs(dy) >= zd and sig.noise_known):
-            fired = "derivative"
-        if self.high.enabled and self.p_high.update(t_s, abs(y) >= z):
-            fired = fired or "high"
-        quiet = abs(y) < z / 2 and abs(dy) < zd / 2
-        healthy = self.p_ok.update(t_s, quiet)
-        if fired is None and self._t is not None:
-            sig.learn_noise(t_s - self._t)
-        self._t = t_s
-        return fired, healthy
+        kernel = K.plain_update_kernel if self.plain else direct(K.update_kernel)
+        r = kernel(self._state, self._config, float(t_s), float(x), float(floor),
+                   float(rate_floor))
+        if r < 0:
+            self._refused_cutoff()
+        return _FIRED[r >> 1], bool(r & 1)
 
     def _refused_cutoff(self) -> None:
-        """Raise what ``butter2_coefficients`` raises on the object path."""
+        """Raise what ``butter2_coefficients`` raises for the cutoff and rate."""
         c, st = self._config, self._state
         rate = float(st[K.STATE["rate_hz"]])
         cutoff = float(c[K.CONFIG["cutoff_hz"]])
@@ -120,27 +89,27 @@ def _kernel_config(lowpass_hz: float, high: Criterion, derivative: Criterion,
                    recovery_s: float, noise_gain: float) -> np.ndarray:
     cfg = np.zeros(K.N_CONFIG)
     for name, value in (
-        ("cutoff_hz", lowpass_hz), ("max_fraction", 0.4), ("noise_gain", noise_gain),
+        ("cutoff_hz", lowpass_hz), ("max_fraction", MAX_FRACTION), ("noise_gain", noise_gain),
         ("high_threshold", high.threshold), ("high_time_s", high.time_s),
         ("high_enabled", 1.0 if high.enabled else 0.0),
         ("der_threshold", derivative.threshold), ("der_time_s", derivative.time_s),
         ("der_enabled", 1.0 if derivative.enabled else 0.0), ("recovery_s", recovery_s),
-        ("rms_tau_s", FilteredSignal.RMS_TAU_S), ("warmup_s", FilteredSignal.WARMUP_S),
+        ("rms_tau_s", SIGNAL_RMS_TAU_S), ("warmup_s", SIGNAL_WARMUP_S),
     ):
         cfg[K.CONFIG[name]] = value
     return cfg
 
 
 def _reset_state(st: np.ndarray) -> None:
-    """``InnovationDetector.reset`` on the kernel state: the low-pass restarts from the
-    next value (FilteredSignal.reset) and the criteria start afresh."""
+    """``InnovationDetector.reset``: the low-pass restarts from the next value
+    (criteria.signal_reset; the learnt RMS is kept) and the criteria start afresh."""
     for name in ("primed", "have_prev", "have_prev_t", "derivative", "have_der_since",
                  "have_high_since", "have_ok_since"):
         st[K.STATE[name]] = 0.0
 
 
 class _SignalView:
-    """FilteredSignal's readings of a compiled detector's state (read-only)."""
+    """The filtered innovation's readings (read-only)."""
 
     __slots__ = ("_st", "_cfg")
 

@@ -19,8 +19,9 @@ import random
 import numpy as np
 import pytest
 from bitimage import rep as _rep
-from conftest import ALFA, SITL_PLANE, SITL_QUADPLANE
+from conftest import ALFA, DATA, SITL_PLANE, SITL_QUADPLANE
 
+from synthair_companion.cli import main
 from synthair_companion.core import step_kernel
 from synthair_companion.monitors import detector_kernel, sensors
 from synthair_companion.monitors.config import Criterion
@@ -82,13 +83,9 @@ def test_exclusion_bits_follow_the_measurement_names():
 
 # ------------------------------------------------------------------ detector kernel
 def _detector(compiled: bool, *args) -> sensors.InnovationDetector:
-    kernel = detector_kernel.update_kernel
-    try:
-        if not compiled:
-            detector_kernel.update_kernel = None
-        return sensors.InnovationDetector(*args)
-    finally:
-        detector_kernel.update_kernel = kernel
+    d = sensors.InnovationDetector(*args)
+    d.plain = not compiled
+    return d
 
 
 def _same(a: float, b: float) -> bool:
@@ -96,7 +93,13 @@ def _same(a: float, b: float) -> bool:
 
 
 @pytest.mark.parametrize("seed", range(12))
-def test_compiled_detector_equals_the_object_detector(seed):
+def test_compiled_detector_equals_the_plain_one(seed):
+    """detector_kernel.py compiled and as plain Python: the same answers and state to
+    the last bit (NaN equal to NaN), through repeats, steps back, gaps and resets."""
+    from synthair_companion.compiled import HAVE_NUMBA
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba cannot run here: only the plain run exists")
     rng = random.Random(seed)
     high = Criterion(threshold=rng.uniform(0.2, 3.0), time_s=rng.choice([0.0, 0.12, 2.0]),
                      enabled=rng.random() > 0.2)
@@ -105,7 +108,6 @@ def test_compiled_detector_equals_the_object_detector(seed):
     args = (rng.choice([0.1, 1.0, 5.0]), high, der, rng.choice([1.0, 5.0]),
             rng.choice([3.0, 6.0]))
     fast, slow = _detector(True, *args), _detector(False, *args)
-    assert fast._state is not None and slow._state is None
     t = 1000.0
     for _ in range(3000):
         # mostly regular steps; sometimes a repeat, a step back or a gap (a reset)
@@ -117,8 +119,7 @@ def test_compiled_detector_equals_the_object_detector(seed):
         floors = (rng.uniform(0, 2), rng.uniform(0, 5)) if rng.random() < 0.5 else ()
         assert fast.update(t, x, *floors) == slow.update(t, x, *floors)
         assert _same(fast.value, slow.value)
-        for name in ("value", "derivative", "noise_known", "derivative_rms", "value_rms"):
-            assert _same(getattr(fast.sig, name), getattr(slow.sig, name)), name
+        assert repr(fast._state.tolist()) == repr(slow._state.tolist())
         if rng.random() < 0.003:
             fast.reset()
             slow.reset()
@@ -401,3 +402,49 @@ def test_pitot_state_layout_is_complete():
         slots.extend(range(i, i + K.BLOCKS[i]) if i in K.BLOCKS else [i])
     assert sorted(slots) == list(range(K.N_STATE))
     assert sorted(K.CONFIG.values()) == list(range(K.N_CONFIG))
+
+
+def test_monitors_without_numba_give_the_same_events(tmp_path):
+    """The monitored pipeline run as plain Python (numba's import blocked: the monitors'
+    state then lives in lists) and compiled, on the real flight with pitot faults and on
+    the VSQP excerpt with a GNSS and an RPM fault: the same events, the same fault
+    columns, the same numbers to float tolerance."""
+    import csv
+    import json
+    import subprocess
+    import sys
+
+    from synthair_companion.faults import parse_fault, rewrite_tlog
+
+    cases = [(ALFA, "kinematic", ["pitot-drop@40/6", "pitot-ramp@80:-2.5"]),
+             (DATA / "vsqp_transition_seed3_3440-3560s.tlog", "vsqp",
+              ["gnss-zero@30/5", "rpm-zero@60/10"])]
+    code = ("import sys; sys.modules['numba'] = None\n"
+            "from synthair_companion.cli import main\n"
+            "raise SystemExit(main(sys.argv[1:]))\n")
+    for k, (src, profile, faults) in enumerate(cases):
+        log = tmp_path / f"{k}.tlog"
+        rewrite_tlog(src, log, [parse_fault(f) for f in faults], seed=1)
+        runs = []
+        for plain in (True, False):
+            out, ev = tmp_path / f"{k}{plain}.csv", tmp_path / f"{k}{plain}.jsonl"
+            args = ["process", str(log), "--profile", profile, "--out", str(out),
+                    "--events", str(ev), "--quiet"]
+            if plain:
+                subprocess.run([sys.executable, "-c", code, *args], check=True, timeout=300)
+            else:
+                assert main(args) == 0
+            rows = list(csv.DictReader(out.open()))
+            events = [json.loads(line) for line in ev.open()]
+            runs.append((rows, events))
+        (rows_p, ev_p), (rows_c, ev_c) = runs
+        assert len(ev_c) >= 3
+        assert [(e["kind"], e["state"], e["criterion"], e["t_s"]) for e in ev_p] == [
+            (e["kind"], e["state"], e["criterion"], e["t_s"]) for e in ev_c]
+        assert len(rows_p) == len(rows_c)
+        for a, b in zip(rows_p, rows_c, strict=True):
+            for key in ("pitot_fault", "gnss_fault", "accel_fault", "rpm_fault", "valid"):
+                assert a[key] == b[key]
+            for key in ("airspeed_mps", "pitot_residual_mps"):
+                if a[key] or b[key]:
+                    assert float(a[key]) == pytest.approx(float(b[key]), rel=1e-9, abs=1e-9)
