@@ -126,6 +126,15 @@ def test_compiled_detector_equals_the_plain_one(seed):
 
 
 def test_detector_state_layout_is_complete():
+    from synthair_companion.monitors import criteria as C
+    from synthair_companion.monitors import pitot_kernel as P
+
+    # both kernels hand criteria.signal_update a block in its SIG_ layout
+    for name in ("VALUE", "DERIVATIVE", "PREV", "HAVE_PREV", "PREV_T", "HAVE_PREV_T", "MS",
+                 "VS", "N", "LEARNT_S"):
+        assert getattr(detector_kernel, f"S_{name}") == getattr(C, f"SIG_{name}"), name
+        assert getattr(P, f"R_{name}") - P.R_VALUE == getattr(C, f"SIG_{name}"), name
+    assert detector_kernel.LP_BLOCK == C.SIG_LP and P.R_LP - P.R_VALUE == C.SIG_LP
     assert sorted(detector_kernel.STATE.values()) == list(range(detector_kernel.N_STATE))
     assert sorted(detector_kernel.CONFIG.values()) == list(range(detector_kernel.N_CONFIG))
     assert np.zeros(detector_kernel.N_STATE).shape == (len(detector_kernel.STATE),)
@@ -402,6 +411,8 @@ def test_pitot_state_layout_is_complete():
         slots.extend(range(i, i + K.BLOCKS[i]) if i in K.BLOCKS else [i])
     assert sorted(slots) == list(range(K.N_STATE))
     assert sorted(K.CONFIG.values()) == list(range(K.N_CONFIG))
+    # criteria.persist reads each time's HAVE_ flag in the slot after it
+    assert (K.PS_HAVE_SINCE, K.PS_HAVE_LAST) == (K.PS_SINCE + 1, K.PS_LAST + 1)
 
 
 def test_monitors_without_numba_give_the_same_events(tmp_path):
