@@ -151,7 +151,6 @@ def signal_learn(st, o, rms_tau_s, dt):
 
 signal_update_compiled = compiled_helper(signal_update,
                                          adaptive_lowpass=adaptive_lowpass_compiled)
-signal_reset_compiled = compiled_helper(signal_reset)
 signal_learn_compiled = compiled_helper(signal_learn)
 
 

@@ -24,7 +24,12 @@ from synthair_companion.compiled import HAVE_NUMBA, direct
 from synthair_companion.core.butterworth import MAX_FRACTION, butter2_coefficients
 from synthair_companion.monitors import detector_kernel as K
 from synthair_companion.monitors.config import AccelSection, Criterion, GnssSection
-from synthair_companion.monitors.criteria import SIGNAL_RMS_TAU_S, SIGNAL_WARMUP_S, Persistence
+from synthair_companion.monitors.criteria import (
+    SIGNAL_RMS_TAU_S,
+    SIGNAL_WARMUP_S,
+    Persistence,
+    signal_reset,
+)
 
 
 def _same_reading(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
@@ -100,11 +105,11 @@ def _kernel_config(lowpass_hz: float, high: Criterion, derivative: Criterion,
     return cfg
 
 
-def _reset_state(st: np.ndarray) -> None:
+def _reset_state(st) -> None:
     """``InnovationDetector.reset``: the low-pass restarts from the next value
     (criteria.signal_reset; the learnt RMS is kept) and the criteria start afresh."""
-    for name in ("primed", "have_prev", "have_prev_t", "derivative", "have_der_since",
-                 "have_high_since", "have_ok_since"):
+    signal_reset(st, 0)
+    for name in ("have_der_since", "have_high_since", "have_ok_since"):
         st[K.STATE[name]] = 0.0
 
 
