@@ -139,7 +139,8 @@ def direct(kernel):
     """``kernel``'s compiled entry point, once the kernel has been compiled for
     exactly one signature; else ``kernel`` itself. Calling the entry point skips the
     dispatcher's per-call typing of every argument (about 4 us a filter step at the
-    step kernel's fifty arguments). Its callers must pass the types of that one
+    step kernel's fifty arguments; at the monitors' 6-19 it saves nothing measurable,
+    and they call their dispatchers). Its callers must pass the types of that one
     signature: arrays of the dtype and layout they were compiled for (the pipeline's
     and the detectors' own buffers) and Python scalars; the first call, through the
     dispatcher, compiles or loads that signature."""

@@ -38,7 +38,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from synthair_companion.compiled import HAVE_NUMBA, direct
+from synthair_companion.compiled import HAVE_NUMBA
 from synthair_companion.monitors import pitot_compiled as PC
 from synthair_companion.monitors import pitot_kernel as K
 from synthair_companion.monitors.config import PitotSection
@@ -140,7 +140,7 @@ class PitotMonitor:
         self._rx = rx_s if rx_s is not None else t_s
         self._last_sample_t = t_s
         st = self._state
-        kernel = K.plain_sample_kernel if self.plain else direct(K.sample_kernel)
+        kernel = K.plain_sample_kernel if self.plain else K.sample_kernel
         if syn is None:
             args = (t_s, pitot_tas, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                     0.0)
@@ -152,11 +152,8 @@ class PitotMonitor:
                     0.0 if fz is None else 1.0, 0.0 if hover is None else hover,
                     0.0 if hover is None else 1.0, syn.course_span_deg)
             self.residual_mps = pitot_tas - syn.airspeed_mps
-        if kernel is K.sample_kernel:
-            # the dispatcher: this call compiles (or loads) the kernel's one signature,
-            # which must be all float64 (the entry point ``direct`` gives from then on
-            # converts ints and numpy scalars; compiled for an int, it would truncate)
-            args = tuple(float(a) for a in args)
+        # all float64: the kernel's one compiled signature (an int would compile another)
+        args = tuple(float(a) for a in args)
         code = kernel(st, self._config, self._buf, self._drift, self._drift_cfg, *args)
         if code < 0:
             if code != K.NEED_ROOM:
