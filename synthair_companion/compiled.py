@@ -8,16 +8,19 @@ is None, ``HAVE_NUMBA`` is False, and the callers take their uncompiled path
 ``direct`` hands out a compiled kernel's entry point.
 
 The compiled kernels are cached (``cache=True``) in a directory named by a hash of the
-package's sources (``_cache_dir``). numba checks a cached function against its own
-file's content only, and a kernel that calls a helper from another module (the pitot
-kernel calls ``monitors/drift.py``, ``butterworth.py``, ``glr.py``) would otherwise
-load its old compiled copy of a helper that has since changed.
+sources compiled code can come from (``_cache_dir``, ``_kernel_sources``): numba
+checks a cached function against its own file's content only, and a kernel that calls
+a helper from another module (the pitot kernel calls ``monitors/drift.py``,
+``butterworth.py``, ``glr.py``) would otherwise load its old compiled copy of a helper
+that has since changed. An edit elsewhere (the CLI, the daemon, a test) recompiles
+nothing.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import sys
 import types
@@ -55,10 +58,50 @@ def _can_make_executable() -> bool:
     return ok
 
 
+def _module_file(dotted: str) -> Path | None:
+    """The source file of a ``synthair_companion`` module, if it is one."""
+    parts = dotted.split(".")[1:]
+    base = PACKAGE.joinpath(*parts)
+    for path in (base.with_suffix(".py"), base / "__init__.py"):
+        if path.is_file():
+            return path
+    return None
+
+
+_IMPORT = re.compile(r"^\s*from (synthair_companion[\w.]*) import ([\w, ]*)|"
+                     r"^\s*import (synthair_companion[\w.]*)", re.M)
+
+
+def _kernel_sources() -> list[Path]:
+    """The sources compiled code can come from: every module that compiles functions
+    (``njit(`` or ``compiled_helper(`` in it) and the package modules those import,
+    recursively (glr.glr_evaluate is compiled into the pitot kernel). A text scan of
+    about 10 ms; tests/unit/test_compiled_cache.py holds it to the import graph."""
+    todo = []
+    for p in PACKAGE.rglob("*.py"):
+        data = p.read_bytes()
+        if p.name != "compiled.py" and (b"njit(" in data or b"compiled_helper(" in data):
+            todo.append(p)
+    seen: set[Path] = {Path(__file__).resolve()}
+    while todo:
+        path = todo.pop()
+        if path in seen:
+            continue
+        seen.add(path)
+        for m in _IMPORT.finditer(path.read_text(errors="ignore")):
+            module = m.group(1) or m.group(3)
+            names = [n.split(" as ")[0].strip() for n in (m.group(2) or "").split(",")]
+            for dotted in [module] + [f"{module}.{n}" for n in names if n]:
+                found = _module_file(dotted)
+                if found is not None and found not in seen:
+                    todo.append(found)
+    return sorted(seen)
+
+
 def _sources_hash() -> str:
-    """A hash of every Python source of the package (about 5 ms)."""
+    """A hash of the sources compiled code can come from (``_kernel_sources``)."""
     h = hashlib.sha256()
-    for path in sorted(PACKAGE.rglob("*.py")):
+    for path in _kernel_sources():
         h.update(str(path.relative_to(PACKAGE)).encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:16]

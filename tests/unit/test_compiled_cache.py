@@ -26,13 +26,54 @@ def test_the_cache_directory_is_named_by_the_sources_and_replaces_older_ones(
     assert compiled.os.environ["NUMBA_CACHE_DIR"] == str(target)
 
 
-def test_the_hash_changes_with_any_source(tmp_path, monkeypatch):
-    pkg = tmp_path / "pkg"
+def test_the_hash_follows_the_compiled_sources_only(tmp_path, monkeypatch):
+    pkg = tmp_path / "synthair_companion"
     (pkg / "sub").mkdir(parents=True)
-    (pkg / "a.py").write_text("x = 1\n")
-    (pkg / "sub" / "b.py").write_text("def f():\n    return 1\n")
+    (pkg / "compiled.py").write_text("")
+    (pkg / "kernel.py").write_text("from synthair_companion.sub import helper\n"
+                                   "k = njit(lambda x: helper.f(x))\n")
+    (pkg / "sub" / "helper.py").write_text("def f(x):\n    return 1\n")
+    (pkg / "cli.py").write_text("print('hello')\n")
     monkeypatch.setattr(compiled, "PACKAGE", pkg)
+    monkeypatch.setattr(compiled, "__file__", str(pkg / "compiled.py"))
     h0 = compiled._sources_hash()
     assert compiled._sources_hash() == h0
-    (pkg / "sub" / "b.py").write_text("def f():\n    return 2\n")
+    (pkg / "cli.py").write_text("print('hello again')\n")  # no compiled code
+    assert compiled._sources_hash() == h0
+    (pkg / "sub" / "helper.py").write_text("def f(x):\n    return 2\n")  # a callee
     assert compiled._sources_hash() != h0
+
+
+def test_the_hashed_sources_are_the_compiled_modules_and_their_imports():
+    """The text scan (compiled._kernel_sources) against the import graph parsed with
+    ast: the modules that call njit or compiled_helper, and every package module they
+    import, recursively."""
+    import ast
+
+    pkg = compiled.PACKAGE
+    seeds = set()
+    for path in pkg.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_bytes())):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+                    and node.func.id in ("njit", "compiled_helper")):
+                seeds.add(path)
+    closure, todo = set(), list(seeds)
+    while todo:
+        path = todo.pop()
+        if path in closure:
+            continue
+        closure.add(path)
+        for node in ast.walk(ast.parse(path.read_bytes())):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            else:
+                continue
+            for name in names:
+                if name.split(".")[0] == "synthair_companion":
+                    found = compiled._module_file(name)
+                    if found is not None:
+                        todo.append(found)
+    assert set(compiled._kernel_sources()) == closure | {pkg / "compiled.py"}
+    assert pkg / "monitors" / "glr.py" in closure  # compiled into the pitot kernel
