@@ -14,6 +14,22 @@ SITL_QUADPLANE = DATA / "arduplane_sitl_quadplane_wind4.tlog"
 SITL_VTOL = DATA / "arduplane_quadplane_sitl_vtol.tlog"
 #: The engine fails 116.3 s into the real flight (tests/data/README.md).
 ALFA_ENGINE_FAILURE_S = 116.3
+TOOLS = Path(__file__).resolve().parents[1] / "tools"
+
+
+def load_tool(name: str):
+    """A module of tools/ (not part of the run-time package: the peers' checks, the
+    accuracy tables), loaded once under its own name."""
+    import importlib.util
+    import sys
+
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, TOOLS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses resolve their types through it
+    spec.loader.exec_module(module)
+    return module
 
 
 def pytest_configure(config):

@@ -20,15 +20,16 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from synthair_companion.faults import parse_fault, rewrite_tlog
-from synthair_companion.mavlink.tlog import iter_tlog
-from synthair_companion.monitors.config import MonitorsSection
-from synthair_companion.monitors.peers import (
+from peers import (  # tools/peers.py, beside this script
     ArduPilotAirspeedHealth,
     Px4AirspeedValidator,
     peer_steps_from_run,
     run_peers,
 )
+
+from synthair_companion.faults import parse_fault, rewrite_tlog
+from synthair_companion.mavlink.tlog import iter_tlog
+from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile

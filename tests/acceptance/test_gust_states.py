@@ -266,15 +266,9 @@ def test_gusts_stay_out_of_the_gnss_innovations(tmp_path):
     innovations carry the gusts (about 1.4-2.3 m/s standard deviation against a
     GNSS good to 5 cm/s), the gust model's stay near the calm-air 0.1 m/s, and the
     forward-flight airspeed is closer to the truth."""
-    import importlib.util
-    import sys
-    from pathlib import Path
+    from conftest import load_tool
 
-    tool = Path(__file__).resolve().parents[2] / "tools" / "sim_accuracy.py"
-    spec = importlib.util.spec_from_file_location("sim_accuracy", tool)
-    sa = importlib.util.module_from_spec(spec)
-    sys.modules["sim_accuracy"] = sa
-    spec.loader.exec_module(sa)
+    sa = load_tool("sim_accuracy")
     tlog, truth = tmp_path / "m.tlog", tmp_path / "m.csv"
     simulate_to_files(SimConfig("vsqp-transition", seed=2, perturbation=0.0,
                                 unmodelled_effects=False), tlog, truth)

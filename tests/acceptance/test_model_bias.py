@@ -11,14 +11,11 @@ are for: a +-15 % coefficient error learnt in calm air.
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import assert_stays_spd, fd_jacobian
+from conftest import assert_stays_spd, fd_jacobian, load_tool
 
 from synthair_companion.core import ekf_kernels as K
 from synthair_companion.core import step_kernel
@@ -31,11 +28,7 @@ from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import Profile, load_profile
 from synthair_companion.sim import SimConfig, simulate_to_files
 
-_TOOL = Path(__file__).resolve().parents[2] / "tools" / "sim_accuracy.py"
-_spec = importlib.util.spec_from_file_location("sim_accuracy", _TOOL)
-sim_accuracy = importlib.util.module_from_spec(_spec)
-sys.modules["sim_accuracy"] = sim_accuracy
-_spec.loader.exec_module(sim_accuracy)
+sim_accuracy = load_tool("sim_accuracy")
 
 RNG = np.random.default_rng(21)
 

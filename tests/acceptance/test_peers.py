@@ -8,18 +8,18 @@ import math
 from collections.abc import Callable, Iterator
 
 import pytest
-from conftest import ALFA
+from conftest import ALFA, load_tool
 
 from synthair_companion.faults import rewrite_tlog
-from synthair_companion.monitors.peers import (
-    ArduPilotAirspeedHealth,
-    PeerStep,
-    Px4AirspeedValidator,
-    peer_steps_from_run,
-    run_peers,
-)
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
+
+_peers = load_tool("peers")
+ArduPilotAirspeedHealth = _peers.ArduPilotAirspeedHealth
+PeerStep = _peers.PeerStep
+Px4AirspeedValidator = _peers.Px4AirspeedValidator
+peer_steps_from_run = _peers.peer_steps_from_run
+run_peers = _peers.run_peers
 
 
 def flight(pitot: Callable[[float], float | None], t_end: float, dt: float = 0.02,

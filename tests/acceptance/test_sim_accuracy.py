@@ -21,19 +21,12 @@ be nearly exact; this guards the simulator's sensors, units and time base.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
+from conftest import load_tool
 
-_TOOL = Path(__file__).resolve().parents[2] / "tools" / "sim_accuracy.py"
-_spec = importlib.util.spec_from_file_location("sim_accuracy", _TOOL)
-sim_accuracy = importlib.util.module_from_spec(_spec)
-sys.modules["sim_accuracy"] = sim_accuracy  # dataclasses resolve types through it
-_spec.loader.exec_module(sim_accuracy)
+from synthair_companion.sim import SimConfig, simulate_to_files
 
-from synthair_companion.sim import SimConfig, simulate_to_files  # noqa: E402
+sim_accuracy = load_tool("sim_accuracy")
 
 
 def test_simulator_is_consistent_with_the_estimator(tmp_path):
