@@ -343,7 +343,7 @@ def _cusum_update_nb(st, cf, t_s, residual, sigma, learn):  # pragma: no cover -
 
 
 def _cusum_reset_nb(st):  # pragma: no cover - compiled
-    """``Cusum.reset``."""
+    """The CUSUM starts afresh: no baseline, both sums at zero."""
     st[C_HAVE_BASELINE] = 0.0
     st[C_G_POS] = 0.0
     st[C_G_NEG] = 0.0
