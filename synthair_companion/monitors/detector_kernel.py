@@ -163,7 +163,4 @@ if HAVE_NUMBA:
     _signal_learn = signal_learn_compiled
     update_kernel = njit(cache=True, nogil=True)(_update_nb)
 else:  # pragma: no cover - depends on the environment
-    _persist = persist
-    _signal_update = signal_update
-    _signal_learn = signal_learn
-    update_kernel = _update_nb
+    update_kernel = plain_update_kernel

@@ -831,31 +831,4 @@ if HAVE_NUMBA:
     _drift_settled = drift_settled_compiled
     sample_kernel = njit(cache=True, nogil=True)(_sample_nb)
 else:  # pragma: no cover - depends on the environment
-    _pmax = _pmax_nb
-    _pmin = _pmin_nb
-    _persist = _persist_nb
-    _held = _held_nb
-    _lowpass = _lowpass_nb
-    _signal_update = _signal_update_nb
-    _learn_noise = _learn_noise_nb
-    _cusum_update = _cusum_update_nb
-    _cusum_reset = _cusum_reset_nb
-    _glr_update = _glr_update_nb
-    _rls = _rls_nb
-    _lift_reference = _lift_reference_nb
-    _lift_update = _lift_update_nb
-    _lift_test = _lift_test_nb
-    _suspension = _suspension_nb
-    _dev_rms = _dev_rms_nb
-    _lr_sigma = _lr_sigma_nb
-    _sample_core = _sample_core_nb
-    _glr_reset = glr_reset
-    _glr_evaluate = _glr_evaluate_lists
-    _adaptive_lowpass = adaptive_lowpass
-    _persist_slots = persist
-    _held_slots = held
-    _sig_update = signal_update
-    _sig_learn = signal_learn
-    _drift_step = drift_step
-    _drift_settled = drift_settled
-    sample_kernel = _sample_nb
+    sample_kernel = plain_sample_kernel
