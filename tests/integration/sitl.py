@@ -115,6 +115,8 @@ class Sitl:
                                  self.params.get("SIM_WIND_DIR", 0.0))
         self._boot_s = 0.0
         self._listeners: list[Callable] = []
+        #: the autopilot's flight mode as its last HEARTBEAT reported it
+        self.custom_mode: int | None = None
 
     # -- process ---------------------------------------------------------------------
     def start(self) -> Sitl:
@@ -216,6 +218,8 @@ class Sitl:
             r.nvf.setdefault(m.name, []).append((now, m.value))
         elif t == "GLOBAL_POSITION_INT":
             r.alt_rel_m.append((now, m.relative_alt * 1e-3))
+        elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
+            self.custom_mode = m.custom_mode
         for fn in self._listeners:
             fn(m)
 
@@ -294,11 +298,21 @@ class Sitl:
         self.set_param("SIM_WIND_SPD", speed_mps)
         self.wind_ned = wind_ned(speed_mps, from_deg)
 
-    def set_mode(self, name: str) -> None:
-        mapping = self.mav.mode_mapping()
-        mode = mapping[name]
-        self.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE,
-                     mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
+    def set_mode(self, name: str, tries: int = 20) -> None:
+        """Change mode and wait for the HEARTBEAT to show it. A refusal is retried each
+        simulated second: ArduPlane refuses AUTO until its EKF has a position, which on
+        a loaded machine comes seconds later than on an idle one."""
+        mode = self.mav.mode_mapping()[name]
+        for _ in range(tries):
+            result = self.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE,
+                                  mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
+            if result == mavutil.mavlink.MAV_RESULT_ACCEPTED and self.run_for(
+                    3.0, until=lambda: self.custom_mode == mode):
+                return
+            self.run_for(1.0)
+        texts = [x[3] for x in self.rec.texts[-5:]]
+        raise RuntimeError(f"mode {name} refused {tries} times (last result {result}): "
+                           f"{texts}")
 
     def arm(self, force: bool = True) -> int:
         return self.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1,
@@ -307,17 +321,26 @@ class Sitl:
     def upload_mission(self, items: Iterable[tuple]) -> None:
         """``items``: (command, lat, lon, alt_rel, p1, p2, p3, p4); item 0 (home) added.
         A refusal before any item was asked for is retried: just after boot (``--wipe``)
-        the autopilot may answer MAV_MISSION_NO_SPACE while its storage initialises."""
+        the autopilot may answer MAV_MISSION_NO_SPACE while its storage initialises.
+        An accepted upload is read back (MISSION_COUNT) before it counts."""
         items = [(mavutil.mavlink.MAV_CMD_NAV_WAYPOINT, HOME[0], HOME[1], 0, 0, 0, 0, 0),
                  *items]
         for _ in range(10):
             acked, sent = self._upload(items)
             if acked == 0:
-                return
+                count = self._mission_count()
+                if count == len(items):
+                    return
+                raise RuntimeError(f"mission accepted but {count} of {len(items)} items kept")
             if sent:
                 raise RuntimeError(f"mission refused: MISSION_ACK type {acked}")
             self.run_for(1.0)
         raise RuntimeError(f"mission refused: MISSION_ACK type {acked}, 10 tries")
+
+    def _mission_count(self) -> int:
+        self.mav.mav.mission_request_list_send(1, 1, mavutil.mavlink.MAV_MISSION_TYPE_MISSION)
+        m = self.wait(lambda m: m.get_type() == "MISSION_COUNT", 10, "MISSION_COUNT")
+        return m.count
 
     def _upload(self, items: list[tuple]) -> tuple[int, set]:
         mav = self.mav.mav

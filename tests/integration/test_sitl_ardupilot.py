@@ -216,8 +216,11 @@ def test_quadplane_every_phase_no_false_alarm_and_blocked_pitot_replaced(tmp_pat
         s.upload_mission(_quadplane_mission(60))
         s.set_mode("AUTO")
         _arm(s)
-        s.run_for(10)  # lifting off
-        assert s.rec.alt_rel_m[-1][1] > 3
+        t_arm = s.boot_s
+        lifted = s.run_for(30, until=lambda: bool(s.rec.alt_rel_m)
+                           and s.rec.alt_rel_m[-1][1] > 3)
+        assert lifted, ("no VTOL takeoff", s.rec.texts[-10:])
+        s.run_for(max(0.0, t_arm + 10 - s.boot_s))  # climbing on, as a pilot would wait
         s.set_wind(4, 200, 0.5)
         s.run_for(6)
         # hover: QLOITER with the sticks centred, the wind changing meanwhile
