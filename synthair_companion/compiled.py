@@ -3,9 +3,10 @@
 A kernel is plain Python on floats and numpy arrays. Where numba can run, ``njit``
 compiles it (``njit(cache=True, nogil=True)(fn)``); where it cannot (not installed, or a
 sandbox that forbids executable memory: systemd ``MemoryDenyWriteExecute=yes``) ``njit``
-is None, ``HAVE_NUMBA`` is False, and the callers take their uncompiled path
-(tests/acceptance/test_hot_path_equivalence.py holds the two to float tolerance).
-``direct`` hands out a compiled kernel's entry point.
+is None, ``HAVE_NUMBA`` is False, and the very same functions run as plain Python.
+``jit_together`` compiles a module's kernels as one unit from their plain source, so
+no kernel is ever written twice (tests/acceptance/test_compiled_paths.py runs one log
+both ways).
 
 The compiled kernels are cached (``cache=True``) in a directory named by a hash of the
 sources compiled code can come from (``_cache_dir``, ``_kernel_sources``): numba
@@ -74,13 +75,15 @@ _IMPORT = re.compile(r"^\s*from (synthair_companion[\w.]*) import ([\w, ]*)|"
 
 def _kernel_sources() -> list[Path]:
     """The sources compiled code can come from: every module that compiles functions
-    (``njit(`` or ``compiled_helper(`` in it) and the package modules those import,
-    recursively (glr.glr_evaluate is compiled into the pitot kernel). A text scan of
+    (``njit(``, ``compiled_helper(`` or ``jit_together(`` in it) and the package
+    modules those import, recursively (glr.glr_evaluate is compiled into the pitot
+    kernel). A text scan of
     about 10 ms; tests/unit/test_compiled_cache.py holds it to the import graph."""
     todo = []
     for p in PACKAGE.rglob("*.py"):
         data = p.read_bytes()
-        if p.name != "compiled.py" and (b"njit(" in data or b"compiled_helper(" in data):
+        if p.name != "compiled.py" and (b"njit(" in data or b"compiled_helper(" in data
+                                        or b"jit_together(" in data):
             todo.append(p)
     seen: set[Path] = {Path(__file__).resolve()}
     while todo:
@@ -155,9 +158,16 @@ def _usable_njit():
 njit = _usable_njit()
 HAVE_NUMBA = njit is not None
 
-#: compiled functions that only other compiled kernels call (they are compiled into
+#: compiled functions the live path calls from compiled kernels only (compiled into
 #: their callers; the daemon's warm-up, service/warmup.py, need not reach them)
 HELPERS: set = set()
+#: each plain function compiled so far -> its compiled copy
+_COMPILED: dict = {}
+
+
+def compiled_of(fn):
+    """The compiled copy of the plain function ``fn`` (None if it has none)."""
+    return _COMPILED.get(fn)
 
 
 def compiled_helper(fn, **callees):
@@ -167,34 +177,39 @@ def compiled_helper(fn, **callees):
     a global when it compiles; Python when it calls)."""
     if njit is None:
         return None
+    plain = fn
     if callees:
         fn = types.FunctionType(fn.__code__, {**fn.__globals__, **callees}, fn.__name__,
                                 fn.__defaults__, fn.__closure__)
     d = njit(cache=True, nogil=True)(fn)
     HELPERS.add(d)
+    _COMPILED[plain] = d
     return d
 
 
-_DIRECT: dict[object, object] = {}
-
-
-def direct(kernel):
-    """``kernel``'s compiled entry point, once the kernel has been compiled for
-    exactly one signature; else ``kernel`` itself. Calling the entry point skips the
-    dispatcher's per-call typing of every argument (about 4 us a filter step at the
-    step kernel's fifty arguments; at the monitors' 6-19 it saves nothing measurable,
-    and they call their dispatchers). Its callers must pass the types of that one
-    signature: arrays of the dtype and layout they were compiled for (the pipeline's
-    and the detectors' own buffers) and Python scalars; the first call, through the
-    dispatcher, compiles or loads that signature."""
-    fn = _DIRECT.get(kernel)
-    if fn is not None:
-        return fn
-    overloads = getattr(kernel, "overloads", None)
-    if not overloads or len(overloads) != 1:
-        return kernel
-    fn = getattr(next(iter(overloads.values())), "entry_point", None)
-    if not callable(fn):
-        return kernel
-    _DIRECT[kernel] = fn
-    return fn
+def jit_together(ns: dict, names: tuple[str, ...], entries: tuple[str, ...] = ()) -> dict:
+    """Compile the plain functions ``ns[name]`` (a module's ``globals()``) as one unit,
+    the one-source rule made mechanical: each compiled copy resolves its globals in a
+    copy of ``ns`` where these names, and every plain function compiled before (by
+    this or :func:`compiled_helper`, in any module), are their compiled copies. The
+    plain functions in ``ns`` are untouched: without numba they are what runs, calling
+    each other. Returns name -> compiled function ({} without numba); those not in
+    ``entries`` (what the live path calls from Python) count as :data:`HELPERS`."""
+    if njit is None:
+        return {}
+    scope = dict(ns)
+    for key, value in ns.items():
+        if isinstance(value, types.FunctionType) and value in _COMPILED:
+            scope[key] = _COMPILED[value]
+    out = {}
+    for name in names:
+        fn = ns[name]
+        copy = types.FunctionType(fn.__code__, scope, fn.__name__, fn.__defaults__,
+                                  fn.__closure__)
+        d = njit(cache=True, nogil=True)(copy)
+        scope[name] = d
+        out[name] = d
+        _COMPILED[fn] = d
+        if name not in entries:
+            HELPERS.add(d)
+    return out

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from synthair_companion.core import samples as S
-from synthair_companion.core.pipeline import Pipeline, SampleFront, StepResult, _plausible
+from synthair_companion.core.pipeline import Pipeline, SampleFront, StepResult, plausible
 from synthair_companion.core.synchroniser import StepInputs
 from synthair_companion.mavlink.decode import Decoder
 from synthair_companion.mavlink.tlog import (
@@ -323,14 +323,14 @@ class _FrontRun:
             for s in samples:
                 t = type(s)
                 if t is S.ImuSample:
-                    if not _plausible(s):
+                    if not plausible(s):
                         append(_REJECTED_EVENT)
                         continue
                     inputs = imu_sample(s)
                     if inputs is not None:
                         append((_STEP, inputs, takeoff.in_air, sync.last_velocity))
                 elif t in quiet:
-                    if _plausible(s):
+                    if plausible(s):
                         feed(s)
                     else:
                         append(_REJECTED_EVENT)
@@ -343,7 +343,7 @@ class _FrontRun:
         if isinstance(s, S.ReferenceWindSample):
             append((_WIND, s.wind_ned_mps))
             return
-        if not _plausible(s):
+        if not plausible(s):
             append(_REJECTED_EVENT)
             return
         if isinstance(s, S.VelocitySample):

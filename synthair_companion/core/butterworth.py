@@ -16,8 +16,8 @@ from synthair_companion.compiled import HAVE_NUMBA, compiled_helper
 
 # The one source of the filter: the design, the biquad step and its priming, and the
 # adaptive scalar low-pass on a state block, plain Python on floats. The compiled
-# kernels (step_kernel, pitot_kernel, detector_kernel) call the compiled versions of
-# these very functions; the objects below call them uncompiled.
+# kernels (ekf_step, pitot_kernel, detector_kernel) call the compiled versions of
+# these very functions; uncompiled, they call these.
 
 
 def butter2_design(cutoff_hz: float, rate_hz: float) -> tuple[float, float, float, float,
@@ -122,116 +122,3 @@ def butter2_coefficients(cutoff_hz: float, rate_hz: float) -> tuple[np.ndarray, 
         raise ValueError(f"cutoff {cutoff_hz} Hz must be in (0, {rate_hz / 2}) Hz")
     b0, b1, b2, a1, a2 = butter2_design(cutoff_hz, rate_hz)
     return np.array((b0, b1, b2)), np.array((1.0, a1, a2))
-
-
-class Butter2:
-    """Direct form II transposed biquad over ``n`` channels.
-
-    ``cutoff_hz=None`` makes it a pass-through (prefilter disabled). The first sample
-    initialises the state at steady state so the output does not start from zero.
-    """
-
-    __slots__ = ("b", "a", "z1", "z2", "primed", "enabled", "_c", "_own_arrays")
-
-    def __init__(self, n: int, cutoff_hz: float | None, rate_hz: float):
-        self.enabled = cutoff_hz is not None
-        if self.enabled:
-            self.b, self.a = butter2_coefficients(cutoff_hz, rate_hz)
-            self._c = (*(float(c) for c in self.b), float(self.a[1]), float(self.a[2]))
-        self.z1 = np.zeros(n)
-        self.z2 = np.zeros(n)
-        self.primed = False
-        self._own_arrays = False  # z1, z2 are arrays state_arrays() made
-
-    def reset(self) -> None:
-        self.primed = False
-
-    def filter_values(self, x: list[float]) -> list[float]:
-        """The filter on a list of floats, channel by channel (``biquad_step``)."""
-        if not self.enabled:
-            return list(x)
-        b0, b1, b2, a1, a2 = self._c
-        if not self.primed:
-            primed = [biquad_prime(b1, b2, a1, a2, v) for v in x]
-            self.z1 = [p[0] for p in primed]
-            self.z2 = [p[1] for p in primed]
-            self.primed = True
-            self._own_arrays = False
-        z1, z2 = self.z1, self.z2
-        if type(z1) is np.ndarray:  # the state the compiled step left
-            z1, z2 = z1.tolist(), z2.tolist()
-        out = [biquad_step(b0, b1, b2, a1, a2, z1[i], z2[i], xi) for i, xi in enumerate(x)]
-        self.z1 = [o[1] for o in out]
-        self.z2 = [o[2] for o in out]
-        self._own_arrays = False
-        return [o[0] for o in out]
-
-
-    def state_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """The state as contiguous float64 arrays (the compiled filter step,
-        ``step_kernel``, updates them in place): the same filter as
-        :meth:`filter_values`, whose lists are copied once."""
-        if not self._own_arrays:
-            self.z1 = np.array(self.z1, dtype=np.float64).ravel()
-            self.z2 = np.array(self.z2, dtype=np.float64).ravel()
-            self._own_arrays = True
-        return self.z1, self.z2
-
-
-class _LearntRate:
-    """``learn_rate`` on its own four slots: ``update`` says when the filter must be
-    (re)designed."""
-
-    __slots__ = ("_st",)
-
-    def __init__(self):
-        self._st = [0.0] * (LP_HAVE_RATE + 1)
-
-    @property
-    def rate_hz(self) -> float | None:
-        return self._st[LP_RATE] if self._st[LP_HAVE_RATE] != 0.0 else None
-
-    def update(self, dt: float) -> bool:
-        return learn_rate(self._st, 0, dt)
-
-
-class AdaptiveButter2:
-    """A Butter2 whose sample rate is learnt from the sample intervals.
-
-    The rate is a slow running mean of 1/dt (so it is deterministic and stable); the
-    filter is redesigned only when it moves by more than 20 %. The cutoff is capped at
-    ``max_fraction`` of the rate (a 5 Hz cutoff cannot run on a 10 Hz stream).
-    """
-
-    __slots__ = ("n", "cutoff_hz", "max_fraction", "_rate", "_f")
-
-    def __init__(self, n: int, cutoff_hz: float | None, max_fraction: float = MAX_FRACTION):
-        self.n = n
-        self.cutoff_hz = cutoff_hz
-        self.max_fraction = max_fraction
-        self._rate = _LearntRate()
-        self._f: Butter2 | None = None
-
-    @property
-    def rate_hz(self) -> float | None:
-        return self._rate.rate_hz
-
-    def reset(self) -> None:
-        if self._f is not None:
-            self._f.reset()
-
-    def filter_values(self, x: list[float], dt: float) -> list[float]:
-        """The filter of ``design(dt)`` on a list of floats (Butter2.filter_values)."""
-        return self.design(dt).filter_values(x)
-
-    def design(self, dt: float) -> Butter2:
-        """The filter for a sample ``dt`` after the previous one: the rate learnt and
-        the filter redesigned when it moved (what ``filter_values`` runs; the compiled filter
-        step, ``step_kernel``, runs the filter itself)."""
-        if self._rate.update(dt):
-            rate = self._rate.rate_hz
-            fc = self.cutoff_hz
-            if fc is not None:
-                fc = min(fc, self.max_fraction * rate)
-            self._f = Butter2(self.n, fc, rate)
-        return self._f

@@ -1,109 +1,81 @@
 """The synthetic air data EKF (paper Section V and Appendix B, Eq. 42-57).
 
 State  x = [u, v, w, mu_n, mu_e, mu_d]  (body FRD air velocity [m/s], NED wind [m/s]),
-       optionally followed by model-bias states b_i [m/s^2], one per body axis i listed
-       in ``bias_axes`` (opt-in per profile, ``NoiseSection.q_model_bias``), then
-       optionally by north and east gust states g_n, g_e [m/s] (``gust_axes`` (0, 1),
-       opt-in, ``NoiseSection.gust_sigma_mps``): the wind is then mu + (g_n, g_e, 0),
-       a slowly varying mean plus a Gauss-Markov gust
+       optionally followed by model-bias states b_i [m/s^2], one per body axis i in
+       ``bias_axes`` (``NoiseSection.q_model_bias``), then optionally by north and east
+       gust states g_n, g_e [m/s] (``gust_axes`` (0, 1), ``NoiseSection.gust_sigma_mps``):
+       the wind is then mu + (g_n, g_e, 0), a slowly varying mean plus a gust
 Inputs   accelerometer a (specific force, FRD) [m/s^2], gyro omega [rad/s], attitude
          R_Eb, and the force model's actuator inputs.
-Measurements (any subset per step)
+Measurements (any subset per step; ``ekf_step``)
   * GNSS NED velocity, Eq. 2:  V^E = R_Eb [u v w]^T + mu  (+ g_j on a gust axis j)
   * model specific force, Eq. 30-32:  a_m = F(u, v, w, inputs) / m, per body axis;
-    with a bias state on axis i:  a_i = F_i(u, v, w, inputs) / m + g(Lambda) b_i,
-    g = sin^2(Lambda) (``pipeline.model_bias_gain``; Lambda the wing skew)
+    with a bias state on axis i:  a_i = F_i(u, v, w, inputs) / m + sin^2(Lambda) b_i
   * zero sideslip pseudo-measurement (kinematic variant):  v = 0
+  * zero vertical wind prior:  mu_d = 0
 
 Prediction, Eq. 3-4 with constant omega and b = R_bE g + a over the step, solved
 exactly rather than by the Euler step of Eq. 51:
 
   v(t + dt) = exp(-[omega]x dt) v(t) + Gamma b,   Gamma = int_0^dt exp(-[omega]x s) ds
-  mu(t + dt) = mu(t)
-  b_i(t + dt) = b_i(t)      (random walk: E[(b_i(t + dt) - b_i(t))^2] = q_b,i dt)
-  with gust states g = (g_n, g_e): the wind is mu + E g (E = [e_n e_e]), and
-
+  mu(t + dt) = mu(t),  b_i(t + dt) = b_i(t)   (random walks: q_wind dt, q_b dt)
   g(t + dt) = phi_g g(t) + n,   phi_g = exp(-V dt / L_g),   E[n n^T] = q_g I,
                                 q_g = sigma_g^2 (1 - phi_g^2)
-  v(t + dt) = ... + (1 - phi_g) C g(t) - C n,   C = R_Eb^T E
+  v(t + dt) = ... + (1 - phi_g) C g(t) - C n,   C = R_Eb^T [e_n e_e]
 
-so the state transition Jacobian F = blockdiag(exp(-[omega]x dt), I) is exact without
-gust states. With them F has the rows v: [Phi - (C g) (d phi_g/dv)^T, 0, 0, (1 - phi_g) C]
-and g: [g (d phi_g/dv)^T, 0, 0, phi_g I] (d phi_g / dv = -phi_g dt v / (L_g |v|),
-zero where V = max(|v|, V_min) is floored) and Q the noise n on g and -C n on v.
+so F = blockdiag(exp(-[omega]x dt), I) is exact without gust states. With them F has
+the rows v: [Phi - (C g) (d phi_g/dv)^T, 0, 0, (1 - phi_g) C] and
+g: [g (d phi_g/dv)^T, 0, 0, phi_g I] (d phi_g / dv = -phi_g dt v / (L_g |v|), zero
+where V = max(|v|, V_min) is floored). The gust is a first-order Gauss-Markov process
+(Dryden, frozen turbulence; Wenz & Johansen Eq. 11-15) that changes the air velocity,
+not the ground velocity: when it decays or is driven the air velocity takes the
+opposite change, so R_Eb v + mu + E g, what GNSS measures, stays as the accelerometer
+integrated it. Why the gust and model-bias states exist, and what they were measured
+to do: docs/accuracy.md.
 
-The gust states (opt-in, ``NoiseSection.gust_sigma_mps``). The wind random walk
-q_wind is sized for a mean wind that drifts over minutes. Dryden turbulence (Wenz &
-Johansen Eq. 11-15, MIL-F-8785C low altitude) is a first-order Gauss-Markov process
-per axis with standard deviation sigma_g (about 2.2 m/s horizontally in moderate
-turbulence at 50 m) and correlation time L_g / V (L_g = 200 m: 10 s at 20 m/s), and
-the discrete form above is exact for any step. As a random walk that is
-2 sigma_g^2 / tau = 1 (m/s)^2/s, four orders above q_wind. A gust changes the air
-velocity, not the ground velocity: the accelerometer does not see it, only the
-force model does. Hence the coupling: when the gust decays or is driven, the air
-velocity takes the opposite change, and R_Eb v + mu + E g, what GNSS measures, is
-left as the accelerometer integrated it. With only the slow wind the force model's
-view of each gust moves the air velocity and, with it, the ground velocity between
-fixes (on a simulated moderate-turbulence VSQP flight with the true model the
-6-state filter's horizontal GNSS innovations have 1.4-2.3 m/s standard deviation and
-0.6-0.9 m/s mean; with the gust states 0.09 m/s, the calm-air value). There is no
-vertical gust state: the vertical-wind prior (``NoiseSection.r_vertical_wind``) stands
-for vertical gusts, and a vertical wind random walk fast enough for them
-(q_wind_d = 0.04 (m/s)^2/s) left the simulated VSQP airspeed error as it was.
+Process noise (Eq. 36, 48): accelerometer noise enters v directly; gyro noise as
+v x w_omega (L_omega = [v]x). The update is the Joseph form
+P = (I - KH) P (I - KH)^T + K R K^T, symmetrised (the public C++ port's plain
+(I - KH) P is one of the defects listed in vsqp_model.md).
 
-The model-bias states (opt-in, off in every shipped profile). The force model's
-coefficients are identified on one airframe and flight; on another they are wrong by
-some percent, and a coefficient error is a specific-force error: with the VSQP's
-coefficients perturbed +-15 % the pusher's K1 RPM^2 term alone is off by up to 5 N at
-cruise (0.7 m/s^2 on a_x), which the filter, trusting a_x = F_x(u)/m, turns into an
-airspeed error of that over |dF_x/du|/m = 0.35 1/s. b_i carries that error as a slowly
-varying offset of the model. It is observable only through the kinematics: GNSS
-velocity V = R_Eb v + mu over changes of heading (turns) separates the air velocity
-from a slowly varying wind, and then a_i - F_i(v)/m is g b_i; in straight flight
-(v, mu, b) share one unobserved direction. That holds while the wind is what the
-random walk says it is. In turbulence it is not: a gust is a change of mu that only
-the model sees, and a bias absorbs gusts the way the wind state would. On simulated
-VSQP flights (``vsqp-transition``, +-15 % coefficients, q_b = 1e-6 (m/s^2)^2/s on
-a_x) it cuts the forward-flight RMS error of the worst seeds from 2.0 to 0.3 m/s
-without turbulence and from 1.7-2.1 to 0.6-0.7 m/s in light Dryden turbulence (a seed
-whose model was nearly right gets worse, 0.45 to 0.8 m/s), but makes every seed
-worse in moderate turbulence (sigma_u 2.2 m/s, L_u 200 m): there the gusts alone put
-an ideal batch fit of a constant airspeed offset over a whole forward-flight phase
-off by about 0.75 m/s RMS (up to 1.35 m/s), and the filter's bias wanders further.
-With the gust states as well it is worse still (forward 3.6-5.7 m/s over seeds 1-12;
-even with the true model, seed 2, the bias leaves zero in the transition, where the
-a_z innovation reaches 4.8 m/s^2 as the skew passes 60-76 deg, and the gusts, which
-share its along-track direction in straight flight, then hold it there).
-
-Process noise (Eq. 36, Eq. 48): accelerometer noise enters v directly; gyro noise
-enters as v x w_omega, i.e. L_omega = [v]x. The update uses the Joseph form
-P = (I - KH) P (I - KH)^T + K R K^T, then symmetrises (the public C++ port's plain
-(I - KH)P is one of the defects listed in vsqp_model.md).
-
-The per-step algebra runs in the compiled kernels of ``ekf_kernels`` (numba) when
-numba is installed, else in their numpy equivalents: the same numbers either way.
+:class:`AirDataEkf` holds x, P and what is fixed for the filter; a step is one call of
+``ekf_step.step_kernel`` (the algebra in ``ekf_kernels``), compiled or plain.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from synthair_companion.core import ekf_step as E
 from synthair_companion.core.ekf_kernels import (
     GRAVITY_MPS2,
+    GUST_AT,
     MAX_BIAS_STATES,
-    all_finite,
+    PREDICT_PARAMS,
+    all_finite_kernel,
+    ikk2,
     outputs_kernel,
     predict_kernel,
-    quad_forms,
     rodrigues_coefficients,
     update_kernel,
-    update_packed_kernel,
 )
+from synthair_companion.core.ekf_step import MEAS_NAMES, N_CONSTS, step_kernel
+from synthair_companion.core.frames import Mat3
+from synthair_companion.models.force_model import N_PARAMS, ForceModel, pack_params
 
-__all__ = ["GRAVITY_MPS2", "AirDataEkf", "Noise", "rotation_integrals", "skew3"]
+__all__ = ["GRAVITY_MPS2", "MEAS_NAMES", "AirDataEkf", "Noise", "StepOptions", "StepOutcome",
+           "rotation_integrals", "skew3"]
+
+#: Variance inflation of an excluded (faulty) measurement, reported in the innovation
+#: covariance so monitors see how uncertain the estimate became.
+EXCLUDED_R_GAIN = 1e4
+#: Time constant of the running accelerometer-noise estimate [s].
+ACCEL_NOISE_TAU_S = 2.0
+#: The prefilter's cutoff is capped at this fraction of the step rate (0.4 fs keeps
+#: the bilinear transform well-behaved).
+MAX_CUTOFF_FRACTION = 0.4
 
 
 def skew3(x: np.ndarray | tuple[float, float, float]) -> np.ndarray:
@@ -119,21 +91,14 @@ def rotation_integrals(
     With K = [omega]x, K^2 = omega omega^T - |omega|^2 I, so
     Phi   = I - a K + b K^2,   a = sin(th)/|w|,  b = (1 - cos th)/|w|^2,
     Gamma = dt I - b K + c K^2, c = (dt - sin(th)/|w|)/|w|^2,   th = |w| dt;
-    for small th the Taylor series of a, b, c are used.
+    for small th the Taylor series of a, b, c are used (what ``predict`` computes).
     """
-    wx, wy, wz = gyro
+    wx, wy, wz = (float(g) for g in gyro)
     a, b, c, wn2 = rodrigues_coefficients(wx, wy, wz, dt)
-    return _i_k_k2(1.0, a, b, wx, wy, wz, wn2), _i_k_k2(dt, b, c, wx, wy, wz, wn2)
-
-
-def _i_k_k2(d, a, b, wx, wy, wz, wn2) -> np.ndarray:
-    """d I - a K + b K^2 for K = [w]x."""
-    e = d - b * wn2
-    return np.array((
-        (e + b * wx * wx, a * wz + b * wx * wy, -a * wy + b * wx * wz),
-        (-a * wz + b * wy * wx, e + b * wy * wy, a * wx + b * wy * wz),
-        (a * wy + b * wz * wx, -a * wx + b * wz * wy, e + b * wz * wz),
-    ))
+    phi, gam = np.empty((3, 3)), np.empty((3, 3))
+    ikk2(phi, 1.0, a, b, wx, wy, wz, wn2)
+    ikk2(gam, dt, b, c, wx, wy, wz, wn2)
+    return phi, gam
 
 
 @dataclass(frozen=True, slots=True)
@@ -156,17 +121,53 @@ class Noise:
     gust_min_speed_mps: float = 1.0
 
 
-class AirDataEkf:
-    """6-state EKF (plus one model-bias state per axis in ``bias_axes``, body axis
-    indices 0-2 for x, y, z, in state order after the wind, then with ``gust_axes``
-    (0, 1) the north and east gust states). Owns only x and P; the pipeline
-    decides what to fuse."""
+@dataclass(frozen=True, slots=True)
+class StepOptions:
+    """What a step does besides the noise (settings.profile.FilterSection)."""
 
-    __slots__ = ("x", "P", "_noise", "_qa_diag", "_qg_diag", "_qw_diag", "_qb_diag",
-                 "_gust_prm", "_ref_hz", "accel_var_floor", "bias_axes", "gust_axes", "n")
+    #: zero-sideslip variance [(m/s)^2] (None: no pseudo-measurement), fused only
+    #: while the prior airspeed is at least ``sideslip_min_airspeed_mps`` (wing-borne)
+    r_sideslip: float | None = None
+    sideslip_min_airspeed_mps: float = 0.0
+    #: the GNSS outlier gate: max(gate_min, gate_sigma sqrt(tr S)) [m/s]
+    gnss_gate_min_mps: float = 5.0
+    gnss_gate_sigma: float = 5.0
+    #: a fix older than this [s] is carried forward by at most this much
+    staleness_s: float = 0.5
+    prefilter_hz: float | None = 5.0
+    adaptive_accel_noise: bool = False
+    #: the zero-vertical-wind prior's variance [(m/s)^2] (None: none)
+    r_vertical_wind: float | None = None
+    #: Eq. 38 on the a_z row (and the vertical-wind prior handing over to it)
+    az_schedule: bool = False
+
+
+@dataclass(slots=True)
+class StepOutcome:
+    """What one step fused and reported, and the outputs (``ekf_step`` layout)."""
+
+    #: the fused measurement names, in fusion order
+    fused: tuple[str, ...]
+    #: name -> (innovation, innovation variance), fused first then reported-only
+    diag: dict[str, tuple[float, float]]
+    gnss_gated: bool
+    #: [|v|, sigma, finite, u, v, w, mu_n, mu_e, mu_d, P_mu diagonal (3)]
+    outputs: list[float]
+    alpha_deg: float
+    beta_deg: float
+
+
+class AirDataEkf:
+    """The EKF: x and P (6 states, plus one model-bias state per axis in ``bias_axes``,
+    body axes 0-2, then with ``gust_axes`` (0, 1) the north and east gust states), the
+    constants of its step and the step's own state (prefilter, vibration noise)."""
+
+    __slots__ = ("x", "P", "_noise", "bias_axes", "gust_axes", "n", "model", "options",
+                 "consts", "fs", "_fm_prm", "_inp", "_res")
 
     def __init__(self, noise: Noise, bias_axes: tuple[int, ...] = (),
-                 gust_axes: tuple[int, ...] = ()):
+                 gust_axes: tuple[int, ...] = (), *, model: ForceModel | None = None,
+                 options: StepOptions | None = None):
         if len(bias_axes) > MAX_BIAS_STATES or any(a not in (0, 1, 2) for a in bias_axes):
             raise ValueError(f"bias_axes must be up to 3 body axes 0-2, not {bias_axes}")
         if tuple(gust_axes) not in ((), (0, 1)):
@@ -177,9 +178,13 @@ class AirDataEkf:
         self.gust_axes = tuple(int(a) for a in gust_axes)
         #: state dimension
         self.n = 6 + len(self.bias_axes) + len(self.gust_axes)
+        self.model = model
+        self.options = options if options is not None else StepOptions()
+        self.fs = np.zeros(E.FS_SIZE)
+        self._fm_prm = pack_params(model) if model is not None else np.zeros(N_PARAMS)
+        self._inp = np.zeros(E.N_INP)
+        self._res = np.zeros(E.RESULT_SIZE)
         self.noise = noise
-        #: per-axis lower bound on the accelerometer variance (adaptive, see pipeline)
-        self.accel_var_floor: np.ndarray | tuple[float, float, float] | None = None
         self.x = np.zeros(self.n)
         self.P = np.eye(self.n)
 
@@ -199,141 +204,169 @@ class AirDataEkf:
 
     @noise.setter
     def noise(self, noise: Noise) -> None:
-        # the diagonals as floats, once (the prediction reads them every step)
-        self._noise = noise
-        self._qa_diag = tuple(float(q) for q in noise.q_accel)
-        self._qg_diag = tuple(float(q) for q in noise.q_gyro)
-        self._qw_diag = tuple(float(q) for q in noise.q_wind)
         qb = noise.q_model_bias
         if self.bias_axes and qb is None:
             raise ValueError("a filter with model-bias states needs noise.q_model_bias")
-        # per bias state, padded with zeros to MAX_BIAS_STATES (predict's layout)
-        qbs = [float(qb[a]) for a in self.bias_axes]
-        self._qb_diag = tuple(qbs + [0.0] * (MAX_BIAS_STATES - len(qbs)))
         if self.gust_axes and not (noise.gust_sigma_mps > 0.0 and noise.gust_length_m > 0.0):
             raise ValueError("a filter with gust states needs noise.gust_sigma_mps and "
                              "gust_length_m > 0")
-        # ekf_kernels.PREDICT_PARAMS from GUST_AT: n_g, 1 / L_g, sigma_g^2, V_min
-        self._gust_prm = ((float(len(self.gust_axes)), 1.0 / float(noise.gust_length_m),
-                           float(noise.gust_sigma_mps) ** 2, float(noise.gust_min_speed_mps))
-                          if self.gust_axes else (0.0, 0.0, 0.0, 1.0))
-        self._ref_hz = float(noise.reference_rate_hz)
+        self._noise = noise
+        self.consts = self._constants()
+
+    def _constants(self) -> np.ndarray:
+        """``ekf_step.CONSTS`` of this filter."""
+        n, o, m = self._noise, self.options, self.model
+        axes = m.axes if m is not None else (False, False, False)
+        qbs = [float(n.q_model_bias[a]) for a in self.bias_axes]
+        gust = ((float(len(self.gust_axes)), 1.0 / float(n.gust_length_m),
+                 float(n.gust_sigma_mps) ** 2, float(n.gust_min_speed_mps))
+                if self.gust_axes else (0.0, 0.0, 0.0, 1.0))
+        if o.r_vertical_wind is None:
+            vw_mode = 0.0
+        elif m is None or not axes[2]:
+            vw_mode = 1.0  # only the prior separates w from mu_d
+        else:
+            vw_mode = 2.0 if o.az_schedule else 0.0  # a_z alone separates them
+        c = np.array((
+            *(float(r) for r in n.r_gnss), o.gnss_gate_min_mps, o.gnss_gate_sigma,
+            *(float(r) for r in n.r_accel_model), *(1.0 if a else 0.0 for a in axes),
+            -1.0 if o.r_sideslip is None else o.r_sideslip, EXCLUDED_R_GAIN,
+            *(float(q) for q in n.q_accel), *(float(q) for q in n.q_gyro),
+            *(float(q) for q in n.q_wind), float(n.reference_rate_hz),
+            float(n.reference_rate_hz), ACCEL_NOISE_TAU_S,
+            *(float(self.bias_state(i)) for i in range(3)),
+            *(qbs + [0.0] * (MAX_BIAS_STATES - len(qbs))),
+            *(float(self.gust_state(i)) for i in range(3)), *gust,
+            -1.0 if o.prefilter_hz is None else o.prefilter_hz, MAX_CUTOFF_FRACTION,
+            1.0 if o.adaptive_accel_noise else 0.0,
+            vw_mode, o.r_vertical_wind or 0.0,
+            1.0 if o.az_schedule and m is not None else 0.0), dtype=float)
+        assert len(c) == N_CONSTS
+        return c
 
     # -- initial conditions (paper V.C) -------------------------------------------
     def initialise(self, vel_body_mps: np.ndarray, p0_velocity: float, wind_var: np.ndarray,
-                   bias_var: float = 0.0):
+                   bias_var: float = 0.0) -> None:
         """Body velocity as given (zero in the paper), wind zero; P0 identity-like with
         the wind variances set to their process noise value (paper V.C). Model biases
         zero with variance ``bias_var`` [(m/s^2)^2]; gusts zero with their stationary
-        variance sigma_g^2."""
+        variance sigma_g^2. The prefilter primes again on the next step."""
         self.x = np.zeros(self.n)
         self.x[:3] = vel_body_mps
+        gust_var = self.consts[E.C_GUST + 2]
         self.P = np.diag(np.concatenate((np.full(3, p0_velocity), wind_var,
                                          np.full(len(self.bias_axes), bias_var),
-                                         np.full(len(self.gust_axes), self._gust_prm[2]))))
+                                         np.full(len(self.gust_axes), gust_var))))
+        self.fs[E.FS_PRIMED] = 0.0
 
-    # -- prediction ------------------------------------------------------------------
-    def predict(
-        self,
-        dt: float,
-        accel: np.ndarray,
-        gyro: tuple[float, float, float],
-        r_eb: np.ndarray,
-        wind_q_gain: float = 1.0,
-    ) -> None:
-        """Eq. 3-4 over dt [s]; Eq. 52 with F exact and Q scaled with dt.
+    # -- one step ----------------------------------------------------------------------
+    def step(self, dt: float, wind_q_gain: float, raw: tuple[float, ...], r_eb: Mat3,
+             vel: tuple[float, float, float, float | None, float] | None, *,
+             do_model: bool, exclude_bits: int, prior_allowed: bool) -> StepOutcome | None:
+        """One step (``ekf_step``): ``raw`` the accel, gyro, pusher and hover RPM and
+        skew before the prefilter; ``vel`` a GNSS fix (vn, ve, vd, accuracy or None,
+        age [s]) or None; ``do_model`` the model's inputs are all there;
+        ``exclude_bits`` bit k leaves out MEAS_NAMES[k]; ``prior_allowed`` False on the
+        step that starts the filter. None if the update was numerically singular."""
+        o = self.options
+        x = self.x
+        sideslip_on = True
+        if o.sideslip_min_airspeed_mps > 0.0:  # wing-borne as of the step's prior
+            u, v, w = x[0], x[1], x[2]
+            sideslip_on = u * u + v * v + w * w >= o.sideslip_min_airspeed_mps ** 2
+        if vel is None:
+            fix = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        else:
+            acc = vel[3]
+            have_acc = acc is not None and acc > 0
+            fix = (1.0, vel[0], vel[1], vel[2], 1.0 if have_acc else 0.0,
+                   float(acc**2) if have_acc else 0.0,
+                   max(0.0, min(vel[4], o.staleness_s)))
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = r_eb
+        inp = self._inp
+        inp[:] = (dt, wind_q_gain, *raw, r00, r01, r02, r10, r11, r12, r20, r21, r22, *fix,
+                  1.0 if do_model and self.model is not None else 0.0, exclude_bits,
+                  1.0 if sideslip_on else 0.0, 1.0 if prior_allowed else 0.0)
+        res = self._res
+        step_kernel(x, self.P, self.consts, self.fs, self._fm_prm, inp, res)
+        out = res.tolist()
+        if out[0] != 0.0:
+            return None
+        nf, ne = int(out[2]), int(out[3])
+        diag: dict[str, tuple[float, float]] = {}
+        names = []
+        k = 4
+        for _ in range(nf):
+            nm = MEAS_NAMES[int(out[k])]
+            diag[nm] = (out[k + 1], out[k + 2])
+            names.append(nm)
+            k += 3
+        for _ in range(ne):
+            diag[MEAS_NAMES[int(out[k])]] = (out[k + 1], out[k + 2])
+            k += 3
+        return StepOutcome(tuple(names), diag, out[1] != 0.0,
+                           out[E.OUTPUTS_AT:E.ALPHA_AT], out[E.ALPHA_AT], out[E.ALPHA_AT + 1])
 
-        ``accel``, ``gyro``: FRD vectors (any sequence of 3 floats); ``r_eb``: R_Eb as a
-        3x3 array or nested sequence (its third row is R_bE's gravity column; the first
-        two are read by the gust model only). Q_v = Q_a + [v]x Q_g [v]x^T for diagonal
-        Q_g (Eq. 36, 48), Q_mu = q_wind dt, Q_b = q_model_bias dt (the model-bias random
-        walk, not scaled by ``wind_q_gain``), and the gust model's Q (module docstring;
-        not scaled either).
-        """
-        a1, a2, a3 = self._qa_diag
-        fl = self.accel_var_floor
-        if fl is not None:
-            a1, a2, a3 = max(a1, fl[0]), max(a2, fl[1]), max(a3, fl[2])
-        g1, g2, g3 = self._qg_diag
-        qw1, qw2, qw3 = self._qw_diag
-        qb1, qb2, qb3 = self._qb_diag
+    def restart_velocity(self, vel_ned_mps, r_eb: np.ndarray, p0_velocity: float) -> None:
+        """Restart the air velocity from a GNSS fix through the wind held (mean plus
+        any gust): v = R_Eb^T (V - wind), its correlation with the rest forgotten and
+        its variance ``p0_velocity``. A NaN vertical fix takes R_Eb v + wind's."""
+        x, P = self.x, self.P
+        wind = x[3:6].copy()
+        for j in self.gust_axes:
+            wind[j] += x[self.gust_state(j)]
+        vn = np.array(vel_ned_mps, dtype=float)
+        if not np.isfinite(vn[2]):
+            vn[2] = float(r_eb[2] @ x[:3] + wind[2])
+        x[:3] = r_eb.T @ (vn - wind)
+        P[:3, 3:] = 0.0
+        P[3:, :3] = 0.0
+        P[:3, :3] = np.eye(3) * p0_velocity
+
+    # -- the parts on their own (tests, tools) -------------------------------------------
+    def predict(self, dt: float, accel, gyro, r_eb, wind_q_gain: float = 1.0) -> None:
+        """Eq. 3-4 over dt [s] alone (no prefilter, no vibration noise): ``accel``,
+        ``gyro`` FRD vectors, ``r_eb`` R_Eb (3x3)."""
+        c = self.consts
         kw = dt * wind_q_gain
-        r2 = r_eb[2]
-        prm = np.array((
-            dt, accel[0], accel[1], accel[2], gyro[0], gyro[1], gyro[2], r2[0], r2[1], r2[2],
-            a1, a2, a3, g1, g2, g3, dt * self._ref_hz, qw1 * kw, qw2 * kw, qw3 * kw,
-            qb1 * dt, qb2 * dt, qb3 * dt, *self._gust_prm, *r_eb[0], *r_eb[1],
-        ), dtype=float)
+        r = np.asarray(r_eb, dtype=float)
+        prm = np.empty(PREDICT_PARAMS)
+        prm[:23] = (dt, *accel, *gyro, *r[2], *c[E.C_QA:E.C_QA + 3], *c[E.C_QG:E.C_QG + 3],
+                    dt * c[E.C_EKF_HZ], *(c[E.C_QW:E.C_QW + 3] * kw),
+                    *(c[E.C_QB:E.C_QB + 3] * dt))
+        prm[GUST_AT:GUST_AT + 4] = c[E.C_GUST:E.C_GUST + 4]
+        prm[GUST_AT + 4:] = r[:2].ravel()
         predict_kernel(self.x, self.P, prm)
 
-    # -- update ------------------------------------------------------------------------
     def update(self, h_rows: np.ndarray, innov: np.ndarray, r_diag: np.ndarray) -> np.ndarray:
-        """Fuse m measurements at once (Eq. 53-57, Joseph form). Returns the diagonal of
-        the innovation covariance S (for normalised-innovation monitors)."""
+        """Fuse m measurements at once (Eq. 53-57, Joseph form); diag(S)."""
         s_diag = np.empty(len(r_diag))
-        if update_kernel(self.x, self.P, h_rows, innov, r_diag, s_diag) != 0:
+        if update_kernel(self.x, self.P, np.asarray(h_rows, dtype=float),
+                         np.asarray(innov, dtype=float), np.asarray(r_diag, dtype=float),
+                         s_diag) != 0:
             raise np.linalg.LinAlgError("singular innovation covariance")
         return s_diag
-
-    def update_packed(self, hyr: np.ndarray) -> np.ndarray:
-        """:meth:`update` with H, y and R diagonal packed as one m x (n + 2) array
-        [H | y | r]."""
-        s_diag = np.empty(len(hyr))
-        if update_packed_kernel(self.x, self.P, hyr, s_diag) != 0:
-            raise np.linalg.LinAlgError("singular innovation covariance")
-        return s_diag
-
-    def innovation_variance(self, h_rows: np.ndarray, r_diag: np.ndarray) -> np.ndarray:
-        """diag(H P H^T + R) without updating (for gated-out measurements)."""
-        out = np.empty(len(h_rows))
-        quad_forms(self.P, h_rows, out)
-        return out + r_diag
-
-    # -- measurement models --------------------------------------------------------------
-    def gnss_model(self, r_eb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Eq. 2: predicted NED ground velocity R_Eb v + mu (+ g on the gust axes) and
-        its 3 x n Jacobian [R_Eb, I, 0, E_g] (E_g: 1 where a row's axis has a gust)."""
-        h = r_eb @ self.x[:3] + self.x[3:6]
-        jac = np.hstack((r_eb, np.eye(3), np.zeros((3, self.n - 6))))
-        for j in self.gust_axes:
-            k = self.gust_state(j)
-            h[j] += self.x[k]
-            jac[j, k] = 1.0
-        return h, jac
-
-    def gust(self) -> tuple[float, ...]:
-        """The gust states [m/s], in ``gust_axes`` order (empty without)."""
-        k = 6 + len(self.bias_axes)
-        return tuple(self.x[k:].tolist())
-
-    def model_bias(self) -> tuple[float, ...]:
-        """The model-bias states [m/s^2], in ``bias_axes`` order (empty without)."""
-        return tuple(self.x[6:6 + len(self.bias_axes)].tolist())
 
     # -- outputs ----------------------------------------------------------------------------
-    def airspeed(self) -> tuple[float, float]:
-        """True airspeed |v| [m/s] and its 1-sigma from P (first-order)."""
-        return airspeed_of(self.x, self.P)
-
     def outputs(self) -> list[float]:
         """[|v|, sigma_|v|, finite (1.0/0.0), x (6), P_mu diagonal (3)] in one call."""
         out = np.empty(12)
         outputs_kernel(self.x, self.P, out)
         return out.tolist()
 
+    def airspeed(self) -> tuple[float, float]:
+        """True airspeed |v| [m/s] and its first-order 1-sigma sqrt(g^T P_vv g),
+        g = v / |v| (trace/3 at rest)."""
+        out = self.outputs()
+        return out[0], out[1]
+
     def is_finite(self) -> bool:
-        return bool(all_finite(self.x, self.P))
+        return bool(all_finite_kernel(self.x, self.P))
 
+    def gust(self) -> tuple[float, ...]:
+        """The gust states [m/s], in ``gust_axes`` order (empty without)."""
+        return tuple(self.x[6 + len(self.bias_axes):].tolist())
 
-def airspeed_of(x: np.ndarray, P: np.ndarray) -> tuple[float, float]:
-    """|v| and its first-order 1-sigma sqrt(g^T P_vv g), g = v / |v| (trace/3 at rest)."""
-    u, v, w = x[:3].tolist()
-    va = math.sqrt(u * u + v * v + w * w)
-    p = P[:3, :3].tolist()
-    if va < 1e-3:
-        return va, math.sqrt(max((p[0][0] + p[1][1] + p[2][2]) / 3.0, 0.0))
-    g0, g1, g2 = u / va, v / va, w / va
-    var = ((g0 * p[0][0] + g1 * p[1][0] + g2 * p[2][0]) * g0
-           + (g0 * p[0][1] + g1 * p[1][1] + g2 * p[2][1]) * g1
-           + (g0 * p[0][2] + g1 * p[1][2] + g2 * p[2][2]) * g2)
-    return va, math.sqrt(max(var, 0.0))
+    def model_bias(self) -> tuple[float, ...]:
+        """The model-bias states [m/s^2], in ``bias_axes`` order (empty without)."""
+        return tuple(self.x[6:6 + len(self.bias_axes)].tolist())

@@ -1,33 +1,27 @@
-"""Compiled kernels of the EKF's per-step algebra (numba), with the numpy fallback.
+"""The EKF's per-step algebra: one implementation, compiled by numba where it can run.
 
-A 6-state filter step is a few hundred floating-point operations, but in numpy it is
-about thirty calls of 1-2 us each: the call overhead, not the arithmetic, sets the step
-time. These kernels do the same algebra as ``AirDataEkf``'s numpy reference path in one
-compiled call each:
-
-* :func:`predict_kernel` -- Eq. 3-4 and Eq. 52: Phi = exp(-[omega]x dt) and Gamma by
-  Rodrigues' formula (see ``ekf.rotation_integrals``), v <- Phi v + Gamma b,
+* :func:`predict` -- Eq. 3-4 and Eq. 52: Phi = exp(-[omega]x dt) and Gamma by
+  Rodrigues' formula (:func:`rodrigues_coefficients`), v <- Phi v + Gamma b,
   P <- F P F^T + Q with F = blockdiag(Phi, I) exploited (the wind block, and the
   model-bias block of a filter that has one, are unchanged by F),
   Q_v = Q_a + [v]x Q_g [v]x^T (Eq. 36, 48), Q_mu = q_wind dt and Q_b = q_b dt. A filter
   with (horizontal) gust states g has the F and Q of ``ekf``'s gust model instead:
   v <- Phi v + Gamma b + (1 - phi_g) C g, g <- phi_g g, C = R_Eb^T [e_n e_e], with
   the gust's driving noise entering v as -C n (the ground velocity does not see it).
-
-Every kernel takes the state dimension from x (6, or 6 plus the model-bias and gust
-states of ``ekf.AirDataEkf``); with 6 states the operations are those of the 6-state
-filter.
-* :func:`update_kernel` -- Eq. 53-57, Joseph form: S = H P H^T + R, K = P H^T S^-1
+* :func:`update` -- Eq. 53-57, Joseph form: S = H P H^T + R, K = P H^T S^-1
   (Cholesky; Gaussian elimination with partial pivoting if round-off made S
   indefinite), x <- x + K y, P <- (I - KH) P (I - KH)^T + K R K^T, symmetrised.
-* :func:`update_packed_kernel` -- the same with [H | y | r] packed in one m x 8 array.
-* :func:`outputs_kernel` -- airspeed |v| and its sigma, finiteness, x, wind variances.
+* :func:`update_packed` -- the same with [H | y | r] packed in one m x (n + 2) array.
+* :func:`outputs` -- airspeed |v| and its sigma, finiteness, x, wind variances.
 * :func:`quad_forms` -- diag(H P H^T) (innovation variances of rows not fused).
 
-They differ from the numpy path only by the order of floating-point summation
-(``tests/acceptance/test_hot_path_equivalence.py`` holds them to 1e-12). Without numba the same
-names are the numpy implementations, so results do not depend on whether it is
-installed; ``HAVE_NUMBA`` says which path runs.
+Every function takes the state dimension from x (6, or 6 plus the model-bias and gust
+states of ``ekf.AirDataEkf``). They are plain Python on floats and numpy arrays:
+``jit_together`` compiles them as one unit where numba runs (``*_kernel`` below), and
+where it cannot they run as they are, with the same numbers
+(tests/acceptance/test_compiled_paths.py runs one log both ways). tests/unit/
+test_jacobians.py checks the prediction against expm, an ODE solution and finite
+differences, and the measurement rows against finite differences.
 """
 
 from __future__ import annotations
@@ -36,7 +30,7 @@ import math
 
 import numpy as np
 
-from synthair_companion.compiled import HAVE_NUMBA, njit
+from synthair_companion.compiled import jit_together
 
 GRAVITY_MPS2 = 9.80665
 
@@ -59,7 +53,7 @@ def rodrigues_coefficients(wx: float, wy: float, wz: float, dt: float
                            ) -> tuple[float, float, float, float]:
     """a, b, c and |w|^2 of ``ekf.rotation_integrals`` (Taylor series for small angles):
     a = sin(th)/|w|, b = (1 - cos th)/|w|^2, c = (dt - sin(th)/|w|)/|w|^2, th = |w| dt.
-    Plain arithmetic, so the compiled predict uses this very function."""
+    """
     wn2 = wx * wx + wy * wy + wz * wz
     th2 = wn2 * dt * dt
     if th2 < 1e-6:
@@ -132,87 +126,8 @@ def gust_decay(u: float, v: float, w: float, prm: np.ndarray) -> tuple[float, fl
     return phig, -phig * prm[0] * prm[GUST_AT + 1] / sp
 
 
-def _predict_py(x: np.ndarray, P: np.ndarray, prm: np.ndarray) -> None:
-    """Numpy reference of :func:`predict_kernel` (the EKF's original formulation)."""
-    from synthair_companion.core.ekf import rotation_integrals
-
-    dt = float(prm[0])
-    phi, gam = rotation_integrals((float(prm[4]), float(prm[5]), float(prm[6])), dt)
-    n = len(x)
-    f = np.eye(n)
-    f[:3, :3] = phi
-    phig = 1.0
-    if len(prm) > GUST_AT and int(prm[GUST_AT]):  # the gust model (ekf), decay at prior |v|
-        phig, sg = gust_decay(float(x[0]), float(x[1]), float(x[2]), prm)
-        c = prm[GUST_AT + 4:GUST_AT + 10].reshape(2, 3).T  # C = R_Eb^T [e_n e_e]
-        g = x[n - 2:].copy()
-        dphi = sg * x[:3]  # d phi_g / d v
-        f[:3, n - 2:] = (1.0 - phig) * c
-        f[n - 2:, n - 2:] *= phig
-        x[:] = f @ x
-        x[:3] += gam @ (prm[1:4] + GRAVITY_MPS2 * prm[7:10])
-        f[:3, :3] -= np.outer(c @ g, dphi)
-        f[n - 2:, :3] = np.outer(g, dphi)
-        Pn = f @ P @ f.T
-        Pn = 0.5 * (Pn + Pn.T)
-    else:
-        x[:3] = phi @ x[:3] + gam @ (prm[1:4] + GRAVITY_MPS2 * prm[7:10])
-        Pn = f @ P @ f.T
-    add_process_noise(Pn, x, prm, phig)
-    P[:, :] = Pn
-
-
-def _update_py(x: np.ndarray, P: np.ndarray, h_rows: np.ndarray, innov: np.ndarray,
-               r_diag: np.ndarray, s_diag: np.ndarray) -> int:
-    """Numpy reference of :func:`update_kernel`: 0, or 1 if S is singular."""
-    # imported here: only this numpy reference path calls LAPACK through scipy (numba,
-    # where it runs, imports scipy.linalg for itself anyway)
-    from scipy.linalg.lapack import dgesv as _dgesv
-    from scipy.linalg.lapack import dposv as _dposv
-
-    pht = P @ h_rows.T
-    s = h_rows @ pht
-    m = len(r_diag)
-    s.flat[:: m + 1] += r_diag
-    s_diag[:m] = s.diagonal()
-    _, kt, info = _dposv(s, pht.T)
-    if info != 0:
-        _, _, kt, info = _dgesv(s, pht.T)
-        if info != 0:
-            return 1
-    k = kt.T
-    x += k @ innov
-    a = np.eye(len(x)) - k @ h_rows
-    Pn = a @ P @ a.T + (k * r_diag) @ kt
-    P[:, :] = 0.5 * (Pn + Pn.T)
-    return 0
-
-
-def _update_packed_py(x: np.ndarray, P: np.ndarray, hyr: np.ndarray, s_diag: np.ndarray) -> int:
-    n = len(x)
-    return _update_py(x, P, hyr[:, :n], hyr[:, n], hyr[:, n + 1], s_diag)
-
-
-def _quad_forms_py(P: np.ndarray, h_rows: np.ndarray, out: np.ndarray) -> None:
-    out[: len(h_rows)] = np.einsum("ij,jk,ik->i", h_rows, P, h_rows)
-
-
-def _outputs_py(x: np.ndarray, P: np.ndarray, out: np.ndarray) -> None:
-    from synthair_companion.core.ekf import airspeed_of
-
-    va, sig = airspeed_of(x, P)
-    out[0], out[1], out[2] = va, sig, 1.0 if _all_finite_py(x, P) else 0.0
-    out[3:9] = x[:6]
-    out[9], out[10], out[11] = P[3, 3], P[4, 4], P[5, 5]
-
-
-def _all_finite_py(x: np.ndarray, P: np.ndarray) -> bool:
-    return bool(np.isfinite(x).all() and np.isfinite(P).all())
-
-
-# ------------------------------------------------------------------- compiled versions
-def _ikk2_nb(out, d, a, b, wx, wy, wz, wn2):  # pragma: no cover - compiled
-    """out = d I - a K + b K^2 for K = [w]x (the same expressions as ekf._i_k_k2)."""
+def ikk2(out, d, a, b, wx, wy, wz, wn2):
+    """out = d I - a K + b K^2 for K = [w]x; K^2 = w w^T - |w|^2 I (Rodrigues)."""
     e = d - b * wn2
     out[0, 0] = e + b * wx * wx
     out[0, 1] = a * wz + b * wx * wy
@@ -225,21 +140,22 @@ def _ikk2_nb(out, d, a, b, wx, wy, wz, wn2):  # pragma: no cover - compiled
     out[2, 2] = e + b * wz * wz
 
 
-def _predict_nb(x, P, prm):  # pragma: no cover - compiled
+def predict(x, P, prm):
+    """x, P over one step in place (Eq. 3-4, 52); ``prm`` in the PREDICT_PARAMS layout."""
     dt = prm[0]
     wx, wy, wz = prm[4], prm[5], prm[6]
-    a, b, c, wn2 = _rodrigues(wx, wy, wz, dt)
+    a, b, c, wn2 = rodrigues_coefficients(wx, wy, wz, dt)
     phi = np.empty((3, 3))
     gam = np.empty((3, 3))
-    _ikk2(phi, 1.0, a, b, wx, wy, wz, wn2)
-    _ikk2(gam, dt, b, c, wx, wy, wz, wn2)
+    ikk2(phi, 1.0, a, b, wx, wy, wz, wn2)
+    ikk2(gam, dt, b, c, wx, wy, wz, wn2)
     # b = a + R_bE [0 0 g]^T (g times the third row of R_Eb)
     b0 = prm[1] + GRAVITY_MPS2 * prm[7]
     b1 = prm[2] + GRAVITY_MPS2 * prm[8]
     b2 = prm[3] + GRAVITY_MPS2 * prm[9]
     n = x.shape[0]
     if prm.shape[0] > GUST_AT and int(prm[GUST_AT]) != 0:
-        _predict_gust(x, P, prm, phi, gam, b0, b1, b2)
+        predict_gust(x, P, prm, phi, gam, b0, b1, b2)
         return
     x0, x1, x2 = x[0], x[1], x[2]
     for i in range(3):
@@ -257,10 +173,10 @@ def _predict_nb(x, P, prm):  # pragma: no cover - compiled
         for j in range(3, n):
             P[i, j] = t[i, j]
             P[j, i] = t[i, j]
-    _add_q(P, x, prm, 1.0)
+    add_process_noise(P, x, prm, 1.0)
 
 
-def _gust_rows_nb(out, m, fvv, fgv, c, k, phig):  # pragma: no cover - compiled
+def gust_rows(out, m, fvv, fgv, c, k, phig):
     """out = F m for the gust model's F (ekf; the gusts are the last two states):
     rows v: [F_vv, 0, k C], rows g: [F_gv, 0, phi_g I], the rest unchanged."""
     n = m.shape[0]
@@ -275,11 +191,11 @@ def _gust_rows_nb(out, m, fvv, fgv, c, k, phig):  # pragma: no cover - compiled
         out[n - 1, j] = phig * ge + (fgv[1, 0] * m0 + fgv[1, 1] * m1 + fgv[1, 2] * m2)
 
 
-def _predict_gust_nb(x, P, prm, phi, gam, b0, b1, b2):  # pragma: no cover - compiled
+def predict_gust(x, P, prm, phi, gam, b0, b1, b2):
     """The prediction of a filter with gust states (ekf: the gust model)."""
     n = x.shape[0]
     x0, x1, x2 = x[0], x[1], x[2]
-    phig, sg = _gust_decay(x0, x1, x2, prm)
+    phig, sg = gust_decay(x0, x1, x2, prm)
     k = 1.0 - phig
     o = GUST_AT + 4
     c = np.empty((3, 2))
@@ -304,18 +220,20 @@ def _predict_gust_nb(x, P, prm, phi, gam, b0, b1, b2):  # pragma: no cover - com
     x[n - 1] = phig * ge
     # F P F^T = F (F P)^T (P symmetric)
     t = np.empty((n, n))
-    _gust_rows(t, P, fvv, fgv, c, k, phig)
+    gust_rows(t, P, fvv, fgv, c, k, phig)
     tt = t.T.copy()
-    _gust_rows(P, tt, fvv, fgv, c, k, phig)
+    gust_rows(P, tt, fvv, fgv, c, k, phig)
     for i in range(n):  # symmetric to the last bit, as F P F^T is
         for j in range(i + 1, n):
             s = 0.5 * (P[i, j] + P[j, i])
             P[i, j] = s
             P[j, i] = s
-    _add_q(P, x, prm, phig)
+    add_process_noise(P, x, prm, phig)
 
 
-def _update_nb(x, P, h, y, r, s_diag):  # pragma: no cover - compiled
+def update(x, P, h, y, r, s_diag):
+    """Fuse the rows ``h`` (m x n) with innovations ``y`` and variances ``r`` at once
+    (Eq. 53-57, Joseph form); ``s_diag`` gets diag(S). 0, or 1 if S is singular."""
     m = h.shape[0]
     n = x.shape[0]
     pht = np.zeros((n, m))
@@ -432,12 +350,14 @@ def _update_nb(x, P, h, y, r, s_diag):  # pragma: no cover - compiled
     return 0
 
 
-def _update_packed_nb(x, P, hyr, s_diag):  # pragma: no cover - compiled
+def update_packed(x, P, hyr, s_diag):
+    """:func:`update` of [H | y | r] in one m x (n + 2) array."""
     n = x.shape[0]
-    return update_kernel(x, P, hyr[:, :n], hyr[:, n], hyr[:, n + 1], s_diag)
+    return update(x, P, hyr[:, :n], hyr[:, n], hyr[:, n + 1], s_diag)
 
 
-def _quad_forms_nb(P, h, out):  # pragma: no cover - compiled
+def quad_forms(P, h, out):
+    """out[i] = h_i P h_i^T (the innovation variance of a row not fused, less R)."""
     n = P.shape[0]
     for i in range(h.shape[0]):
         acc = 0.0
@@ -451,7 +371,7 @@ def _quad_forms_nb(P, h, out):  # pragma: no cover - compiled
         out[i] = acc
 
 
-def _outputs_nb(x, P, out):  # pragma: no cover - compiled
+def outputs(x, P, out):
     """[|v|, sigma_|v|, finite, x (6), P_mu diagonal (3)] (AirDataEkf.airspeed)."""
     u, v, w = x[0], x[1], x[2]
     va = math.sqrt(u * u + v * v + w * w)
@@ -465,7 +385,7 @@ def _outputs_nb(x, P, out):  # pragma: no cover - compiled
         sig = math.sqrt(max(var, 0.0))
     out[0] = va
     out[1] = sig
-    out[2] = 1.0 if _all_finite(x, P) else 0.0
+    out[2] = 1.0 if all_finite(x, P) else 0.0
     for i in range(6):
         out[3 + i] = x[i]
     out[9] = P[3, 3]
@@ -473,7 +393,8 @@ def _outputs_nb(x, P, out):  # pragma: no cover - compiled
     out[11] = P[5, 5]
 
 
-def _all_finite_nb(x, P):  # pragma: no cover - compiled
+def all_finite(x, P):
+    """Every entry of x and P finite."""
     for i in range(x.shape[0]):
         if not math.isfinite(x[i]):
             return False
@@ -484,55 +405,14 @@ def _all_finite_nb(x, P):  # pragma: no cover - compiled
     return True
 
 
-if njit is not None:
-    _ikk2 = njit(cache=True, nogil=True)(_ikk2_nb)
-    _rodrigues = njit(cache=True, nogil=True)(rodrigues_coefficients)
-    _gust_decay = njit(cache=True, nogil=True)(gust_decay)
-    _add_q = njit(cache=True, nogil=True)(add_process_noise)
-    _gust_rows = njit(cache=True, nogil=True)(_gust_rows_nb)
-    _predict_gust = njit(cache=True, nogil=True)(_predict_gust_nb)
-    # cache=True: compiled once per machine into __pycache__ (about 3 s), loaded after
-    predict_kernel = njit(cache=True, nogil=True)(_predict_nb)
-    update_kernel = njit(cache=True, nogil=True)(_update_nb)
-    update_packed_kernel = njit(cache=True, nogil=True)(_update_packed_nb)
-    quad_forms = njit(cache=True, nogil=True)(_quad_forms_nb)
-    all_finite = njit(cache=True, nogil=True)(_all_finite_nb)
-    _all_finite = all_finite
-    outputs_kernel = njit(cache=True, nogil=True)(_outputs_nb)
-else:  # pragma: no cover - depends on the environment
-    predict_kernel = _predict_py
-    update_kernel = _update_py
-    update_packed_kernel = _update_packed_py
-    quad_forms = _quad_forms_py
-    all_finite = _all_finite_py
-    outputs_kernel = _outputs_py
-
-
-_warm = False
-
-
-def warm_up() -> None:
-    """Compile (first run on a machine, about 10 s) or load from the cache (about 0.3 s)
-    every kernel now, with the argument types the pipeline uses, so that a live
-    pipeline's first filter step does not stall. Once per process."""
-    global _warm
-    if _warm or not HAVE_NUMBA:
-        return
-    from synthair_companion.models.force_kernel import specific_force_kernel
-
-    x, P = np.zeros(6), np.eye(6)
-    prm = np.full(PREDICT_PARAMS, 0.01)
-    prm[GUST_AT] = 0.0
-    predict_kernel(x, P, prm)
-    h = np.ones((2, 6))
-    s = np.empty(2)
-    update_kernel(x, P, h, np.zeros(2), np.ones(2), s)
-    update_packed_kernel(x, P, np.ones((2, 8)), s)
-    quad_forms(P, h, s)
-    outputs_kernel(x, P, np.empty(12))
-    all_finite(x, P)
-    if specific_force_kernel is not None:
-        prm = np.zeros(27)
-        prm[0] = 1.0
-        specific_force_kernel(prm, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.empty(12))
-    _warm = True
+_JIT = jit_together(globals(), (
+    "rodrigues_coefficients", "ikk2", "gust_decay", "add_process_noise", "gust_rows",
+    "predict_gust", "predict", "update", "update_packed", "quad_forms", "all_finite",
+    "outputs"))  # the live path calls them from compiled code only (ekf_step)
+#: the kernels as Python calls them: compiled, or the plain functions above
+predict_kernel = _JIT.get("predict", predict)
+update_kernel = _JIT.get("update", update)
+update_packed_kernel = _JIT.get("update_packed", update_packed)
+quad_forms_kernel = _JIT.get("quad_forms", quad_forms)
+all_finite_kernel = _JIT.get("all_finite", all_finite)
+outputs_kernel = _JIT.get("outputs", outputs)

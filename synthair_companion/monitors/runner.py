@@ -18,7 +18,7 @@ import numpy as np
 from synthair_companion.core import samples as S
 from synthair_companion.core.ekf import GRAVITY_MPS2
 from synthair_companion.core.frames import dcm_body_to_ned
-from synthair_companion.core.pipeline import Pipeline, StepResult, _plausible
+from synthair_companion.core.pipeline import Pipeline, StepResult, plausible
 from synthair_companion.core.synchroniser import StepInputs
 from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.criteria import Persistence
@@ -113,7 +113,7 @@ class MonitoredPipeline:
     def feed(self, s: S.Sample) -> StepResult | None:
         if not self.cfg.enabled:
             return self.pipeline.feed(s)
-        if not _plausible(s):
+        if not plausible(s):
             self.pipeline.counters.rejected_samples += 1
             return None
         t = type(s)
@@ -133,7 +133,7 @@ class MonitoredPipeline:
     def step(self, inputs: StepInputs, in_air: bool,
              last_velocity: S.VelocitySample | None) -> StepResult | None:
         """``feed`` of an IMU sample whose front produced ``inputs``."""
-        res = self.pipeline._step(inputs, in_air, last_velocity)  # Pipeline.step
+        res = self.pipeline.step(inputs, in_air, last_velocity)
         if res is not None and self.cfg.enabled:
             self._step(res)
         return res
@@ -175,7 +175,7 @@ class MonitoredPipeline:
         res = self.pipeline.last_result
         syn = None
         if res is not None and self.pipeline.running:
-            running_for = res.t_s - (self.pipeline._started_t or res.t_s)
+            running_for = res.t_s - (self.pipeline.started_t_s or res.t_s)
             judgeable = (
                 running_for >= self.cfg.min_filter_time_s
                 and res.excited
@@ -267,19 +267,10 @@ class MonitoredPipeline:
         # held; the wind is still good, the velocity is not. Restart the velocity from
         # the fix through the held wind and forget its correlation with the wind.
         res = self.pipeline.last_result
-        ekf = self.pipeline.ekf
         if res is not None and res.inputs is not None and res.inputs.attitude is not None:
-            wind = ekf.x[3:6].copy()
-            for j in ekf.gust_axes:  # the wind is the mean plus any gust state
-                wind[j] += ekf.x[ekf.gust_state(j)]
-            vn = np.array(vel.vel_ned_mps)
-            if not np.isfinite(vn[2]):
-                vn[2] = float(dcm_body_to_ned(*res.inputs.attitude)[2] @ ekf.x[:3] + wind[2])
-            r_eb = dcm_body_to_ned(*res.inputs.attitude)
-            ekf.x[:3] = r_eb.T @ (vn - wind)
-            ekf.P[:3, 3:] = 0.0
-            ekf.P[3:, :3] = 0.0
-            ekf.P[:3, :3] = np.eye(3) * self.pipeline.profile.filter.p0_velocity
+            self.pipeline.ekf.restart_velocity(vel.vel_ned_mps,
+                                               dcm_body_to_ned(*res.inputs.attitude),
+                                               self.pipeline.profile.filter.p0_velocity)
         self.gnss.innov.reset()
         self._degraded_until = t_s + self.cfg.pitot.settle_after_sensor_fault_s
         self._emit(Event(t_s, "gnss_fault", "cleared", "recovered",
@@ -306,7 +297,7 @@ class MonitoredPipeline:
             self._degraded_until = max(self._degraded_until, res.t_s + 1.0)
         if g:
             self._gnss_sigma = math.sqrt(sum(sv for _, sv in g))
-        running_for = res.t_s - (self.pipeline._started_t or res.t_s)
+        running_for = res.t_s - (self.pipeline.started_t_s or res.t_s)
         # A filter that has just started (takeoff) has large innovations while it
         # converges: like the pitot, the GNSS is judged after min_filter_time_s.
         if g and not self.state["gnss_fault"] and running_for >= self.cfg.min_filter_time_s:

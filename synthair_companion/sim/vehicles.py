@@ -4,7 +4,7 @@ simulator's autopilot needs to fly them.
 The nominal coefficients are those of a vehicle profile (``config/vsqp.toml`` for the
 VSQP; the quadplane and fixed-wing profiles are defined here, see
 :func:`nominal_profile`). The truth force model uses the same component equations
-(paper Section IV, Eq. 7-29 as in ``models/components.py``), with
+(paper Section IV, Eq. 7-29 as in ``models/force_model.py``), with
 
 * every coefficient multiplied by ``1 + U(-p, p)`` (default p = 0.15, seeded),
 * hover-rotor drag proportional to the rotor speed, ``F = K u RPM / 4000`` (paper
@@ -81,7 +81,8 @@ class ForceParams:
 
     # ------------------------------------------------------------------ components
     def flow_angles(self, u: float, v: float, w: float) -> tuple[float, float, float]:
-        """(Va^2, alpha, beta) as in ``models/aero.py`` (alpha clamped, beta = asin(v/Va))."""
+        """(Va^2, alpha, beta) as in ``models/force_model.py`` (alpha clamped,
+        beta = asin(v/Va))."""
         va2 = u * u + v * v + w * w
         if u * u + w * w > 0.25:
             a = math.atan2(w, u)

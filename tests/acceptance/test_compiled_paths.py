@@ -1,9 +1,8 @@
-"""The compiled hot paths give the numbers of their Python versions to the last bit.
+"""Each kernel compiled gives the numbers of the same source run uncompiled.
 
-* ``step_kernel``: the numeric body of a filter step (prefilter, vibration noise,
-  prediction, rows, gate, exclusions, update, outputs, flow angles) against
-  ``Pipeline._filter``, through whole logs with the monitors on (GNSS, RPM and pitot
-  faults: exclusions and gated fixes);
+* ``ekf_step.step``: a filter step (prefilter, vibration noise, prediction, rows,
+  gate, exclusions, update, outputs, flow angles), compiled and plain, through whole
+  logs with the monitors on (GNSS, RPM and pitot faults: exclusions and gated fixes);
 * ``detector_kernel``: ``InnovationDetector.update`` against the object version on
   random innovations with gaps, resets, NaN and rate changes;
 * ``pitot_kernel``: ``PitotMonitor.sample`` against the object monitor, state and
@@ -22,7 +21,8 @@ from bitimage import rep as _rep
 from conftest import ALFA, DATA, SITL_PLANE, SITL_QUADPLANE
 
 from synthair_companion.cli import main
-from synthair_companion.core import step_kernel
+from synthair_companion.compiled import HAVE_NUMBA
+from synthair_companion.core import ekf, ekf_step
 from synthair_companion.monitors import detector_kernel, sensors
 from synthair_companion.monitors.config import Criterion
 from synthair_companion.monitors.runner import MonitoredPipeline
@@ -30,19 +30,21 @@ from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
 from synthair_companion.sim import SimConfig, simulate_to_files
 
-pytestmark = pytest.mark.skipif(step_kernel.step_kernel is None, reason="needs numba")
+pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba cannot run here: only the "
+                                "plain kernels exist, nothing to compare them with")
 
 
 def _run(log, profile: str, estimator: str | None, compiled: bool, **kw):
     prof = load_profile(profile)
     mp = MonitoredPipeline(prof, estimator)
-    if not compiled:
-        mp.pipeline._can_compile = lambda: False
-    run = process_tlog(log, prof, pipeline=mp, parallel=False, **kw)
-    assert mp.pipeline._can_compile() is compiled
+    with pytest.MonkeyPatch.context() as m:
+        if not compiled:
+            m.setattr(ekf, "step_kernel", ekf_step.step)
+        assert (ekf.step_kernel is ekf_step.step) is not compiled
+        run = process_tlog(log, prof, pipeline=mp, parallel=False, **kw)
     p = mp.pipeline
     return (_rep(run.results), _rep(mp.events), _rep(p.counters),
-            _rep((p.ekf.x.tolist(), p.ekf.P.tolist(), p.ekf.accel_var_floor)))
+            _rep((p.ekf.x.tolist(), p.ekf.P.tolist(), p.ekf.fs.tolist())))
 
 
 @pytest.fixture(scope="module")
@@ -59,14 +61,14 @@ def faulty_vsqp(tmp_path_factory):
     (SITL_QUADPLANE, "quadplane", "force-model", 200.0),
     (SITL_QUADPLANE, "quadplane", "kinematic", 120.0),
 ])
-def test_compiled_step_equals_the_python_step_on_shared_logs(log, profile, estimator, end_s):
+def test_compiled_step_equals_the_plain_step_on_shared_logs(log, profile, estimator, end_s):
     fast = _run(log, profile, estimator, True, end_s=end_s)
     slow = _run(log, profile, estimator, False, end_s=end_s)
     assert len(fast[0]) > 1000
     assert fast == slow
 
 
-def test_compiled_step_equals_the_python_step_through_faults(faulty_vsqp):
+def test_compiled_step_equals_the_plain_step_through_faults(faulty_vsqp):
     fast = _run(faulty_vsqp, "vsqp", None, True)
     slow = _run(faulty_vsqp, "vsqp", None, False)
     assert len(fast[1]) >= 2  # events: exclusions happened
@@ -74,10 +76,10 @@ def test_compiled_step_equals_the_python_step_through_faults(faulty_vsqp):
 
 
 def test_exclusion_bits_follow_the_measurement_names():
-    from synthair_companion.core.pipeline import MEAS_NAMES, _exclusion_bits
+    from synthair_companion.core.pipeline import MEAS_NAMES, exclusion_bits
 
-    assert _exclusion_bits({"gnss"}) == 0b111
-    assert _exclusion_bits({"accel_z", "sideslip"}) == (1 << MEAS_NAMES.index("accel_z")
+    assert exclusion_bits({"gnss"}) == 0b111
+    assert exclusion_bits({"accel_z", "sideslip"}) == (1 << MEAS_NAMES.index("accel_z")
                                                         | 1 << MEAS_NAMES.index("sideslip"))
 
 

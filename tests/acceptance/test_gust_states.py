@@ -8,7 +8,7 @@ C = R_Eb^T [e_n e_e], so that the ground velocity R_Eb v + mu + E g is what the
 accelerometer integrated. Checked here: the prediction and GNSS Jacobians against
 finite differences, that gust noise leaves the ground velocity untouched, the
 stationary variance, the kernels against plain numpy, SPD covariance, the compiled
-step against the Python step to the last bit, and what the states are for: in
+step against the plain one to the last bit, and what the states are for: in
 moderate turbulence the 6-state filter's GNSS innovations carry the gusts, the gust
 model's do not.
 """
@@ -21,8 +21,10 @@ import numpy as np
 import pytest
 from conftest import assert_stays_spd, fd_jacobian
 
+from synthair_companion.compiled import HAVE_NUMBA
+from synthair_companion.core import ekf, ekf_step
 from synthair_companion.core import ekf_kernels as K
-from synthair_companion.core import step_kernel
+from synthair_companion.core import ekf_step as E
 from synthair_companion.core.ekf import AirDataEkf, Noise, rotation_integrals
 from synthair_companion.core.frames import dcm_body_to_ned
 from synthair_companion.core.pipeline import Pipeline
@@ -76,10 +78,15 @@ def test_initial_gust_variance_is_the_stationary_one():
 
 
 # ------------------------------------------------------------------ Jacobians
+def _without_noise(f: AirDataEkf) -> AirDataEkf:
+    """Every Q but the gusts' zeroed (the constants of the filter's step)."""
+    for at in (E.C_QA, E.C_QG, E.C_QW, E.C_QB):
+        f.consts[at:at + 3] = 0.0
+    return f
+
+
 def _ekf_without_noise(bias_axes=(0, 2)):
-    ekf = AirDataEkf(_noise(), bias_axes, (0, 1))
-    ekf._qa_diag = ekf._qg_diag = ekf._qw_diag = ekf._qb_diag = (0.0, 0.0, 0.0)
-    return ekf
+    return _without_noise(AirDataEkf(_noise(), bias_axes, (0, 1)))
 
 
 @pytest.mark.parametrize("speed", [20.0, 0.5])  # above V_min, and floored
@@ -103,11 +110,11 @@ def test_prediction_jacobian_matches_finite_differences(speed):
         x0 = np.concatenate((speed * v / np.linalg.norm(v), RNG.normal(0, 4, 3),
                              RNG.normal(0, 0.3, 2), RNG.normal(0, 2, 2)))
         j = fd_jacobian(step, x0)
-        prm = ekf._gust_prm
-        ekf._gust_prm = (prm[0], prm[1], 0.0, prm[3])  # sigma_g = 0: no Q at all
+        var = ekf.consts[E.C_GUST + 2]
+        ekf.consts[E.C_GUST + 2] = 0.0  # sigma_g = 0: no Q at all
         ekf.x, ekf.P = x0.copy(), np.eye(n)
         ekf.predict(dt, accel, gyro, r_eb)
-        ekf._gust_prm = prm
+        ekf.consts[E.C_GUST + 2] = var
         np.testing.assert_allclose(ekf.P, j @ j.T, atol=1e-8)
         phi, _ = rotation_integrals(gyro, dt)
         if speed < 1.0:  # floored: no d phi_g / dv, F's velocity block is Phi
@@ -123,8 +130,7 @@ def test_gust_noise_leaves_the_ground_velocity_alone():
     """The predicted ground velocity R_Eb v + mu + E g and its covariance do not depend
     on the gust model: gust decay and gust noise only move the air/wind split."""
     ekf = _ekf_without_noise(())
-    six = AirDataEkf(_noise(), (), ())
-    six._qa_diag = six._qg_diag = six._qw_diag = (0.0, 0.0, 0.0)
+    six = _without_noise(AirDataEkf(_noise(), (), ()))
     for _ in range(50):
         r_eb = dcm_body_to_ned(*RNG.uniform((-1.0, -0.5, -math.pi), (1.0, 0.5, math.pi)))
         x0 = np.concatenate((RNG.normal(0, 10, 3), RNG.normal(0, 4, 3), RNG.normal(0, 2, 2)))
@@ -139,7 +145,6 @@ def test_gust_noise_leaves_the_ground_velocity_alone():
         np.testing.assert_allclose(h @ ekf.x, r_eb @ six.x[:3] + six.x[3:6], atol=1e-9)
         assert np.abs(h @ ekf.P @ h.T).max() < 1e-14
         assert ekf.P[6, 6] > 0.0 and ekf.P[7, 7] > 0.0
-        np.testing.assert_allclose(ekf.gnss_model(r_eb)[0], h @ ekf.x, atol=1e-12)
 
 
 def test_gust_variance_is_stationary_without_measurements():
@@ -153,43 +158,64 @@ def test_gust_variance_is_stationary_without_measurements():
 
 
 def test_gnss_jacobian_has_the_gust_terms():
-    ekf = AirDataEkf(_noise(), (0,), (0, 1))
+    """The GNSS rows the step fuses (``ekf_step.gnss_rows``) against finite
+    differences of h = R_Eb v + mu + E g."""
+    f = AirDataEkf(_noise(), (0,), (0, 1))
     r_eb = dcm_body_to_ned(-0.2, 0.1, -1.0)
+    inp = np.zeros(E.N_INP)
+    inp[E.I_R:E.I_R + 9] = np.asarray(r_eb).ravel()
+    inp[E.I_VEL:E.I_VEL + 3] = (15.0, -3.0, 1.0)
+    gh, gy, gr = np.zeros((3, 9)), np.empty(3), np.empty(3)
+    gc = np.empty(3, dtype=np.int64)
 
     def h(x):
-        ekf.x = np.array(x, float)
-        return ekf.gnss_model(r_eb)[0]
+        E.gnss_rows(np.asarray(x, float), f.P, f.consts, inp, 0.0, 0.0, 0.0, gh, gy, gr, gc)
+        return np.array((15.0, -3.0, 1.0)) - gy
 
     x0 = np.array((18.0, -1.0, 1.5, 2.0, 1.0, 0.0, 0.4, 1.2, -0.8))
-    ekf.x = x0.copy()
-    jac = ekf.gnss_model(r_eb)[1]
-    np.testing.assert_allclose(jac, fd_jacobian(h, x0), atol=1e-8)
-    np.testing.assert_array_equal(jac[:, 7:], ((1, 0), (0, 1), (0, 0)))
-
-
-def test_pipeline_gnss_rows_match_the_ekf_model():
-    """The pipeline's GNSS rows (Python path) are h and H of ``gnss_model``."""
-    from synthair_companion.core import samples as S
-    from synthair_companion.core.synchroniser import StepInputs
-
-    p = Pipeline(_profile(q_bias=[1e-6, 0.0, 0.0]))
-    r_eb = dcm_body_to_ned(0.1, 0.05, 0.7)
-    x = np.array((17.0, 0.5, 1.0, -2.0, 5.0, 0.1, 0.2, 1.5, -1.0))
-    p.ekf.x = x.copy()
-    h, jac = p.ekf.gnss_model(np.array(r_eb))
-    vel = S.VelocitySample(t_s=1.0, rx_s=1.0, vel_ned_mps=tuple(h + (0.3, -0.2, 0.1)))
-    inp = StepInputs(t_s=1.0, rx_s=1.0, dt_s=0.04, accel=(0.0, 0.0, -9.8),
-                     gyro=(0.0, 0.0, 0.0), attitude=(0.1, 0.05, 0.7), velocity=vel,
-                     pitot=None, pusher_rpm=6000.0, hover_rpm=0.0, skew_rad=1.5)
-    rows, excluded = [], []
-    p._gnss_rows(inp, r_eb, 0.0, 0.0, -9.80665, *x[:3], tuple(x[3:6]), rows, excluded)
-    assert len(rows) == 3 and not excluded
-    np.testing.assert_allclose([r[1] for r in rows], jac, atol=1e-15)
-    np.testing.assert_allclose([r[2] for r in rows], np.array(vel.vel_ned_mps) - h,
-                               atol=1e-12)
+    fd = fd_jacobian(h, x0)
+    np.testing.assert_allclose(h(x0), r_eb @ x0[:3] + x0[3:6] + (1.2, -0.8, 0.0), atol=1e-12)
+    np.testing.assert_allclose(gh, fd, atol=1e-8)
+    np.testing.assert_array_equal(gh[:, 7:], ((1, 0), (0, 1), (0, 0)))
 
 
 # ------------------------------------------------------------------ kernels, numerics
+def _ref_predict(x, P, prm):
+    """The gust model's prediction the plain numpy way (core/ekf.py): F with the
+    d phi_g / dv terms at the prior |v|, Q of Eq. 36 plus the random walks and the gust
+    noise n on g and -C n on v."""
+    n = len(x)
+    dt = prm[0]
+    phi, gam = rotation_integrals(tuple(prm[4:7]), dt)
+    o = K.GUST_AT
+    c = prm[o + 4:o + 10].reshape(2, 3).T  # C = R_Eb^T [e_n e_e]
+    inv_l, var, vmin = prm[o + 1], prm[o + 2], prm[o + 3]
+    sp = float(np.linalg.norm(x[:3]))
+    phig = math.exp(-max(sp, vmin) * dt * inv_l)
+    dphi = -phig * dt * inv_l * x[:3] / sp if sp >= vmin else np.zeros(3)
+    g = x[n - 2:]
+    f = np.eye(n)
+    f[:3, :3] = phi - np.outer(c @ g, dphi)
+    f[:3, n - 2:] = (1.0 - phig) * c
+    f[n - 2:, :3] = np.outer(g, dphi)
+    f[n - 2:, n - 2:] = phig * np.eye(2)
+    xn = x.copy()
+    xn[:3] = phi @ x[:3] + (1.0 - phig) * c @ g + gam @ (prm[1:4] + K.GRAVITY_MPS2 * prm[7:10])
+    xn[n - 2:] = phig * g
+    u, v, w = xn[:3]
+    lv = np.array(((0.0, -w, v), (w, 0.0, -u), (-v, u, 0.0)))
+    q = np.zeros((n, n))
+    q[:3, :3] = (np.diag(prm[10:13]) + lv @ np.diag(prm[13:16]) @ lv.T) * prm[16]
+    q[3:6, 3:6] = np.diag(prm[17:20])
+    q[6:n - 2, 6:n - 2] = np.diag(prm[20:20 + n - 8])
+    qg = var * (1.0 - phig**2)
+    q[:3, :3] += qg * c @ c.T
+    q[:3, n - 2:] -= qg * c
+    q[n - 2:, :3] -= qg * c.T
+    q[n - 2:, n - 2:] += qg * np.eye(2)
+    return xn, f @ P @ f.T + q
+
+
 def _prm(rng, n_gust=2.0):
     r_eb = dcm_body_to_ned(*rng.uniform(-1, 1, 3))
     return np.concatenate(([0.04], rng.normal(0, 3, 3), rng.normal(0, 1, 3), r_eb[2],
@@ -205,11 +231,11 @@ def test_predict_kernel_matches_numpy(n):
         P = a @ a.T + 0.1 * np.eye(n)
         x = RNG.normal(0, 5, n)
         prm = _prm(RNG)
-        x1, p1, x2, p2 = x.copy(), P.copy(), x.copy(), P.copy()
-        K._predict_py(x1, p1, prm)
+        x1, p1 = _ref_predict(x, P, prm)
+        x2, p2 = x.copy(), P.copy()
         K.predict_kernel(x2, p2, prm)
-        np.testing.assert_allclose(p1, p2, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(x1, x2, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(p2, p1, rtol=1e-11, atol=1e-11)
+        np.testing.assert_allclose(x2, x1, rtol=1e-12, atol=1e-12)
         assert np.array_equal(p2, p2.T)
 
 
@@ -236,19 +262,19 @@ def test_covariance_with_gust_states_stays_symmetric_positive_definite():
 
 
 # ------------------------------------------------------------------ pipeline paths
-@pytest.mark.skipif(step_kernel.step_kernel is None, reason="needs numba")
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba cannot run here: nothing to compare")
 @pytest.mark.parametrize("q_bias", [None, [1e-6, 0.0, 0.0]])
-def test_compiled_step_equals_the_python_step_with_gust_states(faulty_vsqp, q_bias):
+def test_compiled_step_equals_the_plain_step_with_gust_states(faulty_vsqp, q_bias):
     """The same numbers to the last bit, through GNSS and RPM faults (exclusions, the
     GNSS re-admission that restarts the velocity, gated fixes) with the monitors on."""
     prof = _profile(q_bias=q_bias)
 
     def run(compiled):
         mp = MonitoredPipeline(prof, None)
-        if not compiled:
-            mp.pipeline._can_compile = lambda: False
-        r = process_tlog(faulty_vsqp, prof, pipeline=mp, parallel=False)
-        assert mp.pipeline._can_compile() is compiled
+        with pytest.MonkeyPatch.context() as m:
+            if not compiled:
+                m.setattr(ekf, "step_kernel", ekf_step.step)
+            r = process_tlog(faulty_vsqp, prof, pipeline=mp, parallel=False)
         assert mp.pipeline.ekf.n == (8 if q_bias is None else 9)
         out = [(x.airspeed_mps, x.wind_ned_mps, x.gust_ned_mps, x.model_bias_mps2,
                 sorted(x.innovations.items())) for x in r.results]

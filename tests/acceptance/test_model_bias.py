@@ -17,12 +17,13 @@ import numpy as np
 import pytest
 from conftest import assert_stays_spd, fd_jacobian, load_tool
 
+from synthair_companion.compiled import HAVE_NUMBA
+from synthair_companion.core import ekf, ekf_step
 from synthair_companion.core import ekf_kernels as K
-from synthair_companion.core import step_kernel
 from synthair_companion.core.ekf import AirDataEkf, Noise, rotation_integrals
+from synthair_companion.core.ekf_step import model_bias_gain
 from synthair_companion.core.frames import dcm_body_to_ned
-from synthair_companion.core.pipeline import Pipeline, model_bias_gain
-from synthair_companion.core.synchroniser import StepInputs
+from synthair_companion.core.pipeline import Pipeline
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import Profile, load_profile
@@ -81,28 +82,26 @@ def test_model_bias_gain_is_the_wing_skew_factor():
 
 # ------------------------------------------------------------------ Jacobians
 def test_model_rows_with_bias_match_finite_differences():
-    """H of a_i = F_i(u, v, w) / m + sin^2(Lambda) b_i over the whole 8-state vector."""
+    """H of a_i = F_i(u, v, w) / m + sin^2(Lambda) b_i over the whole 8-state vector
+    (``ekf_step.model_rows``, the rows the step fuses)."""
     p = Pipeline(_biased_profile())
-    inp = StepInputs(t_s=0.0, rx_s=0.0, dt_s=0.04, accel=(0.0, 0.0, -9.8), gyro=(0.0, 0.0, 0.0),
-                     attitude=(0.0, 0.0, 0.0), velocity=None, pitot=None, pusher_rpm=6000.0,
-                     hover_rpm=0.0, skew_rad=1.2)
     accel = (0.3, -0.1, -9.6)
+    filt = np.array((*accel, 0.0, 0.0, 0.0, 6000.0, 0.0, 1.2))
+    prm = p.model.params
 
-    def h(x):
-        p.ekf.x = np.array(x, float)
-        rows = []
-        p._model_rows(inp, 6000.0, 0.0, 1.2, accel, tuple(x[:3]), rows)
-        return [a - y for (_, _, y, _), a in zip(rows, accel, strict=True)]
+    def rows(x):
+        h, y, r = np.zeros((7, 8)), np.empty(7), np.empty(7)
+        code = np.empty(7, dtype=np.int64)
+        n = ekf_step.model_rows(np.asarray(x, float), p.ekf.consts, prm, filt, h, y, r, code, 0)
+        return h[:n], y[:n]
 
     for _ in range(30):
         x0 = np.concatenate((RNG.uniform(8, 25, 1), RNG.uniform(-2, 2, 1), RNG.uniform(-1, 2, 1),
                              RNG.normal(0, 5, 3), RNG.normal(0, 0.5, 2)))
-        p.ekf.x = x0.copy()
-        rows = []
-        p._model_rows(inp, 6000.0, 0.0, 1.2, accel, tuple(x0[:3]), rows)
-        hj = np.array([r[1] for r in rows])
+        hj, _ = rows(x0)
         assert hj.shape == (3, 8)
-        np.testing.assert_allclose(hj, fd_jacobian(h, x0), rtol=1e-5, atol=1e-7)
+        fd = fd_jacobian(lambda x: np.array(accel) - rows(x)[1], x0)
+        np.testing.assert_allclose(hj, fd, rtol=1e-5, atol=1e-7)
         assert hj[0, 6] == pytest.approx(math.sin(1.2) ** 2) and hj[0, 7] == 0.0
         assert hj[1, 6] == hj[1, 7] == 0.0  # no bias on the lateral axis
         assert hj[2, 7] == pytest.approx(math.sin(1.2) ** 2) and hj[2, 6] == 0.0
@@ -134,17 +133,44 @@ def test_prediction_jacobian_and_bias_random_walk():
 def test_gnss_jacobian_has_no_bias_terms():
     ekf = AirDataEkf(_noise(), (0,))
     r_eb = dcm_body_to_ned(-0.2, 0.1, -1.0)
+    inp = np.zeros(ekf_step.N_INP)
+    inp[ekf_step.I_R:ekf_step.I_R + 9] = np.asarray(r_eb).ravel()
+    inp[ekf_step.I_VEL:ekf_step.I_VEL + 3] = (15.0, -3.0, 1.0)
+    gh, gy, gr = np.zeros((3, 7)), np.empty(3), np.empty(3)
+    gc = np.empty(3, dtype=np.int64)
 
     def h(x):
-        ekf.x = np.array(x, float)
-        return ekf.gnss_model(r_eb)[0]
+        ekf_step.gnss_rows(np.asarray(x, float), ekf.P, ekf.consts, inp, 0.0, 0.0, 0.0, gh,
+                           gy, gr, gc)
+        return -gy.copy()
 
     x0 = np.array((18.0, -1.0, 1.5, 2.0, 1.0, 0.0, 0.4))
-    ekf.x = x0.copy()
-    np.testing.assert_allclose(ekf.gnss_model(r_eb)[1], fd_jacobian(h, x0), atol=1e-8)
+    fd = fd_jacobian(h, x0)
+    ekf_step.gnss_rows(x0, ekf.P, ekf.consts, inp, 0.0, 0.0, 0.0, gh, gy, gr, gc)
+    np.testing.assert_allclose(gh, fd, atol=1e-8)
+    assert (gh[:, 6] == 0.0).all()
 
 
 # ------------------------------------------------------------------ kernels, numerics
+def _ref_predict(x, P, prm):
+    """Eq. 3-4, 52 the plain numpy way: F = blockdiag(Phi, I), Q_v of Eq. 36, the
+    wind and model-bias random walks on the diagonal."""
+    n = len(x)
+    dt = prm[0]
+    phi, gam = rotation_integrals(tuple(prm[4:7]), dt)
+    x = x.copy()
+    x[:3] = phi @ x[:3] + gam @ (prm[1:4] + K.GRAVITY_MPS2 * prm[7:10])
+    f = np.eye(n)
+    f[:3, :3] = phi
+    u, v, w = x[:3]
+    lv = np.array(((0.0, -w, v), (w, 0.0, -u), (-v, u, 0.0)))
+    q = np.zeros((n, n))
+    q[:3, :3] = (np.diag(prm[10:13]) + lv @ np.diag(prm[13:16]) @ lv.T) * prm[16]
+    q[3:6, 3:6] = np.diag(prm[17:20])
+    q[6:, 6:] = np.diag(prm[20:20 + n - 6])
+    return x, f @ P @ f.T + q
+
+
 def _ref_update(x, P, h, y, r):
     n = len(x)
     s = h @ P @ h.T + np.diag(r)
@@ -162,37 +188,33 @@ def test_kernels_on_the_larger_state_match_numpy(n):
         x = RNG.normal(0, 5, n)
         prm = np.concatenate(([0.04], RNG.normal(0, 3, 3), RNG.normal(0, 1, 3),
                               RNG.uniform(-1, 1, 3), RNG.uniform(1e-5, 1e-1, 13)))
-        x1, p1, x2, p2 = x.copy(), P.copy(), x.copy(), P.copy()
-        K._predict_py(x1, p1, prm)
-        K.predict_kernel(x2, p2, prm)
-        # numpy: F P F^T + Q with the bias block's Q = prm[20:] (q_b dt)
-        phi, gam = rotation_integrals(tuple(prm[4:7]), 0.04)
-        f = np.eye(n)
-        f[:3, :3] = phi
-        pr = f @ P @ f.T
-        assert np.allclose(np.diag(p1 - pr)[6:], prm[20:20 + n - 6], rtol=1e-9, atol=1e-14)
-        np.testing.assert_allclose(p1, p2, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(x1, x2, rtol=1e-12, atol=1e-12)
+        x1, p1 = x.copy(), P.copy()
+        K.predict_kernel(x1, p1, prm)
+        xr, pr = _ref_predict(x, P, prm)
+        np.testing.assert_allclose(p1, pr, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(x1, xr, rtol=1e-12, atol=1e-12)
         m = int(RNG.integers(1, 8))
         h, y, r = RNG.normal(size=(m, n)), RNG.normal(size=m), RNG.uniform(1e-4, 1, m)
         xr, pref, sref = _ref_update(x1, p1, h, y, r)
         s1, s2 = np.empty(m), np.empty(m)
         xa, pa = x1.copy(), p1.copy()
-        assert K._update_py(x1, p1, h, y, r, s1) == 0
+        q = np.empty(m)
+        K.quad_forms_kernel(p1, h, q)
+        np.testing.assert_allclose(q, np.einsum("ij,jk,ik->i", h, p1, h), rtol=1e-12,
+                                   atol=1e-12 * float(np.abs(p1).max()))
+        assert K.update_kernel(x1, p1, h, y, r, s1) == 0
         assert K.update_packed_kernel(xa, pa, np.column_stack((h, y, r)), s2) == 0
         scale = max(1.0, float(np.abs(pref).max()))
         for xx, pp, ss in ((x1, p1, s1), (xa, pa, s2)):
             np.testing.assert_allclose(xx, xr, rtol=1e-8, atol=1e-8 * scale)
             np.testing.assert_allclose(pp, pref, rtol=1e-8, atol=1e-8 * scale)
             np.testing.assert_allclose(ss, sref, rtol=1e-10)
-        q1, q2 = np.empty(m), np.empty(m)
-        K._quad_forms_py(p1, h, q1)
-        K.quad_forms(p1, h, q2)
-        np.testing.assert_allclose(q1, q2, rtol=1e-12, atol=1e-12 * scale)
-        o1, o2 = np.empty(12), np.empty(12)
-        K._outputs_py(x1, p1, o1)
-        K.outputs_kernel(x1, p1, o2)
-        np.testing.assert_allclose(o1, o2, rtol=1e-12)
+        o = np.empty(12)
+        K.outputs_kernel(x1, p1, o)
+        g = x1[:3] / np.linalg.norm(x1[:3])
+        np.testing.assert_allclose(o[:2], (np.linalg.norm(x1[:3]),
+                                           math.sqrt(g @ p1[:3, :3] @ g)), rtol=1e-12)
+        assert o[2] == 1.0 and (o[3:9] == x1[:6]).all() and (o[9:] == np.diag(p1)[3:6]).all()
 
 
 def test_covariance_with_bias_states_stays_symmetric_positive_definite():
@@ -203,18 +225,19 @@ def test_covariance_with_bias_states_stays_symmetric_positive_definite():
 
 
 # ------------------------------------------------------------------ pipeline paths
-@pytest.mark.skipif(step_kernel.step_kernel is None, reason="needs numba")
-def test_compiled_step_equals_the_python_step_with_bias_states(faulty_vsqp):
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba cannot run here: nothing to compare")
+def test_compiled_step_equals_the_plain_step_with_bias_states(faulty_vsqp):
     """The same numbers to the last bit, through GNSS and RPM faults (exclusions, the
     GNSS re-admission that restarts the velocity, gated fixes) with the monitors on."""
     prof = _biased_profile()
 
     def run(compiled):
         mp = MonitoredPipeline(prof, None)
-        if not compiled:
-            mp.pipeline._can_compile = lambda: False
-        r = process_tlog(faulty_vsqp, prof, pipeline=mp, parallel=False)
-        assert mp.pipeline._can_compile() is compiled and mp.pipeline.ekf.n == 8
+        with pytest.MonkeyPatch.context() as m:
+            if not compiled:
+                m.setattr(ekf, "step_kernel", ekf_step.step)
+            r = process_tlog(faulty_vsqp, prof, pipeline=mp, parallel=False)
+        assert mp.pipeline.ekf.n == 8
         out = [(x.airspeed_mps, x.wind_ned_mps, x.model_bias_mps2, sorted(x.innovations.items()))
                for x in r.results]
         return out, [(e.kind, e.state, e.t_s) for e in mp.events], mp.pipeline.ekf.P.tolist()

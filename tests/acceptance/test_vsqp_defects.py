@@ -69,22 +69,32 @@ def test_angle_of_attack_reaches_the_force_model():
 
 
 def test_wing_z_force_is_nonzero_and_matches_its_jacobian():
-    """Defect: a shadowed variable made the wing z-force 0 while its Jacobian was not."""
-    wing = MODEL.wing
-    from synthair_companion.models.aero import flow
+    """Defect: a shadowed variable made the wing z-force 0 while its Jacobian was not.
+    The wing alone (the VSQP's coefficients) at 80 deg of skew."""
+    from synthair_companion.models.force_model import N_PARAMS, specific_force
+
+    w = MODEL.wing
+    prm = np.zeros(N_PARAMS)
+    prm[0], prm[1], prm[16] = MODEL.mass_kg, math.radians(15), 1.0
+    prm[17:21], prm[21:25], prm[25] = w.kx, w.kz, w.ky
+    out = np.empty(12)
+
+    def fz(vel):
+        specific_force(prm, *vel, 0.0, 0.0, math.radians(80), out)
+        return out[2] * MODEL.mass_kg
 
     vel = (20.0, 0.5, 1.0)
-    fl = flow(*vel, math.radians(15))
-    f, j = wing.force(*vel, fl, math.radians(80))
-    assert abs(f[2]) > 10.0  # lift of a 6.5 kg vehicle at 20 m/s
+    f = fz(vel)
+    j = out[9:12] * MODEL.mass_kg
+    assert abs(f) > 10.0  # lift of a 6.5 kg vehicle at 20 m/s
     h = 1e-6
     for i in range(3):
         d = list(vel)
         d[i] += h
-        fp, _ = wing.force(*d, flow(*d, math.radians(15)), math.radians(80))
+        fp = fz(d)
         d[i] -= 2 * h
-        fm, _ = wing.force(*d, flow(*d, math.radians(15)), math.radians(80))
-        assert math.isclose(j[2][i], (fp[2] - fm[2]) / (2 * h), rel_tol=1e-5, abs_tol=1e-7)
+        fm = fz(d)
+        assert math.isclose(j[i], (fp - fm) / (2 * h), rel_tol=1e-5, abs_tol=1e-7)
 
 
 def test_az_model_and_its_jacobian_use_the_same_terms():

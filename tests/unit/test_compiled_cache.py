@@ -46,7 +46,7 @@ def test_the_hash_follows_the_compiled_sources_only(tmp_path, monkeypatch):
 
 def test_the_hashed_sources_are_the_compiled_modules_and_their_imports():
     """The text scan (compiled._kernel_sources) against the import graph parsed with
-    ast: the modules that call njit or compiled_helper, and every package module they
+    ast: the modules that call njit, compiled_helper or jit_together, and every package module they
     import, recursively."""
     import ast
 
@@ -55,7 +55,7 @@ def test_the_hashed_sources_are_the_compiled_modules_and_their_imports():
     for path in pkg.rglob("*.py"):
         for node in ast.walk(ast.parse(path.read_bytes())):
             if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
-                    and node.func.id in ("njit", "compiled_helper")):
+                    and node.func.id in ("njit", "compiled_helper", "jit_together")):
                 seeds.add(path)
     closure, todo = set(), list(seeds)
     while todo:

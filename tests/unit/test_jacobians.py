@@ -11,11 +11,11 @@ from conftest import fd_jacobian
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
+from synthair_companion.core import ekf_step as E
 from synthair_companion.core.ekf import AirDataEkf, Noise, rotation_integrals, skew3
 from synthair_companion.core.frames import dcm_body_to_ned
 from synthair_companion.models import ModelInputs, build_force_model
-from synthair_companion.models.aero import flow
-from synthair_companion.models.components import Wing
+from synthair_companion.models.force_model import N_PARAMS, specific_force
 from synthair_companion.settings.profile import load_profile
 
 RNG = np.random.default_rng(7)
@@ -50,13 +50,28 @@ def test_force_model_jacobian_matches_finite_differences(name):
         np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-7)
 
 
+def _flow_only(alpha_limit_rad: float) -> np.ndarray:
+    """A force model whose only component is a fuselage with unit side-force gain on
+    beta Va^2 (F_y = beta Va^2, unit mass), to read beta and its gradient."""
+    prm = np.zeros(N_PARAMS)
+    prm[0], prm[1] = 1.0, alpha_limit_rad
+    prm[2], prm[4] = 1.0, 1.0
+    return prm
+
+
 def test_flow_angle_gradients():
+    """beta = asin(v / Va) and its gradient, through F_y = beta Va^2."""
+    prm, out = _flow_only(math.radians(15)), np.empty(12)
+
+    def fy(x):
+        specific_force(prm, *x, 0.0, 0.0, 0.0, out)
+        return [out[1]]
+
     for u, v, w in _states(50):
-        fl = flow(u, v, w, math.radians(15))
-        fd_a = fd_jacobian(lambda x: [flow(*x, math.radians(15)).alpha_rad], (u, v, w))[0]
-        fd_b = fd_jacobian(lambda x: [flow(*x, math.radians(15)).beta_rad], (u, v, w))[0]
-        np.testing.assert_allclose(fl.dalpha, fd_a, atol=1e-8)
-        np.testing.assert_allclose(fl.dbeta, fd_b, atol=1e-8)
+        specific_force(prm, u, v, w, 0.0, 0.0, 0.0, out)
+        # F_y reaches 100 N: central differences carry ~1e-8 of round-off
+        np.testing.assert_allclose(out[6:9], fd_jacobian(fy, (u, v, w))[0], rtol=1e-6,
+                                   atol=1e-6)
 
 
 def test_wing_model_against_sympy():
@@ -74,13 +89,18 @@ def test_wing_model_against_sympy():
     jac = exprs.jacobian([u, v, w])
     fn = sp.lambdify((u, v, w, lam, *k), (exprs, jac), "numpy")
     vals = (-0.0047, 0.18, 0.67, -0.072, -0.11, -1.30, 0.22, 0.03, 0.08)
-    wing = Wing(kx=vals[0:4], kz=vals[4:8], ky=vals[8])
+    prm = np.zeros(N_PARAMS)  # the wing alone, unit mass, alpha unclamped below 89 deg
+    prm[0], prm[1], prm[16] = 1.0, math.radians(89.0), 1.0
+    prm[17:26] = vals
+    out = np.empty(12)
     for uvw in _states(30):
         lam_v = RNG.uniform(0.1, math.pi / 2)
         f_sym, j_sym = fn(*uvw, lam_v, *vals)
-        f, j = wing.force(*uvw, flow(*uvw, math.radians(89.0)), lam_v)
-        np.testing.assert_allclose(f, np.array(f_sym, float).ravel(), rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(j, np.array(j_sym, float), rtol=1e-9, atol=1e-12)
+        specific_force(prm, *uvw, 0.0, 0.0, lam_v, out)
+        np.testing.assert_allclose(out[:3], np.array(f_sym, float).ravel(), rtol=1e-9,
+                                   atol=1e-12)
+        np.testing.assert_allclose(out[3:].reshape(3, 3), np.array(j_sym, float), rtol=1e-9,
+                                   atol=1e-12)
 
 
 def test_rotation_integrals_are_exact():
@@ -126,15 +146,26 @@ def test_prediction_jacobian_is_the_state_transition():
     np.testing.assert_allclose(fd, f, atol=1e-8)
 
 
-def test_gnss_measurement_jacobian():
-    ekf = AirDataEkf(_noise())
+@pytest.mark.parametrize("gusts", [False, True])
+def test_gnss_rows_are_the_measurement_jacobian(gusts):
+    """The GNSS rows the step fuses: H = d h / d x of h = R_Eb v + mu (+ g), read as
+    the innovation y = z - h(x) (a fix of age 0) against finite differences."""
+    n = 8 if gusts else 6
+    ekf = AirDataEkf(Noise(*(np.full(3, 1e-3),) * 5, None, 25.0, gust_sigma_mps=2.0),
+                     gust_axes=(0, 1) if gusts else ())
     r_eb = dcm_body_to_ned(-0.2, 0.1, -1.0)
+    inp = np.zeros(E.N_INP)
+    inp[E.I_R:E.I_R + 9] = np.asarray(r_eb).ravel()
+    inp[E.I_VEL:E.I_VEL + 3] = (15.0, -3.0, 1.0)
+    gh, gy, gr = np.zeros((3, n)), np.empty(3), np.empty(3)
+    gc = np.empty(3, dtype=np.int64)
 
-    def h(x):
-        ekf.x = np.array(x, float)
-        return ekf.gnss_model(r_eb)[0]
+    def y(x):
+        E.gnss_rows(np.asarray(x, float), ekf.P, ekf.consts, inp, 0.0, 0.0, 0.0, gh, gy, gr,
+                    gc)
+        return -gy.copy()
 
-    x0 = np.array((18.0, -1.0, 1.5, 2.0, 1.0, 0.0))
-    ekf.x = x0.copy()
-    _, hj = ekf.gnss_model(r_eb)
-    np.testing.assert_allclose(hj, fd_jacobian(h, x0), atol=1e-8)
+    x0 = np.array((18.0, -1.0, 1.5, 2.0, 1.0, 0.0, 0.7, -0.4)[:n])
+    fd = fd_jacobian(y, x0)
+    assert E.gnss_rows(x0, ekf.P, ekf.consts, inp, 0.0, 0.0, 0.0, gh, gy, gr, gc) == 3
+    np.testing.assert_allclose(gh, fd, atol=1e-8)

@@ -35,7 +35,10 @@ def _dispatchers():
 def test_priming_compiles_every_kernel_in_the_package():
     prime_compiled_paths()
     kernels = _dispatchers()
-    assert len(kernels) >= 10  # ekf, step, force model, detectors, GLR, tlog scan
+    # the filter step, the pitot monitor and the innovation detectors at least
+    assert {"synthair_companion.core.ekf_step.step",
+            "synthair_companion.monitors.pitot_kernel._sample_nb",
+            "synthair_companion.monitors.detector_kernel._update_nb"} <= set(kernels)
     missing = sorted(k for k, d in kernels.items() if not d.signatures)
     assert missing == [], f"not compiled by the warm-up: {missing}"
     assert prime_compiled_paths() == 0.0  # once per process
