@@ -87,7 +87,7 @@ def build_config(args: argparse.Namespace) -> tuple:
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be > 0 s, got {args.duration}")
     if cfg.mavlink.signing_key_file is not None:
-        from synthair_companion.links import load_signing_key
+        from synthair_companion.mavlink.signing import load_signing_key
 
         try:
             load_signing_key(cfg.mavlink.signing_key_file)

@@ -8,7 +8,7 @@
     await link.close()
 
 See :mod:`.base` for the interface, :mod:`.url` for the URL forms and
-:mod:`.signing` for the key file formats.
+:mod:`synthair_companion.mavlink.signing` for the key file formats.
 """
 
 from __future__ import annotations
@@ -23,15 +23,7 @@ from synthair_companion.links.base import (
     Received,
     StateListener,
 )
-from synthair_companion.links.framing import FrameParser, LinkStats
 from synthair_companion.links.router import Router
-from synthair_companion.links.signing import (
-    SigningConfig,
-    SigningKeyError,
-    key_file_warning,
-    load_signing_key,
-    parse_signing_key,
-)
 from synthair_companion.links.stream import SerialLink, TcpClientLink, TcpServerLink
 from synthair_companion.links.udp import UdpInLink, UdpOutLink
 from synthair_companion.links.url import LinkUrl, LinkUrlError, is_device_path, parse_link_url
@@ -56,27 +48,20 @@ def open_link(url: str | LinkUrl, **kwargs: Any) -> Link:
 
 __all__ = [
     "Backoff",
-    "FrameParser",
     "Link",
     "LinkState",
-    "LinkStats",
     "LinkUrl",
     "LinkUrlError",
     "Listener",
     "Received",
     "Router",
     "SerialLink",
-    "SigningConfig",
-    "SigningKeyError",
     "StateListener",
     "TcpClientLink",
     "TcpServerLink",
     "UdpInLink",
     "UdpOutLink",
-    "key_file_warning",
-    "load_signing_key",
     "open_link",
     "is_device_path",
     "parse_link_url",
-    "parse_signing_key",
 ]

@@ -24,11 +24,11 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any, NamedTuple
 
-from synthair_companion.links.framing import FrameParser, LinkStats
-from synthair_companion.links.signing import SigningConfig
 from synthair_companion.links.url import LinkUrl
 from synthair_companion.mavlink.dialect import mavlink
-from synthair_companion.outputs.mavlink_out import MAV_COMP_ID_ONBOARD_COMPUTER, MavlinkPacker
+from synthair_companion.mavlink.encode import MAV_COMP_ID_ONBOARD_COMPUTER, MavlinkPacker
+from synthair_companion.mavlink.framing import FrameParser, LinkStats
+from synthair_companion.mavlink.signing import SigningConfig
 
 log = logging.getLogger("synthair.links")
 

@@ -16,7 +16,7 @@ import os
 from collections.abc import Hashable
 
 from synthair_companion.links.base import Link, LinkState, log
-from synthair_companion.links.framing import FrameParser
+from synthair_companion.mavlink.framing import FrameParser
 
 #: How long a TCP connect may take before it counts as failed [s].
 CONNECT_TIMEOUT_S = 5.0

@@ -18,7 +18,7 @@ from collections.abc import Hashable
 from dataclasses import dataclass
 
 from synthair_companion.links.base import Link, LinkState
-from synthair_companion.links.framing import FrameParser
+from synthair_companion.mavlink.framing import FrameParser
 
 #: Socket buffer we ask for (bytes): a burst of a few hundred frames fits.
 SOCKET_BUFFER = 1 << 20

@@ -53,25 +53,23 @@ from synthair_companion.links import (
     LinkState,
     Received,
     Router,
-    SigningConfig,
     is_device_path,
-    key_file_warning,
     open_link,
 )
 from synthair_companion.mavlink.decode import Decoder
 from synthair_companion.mavlink.dialect import mavlink
-from synthair_companion.monitors.events import Event
-from synthair_companion.monitors.runner import MonitoredPipeline
-from synthair_companion.outputs.csv_writer import CsvWriter
-from synthair_companion.outputs.mavlink_out import (
+from synthair_companion.mavlink.encode import (
     MAV_STATE_ACTIVE,
     MAV_STATE_STANDBY,
     NVF_PITOT_FLT,
     OutputEncoder,
-    RateScheduler,
     Severity,
-    StatusRateLimiter,
 )
+from synthair_companion.mavlink.signing import SigningConfig, key_file_warning
+from synthair_companion.monitors.events import Event
+from synthair_companion.monitors.runner import MonitoredPipeline
+from synthair_companion.outputs.csv_writer import CsvWriter
+from synthair_companion.outputs.mavlink_out import RateScheduler, StatusRateLimiter
 from synthair_companion.service.notify import Notifier, watchdog_interval
 from synthair_companion.service.warmup import prime_compiled_paths
 from synthair_companion.settings.profile import Profile

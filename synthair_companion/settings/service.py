@@ -61,7 +61,7 @@ class MavlinkSection(_Section):
     #: act as a router: a GCS on a mirror link sees the autopilot and us).
     mirror: bool = False
     #: MAVLink2 signing key file (32 raw bytes, 64 hex digits or base64; see
-    #: links/signing.py). Set: every frame we send is signed.
+    #: mavlink/signing.py). Set: every frame we send is signed.
     signing_key_file: Path | None = None
     #: With a signing key: drop unsigned incoming frames (RADIO_STATUS excepted).
     reject_unsigned: bool = False

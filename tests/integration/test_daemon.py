@@ -473,7 +473,7 @@ def test_systemd_ready_watchdog_and_stopping(faulty_log, tmp_path, monkeypatch):
 
 
 def test_signing_key_file_signs_outputs_and_rejects_unsigned_input(faulty_log, tmp_path):
-    from synthair_companion.links import SigningConfig
+    from synthair_companion.mavlink.signing import SigningConfig
 
     key = bytes(range(32))
     kf = tmp_path / "key"

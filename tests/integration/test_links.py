@@ -13,20 +13,21 @@ import pytest
 
 from synthair_companion.links import (
     Backoff,
-    FrameParser,
     LinkState,
-    LinkStats,
     LinkUrlError,
     Router,
+    open_link,
+    parse_link_url,
+)
+from synthair_companion.mavlink.dialect import mavlink, new_parser
+from synthair_companion.mavlink.encode import MavlinkPacker
+from synthair_companion.mavlink.framing import FrameParser, LinkStats
+from synthair_companion.mavlink.signing import (
     SigningConfig,
     SigningKeyError,
     load_signing_key,
-    open_link,
-    parse_link_url,
     parse_signing_key,
 )
-from synthair_companion.mavlink.dialect import mavlink, new_parser
-from synthair_companion.outputs.mavlink_out import MavlinkPacker
 
 KEY = bytes(range(32))
 WRONG_KEY = bytes(range(1, 33))

@@ -24,8 +24,8 @@ from synthair_companion.commands.replay import (
     replay,
 )
 from synthair_companion.links import open_link
+from synthair_companion.mavlink.encode import OutputEncoder, Severity
 from synthair_companion.mavlink.tlog import iter_tlog
-from synthair_companion.outputs.mavlink_out import OutputEncoder, Severity
 
 LOG = ALFA
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from synthair_companion.mavlink.dialect import mavlink
-from synthair_companion.outputs.mavlink_out import MavlinkPacker, OutputEncoder
+from synthair_companion.mavlink.encode import MavlinkPacker, OutputEncoder
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "tools" / "ardupilot" / "synthair_airspeed.lua"

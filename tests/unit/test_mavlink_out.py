@@ -9,15 +9,14 @@ import math
 import pytest
 
 from synthair_companion.mavlink.dialect import mavlink, new_parser
-from synthair_companion.outputs.mavlink_out import (
+from synthair_companion.mavlink.encode import (
     AIRSPEED_SENSOR_UNHEALTHY,
     AIRSPEED_SENSOR_USING,
     MavlinkPacker,
     OutputEncoder,
-    RateScheduler,
     Severity,
-    StatusRateLimiter,
 )
+from synthair_companion.outputs.mavlink_out import RateScheduler, StatusRateLimiter
 
 T0 = 1_531_943_810.0
 

@@ -37,6 +37,16 @@ from pathlib import Path
 DEFAULT_UNSIGNED_ALLOWED: frozenset[int] = frozenset({109})
 
 
+#: MAVLink2 signing timestamps count 10 us units since 2015-01-01T00:00:00Z
+#: (message_signing.html, "Timestamp").
+SIGNING_EPOCH_S = 1420070400.0
+
+
+def signing_timestamp(unix_s: float) -> int:
+    """MAVLink2 signing timestamp (10 us units since 1 Jan 2015 GMT) for a Unix time."""
+    return max(0, int((unix_s - SIGNING_EPOCH_S) * 100_000))
+
+
 class SigningKeyError(ValueError):
     """The signing key file is missing or not in one of the accepted formats."""
 

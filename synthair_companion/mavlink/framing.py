@@ -20,9 +20,8 @@ from __future__ import annotations
 import struct
 from dataclasses import asdict, dataclass
 
-from synthair_companion.links.signing import SigningConfig
 from synthair_companion.mavlink.dialect import MAGIC_V1, MAGIC_V2, mavlink, new_parser
-from synthair_companion.outputs.mavlink_out import signing_timestamp
+from synthair_companion.mavlink.signing import SigningConfig, signing_timestamp
 
 #: incompat_flags bits we understand: MAVLINK_IFLAG_SIGNED.
 _IFLAG_SIGNED = 0x01
