@@ -1,10 +1,13 @@
-"""The companion service behind ``synthair run``: MAVLink links in and out, the one
-monitored pipeline in between, STATUSTEXT alerts, health, stream requests, systemd
-notifications and (optionally) MSP and Zenoh outputs.
+"""The companion service behind ``synthair run``: it wires the MAVLink links, the
+MAVLink session with the autopilot (:mod:`synthair_companion.mavlink.session`), the one
+monitored pipeline and the outputs (STATUSTEXT alerts, AIRSPEED and the rest, health,
+systemd notifications, optionally MSP and Zenoh) together, and carries out the
+session's actions. The protocol rules (which HEARTBEAT is the autopilot, stream
+requests, heartbeat loss, reboots, stream rates) live in the session, not here.
 
 Data path (the hot path, synchronous, no task switch)::
 
-    datagram -> Link (framing) -> Router -> Daemon._on_message
+    datagram -> Link (framing) -> Router -> Daemon._on_message -> Session.receive
         -> Decoder.decode -> MonitoredPipeline.feed -> pop_events -> STATUSTEXT now
                                                      -> StepResult -> RateScheduler
                                                         -> AIRSPEED/NVF/WIND_COV/MSP
@@ -15,8 +18,9 @@ skipped likewise), so identical bytes give identical estimates: the decoder's ti
 base depends only on the autopilot's clock, not on when the bytes arrived.
 
 Times: the pipeline and the output schedule run on the step times (the autopilot's
-clock on the epoch). Wall-clock things (our HEARTBEAT, heartbeat loss, stream-rate
-checks, health, watchdog, stream-request timeouts) are in one housekeeping task.
+clock on the epoch). Wall-clock things (``Session.tick``: our HEARTBEAT, heartbeat
+loss, stream-request timeouts, stream-rate checks; health, watchdog) are in one
+housekeeping task.
 
 Never let one message kill the loop: an exception in the handler is logged (the first
 few), counted in ``counters["handler_errors"]`` and the next message is processed.
@@ -57,13 +61,28 @@ from synthair_companion.links import (
     open_link,
 )
 from synthair_companion.mavlink.decode import Decoder
-from synthair_companion.mavlink.dialect import mavlink
 from synthair_companion.mavlink.encode import (
     MAV_STATE_ACTIVE,
     MAV_STATE_STANDBY,
     NVF_PITOT_FLT,
     OutputEncoder,
     Severity,
+)
+from synthair_companion.mavlink.session import (
+    NOTICE,
+    Action,
+    AutopilotFound,
+    AutopilotInfo,
+    AutopilotLost,
+    AutopilotRebooted,
+    LogLine,
+    Notice,
+    SendMessage,
+    Session,
+    SessionConfig,
+    StreamsFallback,
+    StreamSlow,
+    StreamsRequested,
 )
 from synthair_companion.mavlink.signing import SigningConfig, key_file_warning
 from synthair_companion.monitors.events import Event
@@ -77,23 +96,6 @@ from synthair_companion.settings.service import ServiceConfig
 
 log = logging.getLogger("synthair.daemon")
 
-_MAV_CMD_SET_MESSAGE_INTERVAL = 511
-_MAV_RESULT_ACCEPTED = 0
-_MAV_AUTOPILOT_INVALID = mavlink.MAV_AUTOPILOT_INVALID
-_MAV_TYPE_GCS = mavlink.MAV_TYPE_GCS
-#: ArduPilot's legacy MAV_DATA_STREAM group of each message (GCS_Common.cpp
-#: STREAM_* tables), for REQUEST_DATA_STREAM.
-DATA_STREAM_OF: dict[str, int] = {
-    "RAW_IMU": 1, "SCALED_IMU2": 1, "SCALED_IMU3": 1, "SCALED_PRESSURE": 1,
-    "SCALED_PRESSURE2": 1, "HIGHRES_IMU": 1,
-    "GPS_RAW_INT": 2, "SYSTEM_TIME": 2,
-    "SERVO_OUTPUT_RAW": 3,
-    "GLOBAL_POSITION_INT": 6, "LOCAL_POSITION_NED": 6,
-    "ATTITUDE": 10, "ATTITUDE_QUATERNION": 10,
-    "VFR_HUD": 11,
-    "WIND": 12, "RPM": 12, "AIRSPEED_AUTOCAL": 12, "ESC_TELEMETRY_1_TO_4": 12,
-    "ESC_TELEMETRY_5_TO_8": 12, "EXTENDED_SYS_STATE": 12,
-}
 
 
 def msp_link_url(port: str, baud: int) -> str:
@@ -119,8 +121,14 @@ _INPUT_OF: dict[type, str] = {
 #: Kinds of fault and how they are worded in STATUSTEXT.
 _SENSOR_OF = {"pitot_fault": "PITOT", "gnss_fault": "GNSS", "accel_fault": "ACCEL",
               "rpm_fault": "RPM", "skew_fault": "SKEW"}
-#: Streams are not judged while the autopilot has been silent this long [s].
-_STREAM_CHECK_SILENCE_S = 0.5
+#: Session events the daemon counts, and the counter of each.
+_COUNTER_OF: dict[type, str] = {
+    AutopilotLost: "heartbeat_losses",
+    AutopilotRebooted: "reboots",
+    StreamsRequested: "stream_requests",
+    StreamsFallback: "stream_fallbacks",
+    StreamSlow: "slow_stream_reports",
+}
 #: How many handler exceptions are logged with a traceback (all are counted).
 _LOGGED_ERRORS = 10
 
@@ -136,8 +144,7 @@ class JournalFormatter(logging.Formatter):
         return f"<{pri}>{record.name}: {super().format(record)}"
 
 
-#: A NOTICE level between INFO and WARNING for journald (recoveries).
-NOTICE = 25
+#: The NOTICE level (between INFO and WARNING: recoveries) gets its name for journald.
 logging.addLevelName(NOTICE, "NOTICE")
 
 
@@ -177,39 +184,6 @@ def event_text(ev: Event, res: StepResult | None,
         return int(Severity.CRITICAL), text[:STATUSTEXT_MAX]
     return int(Severity.WARNING), f"{name} FAULT {ev.criterion}: excluded, synth degraded"[
         :STATUSTEXT_MAX]
-
-
-@dataclass
-class AutopilotInfo:
-    """The autopilot we follow, from its HEARTBEAT."""
-
-    system_id: int
-    component_id: int
-    autopilot: int
-    vehicle_type: int
-    link: str
-    first_seen: float  #: wall clock [s]
-    last_heartbeat: float = 0.0  #: wall clock [s]
-    last_rx: float = 0.0  #: wall clock of its last message [s]
-    lost: bool = False
-    losses: int = 0
-
-
-@dataclass
-class StreamState:
-    """A requested stream: what we asked, what arrives."""
-
-    name: str
-    msg_id: int
-    rate_hz: float
-    arrivals: deque = field(default_factory=lambda: deque(maxlen=4096))
-    slow: bool = False
-    slow_reports: int = 0
-
-    def rate(self, now: float, window_s: float) -> float:
-        while self.arrivals and now - self.arrivals[0] > window_s:
-            self.arrivals.popleft()
-        return len(self.arrivals) / window_s
 
 
 @dataclass
@@ -276,8 +250,13 @@ class Daemon:
         self.on_step: list[Callable[[StepResult, Received], None]] = []
         self.on_event: list[Callable[[Event, Received, float], None]] = []
         self.trace: Trace | None = None
-        self.autopilot: AutopilotInfo | None = None
-        self.streams: dict[str, StreamState] = {}
+        m, sc = cfg.mavlink, cfg.streams
+        #: the MAVLink session with the autopilot (identification, streams, loss, reboots)
+        self.session = Session(SessionConfig(
+            system_id=m.system_id, heartbeat_timeout_s=m.heartbeat_timeout_s,
+            heartbeat_hz=out.heartbeat_hz, request_streams=sc.request,
+            rates_hz=dict(sc.rates), ack_timeout_s=sc.ack_timeout_s,
+            min_fraction=sc.min_fraction, window_s=sc.window_s, settle_s=sc.settle_s))
         self.inputs: dict[str, InputState] = {}
         self.counters: dict[str, int] = {
             "messages": 0, "steps": 0, "events": 0, "handler_errors": 0, "hook_errors": 0,
@@ -292,12 +271,6 @@ class Daemon:
         self.last_sample_wall: float | None = None
         self.last_result: StepResult | None = None
         self._started_wall = clock()
-        self._reboots_seen = 0
-        self._request_wall: float | None = None
-        self._ack_pending: set[int] = set()
-        self._acked: set[int] = set()
-        self._fallback_sent = False
-        self._next_heartbeat = 0.0
         self._next_health = 0.0
         self._next_watchdog = 0.0
         self._next_zenoh_health = 0.0
@@ -461,27 +434,11 @@ class Daemon:
 
     def _handle(self, rx: Received, t_in: int) -> None:
         msg = rx.msg
-        mtype = msg.get_type()
         self.counters["messages"] += 1
-        hdr = msg.get_header()
-        ap = self.autopilot
-        if mtype == "HEARTBEAT":
-            self._heartbeat(rx, hdr)
-            ap = self.autopilot
-        if ap is not None and hdr.srcSystem == ap.system_id:
-            ap.last_rx = rx.rx_time_s
-            if mtype == "COMMAND_ACK":
-                self._command_ack(msg)
-            st = self.streams.get(mtype)
-            if st is not None:
-                st.arrivals.append(rx.rx_time_s)
+        actions = self.session.receive(msg, rx.rx_time_s, rx.link.name)
+        if actions:
+            self._carry_out(actions)
         samples = self.decoder.decode(msg, rx.rx_time_s)
-        if self.decoder.stats.reboots != self._reboots_seen:
-            self._reboots_seen = self.decoder.stats.reboots
-            self.counters["reboots"] += 1
-            self._notice(logging.WARNING, "autopilot reboot (its clock went back): "
-                         "requesting the streams again")
-            self._request_streams()
         for s in samples:
             if isinstance(s, S.ReferenceWindSample):
                 continue  # as offline: ArduPilot's own wind is a reference, not an input
@@ -501,38 +458,37 @@ class Daemon:
             if res is not None:
                 self._step(res, rx, t_in)
 
-    def _heartbeat(self, rx: Received, hdr) -> None:
-        m = rx.msg
-        if m.autopilot == _MAV_AUTOPILOT_INVALID or m.type == _MAV_TYPE_GCS:
-            return
-        want = self.cfg.mavlink.system_id
-        ap = self.autopilot
-        now = rx.rx_time_s
-        if ap is None:
-            if want is not None and hdr.srcSystem != want:
-                return
-            self.autopilot = ap = AutopilotInfo(hdr.srcSystem, hdr.srcComponent, m.autopilot,
-                                                m.type, rx.link.name, now, now)
-            self.router.set_source(ap.system_id)
-            self._notice(NOTICE, f"autopilot found: system {ap.system_id} component "
-                         f"{ap.component_id} autopilot {ap.autopilot} type {ap.vehicle_type} "
-                         f"on {rx.link.name}")
-            if self.vehicle_id is None:
-                self.vehicle_id = f"sysid{ap.system_id}"
-                self._start_zenoh()
-            self._request_streams()
-            if not self.ready:
-                self.ready = True
-                self.notifier.ready(f"following system {ap.system_id}")
-            return
-        if hdr.srcSystem != ap.system_id:
-            return
-        ap.last_heartbeat = now
-        if ap.lost:
-            ap.lost = False
-            self._notice(NOTICE, f"autopilot {ap.system_id} heartbeat back: requesting the "
-                         "streams again")
-            self._request_streams()
+    # ------------------------------------------------------------------ session
+    @property
+    def autopilot(self) -> AutopilotInfo | None:
+        """The autopilot we follow (None until its HEARTBEAT)."""
+        return self.session.autopilot
+
+    def _carry_out(self, actions: list[Action]) -> None:
+        """Execute the session's actions, in order."""
+        for a in actions:
+            if isinstance(a, SendMessage):
+                if self.router.send_message(a.msg) and a.kind == "heartbeat":
+                    self.counters["heartbeat_sent"] += 1
+            elif isinstance(a, Notice):
+                self._notice(a.level, a.text)
+            elif isinstance(a, LogLine):
+                log.info("%s", a.text)
+            elif isinstance(a, AutopilotFound):
+                self._autopilot_found(a.autopilot)
+            else:
+                counter = _COUNTER_OF.get(type(a))
+                if counter is not None:
+                    self.counters[counter] += 1
+
+    def _autopilot_found(self, ap: AutopilotInfo) -> None:
+        self.router.set_source(ap.system_id)
+        if self.vehicle_id is None:
+            self.vehicle_id = f"sysid{ap.system_id}"
+            self._start_zenoh()
+        if not self.ready:
+            self.ready = True
+            self.notifier.ready(f"following system {ap.system_id}")
 
     def _event(self, ev: Event, res: StepResult | None, rx: Received) -> None:
         self.counters["events"] += 1
@@ -640,80 +596,11 @@ class Daemon:
         if self.msp.send(encode_sensor_airspeed(dp, None, ms)):
             self.counters["msp_sent"] += 1
 
-    # ------------------------------------------------------------------ streams
-    def _request_streams(self) -> None:
-        """SET_MESSAGE_INTERVAL for each configured stream; REQUEST_DATA_STREAM follows
-        from the housekeeping task if no COMMAND_ACK accepts them in time."""
-        sc = self.cfg.streams
-        ap = self.autopilot
-        if not sc.request or ap is None:
-            return
-        self.streams = {}
-        self._ack_pending = set()
-        self._acked = set()
-        self._fallback_sent = False
-        for name, hz in sc.rates.items():
-            mid = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
-            self.streams[name] = StreamState(name, mid, hz)
-            self.router.send_message(self.encoder.set_message_interval(
-                ap.system_id, ap.component_id, mid, hz))
-            self._ack_pending.add(mid)
-        self._request_wall = self.clock()
-        self.counters["stream_requests"] += 1
-        log.info("requested streams from system %d: %s", ap.system_id,
-                 ", ".join(f"{n} {r:g} Hz" for n, r in sc.rates.items()))
-
-    def _command_ack(self, m) -> None:
-        if m.command != _MAV_CMD_SET_MESSAGE_INTERVAL:
-            return
-        # an ACK does not say which message id: count accepted ones
-        if m.result == _MAV_RESULT_ACCEPTED and self._ack_pending:
-            self._acked.add(self._ack_pending.pop())
-        elif m.result != _MAV_RESULT_ACCEPTED and not self._fallback_sent:
-            self._fallback(f"SET_MESSAGE_INTERVAL refused (result {m.result})")
-
-    def _fallback(self, why: str) -> None:
-        ap = self.autopilot
-        if ap is None:
-            return
-        self._fallback_sent = True
-        self.counters["stream_fallbacks"] += 1
-        groups: dict[int, float] = {}
-        for name, hz in self.cfg.streams.rates.items():
-            g = DATA_STREAM_OF.get(name)
-            if g is not None:
-                groups[g] = max(groups.get(g, 0.0), hz)
-        for g, hz in groups.items():
-            self.router.send_message(self.encoder.request_data_stream(
-                ap.system_id, ap.component_id, g, max(1, int(round(hz)))))
-        log.info("%s: REQUEST_DATA_STREAM for groups %s", why,
-                 ", ".join(f"{g} at {int(round(h))} Hz" for g, h in groups.items()))
-
-    def _check_streams(self, now: float) -> None:
-        sc = self.cfg.streams
-        if self._request_wall is None:
-            return
-        since = now - self._request_wall
-        if not self._fallback_sent and self._ack_pending and since >= sc.ack_timeout_s:
-            self._fallback(f"no COMMAND_ACK within {sc.ack_timeout_s:g} s")
-        if since < sc.settle_s + sc.window_s:
-            return
-        for st in self.streams.values():
-            got = st.rate(now, sc.window_s)
-            slow = got < sc.min_fraction * st.rate_hz
-            if slow and not st.slow:
-                st.slow_reports += 1
-                self.counters["slow_stream_reports"] += 1
-                self._notice(logging.WARNING, f"stream {st.name} too slow: {got:.1f} Hz "
-                             f"received, {st.rate_hz:g} Hz requested")
-            elif st.slow and not slow:
-                self._notice(NOTICE, f"stream {st.name} at {got:.1f} Hz again")
-            st.slow = slow
-
     # ------------------------------------------------------------------ housekeeping
     async def _housekeeping(self) -> None:
-        """Wall-clock duties, every 0.1 s: HEARTBEAT, heartbeat loss, stream checks,
-        health line, watchdog. Each duty guarded: a failure is counted, never fatal."""
+        """Wall-clock duties, every 0.1 s: the session's tick (HEARTBEAT, heartbeat
+        loss, stream checks), health line, watchdog. Each duty guarded: a failure is
+        counted, never fatal."""
         while True:
             try:
                 self._tick(self.clock())
@@ -724,24 +611,10 @@ class Daemon:
             await asyncio.sleep(0.1)
 
     def _tick(self, now: float) -> None:
-        out = self.cfg.outputs
-        ap = self.autopilot
-        if ap is not None and out.heartbeat_hz > 0 and now >= self._next_heartbeat:
-            self._next_heartbeat = now + 1.0 / out.heartbeat_hz
-            valid = self.last_result is not None and self.last_result.valid
-            if self.router.send_message(self.encoder.heartbeat(
-                    MAV_STATE_ACTIVE if valid else MAV_STATE_STANDBY)):
-                self.counters["heartbeat_sent"] += 1
-        if ap is not None and not ap.lost and now - ap.last_heartbeat > (
-                self.cfg.mavlink.heartbeat_timeout_s):
-            ap.lost = True
-            ap.losses += 1
-            self.counters["heartbeat_losses"] += 1
-            self._notice(logging.WARNING, f"autopilot {ap.system_id} heartbeat lost "
-                         f"({now - ap.last_heartbeat:.1f} s silent)")
-        if ap is not None and not ap.lost and now - ap.last_rx <= _STREAM_CHECK_SILENCE_S:
-            # a source that just went silent is a heartbeat loss, not slow streams
-            self._check_streams(now)
+        valid = self.last_result is not None and self.last_result.valid
+        actions = self.session.tick(now, MAV_STATE_ACTIVE if valid else MAV_STATE_STANDBY)
+        if actions:
+            self._carry_out(actions)
         hc = self.cfg.health
         if hc.log_interval_s > 0 and now >= self._next_health:
             if self._next_health > 0:
@@ -803,10 +676,9 @@ class Daemon:
                 "system_id": ap.system_id, "component_id": ap.component_id,
                 "autopilot": ap.autopilot, "type": ap.vehicle_type,
                 "heartbeat_age_s": now - ap.last_heartbeat, "lost": ap.lost,
-                "losses": ap.losses, "reboots": self.decoder.stats.reboots},
+                "losses": ap.losses, "reboots": ap.reboots},
             "inputs": inputs,
-            "streams": {n: {"requested_hz": st.rate_hz, "rate_hz": st.rate(now, window),
-                            "slow": st.slow} for n, st in self.streams.items()},
+            "streams": self.session.stream_rates(now),
             "links": links,
             "counters": {**self.counters, "bad_frames": bad,
                          "rejected_samples": sum(self.decoder.stats.rejected.values()),

@@ -19,6 +19,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 from pydantic_settings import BaseSettings, EnvSettingsSource, SettingsConfigDict
 
+from synthair_companion.mavlink import session
 from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.settings.profile import (
     ESTIMATORS,
@@ -69,7 +70,7 @@ class MavlinkSection(_Section):
     signing_link_id: int = Field(default=0, ge=0, le=255)
     #: No autopilot HEARTBEAT for this long [s, wall clock]: the autopilot is lost
     #: (reported; when it comes back the streams are requested again).
-    heartbeat_timeout_s: _Pos = 3.0
+    heartbeat_timeout_s: _Pos = session.HEARTBEAT_TIMEOUT_S
     #: udpin: a peer not heard for this long [s] is no longer replied to.
     peer_timeout_s: _Pos = 10.0
 
@@ -96,7 +97,7 @@ class OutputsSection(_Section):
     wind_hz: _NonNeg = 2.0
     #: Our HEARTBEAT rate [Hz, wall clock: sent even while the estimator is not
     #: stepping, e.g. on the ground]; 0 disables.
-    heartbeat_hz: _NonNeg = 1.0
+    heartbeat_hz: _NonNeg = session.HEARTBEAT_HZ
     #: Send NAMED_VALUE_FLOAT PITOT_FLT (1.0 while the pitot is failed) for the Lua
     #: airspeed script (tools/ardupilot/).
     lua_fault_flag: bool = True
@@ -125,12 +126,12 @@ class StreamsSection(_Section):
     #: Message name -> requested rate [Hz].
     rates: dict[str, _Pos] = Field(default_factory=lambda: dict(DEFAULT_STREAM_RATES_HZ))
     #: Wait this long [s, wall] for a COMMAND_ACK before falling back.
-    ack_timeout_s: _Pos = 1.5
+    ack_timeout_s: _Pos = session.ACK_TIMEOUT_S
     #: A stream received below ``min_fraction`` x its requested rate ...
-    min_fraction: Annotated[float, Field(gt=0, le=1)] = 0.5
+    min_fraction: Annotated[float, Field(gt=0, le=1)] = session.MIN_FRACTION
     #: ... over a ``window_s`` window, ``settle_s`` after the request, is reported.
-    window_s: _Pos = 5.0
-    settle_s: _NonNeg = 3.0
+    window_s: _Pos = session.WINDOW_S
+    settle_s: _NonNeg = session.SETTLE_S
 
     @field_validator("rates")
     @classmethod

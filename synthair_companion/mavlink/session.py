@@ -1,0 +1,460 @@
+"""Our MAVLink session with the autopilot, sans-I/O (in the style of h11): which
+HEARTBEAT is the autopilot, the stream requests with their COMMAND_ACK and the legacy
+fallback, our own HEARTBEAT, heartbeat loss, reboots and the stream-rate check.
+
+A :class:`Session` is a pure state machine. It is fed every received message with its
+arrival time (:meth:`Session.receive`) and the time of each housekeeping tick
+(:meth:`Session.tick`), and returns what to do as a list of actions: messages to send
+(:class:`SendMessage`), what happened (:class:`AutopilotFound`, :class:`AutopilotLost`,
+:class:`AutopilotBack`, :class:`AutopilotRebooted`, :class:`StreamsRequested`,
+:class:`StreamsFallback`, :class:`StreamSlow`) and lines to log (:class:`Notice`,
+:class:`LogLine`), in the order the caller must carry them out. It never reads the
+clock, sleeps or touches a socket: every time is the caller's (seconds, one clock), so
+a test drives it with plain numbers and messages.
+
+Rules, each with its source:
+
+- *The autopilot* is the first component whose HEARTBEAT has ``autopilot`` other than
+  MAV_AUTOPILOT_INVALID and ``type`` other than MAV_TYPE_GCS (heartbeat protocol,
+  https://mavlink.io/en/services/heartbeat.html: "MAV_AUTOPILOT_INVALID for components
+  that are not flight controllers"), of ``system_id`` when one is configured. Once
+  followed, only HEARTBEATs of that system *and* component keep it alive: another
+  system, or another component of the same system, neither replaces it nor hides its
+  loss.
+- It is *lost* when no HEARTBEAT of it came for ``heartbeat_timeout_s`` (the protocol
+  leaves the number of missed heartbeats to the channel; 3 s is MAVSDK's
+  ``_HEARTBEAT_TIMEOUT_S``, three missed 1 Hz heartbeats). A HEARTBEAT after a loss
+  brings it back, and the streams are requested again (it may have restarted).
+- It *rebooted* when its boot clock (``time_boot_ms``, or ``time_usec`` of the IMU
+  messages) goes back by more than :data:`REBOOT_STEP_S`: the rates we set are gone
+  with the reboot, so they are requested again. The boot clock is read from the
+  messages the decoder takes its time base from (:data:`BOOT_CLOCK_FIELDS`), so the
+  two agree on when a reboot happened.
+- Streams are requested with MAV_CMD_SET_MESSAGE_INTERVAL, one COMMAND_LONG per
+  message (https://mavlink.io/en/services/message_interval.html). A COMMAND_ACK does
+  not say which message it answers, so accepted ACKs are counted. A refusal, or no
+  ACK for every request within ``ack_timeout_s``, falls back to the deprecated
+  REQUEST_DATA_STREAM by ArduPilot stream group (:data:`DATA_STREAM_OF`), once per
+  request.
+- A requested stream that arrives below ``min_fraction`` of its rate over
+  ``window_s``, ``settle_s`` after the request, is reported once (and its recovery
+  once); not while the autopilot is silent (that is a heartbeat loss).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from synthair_companion.mavlink.dialect import mavlink
+from synthair_companion.mavlink.encode import MAV_STATE_STANDBY, OutputEncoder
+
+# --- defaults, each with its source ------------------------------------------------
+
+#: No autopilot HEARTBEAT for this long [s]: lost. MAVSDK ``_HEARTBEAT_TIMEOUT_S``
+#: (three missed 1 Hz heartbeats; mavlink.io heartbeat protocol: "disconnected if a
+#: number of expected messages are not received").
+HEARTBEAT_TIMEOUT_S = 3.0
+#: Our HEARTBEAT rate [Hz]: the heartbeat protocol's 1 Hz.
+HEARTBEAT_HZ = 1.0
+#: Wait this long [s] for the COMMAND_ACKs of SET_MESSAGE_INTERVAL before falling
+#: back: MAVSDK's command sender gives a command 3 tries of 0.5 s (the command
+#: protocol, https://mavlink.io/en/services/command.html, leaves the timeout open).
+ACK_TIMEOUT_S = 1.5
+#: The stream check (our choice, no standard): a stream below this fraction of the
+#: requested rate ...
+MIN_FRACTION = 0.5
+#: ... over a window this long [s] ...
+WINDOW_S = 5.0
+#: ... judged from this long [s] after the request (time for the autopilot to apply it).
+SETTLE_S = 3.0
+#: Streams are not judged while the autopilot has been silent this long [s].
+STREAM_CHECK_SILENCE_S = 0.5
+#: The autopilot's boot clock going back by more than this [s] is a reboot (the
+#: decoder's rule for its time base, mavlink/decode.py ``_REBOOT_STEP_S``).
+REBOOT_STEP_S = 1.0
+
+#: Messages whose time field is the autopilot's boot clock, and that field's unit [s]
+#: (the messages mavlink/decode.py takes its time base from).
+BOOT_CLOCK_FIELDS: dict[str, tuple[str, float]] = {
+    **{n: ("time_boot_ms", 1e-3) for n in (
+        "SYSTEM_TIME", "ATTITUDE", "ATTITUDE_QUATERNION", "SCALED_IMU", "SCALED_IMU2",
+        "SCALED_IMU3", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "SCALED_PRESSURE",
+        "SCALED_PRESSURE2")},
+    "HIGHRES_IMU": ("time_usec", 1e-6),
+    "RAW_IMU": ("time_usec", 1e-6),
+}
+
+MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+_MAV_AUTOPILOT_INVALID = mavlink.MAV_AUTOPILOT_INVALID
+_MAV_TYPE_GCS = mavlink.MAV_TYPE_GCS
+
+#: ArduPilot's legacy MAV_DATA_STREAM group of each message (GCS_Common.cpp
+#: STREAM_* tables), for REQUEST_DATA_STREAM.
+DATA_STREAM_OF: dict[str, int] = {
+    "RAW_IMU": 1, "SCALED_IMU2": 1, "SCALED_IMU3": 1, "SCALED_PRESSURE": 1,
+    "SCALED_PRESSURE2": 1, "HIGHRES_IMU": 1,
+    "GPS_RAW_INT": 2, "SYSTEM_TIME": 2,
+    "SERVO_OUTPUT_RAW": 3,
+    "GLOBAL_POSITION_INT": 6, "LOCAL_POSITION_NED": 6,
+    "ATTITUDE": 10, "ATTITUDE_QUATERNION": 10,
+    "VFR_HUD": 11,
+    "WIND": 12, "RPM": 12, "AIRSPEED_AUTOCAL": 12, "ESC_TELEMETRY_1_TO_4": 12,
+    "ESC_TELEMETRY_5_TO_8": 12, "EXTENDED_SYS_STATE": 12,
+}
+
+#: Log level of recoveries, between INFO and WARNING (journald NOTICE).
+NOTICE = 25
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """What the session needs from the service configuration ([mavlink], [streams],
+    [outputs] heartbeat_hz)."""
+
+    #: follow only this system; None: the first autopilot heard
+    system_id: int | None = None
+    heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S
+    #: our HEARTBEAT rate [Hz]; 0: none
+    heartbeat_hz: float = HEARTBEAT_HZ
+    #: ask for the streams at all
+    request_streams: bool = True
+    #: message name -> requested rate [Hz]
+    rates_hz: Mapping[str, float] = field(default_factory=dict)
+    ack_timeout_s: float = ACK_TIMEOUT_S
+    min_fraction: float = MIN_FRACTION
+    window_s: float = WINDOW_S
+    settle_s: float = SETTLE_S
+
+
+@dataclass
+class AutopilotInfo:
+    """The autopilot we follow, from its HEARTBEAT (times on the caller's clock)."""
+
+    system_id: int
+    component_id: int
+    autopilot: int
+    vehicle_type: int
+    link: str
+    first_seen: float  #: [s]
+    last_heartbeat: float = 0.0  #: [s]
+    last_rx: float = 0.0  #: its last message [s]
+    lost: bool = False
+    losses: int = 0
+    reboots: int = 0
+
+
+@dataclass
+class StreamState:
+    """A requested stream: what we asked, what arrives."""
+
+    name: str
+    msg_id: int
+    rate_hz: float
+    arrivals: deque = field(default_factory=lambda: deque(maxlen=4096))
+    slow: bool = False
+    slow_reports: int = 0
+
+    def rate(self, now: float, window_s: float) -> float:
+        """Messages per second over the last ``window_s`` before ``now``."""
+        while self.arrivals and now - self.arrivals[0] > window_s:
+            self.arrivals.popleft()
+        return len(self.arrivals) / window_s
+
+
+# --- actions ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SendMessage:
+    """Send ``msg`` on every link. ``kind``: what it is (``"heartbeat"``,
+    ``"set_message_interval"``, ``"request_data_stream"``), for the caller's counters."""
+
+    msg: Any
+    kind: str
+
+
+@dataclass(frozen=True)
+class Notice:
+    """A service notice: log it at ``level`` (a :mod:`logging` level) and keep it."""
+
+    level: int
+    text: str
+
+
+@dataclass(frozen=True)
+class LogLine:
+    """An informational line to log (not a notice)."""
+
+    text: str
+
+
+@dataclass(frozen=True)
+class AutopilotFound:
+    """The autopilot was identified: our messages now speak as its system id."""
+
+    autopilot: AutopilotInfo
+
+
+@dataclass(frozen=True)
+class AutopilotLost:
+    """No HEARTBEAT of the autopilot for ``silent_s``."""
+
+    autopilot: AutopilotInfo
+    silent_s: float
+
+
+@dataclass(frozen=True)
+class AutopilotBack:
+    """A HEARTBEAT of the lost autopilot came again."""
+
+    autopilot: AutopilotInfo
+
+
+@dataclass(frozen=True)
+class AutopilotRebooted:
+    """The autopilot's boot clock went back."""
+
+    autopilot: AutopilotInfo
+
+
+@dataclass(frozen=True)
+class StreamsRequested:
+    """SET_MESSAGE_INTERVAL was sent for every configured stream."""
+
+    system_id: int
+    rates_hz: Mapping[str, float]
+
+
+@dataclass(frozen=True)
+class StreamsFallback:
+    """REQUEST_DATA_STREAM was sent (``groups``: stream group -> rate [Hz])."""
+
+    reason: str
+    groups: Mapping[int, int]
+
+
+@dataclass(frozen=True)
+class StreamSlow:
+    """A stream fell below ``min_fraction`` of its requested rate."""
+
+    name: str
+    rate_hz: float
+    requested_hz: float
+
+
+Action = (SendMessage | Notice | LogLine | AutopilotFound | AutopilotLost | AutopilotBack
+          | AutopilotRebooted | StreamsRequested | StreamsFallback | StreamSlow)
+
+
+class Session:
+    """The session with one autopilot (see the module doc for the rules)."""
+
+    def __init__(self, config: SessionConfig | None = None) -> None:
+        self.config = config if config is not None else SessionConfig()
+        self.autopilot: AutopilotInfo | None = None
+        #: the streams of the last request, by message name
+        self.streams: dict[str, StreamState] = {}
+        self._enc = OutputEncoder()
+        self._request_time: float | None = None
+        self._ack_pending: set[int] = set()
+        self._acked: set[int] = set()
+        self._fallback_sent = False
+        self._next_heartbeat = 0.0
+        self._last_boot_s: float | None = None
+
+    # ------------------------------------------------------------------ input
+    def receive(self, msg: Any, now: float, link: str = "") -> list[Action]:
+        """One received message (a pymavlink message), arrived at ``now`` on the link
+        named ``link``; returns the actions it calls for (often none)."""
+        out: list[Action] = []
+        mtype = msg.get_type()
+        hdr = msg.get_header()
+        if mtype == "HEARTBEAT":
+            self._heartbeat(msg, hdr, now, link, out)
+        ap = self.autopilot
+        if ap is None or hdr.srcSystem != ap.system_id or hdr.srcComponent != ap.component_id:
+            return out
+        ap.last_rx = now
+        if mtype == "COMMAND_ACK":
+            self._command_ack(msg, out)
+        st = self.streams.get(mtype)
+        if st is not None:
+            st.arrivals.append(now)
+        clock = BOOT_CLOCK_FIELDS.get(mtype)
+        if clock is not None:
+            self._boot_clock(getattr(msg, clock[0]) * clock[1], now, out)
+        return out
+
+    def tick(self, now: float, system_status: int = MAV_STATE_STANDBY) -> list[Action]:
+        """Time passed to ``now``: our HEARTBEAT when due (``system_status``: its
+        MAV_STATE), heartbeat loss, the ACK timeout and the stream check."""
+        out: list[Action] = []
+        cfg = self.config
+        ap = self.autopilot
+        if ap is None:
+            return out
+        if cfg.heartbeat_hz > 0 and now >= self._next_heartbeat:
+            self._next_heartbeat = now + 1.0 / cfg.heartbeat_hz
+            out.append(SendMessage(self._enc.heartbeat(system_status), "heartbeat"))
+        if not ap.lost and now - ap.last_heartbeat > cfg.heartbeat_timeout_s:
+            ap.lost = True
+            ap.losses += 1
+            silent = now - ap.last_heartbeat
+            out.append(Notice(logging.WARNING, f"autopilot {ap.system_id} heartbeat lost "
+                              f"({silent:.1f} s silent)"))
+            out.append(AutopilotLost(ap, silent))
+        if not ap.lost and now - ap.last_rx <= STREAM_CHECK_SILENCE_S:
+            # a source that just went silent is a heartbeat loss, not slow streams
+            self._check_streams(now, out)
+        return out
+
+    def stream_rates(self, now: float) -> dict[str, dict[str, Any]]:
+        """Each requested stream: requested and received rate [Hz], and whether it is
+        reported slow (the health report's ``streams``)."""
+        w = self.config.window_s
+        return {n: {"requested_hz": st.rate_hz, "rate_hz": st.rate(now, w), "slow": st.slow}
+                for n, st in self.streams.items()}
+
+    # ------------------------------------------------------------------ rules
+    def _heartbeat(self, m: Any, hdr: Any, now: float, link: str, out: list[Action]) -> None:
+        if m.autopilot == _MAV_AUTOPILOT_INVALID or m.type == _MAV_TYPE_GCS:
+            return
+        ap = self.autopilot
+        if ap is None:
+            want = self.config.system_id
+            if want is not None and hdr.srcSystem != want:
+                return
+            self.autopilot = ap = AutopilotInfo(hdr.srcSystem, hdr.srcComponent, m.autopilot,
+                                                m.type, link, now, now)
+            self._last_boot_s = None
+            out.append(Notice(NOTICE, f"autopilot found: system {ap.system_id} component "
+                              f"{ap.component_id} autopilot {ap.autopilot} type "
+                              f"{ap.vehicle_type} on {link}"))
+            out.append(AutopilotFound(ap))
+            self._request_streams(now, out)
+            return
+        if hdr.srcSystem != ap.system_id or hdr.srcComponent != ap.component_id:
+            return
+        ap.last_heartbeat = now
+        if ap.lost:
+            ap.lost = False
+            out.append(Notice(NOTICE, f"autopilot {ap.system_id} heartbeat back: requesting "
+                              "the streams again"))
+            out.append(AutopilotBack(ap))
+            self._request_streams(now, out)
+
+    def _boot_clock(self, boot_s: float, now: float, out: list[Action]) -> None:
+        last = self._last_boot_s
+        self._last_boot_s = boot_s
+        if last is None or boot_s >= last - REBOOT_STEP_S:
+            return
+        ap = self.autopilot
+        assert ap is not None
+        ap.reboots += 1
+        out.append(Notice(logging.WARNING, "autopilot reboot (its clock went back): "
+                          "requesting the streams again"))
+        out.append(AutopilotRebooted(ap))
+        self._request_streams(now, out)
+
+    def _request_streams(self, now: float, out: list[Action]) -> None:
+        """SET_MESSAGE_INTERVAL for each configured stream; REQUEST_DATA_STREAM follows
+        from :meth:`tick` if no COMMAND_ACK accepts them in time."""
+        cfg = self.config
+        ap = self.autopilot
+        if not cfg.request_streams or ap is None:
+            return
+        self.streams = {}
+        self._ack_pending = set()
+        self._acked = set()
+        self._fallback_sent = False
+        for name, hz in cfg.rates_hz.items():
+            mid = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+            self.streams[name] = StreamState(name, mid, hz)
+            out.append(SendMessage(self._enc.set_message_interval(
+                ap.system_id, ap.component_id, mid, hz), "set_message_interval"))
+            self._ack_pending.add(mid)
+        self._request_time = now
+        out.append(StreamsRequested(ap.system_id, dict(cfg.rates_hz)))
+        out.append(LogLine(f"requested streams from system {ap.system_id}: " + ", ".join(
+            f"{n} {r:g} Hz" for n, r in cfg.rates_hz.items())))
+
+    def _command_ack(self, m: Any, out: list[Action]) -> None:
+        if m.command != MAV_CMD_SET_MESSAGE_INTERVAL:
+            return
+        if m.result == MAV_RESULT_ACCEPTED and self._ack_pending:
+            self._acked.add(self._ack_pending.pop())
+        elif m.result != MAV_RESULT_ACCEPTED and not self._fallback_sent:
+            self._fallback(f"SET_MESSAGE_INTERVAL refused (result {m.result})", out)
+
+    def _fallback(self, why: str, out: list[Action]) -> None:
+        ap = self.autopilot
+        if ap is None:
+            return
+        self._fallback_sent = True
+        groups: dict[int, float] = {}
+        for name, hz in self.config.rates_hz.items():
+            g = DATA_STREAM_OF.get(name)
+            if g is not None:
+                groups[g] = max(groups.get(g, 0.0), hz)
+        rates = {g: max(1, int(round(hz))) for g, hz in groups.items()}
+        out.append(StreamsFallback(why, rates))
+        for g, hz in rates.items():
+            out.append(SendMessage(self._enc.request_data_stream(
+                ap.system_id, ap.component_id, g, hz), "request_data_stream"))
+        out.append(LogLine(f"{why}: REQUEST_DATA_STREAM for groups " + ", ".join(
+            f"{g} at {int(round(h))} Hz" for g, h in groups.items())))
+
+    def _check_streams(self, now: float, out: list[Action]) -> None:
+        cfg = self.config
+        if self._request_time is None:
+            return
+        since = now - self._request_time
+        if not self._fallback_sent and self._ack_pending and since >= cfg.ack_timeout_s:
+            self._fallback(f"no COMMAND_ACK within {cfg.ack_timeout_s:g} s", out)
+        if since < cfg.settle_s + cfg.window_s:
+            return
+        for st in self.streams.values():
+            got = st.rate(now, cfg.window_s)
+            slow = got < cfg.min_fraction * st.rate_hz
+            if slow and not st.slow:
+                st.slow_reports += 1
+                out.append(StreamSlow(st.name, got, st.rate_hz))
+                out.append(Notice(logging.WARNING, f"stream {st.name} too slow: {got:.1f} Hz "
+                                  f"received, {st.rate_hz:g} Hz requested"))
+            elif st.slow and not slow:
+                out.append(Notice(NOTICE, f"stream {st.name} at {got:.1f} Hz again"))
+            st.slow = slow
+
+
+__all__ = [
+    "ACK_TIMEOUT_S",
+    "BOOT_CLOCK_FIELDS",
+    "DATA_STREAM_OF",
+    "HEARTBEAT_HZ",
+    "HEARTBEAT_TIMEOUT_S",
+    "MIN_FRACTION",
+    "NOTICE",
+    "REBOOT_STEP_S",
+    "SETTLE_S",
+    "WINDOW_S",
+    "Action",
+    "AutopilotBack",
+    "AutopilotFound",
+    "AutopilotInfo",
+    "AutopilotLost",
+    "AutopilotRebooted",
+    "LogLine",
+    "Notice",
+    "SendMessage",
+    "Session",
+    "SessionConfig",
+    "StreamSlow",
+    "StreamState",
+    "StreamsFallback",
+    "StreamsRequested",
+]
