@@ -1,4 +1,5 @@
-"""MAVLink edge: frame reading and decoding into typed samples (SI units)."""
+"""All of MAVLink: framing and signing of received bytes, tlog reading, decoding into
+typed samples (SI units), encoding of our messages and the session with the autopilot."""
 
 import os
 
