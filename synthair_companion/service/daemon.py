@@ -97,7 +97,6 @@ from synthair_companion.settings.service import ServiceConfig
 log = logging.getLogger("synthair.daemon")
 
 
-
 def msp_link_url(port: str, baud: int) -> str:
     """The link URL of ``outputs.msp_port``: a serial device at ``baud``
     (``/dev/ttyS2`` -> ``serial:/dev/ttyS2:BAUD``), else the link URL it is
