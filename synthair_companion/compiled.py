@@ -133,13 +133,12 @@ def _cache_dir() -> None:
 
 
 def _usable_njit():
-    """numba's njit if it can compile and run code here, else None. numba is optional:
-    the numpy path gives the same numbers, only slower. Where code cannot be made
-    executable (systemd MemoryDenyWriteExecute=yes) numba is not even imported: it would
-    fail anyway (at the import or at the first compiled call) and leave LLVM, llvmlite
-    and scipy.linalg loaded, about 117 MB of the daemon's RSS. Otherwise importing it is
-    not enough either, so a tiny kernel is compiled and run here, and any failure
-    selects the numpy path."""
+    """numba's njit if it can compile and run code here, else None: the plain kernels
+    give the same numbers, only slower. Where code cannot be made executable (systemd
+    MemoryDenyWriteExecute=yes) numba is not even imported: it would fail anyway and
+    leave LLVM, llvmlite and scipy.linalg loaded (about 117 MB of RSS). Otherwise
+    importing it is not enough either, so a tiny kernel is compiled and run here, and
+    any failure selects the plain kernels."""
     if not _can_make_executable():
         return None
     _cache_dir()

@@ -5,10 +5,12 @@
   configuration; scipy only where numba runs (numba imports scipy.linalg itself, for
   BLAS);
 - under systemd's ``MemoryDenyWriteExecute=yes`` (here the kernel's ``PR_SET_MDWE``,
-  the same refusal) numba, llvmlite and scipy are not imported at all: numba could not
-  run there, and importing it cost about 130 MB of RSS;
-- the daemon of the unit's configuration flown against the live built-in simulator
-  peaks below 120 MB of RSS (VmHWM; about 90 MB measured, docs/performance.md).
+  the same refusal), the light configuration of docs/deployment.md, numba, llvmlite
+  and scipy are not imported at all: numba could not run there, and importing it cost
+  about 130 MB of RSS;
+- the daemon in that light configuration flown against the live built-in simulator
+  peaks below 120 MB of RSS (VmHWM; docs/performance.md). The shipped unit allows
+  numba (MemoryDenyWriteExecute=no) and is not held to this.
 
 Each check runs in a fresh interpreter: this test process has long imported everything.
 """
@@ -110,7 +112,7 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def test_daemon_peak_rss_under_the_unit_against_the_live_simulator():
+def test_daemon_peak_rss_in_the_light_configuration_against_the_live_simulator():
     """The VSQP force-model service (the heaviest shipped configuration) for 10 s
     against the built-in simulator at 4x (40 s of flight: takeoff, hover, the
     start of the transition; every input, the filter and the monitors running)."""
