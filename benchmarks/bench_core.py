@@ -1,8 +1,9 @@
-"""Filter step time per estimator and end-to-end ``process`` throughput (issue 2).
+"""Filter step time per estimator and end-to-end ``process`` throughput.
 
-Targets on this 2-core machine: at most 60 us per 25 Hz step of the VSQP filter and at
-least 8,000 filter steps/s end to end including log decoding (a one-hour flight in
-under 12 s).
+Measured as the service runs: under the systemd unit's MemoryDenyWriteExecute setting
+(``deployed.py``; the shipped unit allows the compiled kernels). Targets on this 2-core
+machine (issue 16): a monitored 25 Hz VSQP step at most 150 us median, and
+``synthair process`` at least 8,000 steps/s end to end, command start included.
 
     .venv/bin/python benchmarks/bench_core.py [--hour]
 
@@ -27,8 +28,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from deployed import restrict_as_the_unit  # noqa: E402 (benchmarks/, beside this)
+
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
+#: what the process runs under, as the installed unit would (before the imports below)
+UNIT_MODE = restrict_as_the_unit() if __name__ == "__main__" else "as imported"
 
 from synthair_companion.core import samples as S  # noqa: E402
 from synthair_companion.core.pipeline import Pipeline  # noqa: E402
@@ -106,6 +111,7 @@ def main(argv=None) -> int:
         vsqp_log = Path(tmp) / "vsqp.tlog"
         simulate_to_files(SimConfig("vsqp-transition", seed=1), vsqp_log, None)
         cases.append(("vsqp", "force-model", vsqp_log))
+        print(f"configuration: {UNIT_MODE}")
         print("median time per 25 Hz filter step [us] (p90 in brackets)")
         print(f"{'profile':>10} {'estimator':>12} {'filter only':>14} {'with monitors':>15}")
         for prof, est, log in cases:
@@ -132,21 +138,25 @@ def main(argv=None) -> int:
                   f"  (CPU per step: {cpu / n * 1e6:4.0f} us here,"
                   f" {worker / n * 1e6:4.0f} us worker)")
         print(f"  (load average after: {os.getloadavg()[0]:.2f})")
+        # what a user types: the whole command, interpreter start and the CSV and
+        # events files included
+        commands = [("SITL plane, 346 s", DATA / "arduplane_sitl_plane_wind8.tlog", "kinematic")]
         if args.hour:
-            # what a user types: the whole command, interpreter start and the CSV and
-            # events files included
-            cmd = [sys.executable, "-m", "synthair_companion", "process", str(hour),
-                   "--profile", "vsqp", "--out", str(Path(tmp) / "hour.csv"),
-                   "--events", str(Path(tmp) / "hour.jsonl"), "--quiet"]
+            commands.append(("VSQP sim, one hour", hour, "vsqp"))
+        for name, log, prof in commands:
+            out = Path(tmp) / "cmd.csv"
+            cmd = [sys.executable, "-m", "synthair_companion", "process", str(log),
+                   "--profile", prof, "--out", str(out),
+                   "--events", str(Path(tmp) / "cmd.jsonl"), "--quiet"]
             walls = []
             for _ in range(max(args.repeat, 1)):
                 t = time.perf_counter()
                 subprocess.run(cmd, check=True)
                 walls.append(time.perf_counter() - t)
-            with open(Path(tmp) / "hour.csv") as fh:
+            with open(out) as fh:
                 n = sum(1 for _ in fh) - 1
             best = min(walls)
-            print(f"  `synthair process --out CSV --events JSONL`, one hour: {n} rows in"
+            print(f"  `synthair process --out CSV --events JSONL`, {name}: {n} rows in"
                   f" {best:.2f} s = {n / best:.0f} steps/s (runs: "
                   + ", ".join(f"{w:.2f}" for w in walls) + " s)")
         print(f"  (machine speed after: {machine_speed_us():.0f} us)")

@@ -5,7 +5,8 @@ the AIRSPEED datagram leaving (issue 5 target: p99 <= 5 ms here).
     .venv/bin/python benchmarks/bench_latency.py [--speed 4] [--start S] [--end S]
                                                  [--log LOG.tlog]
 
-The daemon runs in this process, alone on its event loop, as deployed; the source is
+The daemon runs in this process, alone on its event loop, as deployed (under the
+unit's MemoryDenyWriteExecute setting, ``deployed.py``); the source is
 ``synthair replay`` in a separate process sending the shared real flight over UDP
 loopback at ``--speed``. The daemon's trace (``Daemon.trace``) stamps
 ``time.perf_counter_ns()`` (CLOCK_MONOTONIC):
@@ -32,9 +33,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-from synthair_companion.service.daemon import Daemon
-from synthair_companion.settings.profile import load_profile
-from synthair_companion.settings.service import ServiceConfig
+from deployed import restrict_as_the_unit  # benchmarks/, beside this
+
+#: the installed unit's MemoryDenyWriteExecute, applied before the package is imported
+UNIT_MODE = restrict_as_the_unit() if __name__ == "__main__" else "as imported"
+
+from synthair_companion.service.daemon import Daemon  # noqa: E402
+from synthair_companion.settings.profile import load_profile  # noqa: E402
+from synthair_companion.settings.service import ServiceConfig  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 LOG = ROOT / "tests" / "data" / "alfa_carbonz_2018-07-18_engine_failure.tlog"
@@ -83,8 +89,8 @@ def main(argv: list[str] | None = None) -> int:
         print("bench_latency: no AIRSPEED was sent (no filter step)")
         return 1
     c = d.counters
-    print(f"bench_latency: {args.log.name} at {args.speed:g}x, {c['messages']} messages, "
-          f"{c['steps']} steps, {c['airspeed_sent']} AIRSPEED sent, "
+    print(f"bench_latency ({UNIT_MODE}): {args.log.name} at {args.speed:g}x, "
+          f"{c['messages']} messages, {c['steps']} steps, {c['airspeed_sent']} AIRSPEED sent, "
           f"{c['handler_errors']} handler errors")
     print()
     print("| datagram completing a step -> AIRSPEED sent | n | p50 ms | p90 ms | p99 ms "
