@@ -82,9 +82,9 @@ class ZenohPublisher:
         self.keys = {t: f"{self.prefix}/{t}" for t in (*TOPICS, "state", "alive")}
         self._queues: dict[str, deque] = {t: deque() for t in TOPICS}
         self._lock = threading.Lock()
-        # wake-up of the idle background thread: a SimpleQueue token (a C lock release,
-        # about 5 us for the caller, vs about 16 us for threading.Event.set), sent only
-        # when the thread says it is idle
+        # wake-up of the idle background thread: a SimpleQueue token (one C lock
+        # release for the caller, cheaper than threading.Event.set), sent only when the
+        # thread says it is idle
         self._wake: queue.SimpleQueue = queue.SimpleQueue()
         self._idle = False
         self._stop = threading.Event()
