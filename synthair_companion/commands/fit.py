@@ -12,7 +12,7 @@ import argparse
 from pathlib import Path
 
 from synthair_companion.cli import UsageError
-from synthair_companion.models.fit import collect, fit
+from synthair_companion.fitting import collect, fit
 from synthair_companion.settings.profile import load_profile
 from synthair_companion.settings.toml_write import dumps
 
