@@ -18,7 +18,7 @@ from synthair_companion.cli import UsageError
 from synthair_companion.settings.service import (
     ENV_NESTED_DELIMITER,
     ENV_PREFIX,
-    _flatten,
+    flatten,
     load_service,
 )
 
@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"  vehicle profile {prof.vehicle.name!r} ({prof.vehicle.kind}), estimator "
           f"{estimator!r}, links {', '.join(cfg.mavlink.links)}, zenoh {zenoh}")
     print(f"  environment overrides: {ENV_PREFIX}<SECTION>{ENV_NESTED_DELIMITER}<KEY>=value")
-    flat = _flatten(cfg.model_dump(mode="json"))
+    flat = flatten(cfg.model_dump(mode="json"))
     width = max(len(k) for k in flat)
     for key in sorted(flat):
         src = loaded.sources.get(key, "default")

@@ -279,12 +279,13 @@ def _merge(base: dict, over: dict, at: tuple[str, ...] = ()) -> dict:
     return out
 
 
-def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
-    """Dotted leaves; an empty table has none (so it claims no setting)."""
+def flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    """The leaves of nested tables under dotted keys ({"a": {"b": 1}} -> {"a.b": 1}); an
+    empty table has none (so it claims no setting)."""
     if isinstance(d, dict):
         out: dict[str, Any] = {}
         for k, v in d.items():
-            out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+            out.update(flatten(v, f"{prefix}.{k}" if prefix else str(k)))
         return out
     return {prefix: d}
 
@@ -327,9 +328,9 @@ def load_service(path: Path | None = None,
         raise ValueError(f"{where}: estimator: unknown {cfg.estimator!r}")
     if profile is None:
         profile = cfg.load_profile(path.parent if path is not None else None)
-    flat_file, flat_env = _flatten(file_data), _flatten(env_data)
+    flat_file, flat_env = flatten(file_data), flatten(env_data)
     sources = {}
-    for key in _flatten(cfg.model_dump(mode="json")):
+    for key in flatten(cfg.model_dump(mode="json")):
         if any(key == k or key.startswith(k + ".") for k in flat_env):
             sources[key] = "environment"
         elif any(key == k or key.startswith(k + ".") for k in flat_file):
