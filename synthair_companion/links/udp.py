@@ -29,7 +29,7 @@ class _Proto(asyncio.DatagramProtocol):
         self.link = link
 
     def datagram_received(self, data: bytes, addr: tuple) -> None:
-        self.link._on_datagram(data, addr)
+        self.link.on_datagram(data, addr)
 
     def error_received(self, exc: Exception) -> None:
         self.link.stats.tx_errors += 1
@@ -62,7 +62,9 @@ class _UdpLink(Link):
         self._transport: asyncio.DatagramTransport | None = None
         self._peers: dict[Hashable, _Peer] = {}
 
-    def _on_datagram(self, data: bytes, addr: tuple) -> None:
+    def on_datagram(self, data: bytes, addr: tuple) -> None:
+        """One datagram from ``addr``, called by the socket's protocol; public so that
+        a latency trace can wrap it on the instance (``Daemon.enable_trace``)."""
         key = addr[:2]
         now = self.clock()
         peer = self._peers.get(key)
@@ -111,8 +113,8 @@ class UdpInLink(_UdpLink):
         _tune(transport)
         self._set_state(LinkState.LISTENING, f"bound {self.local_address}")
 
-    def _on_datagram(self, data: bytes, addr: tuple) -> None:
-        super()._on_datagram(data, addr)
+    def on_datagram(self, data: bytes, addr: tuple) -> None:
+        super().on_datagram(data, addr)
         if self.state == LinkState.LISTENING:
             self._set_state(LinkState.UP, f"peer {addr[0]}:{addr[1]}")
 

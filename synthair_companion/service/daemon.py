@@ -392,12 +392,12 @@ class Daemon:
 
     def enable_trace(self) -> Trace:
         """Turn on latency tracing (benchmarks): stamps the entry of each UDP link's
-        datagram callback (wrapping the link instance's ``_on_datagram``; the links'
+        datagram callback (wrapping the link instance's ``on_datagram``; the links'
         code is unchanged) and the hot path's edges. Off by default: it costs a few
         clock reads per message."""
         trace = self.trace = Trace()
         for link in self._links:
-            inner = getattr(link, "_on_datagram", None)
+            inner = getattr(link, "on_datagram", None)
             if inner is None:
                 continue
 
@@ -405,7 +405,7 @@ class Daemon:
                 trace.edge_ns = time.perf_counter_ns()
                 _inner(data, addr)
 
-            link._on_datagram = stamped  # type: ignore[attr-defined]
+            link.on_datagram = stamped  # type: ignore[attr-defined]
         return trace
 
     # ------------------------------------------------------------------ notices
