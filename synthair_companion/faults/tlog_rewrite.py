@@ -24,11 +24,12 @@ Each message type (and ESC / RPM channel) of each system is its own fault stream
 with its own state (see :mod:`synthair_companion.faults.transforms`); fault time is
 ``record timestamp - timestamp of the first record of the file``.
 
-Framing: a changed frame is re-packed with the original MAVLink version, system,
-component, sequence number and (v2) compatibility flags, and a fresh CRC; MAVLink 2
-payloads are zero-truncated as the protocol prescribes, MAVLink 1 payloads keep their
-length. The record timestamp is kept. Everything else -- unchanged records, frames
-of other types, bad frames and any bytes between records -- is copied byte for byte.
+Framing (:func:`synthair_companion.mavlink.encode.repack`): a changed frame is re-packed
+with the original MAVLink version, system, component, sequence number and (v2)
+compatibility flags, and a fresh CRC; MAVLink 2 payloads are zero-truncated as the
+protocol prescribes, MAVLink 1 payloads keep their length. The record timestamp is
+kept. Everything else -- unchanged records, frames of other types, bad frames and any
+bytes between records -- is copied byte for byte.
 Signed MAVLink 2 frames cannot be re-packed without the key (the signature covers
 the payload): they are left unchanged and counted in ``RewriteStats.signed_unchanged``
 (gnss-loss still drops them: dropping needs no signature).
@@ -37,7 +38,6 @@ the payload): they are left unchanged and counted in ``RewriteStats.signed_uncha
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,7 +46,8 @@ from typing import BinaryIO
 from synthair_companion.core.airdata import pitot_eas
 from synthair_companion.faults.spec import FaultSpec, parse_fault
 from synthair_companion.faults.transforms import FaultInjector
-from synthair_companion.mavlink.dialect import MAGIC_V1, MAGIC_V2, mavlink, new_parser
+from synthair_companion.mavlink.dialect import mavlink
+from synthair_companion.mavlink.encode import is_signed, repack
 from synthair_companion.mavlink.tlog import TlogStats, iter_tlog
 
 #: ArduPilot AP_Airspeed default ARSPD_RATIO.
@@ -128,32 +129,6 @@ def _initial_ratio(buf: bytes) -> tuple[float, str]:
     if param is not None:
         return param, "PARAM_VALUE"
     return DEFAULT_RATIO, "default"
-
-
-def repack(msg: mavlink.MAVLink_message, raw: bytes) -> bytes:
-    """Re-encode ``msg`` (fields possibly changed) into a frame with the header of
-    ``raw``: same version, flags, sequence, system and component, fresh CRC."""
-    packer = new_parser()
-    full = msg.pack(packer)  # MAVLink 2, trailing zeros stripped
-    payload = bytes(full[10 : 10 + full[1]]).ljust(msg.unpacker.size, b"\x00")
-    if raw[0] == MAGIC_V1:
-        payload = payload[: raw[1]]
-        header = bytes((MAGIC_V1, len(payload))) + bytes(raw[2:6])
-    elif raw[0] == MAGIC_V2:
-        n = len(payload)
-        while n > 1 and payload[n - 1] == 0:
-            n -= 1
-        payload = payload[:n]
-        header = bytes((MAGIC_V2, n)) + bytes(raw[2:10])
-    else:  # pragma: no cover - iter_tlog yields framed records only
-        raise ValueError("not a MAVLink frame")
-    crc = mavlink.x25crc(header[1:] + payload)
-    crc.accumulate(struct.pack("B", msg.crc_extra))
-    return header + payload + struct.pack("<H", crc.crc)
-
-
-def _is_signed(raw: bytes) -> bool:
-    return raw[0] == MAGIC_V2 and bool(raw[2] & mavlink.MAVLINK_IFLAG_SIGNED)
 
 
 class _Rewriter:
@@ -341,7 +316,7 @@ def rewrite_tlog(
                     stats._count(stats.dropped, mtype, rel)
                     continue
                 if verdict == "changed":
-                    if _is_signed(rec.raw):
+                    if is_signed(rec.raw):
                         stats.signed_unchanged[mtype] = stats.signed_unchanged.get(mtype, 0) + 1
                         verdict = "keep"
                     else:

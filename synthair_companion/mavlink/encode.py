@@ -18,6 +18,8 @@ companion examples do.
   (``msg.pack(mav)`` does not advance ``mav.seq``; the packer does) and, if a key is
   set, a MAVLink2 signature. One packer per link: sequence numbers are per link, so a
   receiver's packet-loss count is right on each link (MAVLink "Packet Loss Detection").
+- :func:`repack` re-encodes a received message (fields changed) into a frame with the
+  header of the original one, with a fresh CRC (the tlog fault injector).
 
 When each output is sent is decided in :mod:`synthair_companion.outputs.mavlink_out`.
 """
@@ -25,10 +27,11 @@ When each output is sent is decided in :mod:`synthair_companion.outputs.mavlink_
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable, Iterable
 from enum import IntEnum
 
-from synthair_companion.mavlink.dialect import mavlink
+from synthair_companion.mavlink.dialect import MAGIC_V1, MAGIC_V2, mavlink, new_parser
 from synthair_companion.mavlink.signing import signing_timestamp
 
 # --- identity and field constants ---------------------------------------------------
@@ -152,6 +155,33 @@ class MavlinkPacker:
 
     def pack_all(self, msgs: Iterable[mavlink.MAVLink_message]) -> list[bytes]:
         return [self.pack(m) for m in msgs]
+
+
+def repack(msg: mavlink.MAVLink_message, raw: bytes) -> bytes:
+    """Re-encode ``msg`` (fields possibly changed) into a frame with the header of
+    ``raw``: same version, flags, sequence, system and component, fresh CRC."""
+    packer = new_parser()
+    full = msg.pack(packer)  # MAVLink 2, trailing zeros stripped
+    payload = bytes(full[10 : 10 + full[1]]).ljust(msg.unpacker.size, b"\x00")
+    if raw[0] == MAGIC_V1:
+        payload = payload[: raw[1]]
+        header = bytes((MAGIC_V1, len(payload))) + bytes(raw[2:6])
+    elif raw[0] == MAGIC_V2:
+        n = len(payload)
+        while n > 1 and payload[n - 1] == 0:
+            n -= 1
+        payload = payload[:n]
+        header = bytes((MAGIC_V2, n)) + bytes(raw[2:10])
+    else:  # pragma: no cover - iter_tlog yields framed records only
+        raise ValueError("not a MAVLink frame")
+    crc = mavlink.x25crc(header[1:] + payload)
+    crc.accumulate(struct.pack("B", msg.crc_extra))
+    return header + payload + struct.pack("<H", crc.crc)
+
+
+def is_signed(raw: bytes) -> bool:
+    """Whether the frame ``raw`` is a signed MAVLink 2 frame."""
+    return raw[0] == MAGIC_V2 and bool(raw[2] & mavlink.MAVLINK_IFLAG_SIGNED)
 
 
 # --- message construction -----------------------------------------------------------

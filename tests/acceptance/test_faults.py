@@ -15,9 +15,9 @@ from conftest import ALFA, SITL_PLANE
 
 from synthair_companion.core import samples as S
 from synthair_companion.faults import FaultInjector, FaultSpec, parse_fault, rewrite_tlog
-from synthair_companion.faults.tlog_rewrite import repack
 from synthair_companion.mavlink.decode import Decoder
 from synthair_companion.mavlink.dialect import frame_length, mavlink, new_parser
+from synthair_companion.mavlink.encode import repack
 from synthair_companion.mavlink.tlog import TlogStats, iter_tlog, write_record
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
