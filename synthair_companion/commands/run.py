@@ -97,7 +97,7 @@ def build_config(args: argparse.Namespace) -> tuple:
 
 
 def setup_logging(level: str) -> None:
-    from synthair_companion.service.daemon import NOTICE, JournalFormatter
+    from synthair_companion.service.alerts import NOTICE, JournalFormatter
 
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(JournalFormatter("%(message)s"))

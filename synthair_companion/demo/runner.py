@@ -227,7 +227,7 @@ class DemoRun:
 def log_to_file(path: Path, level: int = logging.INFO) -> Iterator[None]:
     """The daemon's log lines (journald format) to ``path`` instead of the terminal,
     restoring the loggers afterwards."""
-    from synthair_companion.service.daemon import JournalFormatter
+    from synthair_companion.service.alerts import JournalFormatter
 
     path.parent.mkdir(parents=True, exist_ok=True)
     handler = logging.FileHandler(path, mode="w")

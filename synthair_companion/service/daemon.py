@@ -42,7 +42,6 @@ import asyncio
 import gc
 import json
 import logging
-import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -89,6 +88,7 @@ from synthair_companion.monitors.events import Event
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.outputs.csv_writer import CsvWriter
 from synthair_companion.outputs.mavlink_out import RateScheduler, StatusRateLimiter
+from synthair_companion.service.alerts import event_text
 from synthair_companion.service.notify import Notifier, watchdog_interval
 from synthair_companion.service.warmup import prime_compiled_paths
 from synthair_companion.settings.profile import Profile
@@ -117,9 +117,6 @@ _INPUT_OF: dict[type, str] = {
     S.SkewSample: "skew",
     S.LandedSample: "landed",
 }
-#: Kinds of fault and how they are worded in STATUSTEXT.
-_SENSOR_OF = {"pitot_fault": "PITOT", "gnss_fault": "GNSS", "accel_fault": "ACCEL",
-              "rpm_fault": "RPM", "skew_fault": "SKEW"}
 #: Session events the daemon counts, and the counter of each.
 _COUNTER_OF: dict[type, str] = {
     AutopilotLost: "heartbeat_losses",
@@ -130,59 +127,6 @@ _COUNTER_OF: dict[type, str] = {
 }
 #: How many handler exceptions are logged with a traceback (all are counted).
 _LOGGED_ERRORS = 10
-
-
-class JournalFormatter(logging.Formatter):
-    """``<N>name: message``: the syslog level prefix journald understands."""
-
-    LEVELS = {logging.DEBUG: 7, logging.INFO: 6, 25: 5, logging.WARNING: 4,
-              logging.ERROR: 3, logging.CRITICAL: 2}
-
-    def format(self, record: logging.LogRecord) -> str:
-        pri = self.LEVELS.get(record.levelno, 6)
-        return f"<{pri}>{record.name}: {super().format(record)}"
-
-
-#: The NOTICE level (between INFO and WARNING: recoveries) gets its name for journald.
-logging.addLevelName(NOTICE, "NOTICE")
-
-
-def _fmt(x: float | None, nd: int = 1) -> str:
-    return "?" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
-
-
-#: STATUSTEXT.text is char[50]: a longer text is split into chunks (MAVLink 2 id /
-#: chunk_seq), which many ground stations show as two messages, so ours fit one.
-STATUSTEXT_MAX = 50
-
-
-def event_text(ev: Event, res: StepResult | None,
-               fault_s: float | None = None) -> tuple[int, str]:
-    """(severity, STATUSTEXT of at most 50 characters) for a fault transition: what
-    happened (the criterion and its values) and what we do about it. Pitot failure
-    CRITICAL (``PITOT FAIL high -9.8m/s 0.3s, synth 21.4``: the residual, how long it
-    held, the synthetic airspeed used instead), another sensor degraded WARNING, any
-    recovery NOTICE. ``fault_s``: how long the fault lasted (for a recovery whose event
-    does not say). The full detail is in the event (``--events``, Zenoh)."""
-    d = ev.detail
-    name = _SENSOR_OF.get(ev.kind, ev.kind.upper())
-    syn = res.airspeed_mps if res is not None else d.get("synthetic_mps")
-    if ev.state == "cleared":
-        dur = d.get("fault_duration_s", fault_s)
-        text = f"{name} OK again after {_fmt(dur)} s" if dur is not None else f"{name} OK again"
-        if ev.kind == "pitot_fault":
-            text += f", healthy {_fmt(d.get('healthy_for_s'))} s"
-        else:
-            text += f", {ev.criterion}, re-admitted"
-        return int(Severity.NOTICE), text[:STATUSTEXT_MAX]
-    if ev.kind == "pitot_fault":
-        res_ = d.get("residual_mps")
-        held = d.get("held_s", d.get("silent_s"))
-        why = f"{res_:+.1f}m/s " if res_ is not None and math.isfinite(res_) else ""
-        text = f"PITOT FAIL {ev.criterion} {why}{_fmt(held)}s, synth {_fmt(syn)}"
-        return int(Severity.CRITICAL), text[:STATUSTEXT_MAX]
-    return int(Severity.WARNING), f"{name} FAULT {ev.criterion}: excluded, synth degraded"[
-        :STATUSTEXT_MAX]
 
 
 @dataclass

@@ -605,7 +605,7 @@ def test_zenoh_republishes_airdata_events_and_health(faulty_log):
 
 def test_statustext_wording_and_severity_by_consequence():
     from synthair_companion.monitors.events import Event
-    from synthair_companion.service.daemon import event_text
+    from synthair_companion.service.alerts import event_text
 
     sev, text = event_text(Event(10.0, "pitot_fault", "detected", "high",
                                  {"residual_mps": -9.83, "held_s": 0.3,
