@@ -29,13 +29,7 @@ from synthair_companion.core import samples as S
 from synthair_companion.core.pipeline import Pipeline, SampleFront, StepResult, _plausible
 from synthair_companion.core.synchroniser import StepInputs
 from synthair_companion.mavlink.decode import Decoder
-from synthair_companion.mavlink.tlog import (
-    ScannedLog,
-    TlogStats,
-    can_scan_compiled,
-    iter_tlog_messages,
-    prepare_compiled,
-)
+from synthair_companion.mavlink.tlog import ScannedLog, TlogStats, prepare_scan
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.settings.profile import Profile
 
@@ -95,10 +89,6 @@ def iter_sample_batches(
     iteration ends (exhausted, or closed after ``end_s``)."""
     wanted = decoder.wanted_ids
     buf = path if isinstance(path, bytes | bytearray) else Path(path).read_bytes()
-    if not can_scan_compiled(wanted):
-        yield from _batches_of(iter_tlog_messages(buf, stats, wanted_ids=wanted, fast=True),
-                               decoder, start_s, end_s)
-        return
     scanned = ScannedLog(buf, wanted)
     used, exhausted = 0, False
     t0 = 0.0
@@ -137,29 +127,6 @@ def _decode_chunk(us_l: list[int], msgs: list, t0: float, decoder: Decoder,
         if samples and (start_s is None or rel >= start_s):
             append((rel, samples))
     return out, len(msgs)
-
-
-def _batches_of(messages: Iterator[tuple[float, object]], decoder: Decoder,
-                start_s: float | None, end_s: float | None,
-                size: int = 4096) -> Iterator[list[tuple[float, list[S.Sample]]]]:
-    """The same batches from a message iterator (without numba)."""
-    t0 = None
-    decode = decoder.decode
-    batch: list[tuple[float, list[S.Sample]]] = []
-    for rx_s, msg in messages:
-        if t0 is None:
-            t0 = rx_s
-        rel = rx_s - t0
-        if end_s is not None and rel > end_s:
-            break
-        samples = decode(msg, rx_s)
-        if samples and (start_s is None or rel >= start_s):
-            batch.append((rel, samples))
-            if len(batch) >= size:
-                yield batch
-                batch = []
-    if batch:
-        yield batch
 
 
 def process_tlog(
@@ -383,7 +350,7 @@ def _worker_main(conn, buf: bytes, decoder: Decoder, front: SampleFront,
 def _process_parallel(path: Path, run: OfflineRun, sink: _ResultSink,
                       start_s: float | None, end_s: float | None) -> None:
     buf = path.read_bytes()  # here, so a missing file raises as on the other path
-    prepare_compiled(run.decoder.wanted_ids)  # once per process, inherited by its workers
+    prepare_scan(run.decoder.wanted_ids)  # once per process, inherited by its workers
     pipe = run.pipeline
     filt = _filter_side(pipe)
     ctx = multiprocessing.get_context("fork")

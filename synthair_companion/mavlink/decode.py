@@ -184,13 +184,8 @@ class Decoder:
                 return []
             if mtype == "HEARTBEAT":
                 return handler(msg, rx_s, msg.get_header())
-            # fastdecode messages carry their header as a tuple (no object to build)
-            hdr = getattr(msg, "_hdr", None)
-            if hdr is not None:
-                src_sys, src_comp = hdr[1], hdr[2]
-            else:
-                h = msg.get_header()
-                src_sys, src_comp = h.srcSystem, h.srcComponent
+            h = msg.get_header()
+            src_sys, src_comp = h.srcSystem, h.srcComponent
         if self.system_id is not None and src_sys != self.system_id:
             self.stats.foreign_system += 1
             return []

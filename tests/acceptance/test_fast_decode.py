@@ -1,12 +1,12 @@
-"""The offline decoding path reads exactly what the record loop reads.
+"""The offline decoding path reads exactly what the record iterators read.
 
-``tlog.ScannedLog`` (compiled record scan, ``fastdecode.BatchDecoder`` unpacking a
-chunk's frames per type with numpy) and ``offline.iter_sample_batches`` against the
-Python record loop and ``FastDecoder`` (which tests/test_tlog.py holds to pymavlink):
-the same messages, field by field and type by type, the same samples, the same
-statistics wherever the consumer stops. Also the pieces the worker process relies on:
-a decoder survives pickling, and samples built by the fast constructor are the
-dataclasses they were.
+``tlog.ScannedLog.apply_stats`` (the offline path's statistics, counted at the end)
+against ``iter_tlog``'s (counted record by record), wherever the consumer stops, and
+``offline.iter_sample_batches`` against the straightforward loop over
+``iter_tlog_messages``: the same samples and statistics. (``fastdecode.BatchDecoder``
+is held to pymavlink by tests/acceptance/test_tlog.py.) Also the pieces the worker
+process relies on: a decoder survives pickling, and samples built by the fast
+constructor are the dataclasses they were.
 """
 
 from __future__ import annotations
@@ -21,18 +21,14 @@ from conftest import ALFA, SITL_PLANE, SITL_QUADPLANE, SITL_VTOL
 
 from synthair_companion.core import samples as S
 from synthair_companion.mavlink.decode import Decoder
-from synthair_companion.mavlink.dialect import mavlink
 from synthair_companion.mavlink.tlog import (
     ScannedLog,
     TlogStats,
-    can_scan_compiled,
     iter_tlog,
     iter_tlog_messages,
 )
 from synthair_companion.offline import iter_sample_batches, iter_samples
 from synthair_companion.settings.profile import load_profile
-
-pytestmark = pytest.mark.skipif(not can_scan_compiled(Decoder.WANTED), reason="needs numba")
 
 
 def _damaged(log, seed: int, size: int = 1_500_000) -> bytes:
@@ -42,29 +38,6 @@ def _damaged(log, seed: int, size: int = 1_500_000) -> bytes:
         buf[int(i)] = int(rng.integers(256))
     buf[size // 2:size // 2] = b"\x00\xfe\x13garbage" * 5
     return bytes(buf)
-
-
-def _scanned_messages(buf):
-    scanned = ScannedLog(buf, Decoder.WANTED)
-    out = []
-    for _, us, msgs, _ in scanned.chunks():
-        out.extend(zip((u * 1e-6 for u in us), msgs, strict=True))
-    return scanned, out
-
-
-@pytest.mark.parametrize("source", [ALFA, SITL_PLANE, SITL_QUADPLANE, SITL_VTOL, "damaged"])
-def test_batch_decoded_messages_equal_the_record_loop(source):
-    buf = _damaged(SITL_PLANE, 3) if source == "damaged" else source.read_bytes()
-    ref = list(iter_tlog(buf, wanted_ids=Decoder.WANTED, fast=True))
-    _, got = _scanned_messages(buf)
-    assert len(got) == len(ref) > 1000
-    for r, (rx, m) in zip(ref, got, strict=True):
-        assert rx == r.rx_s and m.get_type() == r.msg.get_type()
-        assert m.get_header() == r.msg.get_header() and m._hdr == r.msg._hdr
-        assert m.get_srcSystem() == r.msg.get_header().srcSystem
-        for f in mavlink.mavlink_map[m.get_msgId()].fieldnames:
-            a, b = getattr(m, f), getattr(r.msg, f)
-            assert type(a) is type(b) and (a == b or (a != a and b != b)), (m.get_type(), f)
 
 
 @pytest.mark.parametrize("seed", [1, 2])
