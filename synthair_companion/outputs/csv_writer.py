@@ -14,7 +14,6 @@ from typing import IO
 import numpy as np
 
 from synthair_companion.core.pipeline import StepResult
-from synthair_companion.outputs.fixed_format import format_block, python_fixed
 
 CONTRACT_COLUMNS = (
     "t_s", "airspeed_mps", "airspeed_sigma_mps", "airspeed_meas_mps",
@@ -65,13 +64,14 @@ def row(res: StepResult) -> list[str]:
 #: Decimals of each numeric column of a row (``row``), in order; the last column,
 #: ``used``, is text.
 _DECIMALS = (6, 4, 4, 4, 4, 4, 4, 3, 3, 0, 0, 0, 0, 6, 0, 4, 6, 6, 6, 4, 4, 4, 2, 1, 1)
-_DECIMALS_ARRAY = np.array(_DECIMALS, dtype=np.int64)
 _NAN = math.nan
+#: bit j of a row's key: column j is a number
+_BITS = np.int64(1) << np.arange(len(_DECIMALS), dtype=np.int64)
 
 
 def values(res: StepResult) -> tuple[float, ...]:
-    """The numeric columns of ``row`` as floats (NaN: an empty field), for the
-    compiled block formatter (fixed_format.py), which writes them as ``row`` does."""
+    """The numeric columns of ``row`` as floats (NaN: an empty field), which
+    :class:`CsvWriter` writes as ``row`` does."""
     inp = res.inputs
     meas = res.pitot_tas_mps
     a = res.airspeed_mps
@@ -100,11 +100,11 @@ def values(res: StepResult) -> tuple[float, ...]:
 
 
 class CsvWriter:
-    """The ``process`` CSV: rows are kept in blocks of ``block_rows`` and each block is
-    written by one compiled call (fixed_format.format_block: byte for byte the text of
-    ``row`` through csv.writer; about 5 us a row, 2 us of it the formatting, instead of
-    20-35). ``flush`` writes what is pending; the daemon uses ``block_rows=1`` (each
-    row is written at its step)."""
+    """The ``process`` CSV: byte for byte the text of ``row`` through csv.writer. Rows
+    are kept in blocks of ``block_rows``; each row of a block is one ``%`` of a format
+    string kept per pattern of empty fields and ``used`` text (one formatting call a
+    row instead of one a field: docs/performance.md). ``flush`` writes what is pending;
+    the daemon uses ``block_rows=1`` (each row is written at its step)."""
 
     def __init__(self, fh: IO[str], block_rows: int = 512):
         self._fh = fh
@@ -115,9 +115,9 @@ class CsvWriter:
         self._codes: list[int] = []
         #: ``used`` text -> code, and the CSV field of each code (quoted as csv does)
         self._code_of: dict[tuple[str, ...], int] = {}
-        self._book = bytearray()
-        self._offsets = [0]
-        self._book_arrays: tuple[np.ndarray, np.ndarray] | None = None
+        self._fields: list[str] = []
+        #: (key, code) -> the row's format string (``_new_format``)
+        self._formats: dict[tuple[int, int], str] = {}
 
     def write(self, res: StepResult) -> None:
         self._values.append(values(res))
@@ -134,38 +134,35 @@ class CsvWriter:
         """Write the pending rows."""
         if not self._codes:
             return
-        vals = np.array(self._values, dtype=float)
-        codes = np.array(self._codes, dtype=np.int64)
-        text = None
-        if format_block is not None:
-            if self._book_arrays is None:
-                self._book_arrays = (np.frombuffer(bytes(self._book), dtype=np.uint8),
-                                     np.array(self._offsets, dtype=np.int64))
-            out = format_block(vals, _DECIMALS_ARRAY, codes, *self._book_arrays)
-            if out.size:
-                text = out.tobytes().decode("utf-8")
-        if text is None:  # no numba, or a value beyond the compiled range
-            text = "".join(self._python_line(v, c) for v, c in zip(self._values, self._codes,
-                                                                    strict=True))
-        self._fh.write(text)
+        # which fields of each row are numbers (the others are empty), as the bits of
+        # one int: with the ``used`` field's code it names the row's format string
+        keys = (np.isfinite(np.array(self._values, dtype=float)) @ _BITS).tolist()
+        formats = self._formats
+        text = []
+        for vals, key, code in zip(self._values, keys, self._codes, strict=True):
+            fmt = formats.get((key, code))
+            if fmt is None:
+                fmt = self._new_format(key, code)
+            text.append(fmt % vals)
+        self._fh.write("".join(text))
         self._values.clear()
         self._codes.clear()
 
-    def _python_line(self, vals: tuple[float, ...], code: int) -> str:
-        fields = [python_fixed(float(x), nd) for x, nd in zip(vals, _DECIMALS, strict=True)]
-        field = self._book[self._offsets[code]:self._offsets[code + 1]].decode("utf-8")
-        return ",".join(fields) + "," + field + "\n"
+    def _new_format(self, key: int, code: int) -> str:
+        """The ``%`` format of a row: ``%.{d}f`` for a number, ``%.0s`` (nothing) for
+        NaN, inf or None, then the ``used`` field."""
+        fields = [f"%.{nd}f" if key >> j & 1 else "%.0s" for j, nd in enumerate(_DECIMALS)]
+        fmt = ",".join(fields) + "," + self._fields[code].replace("%", "%%") + "\n"
+        self._formats[(key, code)] = fmt
+        return fmt
 
     def _new_code(self, used: tuple[str, ...]) -> int:
         # the field as csv.writer writes it inside a row (quoted if it must be; an
         # empty field alone on a row would be written "")
         buf = io.StringIO()
         csv.writer(buf, lineterminator="").writerow(("", "|".join(used)))
-        field = buf.getvalue()[1:].encode("utf-8")
-        code = len(self._offsets) - 1
-        self._book += field
-        self._offsets.append(len(self._book))
+        code = len(self._fields)
+        self._fields.append(buf.getvalue()[1:])
         self._code_of[used] = code
-        self._book_arrays = None
         return code
 

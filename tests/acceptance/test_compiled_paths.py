@@ -203,46 +203,6 @@ def test_glr_evaluate_is_its_definition(seed):
             assert compiled(t, d, w, md, sigma) == got
 
 
-@pytest.mark.parametrize("nd", [0, 1, 2, 3, 4, 6])
-def test_compiled_fixed_point_text_is_pythons(nd):
-    """outputs/fixed_format.py writes '%.{nd}f' % x byte for byte: random values over
-    many magnitudes, exact binary ties (half to even), values next to a decimal tie,
-    signed zeros and tiny negatives, epoch times; NaN and inf are empty fields; the
-    Python reference of the kernel agrees."""
-    from synthair_companion.outputs.fixed_format import (
-        SCALED_LIMIT,
-        _put_fixed,
-        format_block,
-        python_fixed,
-    )
-
-    if format_block is None:
-        pytest.skip("numba not installed")
-    rng = np.random.default_rng(nd)
-    xs = np.concatenate([
-        rng.normal(0.0, 30.0, 20000),
-        rng.uniform(-1, 1, 20000) * 10.0 ** rng.uniform(-9, 7, 20000),
-        1.7e9 + rng.uniform(0, 3600, 5000),
-        [k / 10**nd + 0.5 / 10**nd for k in range(-500, 500)],
-        [0.5, 1.5, 2.5, 0.125, -0.125, 0.375, 2.675, 1.0005, -2.5],
-        [0.0, -0.0, -1e-12, 1e-300, -1e-300, np.nan, np.inf, -np.inf],
-    ])
-    xs = xs[np.where(np.isfinite(xs), np.abs(xs), 0.0) * 10.0**nd < SCALED_LIMIT]
-    book = np.frombuffer(b"x", np.uint8)
-    out = format_block(xs.reshape(-1, 1), np.array([nd]), np.zeros(len(xs), np.int64),
-                       book, np.array([0, 1]))
-    got = out.tobytes().decode().split("\n")[:-1]
-    assert got == [python_fixed(float(x), nd) + ",x" for x in xs]
-    buf = np.empty(64, np.uint8)
-    for x in xs[::97]:
-        k = _put_fixed(float(x), nd, buf, 0)
-        assert buf[:k].tobytes().decode() == python_fixed(float(x), nd)
-    # beyond the exact range the block is refused (the writer formats it in Python)
-    big = np.array([[SCALED_LIMIT / 10.0**nd]])
-    assert format_block(big, np.array([nd]), np.zeros(1, np.int64), book,
-                        np.array([0, 1])).size == 0
-
-
 # ------------------------------------------------------------------ pitot kernel
 def _pitot_monitor(cfg, compiled: bool):
     from synthair_companion.monitors.pitot import PitotMonitor

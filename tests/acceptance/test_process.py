@@ -116,10 +116,9 @@ def test_bad_usage_exits_2_with_a_reason(tmp_path, capsys):
 
 
 def test_csv_blocks_are_identical_to_the_general_row():
-    """CsvWriter writes blocks of rows with one compiled call; the text must equal
+    """CsvWriter writes blocks of rows, a format string per row; the text must equal
     csv.writer(row()) on every row of a real flight and on rows with missing,
-    non-finite, out-of-range or comma fields, in blocks of any size, and on the
-    Python path it falls back to."""
+    non-finite, large, comma or percent fields, in blocks of any size."""
     import dataclasses
     import io
 
@@ -146,8 +145,7 @@ def test_csv_blocks_are_identical_to_the_general_row():
     ref.writerow(csv_writer.COLUMNS)
     for res in results:
         ref.writerow(row(res))
-    # a value the compiled formatter does not take (|x| 10^d >= 2^52): Python's block
-    big = [dataclasses.replace(r0, wind_var=(1e12, 0.1, 0.2))]
+    big = [dataclasses.replace(r0, wind_var=(1e12, 0.1, 0.2), used=("100%",))]
     ref.writerow(row(big[0]))
     for block in (1, 7, 512):
         buf = io.StringIO()
