@@ -61,7 +61,7 @@ def iter_tlog(
     decode them with :mod:`fastdecode` tuple messages instead of pymavlink objects (an
     id the dialect does not know is then a bad frame). ``keep_unknown``: also yield the
     frames of ids the dialect does not know (pymavlink's ``MAVLink_unknown``)."""
-    return _records(_buffer(source), stats, keep_unknown, wanted_ids, fast, True)
+    return _records(source, stats, keep_unknown, wanted_ids, fast, True)
 
 
 def iter_tlog_messages(
@@ -71,11 +71,11 @@ def iter_tlog_messages(
     fast: bool = False,
 ) -> Iterator[tuple[float, mavlink.MAVLink_message]]:
     """(record time [s], message) of :func:`iter_tlog` without building a TlogRecord."""
-    return _records(_buffer(source), stats, False, wanted_ids, fast, False)
+    return _records(source, stats, False, wanted_ids, fast, False)
 
 
 def _records(
-    buf: bytes | bytearray,
+    source: str | Path | bytes,
     stats: TlogStats | None,
     keep_unknown: bool,
     wanted_ids: frozenset[int] | None,
@@ -83,7 +83,9 @@ def _records(
     whole: bool,
 ) -> Iterator:
     """Each record to yield, with ``stats`` counted as far as the record loop has gone
-    when it is yielded: a TlogRecord (``whole``) or (record time [s], message)."""
+    when it is yielded: a TlogRecord (``whole``) or (record time [s], message). The
+    file is read at the first record asked for."""
+    buf = _buffer(source)
     stats = stats if stats is not None else TlogStats()
     fast = fast and wanted_ids is not None
     scanned = ScannedLog(buf, wanted_ids, fast=fast)
