@@ -1,6 +1,7 @@
 """Persistence criteria and residual conditioning shared by all monitors: one
-implementation each, on float state arrays, that the compiled kernels call compiled
-(``*_compiled``) and everything else calls as it is.
+implementation each, plain Python on float state arrays, compiled together
+(``compiled.jit_together``) where numba runs; the compiled kernels that call them get
+the compiled copies, everything else calls them as they are.
 
 Paper Section VI.A: a fault is declared when |r| >= Z for a time T (criterion 1) or
 |dr/dt| >= Z' for a time T' (criterion 2), on the low-pass filtered residual; dr/dt is
@@ -11,13 +12,19 @@ from __future__ import annotations
 
 import math
 
-from synthair_companion.compiled import compiled_helper
-from synthair_companion.core.butterworth import (
-    LP_PRIMED,
-    LP_SIZE,
-    adaptive_lowpass,
-    adaptive_lowpass_compiled,
-)
+from synthair_companion.compiled import jit_together
+from synthair_companion.core.butterworth import LP_PRIMED, LP_SIZE, adaptive_lowpass
+
+
+def pmax(a, b):
+    """Python's ``max(a, b)``: ``a`` unless ``b > a`` (so NaN behaves as in Python,
+    compiled or not)."""
+    return b if b > a else a
+
+
+def pmin(a, b):
+    """Python's ``min(a, b)``: ``a`` unless ``b < a``."""
+    return b if b < a else a
 
 
 def persist(st, since, last, t_s, condition, time_s):
@@ -28,8 +35,7 @@ def persist(st, since, last, t_s, condition, time_s):
     Each sample stands for the interval since the previous one, so "held for T" at a
     10 Hz stream means two consecutive samples satisfy T = 0.12 s (the real shared
     flight's rates are 2.5-10 Hz; counting from the first sample's own time would add
-    a whole sample period to every detection). One function for every monitor: the
-    compiled kernels call ``persist_compiled``, the rest this."""
+    a whole sample period to every detection). One function for every monitor."""
     have_prev = st[last + 1] != 0.0
     prev = st[last]
     st[last] = t_s
@@ -51,8 +57,20 @@ def held(st, since, last):
     return st[last] - st[since]
 
 
-persist_compiled = compiled_helper(persist)
-held_compiled = compiled_helper(held)
+#: A persistence block (``persist_block``, ``held_block``): when the condition started
+#: and the previous sample's time, each followed by its HAVE_ flag.
+PS_SINCE, PS_HAVE_SINCE, PS_LAST, PS_HAVE_LAST = range(4)
+PS_SIZE = 4
+
+
+def persist_block(st, o, t_s, condition, time_s):
+    """``persist`` on the persistence block at ``st[o:o + PS_SIZE]``."""
+    return persist(st, o + PS_SINCE, o + PS_LAST, t_s, condition, time_s)
+
+
+def held_block(st, o):
+    """``held`` on the persistence block at ``o``: how long it has held [s]."""
+    return held(st, o + PS_SINCE, o + PS_LAST)
 
 
 class Persistence:
@@ -81,7 +99,7 @@ class Persistence:
 
 
 #: A filtered signal (the innovation detectors, detector_kernel.py; the pitot residual,
-#: pitot_kernel.py) is low-passed (butterworth.adaptive_lowpass) and differentiated (the
+#: residual.py) is low-passed (butterworth.adaptive_lowpass) and differentiated (the
 #: finite difference of the filtered value); the running RMS of the value and of the
 #: derivative is learnt while the caller says the signal is healthy: a threshold below a
 #: few times the healthy RMS would fire on noise alone, whatever vehicle the paper's
@@ -149,9 +167,14 @@ def signal_learn(st, o, rms_tau_s, dt):
     st[o + SIG_VS] += a * (v * v - st[o + SIG_VS])
 
 
-signal_update_compiled = compiled_helper(signal_update,
-                                         adaptive_lowpass=adaptive_lowpass_compiled)
-signal_learn_compiled = compiled_helper(signal_learn)
+_JIT = jit_together(globals(), ("pmax", "pmin", "persist", "held", "persist_block",
+                                "held_block", "signal_update", "signal_reset",
+                                "signal_learn"))  # called from compiled kernels only
+#: the compiled copies, for detector_kernel.py (None without numba)
+persist_compiled = _JIT.get("persist")
+held_compiled = _JIT.get("held")
+signal_update_compiled = _JIT.get("signal_update")
+signal_learn_compiled = _JIT.get("signal_learn")
 
 
 def finite(x: float | None) -> bool:

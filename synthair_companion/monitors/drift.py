@@ -33,8 +33,8 @@ estimate is still converging: on a SITL plane with 8 m/s of crosswind the residu
 2.4 m/s between the first and the fourth leg of a healthy circuit.
 
 One implementation: ``drift_step`` is plain Python on two float arrays (the state and
-the configuration below). The compiled pitot kernel (pitot_kernel.py) calls its numba
-compilation; the monitor without numba calls it as it is.
+the configuration below), compiled with the other pitot units where numba runs
+(pitot_sample.py); the monitor without numba calls it as it is.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ import math
 
 import numpy as np
 
-from synthair_companion.compiled import compiled_helper
+from synthair_companion.compiled import jit_together
 from synthair_companion.monitors.config import DriftSection
 
 # ---------------------------------------------------------------- state layout
@@ -252,6 +252,4 @@ def drift_detail(s: np.ndarray) -> dict:
             "drift_lift_gap_change_mps": None if math.isnan(gap_dev) else gap_dev}
 
 
-#: compiled into the pitot kernel (None without numba)
-drift_step_compiled = compiled_helper(drift_step)
-drift_settled_compiled = compiled_helper(drift_settled)
+_JIT = jit_together(globals(), ("drift_step", "drift_settled"))  # from pitot_sample

@@ -14,17 +14,28 @@ The test statistic is max over t0 of L. All candidate onsets are evaluated at on
 suffix sums, O(window) per sample.
 
 A residual correlated over T seconds has the variance per second 2 T s^2 (s its RMS):
-the caller's sigma is at least that long-run sigma (pitot_kernel._lr_sigma_nb).
+the caller's sigma is at least that long-run sigma (residual.sigma_total).
 
 ``d`` is the residual minus a slow baseline (the estimator's bias), which is frozen
 while the statistic is elevated so a slow fault is not absorbed into it.
+
+The ``glr`` criterion of the pitot monitor (GlrSection) is this module's unit: its
+configuration and state arrays (``glr_config``, ``glr_state``), the window (a separate
+3 x n array: rows t [s], d [m/s], dt [s]; a list of three lists where numba does not
+run, so that ``glr_evaluate`` reads Python floats), ``glr_update`` on every sample and
+``glr_hit``. Plain Python, compiled with the other pitot units where numba runs.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from synthair_companion.compiled import jit_together
+from synthair_companion.monitors.config import GlrSection
+from synthair_companion.monitors.criteria import pmax, pmin
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,11 +92,183 @@ def glr_evaluate(t_abs, d, w, min_duration_s, sigma):
     return best, slope, slope * -tj, tj
 
 
-#: The ramp test's constants (the pitot kernel's GLR, pitot_kernel.py): the residual's
-#: slow baseline [s], how often the statistic is evaluated [s] (a ramp test needs no
-#: more than 10 Hz, and it keeps the cost per sample small), the youngest candidate
-#: onset [s], and the first capacity of the window array [samples].
+#: The ramp test's constants: the residual's slow baseline [s], how often the statistic
+#: is evaluated [s] (a ramp test needs no more than 10 Hz, and it keeps the cost per
+#: sample small), the youngest candidate onset [s], and the first capacity of the
+#: window array [samples].
 BASELINE_TAU_S = 10.0
 EVAL_PERIOD_S = 0.1
 MIN_DURATION_S = 1.2
 WINDOW_COLUMNS = 256
+
+# ---------------------------------------------------------------- state layout
+(S_I0, S_I1, S_LAST_T, S_HAVE_LAST_T, S_BASELINE, S_HAVE_BASELINE, S_STATISTIC, S_SLOPE,
+ S_ERROR, S_ONSET, S_NEXT_EVAL, S_THRESHOLD) = range(12)
+N_STATE = 12  # S_I0, S_I1: the window's live columns; S_THRESHOLD: the last hit's
+STATE = {"i0": S_I0, "i1": S_I1, "last_t": S_LAST_T, "have_last_t": S_HAVE_LAST_T,
+         "baseline": S_BASELINE, "have_baseline": S_HAVE_BASELINE,
+         "statistic": S_STATISTIC, "slope": S_SLOPE, "error": S_ERROR, "onset": S_ONSET,
+         "next_eval": S_NEXT_EVAL, "threshold": S_THRESHOLD}
+
+# ---------------------------------------------------------------- configuration layout
+(C_ENABLED, C_THRESHOLD, C_BOTH, C_MIN_RATE, C_MIN_ERROR, C_WINDOW, C_BASELINE_TAU,
+ C_PERIOD, C_MIN_DURATION) = range(9)
+N_CONFIG = 9
+CONFIG = {"enabled": C_ENABLED, "threshold": C_THRESHOLD, "both": C_BOTH,
+          "min_rate": C_MIN_RATE, "min_error": C_MIN_ERROR, "window": C_WINDOW,
+          "baseline_tau": C_BASELINE_TAU, "period": C_PERIOD,
+          "min_duration": C_MIN_DURATION}
+
+
+def glr_config(cfg: GlrSection) -> np.ndarray:
+    """The configuration array of ``[monitors.pitot.glr]`` and the constants above
+    (``noise_mps`` is the residual's noise floor: residual.residual_config)."""
+    c = np.zeros(N_CONFIG)
+    c[C_ENABLED] = 1.0 if cfg.enabled else 0.0
+    c[C_THRESHOLD] = cfg.threshold
+    c[C_BOTH] = 1.0 if cfg.direction == "both" else 0.0
+    c[C_MIN_RATE] = cfg.min_rate_mps2
+    c[C_MIN_ERROR] = cfg.min_error_mps
+    c[C_WINDOW] = cfg.window_s
+    c[C_BASELINE_TAU] = BASELINE_TAU_S
+    c[C_PERIOD] = EVAL_PERIOD_S
+    c[C_MIN_DURATION] = MIN_DURATION_S
+    return c
+
+
+def glr_state() -> np.ndarray:
+    """A fresh state: an empty window, no baseline, the first evaluation due now."""
+    s = np.zeros(N_STATE)
+    s[S_NEXT_EVAL] = -math.inf
+    return s
+
+
+def glr_window_array(plain: bool):
+    """A fresh window array: 3 x WINDOW_COLUMNS, lists where ``plain``."""
+    if plain:
+        return [[0.0] * WINDOW_COLUMNS for _ in range(3)]
+    return np.empty((3, WINDOW_COLUMNS))
+
+
+def glr_reset(s):
+    """The ramp GLR starts afresh: an empty window, no baseline."""
+    s[S_I0] = 0.0
+    s[S_I1] = 0.0
+    s[S_HAVE_LAST_T] = 0.0
+    s[S_HAVE_BASELINE] = 0.0
+    s[S_STATISTIC] = 0.0
+    s[S_SLOPE] = 0.0
+    s[S_ERROR] = 0.0
+    s[S_ONSET] = 0.0
+    s[S_NEXT_EVAL] = -math.inf
+
+
+def glr_full(s, buf):
+    """The window array has no free column (``make_room`` first)."""
+    return s[S_I1] >= len(buf[0])
+
+
+def glr_elevated(s, c):
+    """The statistic is above a third of the threshold (the baseline freezes)."""
+    return s[S_STATISTIC] > c[C_THRESHOLD] / 3
+
+
+def glr_update(s, c, buf, t_s, residual, sigma, freeze):
+    """One sample: append d = r - baseline to the window, trim it to ``window_s``,
+    evaluate every ``eval_period_s`` (``glr_evaluate``), and follow the baseline (time
+    constant BASELINE_TAU_S) unless frozen: a slow fault is not absorbed. ``buf`` has
+    a free column (the caller checks ``glr_full``)."""
+    if s[S_HAVE_BASELINE] == 0.0:
+        s[S_BASELINE], s[S_HAVE_BASELINE] = residual, 1.0
+    have_prev = s[S_HAVE_LAST_T] != 0.0
+    dt = t_s - s[S_LAST_T] if have_prev else 0.0
+    if have_prev and not (0.0 < dt and dt < 1.0):
+        glr_reset(s)
+        s[S_BASELINE], s[S_HAVE_BASELINE] = residual, 1.0
+        dt = 0.0
+    bt, bd, bw = buf[0], buf[1], buf[2]
+    i = int(s[S_I1])
+    bt[i] = t_s
+    bd[i] = residual - s[S_BASELINE]
+    bw[i] = dt
+    i1 = i + 1
+    s[S_I1] = i1
+    s[S_LAST_T], s[S_HAVE_LAST_T] = t_s, 1.0
+    lo = t_s - c[C_WINDOW]
+    i0 = int(s[S_I0])
+    while i0 < i1 and bt[i0] < lo:
+        i0 += 1
+    s[S_I0] = i0
+    if t_s >= s[S_NEXT_EVAL] - 1e-9:
+        s[S_NEXT_EVAL] = t_s + c[C_PERIOD]
+        lam, slope, err, onset = glr_evaluate(bt[i0:i1], bd[i0:i1], bw[i0:i1],
+                                              c[C_MIN_DURATION], sigma)
+        s[S_STATISTIC], s[S_SLOPE], s[S_ERROR], s[S_ONSET] = lam, slope, err, onset
+    if not freeze and dt > 0:
+        a = pmin(dt / c[C_BASELINE_TAU], 1.0)
+        s[S_BASELINE] += a * (residual - s[S_BASELINE])
+
+
+def glr_hit(s, c, rf, gust_ratio, converging, noise_known):
+    """The criterion fires: the statistic at least the threshold (times
+    ``gust_ratio``, the derivative threshold over its configured value, where gusts
+    raised it: they make ramps too), the fitted ramp fast and large enough, and
+    visible in the filtered residual now (same sign, large enough); a rising one only
+    with ``direction = "both"``. The threshold is kept for the event."""
+    h = c[C_THRESHOLD] * pmax(1.0, gust_ratio)
+    slope = s[S_SLOPE]
+    dev = rf - (s[S_BASELINE] if s[S_HAVE_BASELINE] != 0.0 else rf)
+    hit = (c[C_ENABLED] != 0.0 and not converging and noise_known and s[S_STATISTIC] >= h
+           and abs(slope) >= c[C_MIN_RATE] and abs(s[S_ERROR]) >= c[C_MIN_ERROR]
+           and dev * slope > 0 and abs(dev) >= c[C_MIN_ERROR]
+           and (c[C_BOTH] != 0.0 or slope < 0))
+    if hit:
+        s[S_THRESHOLD] = h
+    return hit
+
+
+_JIT = jit_together(globals(), ("glr_evaluate", "glr_reset", "glr_full", "glr_elevated",
+                                "glr_update", "glr_hit"))
+
+
+def make_room(s, buf):
+    """The window array with its live columns moved to the front and at least one
+    free column after them (a new, doubled array when more than half is live)."""
+    i0, i1 = int(s[S_I0]), int(s[S_I1])
+    live, n = i1 - i0, len(buf[0])
+    if isinstance(buf, list):
+        size = 2 * n if i0 < n // 2 else n
+        buf = [row[i0:i1] + [0.0] * (size - live) for row in buf]
+    elif i0 < n // 2:
+        grown = np.empty((3, 2 * n))
+        grown[:, :live] = buf[:, i0:i1]
+        buf = grown
+    else:
+        buf[:, :live] = buf[:, i0:i1].copy()
+    s[S_I0], s[S_I1] = 0.0, float(live)
+    return buf
+
+
+def window(s, buf) -> np.ndarray:
+    """The window: rows t [s], d [m/s], dt [s] of the last ``window_s``."""
+    return np.array([row[int(s[S_I0]):int(s[S_I1])] for row in buf])
+
+
+class GlrView:
+    """The ramp GLR's readings (read-only)."""
+
+    __slots__ = ("_st",)
+
+    def __init__(self, st):
+        self._st = st
+
+    @property
+    def baseline(self) -> float | None:
+        st = self._st
+        return float(st[S_BASELINE]) if st[S_HAVE_BASELINE] else None
+
+    @property
+    def last(self) -> GlrState:
+        st = self._st
+        return GlrState(float(st[S_STATISTIC]), float(st[S_SLOPE]), float(st[S_ERROR]),
+                        float(st[S_ONSET]))

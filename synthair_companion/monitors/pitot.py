@@ -10,7 +10,7 @@ Criteria, each with a persistence time (defaults from Table 3 / vsqp_model.md):
 * ``glr``: ramp GLR on r normalised by sqrt(sigma^2 + noise^2) (incipient: blockage,
   leak, icing), see glr.py; noise: the configured floor, the healthy residual RMS, or
   its long-run (autocorrelation-inflated) sigma, whichever is largest
-  (pitot_kernel._lr_sigma_nb)
+  (residual.sigma_total)
 * ``lift``: the pitot low against both the synthetic and the lift-implied airspeed
   (lift.py): gusts move pitot and lift together, so a smaller drop is believed
 * ``dead``: the raw reading near zero (<= 4 m/s) while the synthetic and the
@@ -26,9 +26,10 @@ A verdict needs: the filter running long enough and converged (sigma below
 +-25 deg, and no active sensor fault that degrades the estimate. A detected fault
 latches until the residual has been healthy for ``recovery_s``.
 
-``sample``'s numeric core is one call of pitot_kernel.py on the monitor's state in one
-array: compiled by numba where it can run, the same functions as plain Python where
-it cannot. The views of pitot_compiled.py give its readings (``res``, ``cusum``,
+``sample``'s numeric core is one call of ``pitot_sample.sample``, which runs the
+criterion units (each a module with its own configuration and state array) in one
+documented order: compiled by numba where it can run, the same functions as plain
+Python where it cannot. The units' views give its readings (``res``, ``cusum``,
 ``lift``, ``glr``).
 """
 
@@ -36,49 +37,51 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numpy as np
-
 from synthair_companion.compiled import HAVE_NUMBA
-from synthair_companion.monitors import pitot_compiled as PC
-from synthair_companion.monitors import pitot_kernel as K
+from synthair_companion.monitors import limits as LIM
+from synthair_companion.monitors import pitot_sample as PS
 from synthair_companion.monitors.config import PitotSection
-from synthair_companion.monitors.drift import (
-    S_HAVE_SINCE,
-    S_LATCHED,
-    drift_config,
-    drift_detail,
-    drift_state,
-)
+from synthair_companion.monitors.criteria import held_block
+from synthair_companion.monitors.cusum import S_BASELINE as CUSUM_BASELINE
+from synthair_companion.monitors.cusum import S_G_NEG, S_G_POS, CusumView
+from synthair_companion.monitors.cusum import S_STATISTIC as CUSUM_STATISTIC
+from synthair_companion.monitors.drift import S_HAVE_SINCE, S_HELD, S_LATCHED, drift_detail
 from synthair_companion.monitors.events import Event
-
-#: Time constant and warm-up of the healthy residual-deviation RMS [s].
-DEV_RMS_TAU_S = 60.0
-DEV_RMS_WARMUP_S = 10.0
-#: Residual baseline of the lift test [s] (as the GLR's), and its longest hold [s].
-LIFT_BASELINE_TAU_S = 10.0
-LIFT_HOLD_S = 3.0
-#: Time constant of the low-pass whose healthy variance gives the residual's long-run
-#: variance (``_lr_sigma``) [s]. For a residual with an exponential autocorrelation of
-#: time constant T, 2 tau Var(EMA_tau) = 2 T s^2 tau / (tau + T): the long-run variance
-#: 2 T s^2 times tau / (tau + T). 10 s is long against the real flight's residual
-#: correlation (about 1 s, 4.4 s integral time around the flight's mean: 0.7-0.9 of the
-#: long-run variance) and short enough to be learnt within the first 20 s of verdicts.
-#: Measured over the 12 simulated healthy flights (tests/acceptance/test_sim_no_false_alarms.py)
-#: and the real one: 5 s under-reads Dryden gusts (T 5-14 s; quadplane-mission seed 1
-#: still alarms, cusum 171.5 s), 20 s learns too late (seed 2, cusum 161.6 s).
-LR_TAU_S = 10.0
+from synthair_companion.monitors.glr import (
+    S_ERROR,
+    S_ONSET,
+    S_SLOPE,
+    S_STATISTIC,
+    S_THRESHOLD,
+    GlrView,
+    glr_reset,
+    glr_window_array,
+    make_room,
+)
+from synthair_companion.monitors.lift import S_BAD_CUTOFF as LIFT_BAD_CUTOFF
+from synthair_companion.monitors.lift import S_C as LIFT_SCORE
+from synthair_companion.monitors.lift import S_OFFERED as LIFT_OFFERED
+from synthair_companion.monitors.lift import S_P as LIFT_P
+from synthair_companion.monitors.lift import S_VLIFT as LIFT_VLIFT
+from synthair_companion.monitors.lift import LiftView, lift_detail, lift_interrupt
+from synthair_companion.monitors.recovery import recovery_clear, recovery_detect
+from synthair_companion.monitors.residual import S_BAD_CUTOFF as RESIDUAL_BAD_CUTOFF
+from synthair_companion.monitors.residual import ResidualView
 
 NO_ESTIMATE = "no synthetic estimate"
 NOT_JUDGEABLE = "estimate not converged or degraded by a sensor fault"
 TOO_SLOW = "airspeed too low for a pitot verdict"
 FLOW_ANGLE = "flow angle outside the pitot's range"
 #: the kernel's reason codes (the sigma's is formatted: ``_sigma_reason``)
-_REASONS = {K.NO_REASON: None, K.NO_ESTIMATE: NO_ESTIMATE, K.NOT_JUDGEABLE: NOT_JUDGEABLE,
-            K.TOO_SLOW: TOO_SLOW, K.FLOW_ANGLE: FLOW_ANGLE}
+_REASONS = {PS.NO_REASON: None, PS.NO_ESTIMATE: NO_ESTIMATE, PS.NOT_JUDGEABLE: NOT_JUDGEABLE,
+            PS.TOO_SLOW: TOO_SLOW, PS.FLOW_ANGLE: FLOW_ANGLE}
 #: the kernel's event codes: the criterion that fired
-_CRITERIA = {K.EV_DEAD: "dead", K.EV_DERIVATIVE: "derivative", K.EV_HIGH: "high", K.EV_LIFT: "lift",
-             K.EV_GLR: "glr", K.EV_LOW: "low", K.EV_CUSUM: "cusum", K.EV_STUCK: "stuck",
-             K.EV_DRIFT: "drift"}
+_CRITERIA = {PS.EV_DEAD: "dead", PS.EV_DERIVATIVE: "derivative", PS.EV_HIGH: "high",
+             PS.EV_LIFT: "lift", PS.EV_GLR: "glr", PS.EV_LOW: "low", PS.EV_CUSUM: "cusum",
+             PS.EV_STUCK: "stuck", PS.EV_DRIFT: "drift"}
+#: the persistence criteria's blocks: (unit's index in PS.UNITS, first slot)
+_HELD = {PS.EV_DERIVATIVE: (2, LIM.P_DER), PS.EV_HIGH: (2, LIM.P_HIGH),
+         PS.EV_LIFT: (5, LIFT_P), PS.EV_LOW: (2, LIM.P_LOW), PS.EV_STUCK: (2, LIM.P_STUCK)}
 
 
 class SyntheticView(NamedTuple):
@@ -103,22 +106,19 @@ class SyntheticView(NamedTuple):
 class PitotMonitor:
     def __init__(self, cfg: PitotSection):
         self.cfg = cfg
-        cf = self._config = PC.kernel_config(cfg, DEV_RMS_TAU_S, DEV_RMS_WARMUP_S,
-                                             LIFT_BASELINE_TAU_S, LIFT_HOLD_S, LR_TAU_S)
-        st = self._state = PC.initial_state()
-        self._buf = np.empty((3, PC.GLR_COLUMNS))
-        # the drift criterion's state and configuration (drift.py)
-        self._drift = drift_state()
-        self._drift_cfg = drift_config(cfg.drift)
+        states, configs = PS.pitot_arrays(cfg)
         if not HAVE_NUMBA:  # plain Python indexes a list twice as fast as an array
-            self._state = st = st.tolist()
-            self._config = cf = cf.tolist()
-            self._drift, self._drift_cfg = self._drift.tolist(), self._drift_cfg.tolist()
+            states = tuple(x.tolist() for x in states)
+            configs = tuple(x.tolist() for x in configs)
+        self._states, self._configs = states, configs
+        self._buf = glr_window_array(not HAVE_NUMBA)
+        (_, self._residual, self._limits, self._glr, self._cusum, self._lift, self._drift,
+         self._recovery) = states
         #: the readings of the residual, the CUSUM, the lift reference and the GLR
-        self.res = PC.ResidualView(st, cf)
-        self.cusum = PC.CusumView(st)
-        self.lift = PC.LiftView(st, cf)
-        self.glr = PC.GlrView(st)
+        self.res = ResidualView(self._residual, configs[1])
+        self.cusum = CusumView(self._cusum)
+        self.lift = LiftView(self._lift, configs[5])
+        self.glr = GlrView(self._glr)
         self.faulty = False
         self.criterion = ""
         self.detected_at: float | None = None
@@ -127,7 +127,7 @@ class PitotMonitor:
         self._last_sample_t: float | None = None
         self._rx = 0.0
         self.detections = 0
-        #: run the kernel as plain Python even where numba compiles it (what runs
+        #: run the units as plain Python even where numba compiles them (what runs
         #: without numba; tests/acceptance/test_compiled_paths.py compares the two)
         self.plain = False
 
@@ -136,11 +136,10 @@ class PitotMonitor:
                rx_s: float | None = None) -> list[Event]:
         """``t_s``: the sample's time (dynamics); ``rx_s``: its record/arrival time, which
         stamps the events (the time base of the ``process`` rows). The events are built
-        here, when the kernel says one fired."""
+        here, when ``pitot_sample.sample`` says one fired."""
         self._rx = rx_s if rx_s is not None else t_s
         self._last_sample_t = t_s
-        st = self._state
-        kernel = K.plain_sample_kernel if self.plain else K.sample_kernel
+        kernel = PS.sample if self.plain else PS.sample_kernel
         if syn is None:
             args = (t_s, pitot_tas, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                     0.0)
@@ -154,45 +153,46 @@ class PitotMonitor:
             self.residual_mps = pitot_tas - syn.airspeed_mps
         # all float64: the kernel's one compiled signature (an int would compile another)
         args = tuple(float(a) for a in args)
-        code = kernel(st, self._config, self._buf, self._drift, self._drift_cfg, *args)
-        if code < 0:
-            if code != K.NEED_ROOM:
-                raise ValueError("pitot monitor: a low-pass cutoff that the sample rate "
-                                 "cannot have (butter2_coefficients)")
-            self._buf = PC.make_room(st, self._buf)
-            code = kernel(st, self._config, self._buf, self._drift, self._drift_cfg, *args)
-        reason = code & K.REASON_MASK
-        self.suspended_reason = (_REASONS[reason] if reason != K.SIGMA_HIGH
+        code = kernel(self._states, self._configs, self._buf, *args)
+        if code == PS.NEED_ROOM:
+            self._buf = make_room(self._glr, self._buf)
+            code = kernel(self._states, self._configs, self._buf, *args)
+        if self._residual[RESIDUAL_BAD_CUTOFF] or self._lift[LIFT_BAD_CUTOFF]:
+            raise ValueError("pitot monitor: a low-pass cutoff that the sample rate "
+                             "cannot have (butter2_coefficients)")
+        reason = code & PS.REASON_MASK
+        self.suspended_reason = (_REASONS[reason] if reason != PS.SIGMA_HIGH
                                  else self._sigma_reason(syn))
-        event = code >> K.EVENT_SHIFT
+        event = code >> PS.EVENT_SHIFT
         if not event:
             return []
-        detail = self._detail(float(st[K.E_RF]), float(st[K.E_DRF]), float(st[K.E_Z_DER]),
-                              pitot_tas, syn)
-        if event == K.EV_CLEARED:
+        detail = self._detail(self.res.value, self.res.derivative,
+                              float(self._limits[LIM.S_Z_DER]), pitot_tas, syn)
+        if event == PS.EV_CLEARED:
             return [self._clear(t_s, detail)]
-        if event == K.EV_DEAD:  # the keys of sample's detail for it, in its order
-            detail.update(lift_airspeed_mps=float(st[K.L_VLIFT]),
-                          dead_margin_mps=float(st[K.E_DEAD_MARGIN]))
-        elif event == K.EV_LIFT:  # the keys of _lift_test's detail, in its order
-            detail.update(
-                lift_gap_mps=float(st[K.L_GAP]), lift_gap_rms_mps=float(st[K.E_LIFT_GAP_RMS]),
-                lift_score=float(st[K.E_LIFT_SCORE]),
-                lift_gap_threshold_mps=float(st[K.E_LIFT_GAP_THRESHOLD]),
-                lift_residual_drop_mps=float(st[K.E_LIFT_DROP]),
-                lift_residual_threshold_mps=float(st[K.E_LIFT_DEV_THRESHOLD]),
-                lift_residual_rms_mps=float(st[K.E_LIFT_DEV_RMS]))
-        elif event == K.EV_GLR:
-            detail.update(glr_statistic=float(st[K.G_STATISTIC]),
-                          glr_threshold=float(st[K.E_GLR_THRESHOLD]),
-                          ramp_rate_mps2=float(st[K.G_SLOPE]),
-                          ramp_error_mps=float(st[K.G_ERROR]))
-        elif event == K.EV_DRIFT:
+        held = 0.0
+        if event in _HELD:
+            unit, block = _HELD[event]
+            held = held_block(self._states[unit], block)
+        if event == PS.EV_DEAD:  # the keys of sample's detail for it, in its order
+            detail.update(lift_airspeed_mps=float(self._lift[LIFT_VLIFT]),
+                          dead_margin_mps=float(self._limits[LIM.S_Z_HIGH]))
+        elif event == PS.EV_LIFT:
+            detail.update(lift_detail(self._lift))
+        elif event == PS.EV_GLR:
+            g = self._glr
+            detail.update(glr_statistic=float(g[S_STATISTIC]),
+                          glr_threshold=float(g[S_THRESHOLD]),
+                          ramp_rate_mps2=float(g[S_SLOPE]), ramp_error_mps=float(g[S_ERROR]))
+            held = -g[S_ONSET]
+        elif event == PS.EV_DRIFT:
             detail.update(drift_detail(self._drift))
-        elif event == K.EV_CUSUM:
-            detail.update(cusum_statistic=float(st[K.E_CUSUM]),
-                          baseline_mps=float(st[K.C_BASELINE]))
-        detail["held_s"] = float(st[K.E_HELD])
+            held = self._drift[S_HELD]
+            self._drift[S_LATCHED] = 1.0
+        elif event == PS.EV_CUSUM:
+            detail.update(cusum_statistic=float(self._cusum[CUSUM_STATISTIC]),
+                          baseline_mps=float(self._cusum[CUSUM_BASELINE]))
+        detail["held_s"] = float(held)
         return [self._detect(t_s, _CRITERIA[event], detail)]
 
     @staticmethod
@@ -221,9 +221,9 @@ class PitotMonitor:
         (``k_sigma`` times its score, so the test fires at ``k_sigma``; where a
         threshold sits on its ``min_mps`` floor this reads low), or None where the test
         was not offered. For ``synthair thresholds``."""
-        st = self._state
+        st = self._lift
         k = self.cfg.lift.k_sigma
-        return float(st[K.M_LIFT_C]) * k if st[K.M_LIFT_OFFERED] != 0.0 else None
+        return float(st[LIFT_SCORE]) * k if st[LIFT_OFFERED] != 0.0 else None
 
     def _sigma_reason(self, syn: SyntheticView) -> str:
         return f"synthetic sigma {syn.sigma_mps:.1f} m/s above {self.cfg.max_sigma_mps:.1f}"
@@ -233,7 +233,7 @@ class PitotMonitor:
         self.criterion = criterion
         self.detected_at = t_s
         self.detections += 1
-        PC.detect_state(self._state, self.res.value - (self.cusum.baseline or 0.0))
+        recovery_detect(self._recovery, self.res.value - (self.cusum.baseline or 0.0))
         detail["t_sample_s"] = t_s
         return Event(self._rx, "pitot_fault", "detected", criterion, detail)
 
@@ -241,7 +241,13 @@ class PitotMonitor:
         self.faulty = False
         crit = self.criterion
         self.criterion = ""
-        PC.clear_state(self._state)
+        # the criteria and the GLR start afresh, the CUSUM's sums restart (its baseline
+        # is kept)
+        recovery_clear(self._recovery)
+        LIM.limits_interrupt(self._limits, True)
+        lift_interrupt(self._lift)
+        glr_reset(self._glr)
+        self._cusum[S_G_POS] = self._cusum[S_G_NEG] = 0.0
         self._drift[S_HAVE_SINCE] = self._drift[S_LATCHED] = 0.0
         detail = dict(detail, fault_duration_s=t_s - (self.detected_at or t_s),
                       healthy_for_s=self.cfg.recovery_s, was=crit)

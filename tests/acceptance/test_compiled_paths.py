@@ -5,9 +5,9 @@
   logs with the monitors on (GNSS, RPM and pitot faults: exclusions and gated fixes);
 * ``detector_kernel``: ``InnovationDetector.update`` against the object version on
   random innovations with gaps, resets, NaN and rate changes;
-* ``pitot_kernel``: ``PitotMonitor.sample`` against the object monitor, state and
-  events after every call, on logs with injected pitot faults and configurations that
-  make every criterion fire.
+* ``pitot_sample``: ``PitotMonitor.sample`` compiled against its plain run, every
+  unit's state and the events after every call, on logs with injected pitot faults
+  and configurations that make every criterion fire.
 """
 
 from __future__ import annotations
@@ -129,14 +129,12 @@ def test_compiled_detector_equals_the_plain_one(seed):
 
 def test_detector_state_layout_is_complete():
     from synthair_companion.monitors import criteria as C
-    from synthair_companion.monitors import pitot_kernel as P
 
-    # both kernels hand criteria.signal_update a block in its SIG_ layout
+    # the detector kernel hands criteria.signal_update a block in its SIG_ layout
     for name in ("VALUE", "DERIVATIVE", "PREV", "HAVE_PREV", "PREV_T", "HAVE_PREV_T", "MS",
                  "VS", "N", "LEARNT_S"):
         assert getattr(detector_kernel, f"S_{name}") == getattr(C, f"SIG_{name}"), name
-        assert getattr(P, f"R_{name}") - P.R_VALUE == getattr(C, f"SIG_{name}"), name
-    assert detector_kernel.LP_BLOCK == C.SIG_LP and P.R_LP - P.R_VALUE == C.SIG_LP
+    assert detector_kernel.LP_BLOCK == C.SIG_LP
     assert sorted(detector_kernel.STATE.values()) == list(range(detector_kernel.N_STATE))
     assert sorted(detector_kernel.CONFIG.values()) == list(range(detector_kernel.N_CONFIG))
     assert np.zeros(detector_kernel.N_STATE).shape == (len(detector_kernel.STATE),)
@@ -255,11 +253,11 @@ def _pitot_monitor(cfg, compiled: bool):
 
 
 def _pitot_state(pm) -> tuple:
-    """The kernel's arrays: the state, the GLR window's live columns, the drift state."""
-    from synthair_companion.monitors import pitot_compiled as PC
+    """The units' arrays: every state and the GLR window's live columns."""
+    from synthair_companion.monitors.glr import window
 
-    return (pm._state.tolist(), np.ascontiguousarray(PC.window(pm._state, pm._buf)).tobytes(),
-            pm._drift.tolist())
+    return (tuple(np.asarray(s).tolist() for s in pm._states),
+            np.ascontiguousarray(window(pm._glr, pm._buf)).tobytes())
 
 
 def _python_side(pm) -> tuple:
@@ -349,7 +347,7 @@ def pitot_logs(tmp_path_factory):
 
 
 def test_compiled_pitot_monitor_equals_the_plain_one(pitot_logs):
-    """pitot_kernel.py compiled and as plain Python, sample by sample: the same events
+    """pitot_sample.sample compiled and as plain Python, sample by sample: the same events
     and the same state to the last bit, for every criterion, every suspension and
     recovery; a compiled monitor pickled mid-flight carries on the same."""
     import pickle
@@ -405,16 +403,32 @@ def test_compiled_pitot_monitor_in_the_pipeline(pitot_logs, tmp_path):
     assert runs[0] == runs[1]
 
 
-def test_pitot_state_layout_is_complete():
-    from synthair_companion.monitors import pitot_kernel as K
+@pytest.mark.parametrize("unit", ["monitor", "residual", "limits", "glr", "cusum", "lift",
+                                  "drift", "recovery"])
+def test_pitot_unit_layouts_are_complete(unit):
+    """Each unit's named slots and blocks cover its state array once, its configuration
+    names cover its configuration array, and pitot_arrays builds both at those sizes."""
+    import importlib
 
+    from synthair_companion.monitors import criteria as C
+    from synthair_companion.monitors import pitot_sample as PS
+    from synthair_companion.monitors.config import PitotSection
+
+    m = PS if unit == "monitor" else importlib.import_module(
+        f"synthair_companion.monitors.{unit}")
+    k = PS.UNITS.index(unit)
+    states, configs = PS.pitot_arrays(PitotSection())
+    assert states[k].shape == (m.N_STATE,) and configs[k].shape == (m.N_CONFIG,)
+    if unit == "drift":  # drift.py's snapshot ring: S_RING onwards
+        return
+    blocks = getattr(m, "BLOCKS", {})
     slots = []
-    for i in K.STATE.values():
-        slots.extend(range(i, i + K.BLOCKS[i]) if i in K.BLOCKS else [i])
-    assert sorted(slots) == list(range(K.N_STATE))
-    assert sorted(K.CONFIG.values()) == list(range(K.N_CONFIG))
+    for i in m.STATE.values():
+        slots.extend(range(i, i + blocks[i]) if i in blocks else [i])
+    assert sorted(slots) == list(range(m.N_STATE))
+    assert sorted(m.CONFIG.values()) == list(range(m.N_CONFIG))
     # criteria.persist reads each time's HAVE_ flag in the slot after it
-    assert (K.PS_HAVE_SINCE, K.PS_HAVE_LAST) == (K.PS_SINCE + 1, K.PS_LAST + 1)
+    assert (C.PS_HAVE_SINCE, C.PS_HAVE_LAST) == (C.PS_SINCE + 1, C.PS_LAST + 1)
 
 
 def test_monitors_without_numba_give_the_same_events(tmp_path):

@@ -7,7 +7,7 @@ import math
 import numpy as np
 from conftest import ALFA, ALFA_ENGINE_FAILURE_S, SITL_PLANE
 
-from synthair_companion.monitors import pitot_compiled as PC
+from synthair_companion.monitors import lift as L
 from synthair_companion.monitors.config import LiftSection, PitotSection
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
@@ -29,17 +29,20 @@ def _flight(seconds: float, rate_hz: float = 10.0, seed: int = 1):
 
 
 class _Lift:
-    """The pitot kernel's lift reference alone (pitot_compiled.lift_reference)."""
+    """The lift unit's reference alone (lift.lift_reference)."""
 
     def __init__(self, warmup_s: float):
         cfg = PitotSection(lift=LiftSection(lowpass_hz=2.0, tau_s=20.0, min_load_g=0.3,
                                             warmup_s=warmup_s))
-        self.cf = PC.kernel_config(cfg, 60.0, 10.0, 10.0, 3.0, 10.0)
-        self.st = PC.initial_state()
-        self.view = PC.LiftView(self.st, self.cf)
+        self.cf = L.lift_config(cfg.lift, cfg.low.threshold)
+        self.st = L.lift_state()
+        self.view = L.LiftView(self.st, self.cf)
 
-    def update(self, *args, **kw):
-        return PC.lift_reference(self.st, self.cf, *args, **kw)
+    def update(self, t_s, pitot_tas, fz_mps2, alpha_rad, wingborne, learn):
+        """V_lift - V_pitot [m/s], or None where there is none at this sample."""
+        L.lift_reference(self.st, self.cf, float(t_s), float(pitot_tas), float(fz_mps2),
+                         float(alpha_rad), bool(wingborne), bool(learn))
+        return self.view.gap_mps
 
     @property
     def gap_rms_mps(self):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from synthair_companion.compiled import HAVE_NUMBA
+from synthair_companion.compiled import HAVE_NUMBA, compiled_of
 from synthair_companion.monitors import drift as D
 from synthair_companion.monitors.config import DriftSection
 
@@ -130,7 +130,7 @@ def test_compiled_and_plain_agree():
     n0, n = int(150 * RATE_HZ), int(250 * RATE_HZ)
     rf = _residual(7, n) + _ramp(n0, n, 0.13)
     f_py, s_py = _run(rf)
-    f_nb, s_nb = _run(rf, step=D.drift_step_compiled)
+    f_nb, s_nb = _run(rf, step=compiled_of(D.drift_step))
     assert f_py == f_nb
     np.testing.assert_allclose(s_nb, s_py, rtol=1e-12, atol=1e-12)
 

@@ -37,7 +37,7 @@ def test_priming_compiles_every_kernel_in_the_package():
     kernels = _dispatchers()
     # the filter step, the pitot monitor and the innovation detectors at least
     assert {"synthair_companion.core.ekf_step.step",
-            "synthair_companion.monitors.pitot_kernel._sample_nb",
+            "synthair_companion.monitors.pitot_sample.sample",
             "synthair_companion.monitors.detector_kernel._update_nb"} <= set(kernels)
     missing = sorted(k for k, d in kernels.items() if not d.signatures)
     assert missing == [], f"not compiled by the warm-up: {missing}"

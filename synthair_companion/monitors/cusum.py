@@ -1,0 +1,143 @@
+"""The ``cusum`` criterion of the pitot monitor: a slow drift (Page 1954, CusumSection).
+
+    d   = r - b                      b: long-term baseline (the estimator's bias)
+    g+ <- max(0, g+ + ( d/sigma - k) dt)
+    g- <- max(0, g- + (-d/sigma - k) dt)          fire when max(g+, g-) >= h
+
+(g- alone when only a pitot reading low is tested: r = pitot - synthetic < 0.)
+sigma = residual.sigma_total [m/s]; k [sigma]; h [sigma s]. Weighting by dt makes h
+independent of the sample rate. The baseline follows r with time constant
+``baseline_tau_s`` only while both sums are below h/4, so a drift is not learnt away;
+over its first tau seconds it is the running mean.
+
+Plain Python on float arrays, compiled with the other pitot units where numba runs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from synthair_companion.compiled import jit_together
+from synthair_companion.monitors.config import CusumSection
+from synthair_companion.monitors.criteria import pmax, pmin
+
+# ---------------------------------------------------------------- state layout
+(S_BASELINE, S_HAVE_BASELINE, S_G_POS, S_G_NEG, S_T, S_LEARNT, S_STATISTIC) = range(7)
+N_STATE = 7  # S_STATISTIC: max(g+, g-) when the criterion last fired (its event's)
+STATE = {"baseline": S_BASELINE, "have_baseline": S_HAVE_BASELINE, "g_pos": S_G_POS,
+         "g_neg": S_G_NEG, "t": S_T, "learnt": S_LEARNT, "statistic": S_STATISTIC}
+
+# ---------------------------------------------------------------- configuration layout
+C_ENABLED, C_K, C_H, C_TAU, C_TWO_SIDED = range(5)
+N_CONFIG = 5
+CONFIG = {"enabled": C_ENABLED, "k": C_K, "h": C_H, "tau": C_TAU,
+          "two_sided": C_TWO_SIDED}
+
+
+def cusum_config(cfg: CusumSection) -> np.ndarray:
+    """The configuration array of ``[monitors.pitot.cusum]``."""
+    c = np.zeros(N_CONFIG)
+    c[C_ENABLED] = 1.0 if cfg.enabled else 0.0
+    c[C_K] = cfg.k_sigma
+    c[C_H] = cfg.threshold
+    c[C_TAU] = cfg.baseline_tau_s
+    c[C_TWO_SIDED] = 1.0 if cfg.direction == "both" else 0.0
+    return c
+
+
+def cusum_state() -> np.ndarray:
+    """A fresh state: no baseline, both sums at zero."""
+    return np.zeros(N_STATE)
+
+
+def cusum_update(s, c, t_s, residual, sigma, learn):
+    """One sample of the raw residual: the statistic max(g+, g-) [sigma s]; the
+    baseline learns while ``learn`` and both sums are below h/4."""
+    if s[S_HAVE_BASELINE] == 0.0:
+        s[S_BASELINE], s[S_HAVE_BASELINE], s[S_T] = residual, 1.0, t_s
+        return 0.0
+    dt = t_s - s[S_T]
+    s[S_T] = t_s
+    if not (0.0 < dt and dt < 1.0):
+        return pmax(s[S_G_POS], s[S_G_NEG])
+    z = (residual - s[S_BASELINE]) / sigma
+    k = c[C_K]
+    if c[C_TWO_SIDED] != 0.0:
+        s[S_G_POS] = pmax(0.0, s[S_G_POS] + (z - k) * dt)
+    s[S_G_NEG] = pmax(0.0, s[S_G_NEG] + (-z - k) * dt)
+    if learn and pmax(s[S_G_POS], s[S_G_NEG]) < c[C_H] / 4:
+        s[S_LEARNT] += dt
+        s[S_BASELINE] += dt / pmin(s[S_LEARNT], c[C_TAU]) * (residual - s[S_BASELINE])
+    return pmax(s[S_G_POS], s[S_G_NEG])
+
+
+def cusum_reset(s):
+    """The CUSUM starts afresh: no baseline, both sums at zero."""
+    s[S_HAVE_BASELINE] = 0.0
+    s[S_G_POS] = 0.0
+    s[S_G_NEG] = 0.0
+    s[S_LEARNT] = 0.0
+
+
+def cusum_quiet(c, statistic):
+    """Both sums below a quarter of the threshold: the baselines may learn."""
+    return statistic < c[C_H] / 4
+
+
+def cusum_has_baseline(s):
+    """A baseline has been set."""
+    return s[S_HAVE_BASELINE] != 0.0
+
+
+def cusum_deviation(s, x):
+    """``x`` minus the baseline [m/s] (the caller checks there is one)."""
+    return x - s[S_BASELINE]
+
+
+def cusum_baseline(s):
+    """The baseline [m/s], 0.0 while there is none."""
+    return s[S_BASELINE] if s[S_HAVE_BASELINE] != 0.0 and s[S_BASELINE] != 0.0 else 0.0
+
+
+def cusum_hit(s, c, statistic, converging, noise_known):
+    """The criterion fires: enabled, the filter not converging quickly, the residual's
+    noise learnt, and the statistic at least h (kept for the event)."""
+    hit = (c[C_ENABLED] != 0.0 and not converging and noise_known
+           and statistic >= c[C_H])
+    if hit:
+        s[S_STATISTIC] = statistic
+    return hit
+
+
+_JIT = jit_together(globals(), ("cusum_update", "cusum_reset", "cusum_quiet",
+                                "cusum_has_baseline", "cusum_deviation", "cusum_baseline",
+                                "cusum_hit"))
+
+
+def _optional(st, have: int, at: int) -> float | None:
+    return float(st[at]) if st[have] else None
+
+
+class CusumView:
+    """The CUSUM's readings (read-only)."""
+
+    __slots__ = ("_st",)
+
+    def __init__(self, st):
+        self._st = st
+
+    @property
+    def baseline(self) -> float | None:
+        return _optional(self._st, S_HAVE_BASELINE, S_BASELINE)
+
+    @property
+    def g_pos(self) -> float:
+        return float(self._st[S_G_POS])
+
+    @property
+    def g_neg(self) -> float:
+        return float(self._st[S_G_NEG])
+
+    @property
+    def statistic(self) -> float:
+        return max(self.g_pos, self.g_neg)

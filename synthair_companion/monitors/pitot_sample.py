@@ -1,0 +1,237 @@
+"""One pitot sample through every criterion unit (``sample``): the order they run in and
+which event wins. ``PitotMonitor.sample`` (pitot.py) calls it and builds the events.
+
+The units, each a module with its own configuration and state array:
+
+* residual.py -- the filtered residual, its rate, their healthy noise, sigma_total;
+* limits.py -- ``high``, ``low``, ``derivative``, ``stuck`` and ``dead``;
+* glr.py -- the ramp GLR (window, evaluation, criterion);
+* cusum.py -- the CUSUM;
+* lift.py -- the lift reference and the ``lift`` criterion;
+* drift.py -- the ``drift`` criterion;
+* recovery.py -- the latch and its healthy test;
+* here: the suspension (why no verdict is possible) and the monitor's clock.
+
+All are plain Python on float arrays (lists where numba cannot run: plain Python
+indexes a list twice as fast), compiled together by ``compiled.jit_together`` where
+numba runs; tests/acceptance/test_compiled_paths.py holds the two runs equal.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from synthair_companion.compiled import jit_together
+from synthair_companion.monitors.config import PitotSection
+from synthair_companion.monitors.criteria import pmax
+from synthair_companion.monitors.cusum import (
+    cusum_baseline,
+    cusum_config,
+    cusum_deviation,
+    cusum_has_baseline,
+    cusum_hit,
+    cusum_quiet,
+    cusum_reset,
+    cusum_state,
+    cusum_update,
+)
+from synthair_companion.monitors.drift import C_LIFT_MAX_RMS as DRIFT_LIFT_MAX_RMS
+from synthair_companion.monitors.drift import C_MIN_COURSE as DRIFT_MIN_COURSE
+from synthair_companion.monitors.drift import (
+    drift_config,
+    drift_settled,
+    drift_state,
+    drift_step,
+)
+from synthair_companion.monitors.glr import (
+    glr_config,
+    glr_elevated,
+    glr_full,
+    glr_hit,
+    glr_reset,
+    glr_state,
+    glr_update,
+)
+from synthair_companion.monitors.lift import (
+    lift_config,
+    lift_gap,
+    lift_interrupt,
+    lift_offered,
+    lift_quiet,
+    lift_state,
+    lift_test,
+    lift_update,
+    lift_vlift,
+)
+from synthair_companion.monitors.limits import (
+    dead_hit,
+    derivative_step,
+    gust_ratio,
+    high_step,
+    limits_config,
+    limits_interrupt,
+    limits_state,
+    low_step,
+    magnitude_thresholds,
+    stuck_step,
+    synthetic_step,
+)
+from synthair_companion.monitors.recovery import (
+    latched,
+    recovery_config,
+    recovery_state,
+    recovery_step,
+)
+from synthair_companion.monitors.residual import (
+    dev_rms,
+    deviation_learn,
+    noise_known,
+    rate_known,
+    rate_rms,
+    residual_config,
+    residual_learn,
+    residual_rate,
+    residual_state,
+    residual_update,
+    sigma_total,
+)
+
+# ---------------------------------------------------------------- results
+#: suspension reasons (``code & REASON_MASK``); SIGMA_HIGH is formatted with the sigma
+NO_REASON, NO_ESTIMATE, NOT_JUDGEABLE, SIGMA_HIGH, TOO_SLOW, FLOW_ANGLE = range(6)
+REASON_MASK = 7
+#: ``code >> EVENT_SHIFT``: the criterion that fired, or a latched fault cleared
+EVENT_SHIFT = 4
+(EV_NONE, EV_DERIVATIVE, EV_HIGH, EV_LIFT, EV_GLR, EV_LOW, EV_CUSUM, EV_STUCK,
+ EV_CLEARED, EV_DEAD, EV_DRIFT) = range(11)
+#: result, the state untouched, when the GLR window array has no free column: the
+#: caller makes room (``glr.make_room``) and calls again
+NEED_ROOM = -2
+
+#: the units in the order of ``sample``'s ``states`` and ``configs``
+UNITS = ("monitor", "residual", "limits", "glr", "cusum", "lift", "drift", "recovery")
+
+# ---------------------------------------------------------------- the monitor's own
+S_PREV_T, S_HAVE_PREV_T = 0, 1  # the previous pitot sample's time [s]
+N_STATE = 2
+STATE = {"prev_t": S_PREV_T, "have_prev_t": S_HAVE_PREV_T}
+C_MAX_SIGMA, C_MIN_AIRSPEED, C_MAX_FLOW_ANGLE = range(3)
+N_CONFIG = 3
+CONFIG = {"max_sigma": C_MAX_SIGMA, "min_airspeed": C_MIN_AIRSPEED,
+          "max_flow_angle": C_MAX_FLOW_ANGLE}
+
+
+def monitor_config(cfg: PitotSection) -> np.ndarray:
+    """The suspension's configuration: ``max_sigma_mps``, ``min_airspeed_mps``,
+    ``max_flow_angle_deg``."""
+    return np.array([cfg.max_sigma_mps, cfg.min_airspeed_mps, cfg.max_flow_angle_deg])
+
+
+def pitot_arrays(cfg: PitotSection) -> tuple[tuple, tuple]:
+    """Fresh states and the configurations of every unit, in the order of UNITS."""
+    states = (np.zeros(N_STATE), residual_state(), limits_state(), glr_state(),
+              cusum_state(), lift_state(), drift_state(), recovery_state())
+    configs = (monitor_config(cfg), residual_config(cfg), limits_config(cfg),
+               glr_config(cfg.glr), cusum_config(cfg.cusum),
+               lift_config(cfg.lift, cfg.low.threshold), drift_config(cfg.drift),
+               recovery_config(cfg))
+    return states, configs
+
+
+def suspension(c, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable):
+    """Why no verdict is possible, as a reason code (NO_REASON: verdicts possible): the
+    estimate not judgeable, its sigma too high, too slow for a pitot, flow angles
+    outside the pitot's range (+-25 deg: paper Section VI.A)."""
+    if not judgeable:
+        return NOT_JUDGEABLE
+    if sigma > c[C_MAX_SIGMA]:
+        return SIGMA_HIGH
+    if pmax(pitot, airspeed) < c[C_MIN_AIRSPEED]:
+        return TOO_SLOW
+    if abs(alpha_deg) > c[C_MAX_FLOW_ANGLE] or abs(beta_deg) > c[C_MAX_FLOW_ANGLE]:
+        return FLOW_ANGLE
+    return NO_REASON
+
+
+def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_deg,
+           beta_deg, converging, judgeable, fz, have_fz, hover, have_hover, course_deg):
+    """One pitot sample (the flags 0.0/1.0): ``(event << EVENT_SHIFT) | reason``, or
+    NEED_ROOM. The order:
+
+    1. ``stuck`` on the raw reading; no synthetic estimate: NO_ESTIMATE.
+    2. The residual r = pitot - synthetic filtered; the suspension reason.
+    3. The GLR window and the CUSUM take r, normalised by sigma_total (both freeze
+       their baselines while suspended or latched).
+    4. Suspended (and nothing latched): the lift reference runs without learning, the
+       other criteria restart, the residual's noise learns; return the reason.
+    5. The criteria: high, derivative, low, glr, cusum, lift, dead (after lift: it
+       reads this sample's lift reference), drift.
+    6. Healthy (nothing latched, no abrupt criterion fired): the noise learns.
+    7. Latched: the recovery test, EV_CLEARED once healthy for recovery_s. Else the
+       first criterion that fired wins, in the order dead, derivative, high, lift,
+       glr, drift, low, cusum, stuck: the fastest and most specific first.
+    """
+    ms, rs, ks, gs, cs, ls, ds, vs = states
+    mc, rc, kc, gc, cc, lc, dc, vc = configs
+    if glr_full(gs, buf):  # numba does not check bounds: never write past it
+        return NEED_ROOM
+    have_syn, converging = have_syn != 0.0, converging != 0.0
+    have_fz, have_hover = have_fz != 0.0, have_hover != 0.0
+    stuck = stuck_step(ks, kc, t_s, pitot, have_syn, airspeed)
+    if not have_syn:
+        return NO_ESTIMATE
+    synthetic_step(ks, airspeed)
+    r = pitot - airspeed
+    rf = residual_update(rs, rc, t_s, r)
+    drf = residual_rate(rs)
+    reason = suspension(mc, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable != 0.0)
+    faulty = latched(vs)
+    judged = reason == NO_REASON
+    s_total = sigma_total(rs, rc, sigma)
+    glr_update(gs, gc, buf, t_s, rf, s_total, not judged or faulty or glr_elevated(gs, gc))
+    stat = cusum_update(cs, cc, t_s, r, s_total, judged and not faulty)
+    dt = t_s - ms[S_PREV_T] if ms[S_HAVE_PREV_T] != 0.0 else 0.0
+    ms[S_PREV_T], ms[S_HAVE_PREV_T] = t_s, 1.0
+    if not judged and not faulty:
+        lift_update(ls, lc, t_s, pitot, fz, have_fz, hover, have_hover, alpha_deg, False)
+        lift_interrupt(ls)
+        limits_interrupt(ks, False)
+        glr_reset(gs)
+        cusum_reset(cs)
+        drift_step(ds, dc, t_s, rf, False, False, False, 0.0)
+        if airspeed >= mc[C_MIN_AIRSPEED]:
+            residual_learn(rs, rc, dt)
+        return reason
+    rms, known = dev_rms(rs, rc), noise_known(rs, rc)
+    z_high, z_low = magnitude_thresholds(ks, kc, sigma, rms)
+    hit_high = high_step(ks, kc, t_s, rf, z_high)
+    hit_der, z_der = derivative_step(ks, kc, t_s, drf, rate_rms(rs), rate_known(rs, rc),
+                                     pitot, airspeed)
+    hit_low = low_step(ks, kc, t_s, rf, z_low, converging)
+    hit_glr = glr_hit(gs, gc, rf, gust_ratio(kc, z_der), converging, known)
+    hit_cusum = cusum_hit(cs, cc, stat, converging, known)
+    hit_lift = lift_test(ls, lc, t_s, pitot, rf, faulty, known, converging, fz, have_fz,
+                         hover, have_hover, alpha_deg)
+    hit_dead = dead_hit(kc, pitot, airspeed, lift_offered(ls), lift_vlift(ls), z_high)
+    lift_ok = lift_quiet(ls, lc, dc[DRIFT_LIFT_MAX_RMS])
+    hit_drift = drift_step(ds, dc, t_s, rf, judged and course_deg >= dc[DRIFT_MIN_COURSE],
+                           not faulty, lift_ok, lift_gap(ls) if lift_ok else 0.0)
+    if not faulty and not hit_der and not hit_high and not hit_dead:
+        residual_learn(rs, rc, dt)
+        if cusum_has_baseline(cs) and 0 < dt and dt < 1.0 and cusum_quiet(cc, stat):
+            deviation_learn(rs, rc, cusum_deviation(cs, rf), dt)
+    if faulty:
+        healthy = recovery_step(vs, vc, t_s, rf - cusum_baseline(cs), dt, rms, known,
+                                z_low, z_high, abs(drf) < z_der,
+                                not stuck and judged and drift_settled(ds, dc))
+        return (EV_CLEARED << EVENT_SHIFT) | reason if healthy else reason
+    ev = (EV_DEAD if hit_dead else EV_DERIVATIVE if hit_der else EV_HIGH if hit_high
+          else EV_LIFT if hit_lift else EV_GLR if hit_glr else EV_DRIFT if hit_drift
+          else EV_LOW if hit_low else EV_CUSUM if hit_cusum else EV_STUCK if stuck
+          else EV_NONE)
+    return (ev << EVENT_SHIFT) | reason
+
+
+_JIT = jit_together(globals(), ("suspension", "sample"), entries=("sample",))
+#: :func:`sample` as Python calls it: compiled, or the plain function
+sample_kernel = _JIT.get("sample", sample)

@@ -1,0 +1,200 @@
+"""The pitot residual r = V_pitot - V_synthetic, filtered, and what it learns about its
+own noise: the unit every pitot criterion reads.
+
+* the filtered residual and its rate (criteria.signal_update: 2nd-order Butterworth at
+  ``lowpass_hz``, paper Section VI.A), with the healthy RMS of both (signal_learn);
+* ``dev_rms``: the healthy RMS of the filtered residual around the CUSUM's baseline
+  (the estimator's own bias), time constant DEV_RMS_TAU_S: gusts the estimate cannot
+  follow stay in the residual, and the magnitude thresholds rise with it;
+* ``lr_sigma``: its long-run sigma, sqrt(2 LR_TAU_S Var(EMA_LR_TAU_S(d))): the CUSUM
+  and the GLR weight samples by dt and read sigma^2 as the variance per second (the
+  spectral density at zero frequency, glr.py); a residual correlated over T seconds
+  has 2 T s^2 there, not s^2, and its sums would grow like a drift;
+* ``sigma_total``: sqrt(sigma_synthetic^2 + noise^2), noise the largest of the
+  configured floor (GlrSection.noise_mps), dev_rms and lr_sigma.
+
+Plain Python on float arrays (the state and the configuration below), compiled with
+the other pitot units where numba runs (compiled.jit_together).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from synthair_companion.compiled import jit_together
+from synthair_companion.core.butterworth import MAX_FRACTION
+from synthair_companion.monitors.config import PitotSection
+from synthair_companion.monitors.criteria import (
+    SIG_DERIVATIVE,
+    SIG_LEARNT_S,
+    SIG_MS,
+    SIG_SIZE,
+    SIG_VALUE,
+    SIG_VS,
+    SIGNAL_RMS_TAU_S,
+    SIGNAL_WARMUP_S,
+    pmax,
+    pmin,
+    signal_learn,
+    signal_update,
+)
+
+#: Time constant and warm-up of the healthy residual-deviation RMS [s].
+DEV_RMS_TAU_S = 60.0
+DEV_RMS_WARMUP_S = 10.0
+#: Time constant of the low-pass whose healthy variance gives the long-run variance
+#: [s]: for an exponential autocorrelation of time constant T, 2 tau Var(EMA_tau) =
+#: 2 T s^2 tau / (tau + T); 10 s is long against the real flight's correlation (about
+#: 1 s) and short enough to be learnt within the first 20 s of verdicts (the
+#: measurements behind it: docs/fault-detection.md).
+LR_TAU_S = 10.0
+
+# ---------------------------------------------------------------- state layout
+S_SIG = 0  # the filtered signal's block (criteria.SIG_*, SIG_SIZE slots)
+S_DEV_MS = S_SIG + SIG_SIZE  # mean square of rf - the CUSUM baseline [m^2/s^2]
+S_DEV_N = S_DEV_MS + 1  # time it has learnt [s]
+S_LR_Y = S_DEV_MS + 2  # EMA_LR_TAU_S of rf - the CUSUM baseline [m/s]
+S_LR_N = S_DEV_MS + 3  # time that EMA has run [s]
+S_LR_MS = S_DEV_MS + 4  # the EMA's mean square [m^2/s^2]
+S_LR_M = S_DEV_MS + 5  # time the mean square has learnt [s]
+S_BAD_CUTOFF = S_DEV_MS + 6  # the low-pass could not be designed (PitotMonitor raises)
+N_STATE = S_BAD_CUTOFF + 1
+#: name -> first slot, and the blocks' sizes
+STATE = {"sig": S_SIG, "dev_ms": S_DEV_MS, "dev_n": S_DEV_N, "lr_y": S_LR_Y,
+         "lr_n": S_LR_N, "lr_ms": S_LR_MS, "lr_m": S_LR_M, "bad_cutoff": S_BAD_CUTOFF}
+BLOCKS = {S_SIG: SIG_SIZE}
+
+# ---------------------------------------------------------------- configuration layout
+(C_LOWPASS_HZ, C_MAX_FRACTION, C_RMS_TAU, C_WARMUP, C_NOISE_FLOOR, C_DEV_TAU,
+ C_DEV_WARMUP, C_LR_TAU, C_TWO) = range(9)
+N_CONFIG = 9
+CONFIG = {"lowpass_hz": C_LOWPASS_HZ, "max_fraction": C_MAX_FRACTION,
+          "rms_tau_s": C_RMS_TAU, "warmup_s": C_WARMUP, "noise_floor": C_NOISE_FLOOR,
+          "dev_tau_s": C_DEV_TAU, "dev_warmup_s": C_DEV_WARMUP, "lr_tau_s": C_LR_TAU,
+          "two": C_TWO}
+
+
+def residual_config(cfg: PitotSection) -> np.ndarray:
+    """The configuration array of the residual (``lowpass_hz``, the noise floor
+    ``glr.noise_mps``) and its constants. ``two``: the exponent of sigma^2 (a literal
+    2 compiles to x * x, which differs from libm's pow(x, 2) in about one value in a
+    thousand)."""
+    c = np.zeros(N_CONFIG)
+    c[C_LOWPASS_HZ] = cfg.lowpass_hz
+    c[C_MAX_FRACTION] = MAX_FRACTION
+    c[C_RMS_TAU] = SIGNAL_RMS_TAU_S
+    c[C_WARMUP] = SIGNAL_WARMUP_S
+    c[C_NOISE_FLOOR] = cfg.glr.noise_mps
+    c[C_DEV_TAU] = DEV_RMS_TAU_S
+    c[C_DEV_WARMUP] = DEV_RMS_WARMUP_S
+    c[C_LR_TAU] = LR_TAU_S
+    c[C_TWO] = 2.0
+    return c
+
+
+def residual_state() -> np.ndarray:
+    """A fresh state: nothing filtered or learnt."""
+    return np.zeros(N_STATE)
+
+
+def residual_update(s, c, t_s, r):
+    """One residual sample: the filtered value rf [m/s]. A cutoff the low-pass cannot
+    have sets S_BAD_CUTOFF (rf is NaN)."""
+    y, designed = signal_update(s, S_SIG, c[C_LOWPASS_HZ], c[C_MAX_FRACTION], t_s, r)
+    if not designed:
+        s[S_BAD_CUTOFF] = 1.0
+    return y
+
+
+def residual_rate(s):
+    """The filtered residual's rate drf [m/s^2] (finite difference)."""
+    return s[S_SIG + SIG_DERIVATIVE]
+
+
+def rate_rms(s):
+    """The healthy RMS of that rate [m/s^2]."""
+    return math.sqrt(s[S_SIG + SIG_MS])
+
+
+def rate_known(s, c):
+    """The rate's RMS has learnt for SIGNAL_WARMUP_S."""
+    return s[S_SIG + SIG_LEARNT_S] >= c[C_WARMUP]
+
+
+def residual_learn(s, c, dt):
+    """Fold this sample into the healthy RMS of the value and the rate."""
+    signal_learn(s, S_SIG, c[C_RMS_TAU], dt)
+
+
+def noise_known(s, c):
+    """``dev_rms`` has learnt for DEV_RMS_WARMUP_S."""
+    return s[S_DEV_N] >= c[C_DEV_WARMUP]
+
+
+def dev_rms(s, c):
+    """RMS of the healthy filtered residual around its baseline [m/s], once known."""
+    return math.sqrt(s[S_DEV_MS]) if s[S_DEV_N] >= c[C_DEV_WARMUP] else 0.0
+
+
+def lr_sigma(s, c):
+    """Long-run sigma of the healthy residual around its baseline [m/s], once known:
+    sqrt(2 tau Var(low-pass_tau(d))), tau = LR_TAU_S (the module text)."""
+    if s[S_LR_M] < c[C_DEV_WARMUP]:
+        return 0.0
+    return math.sqrt(2.0 * c[C_LR_TAU] * s[S_LR_MS])
+
+
+def sigma_total(s, c, sigma):
+    """sqrt(sigma^2 + noise^2) [m/s], noise the floor, dev_rms or lr_sigma, whichever
+    is largest: what normalises the CUSUM and the GLR."""
+    noise = pmax(pmax(c[C_NOISE_FLOOR], dev_rms(s, c)), lr_sigma(s, c))
+    return math.sqrt(sigma ** c[C_TWO] + noise ** c[C_TWO])
+
+
+def deviation_learn(s, c, d, dt):
+    """Fold d = rf - baseline into dev_rms and lr_sigma (the caller gates: healthy, the
+    CUSUM's sum below a quarter of its threshold, as its baseline is learnt)."""
+    s[S_DEV_N] += dt
+    s[S_DEV_MS] += dt / pmin(s[S_DEV_N], c[C_DEV_TAU]) * (d * d - s[S_DEV_MS])
+    s[S_LR_N] += dt
+    s[S_LR_Y] += pmin(dt / c[C_LR_TAU], 1.0) * (d - s[S_LR_Y])
+    if s[S_LR_N] >= c[C_LR_TAU]:
+        s[S_LR_M] += dt
+        s[S_LR_MS] += dt / pmin(s[S_LR_M], c[C_DEV_TAU]) * (
+            s[S_LR_Y] * s[S_LR_Y] - s[S_LR_MS])
+
+
+_JIT = jit_together(globals(), (
+    "residual_update", "residual_rate", "rate_rms", "rate_known", "residual_learn",
+    "noise_known", "dev_rms", "lr_sigma", "sigma_total", "deviation_learn"))
+
+
+class ResidualView:
+    """The filtered residual's readings (read-only)."""
+
+    __slots__ = ("_st", "_cfg")
+
+    def __init__(self, st, cfg):
+        self._st, self._cfg = st, cfg
+
+    @property
+    def value(self) -> float:
+        return float(self._st[S_SIG + SIG_VALUE])
+
+    @property
+    def derivative(self) -> float:
+        return float(self._st[S_SIG + SIG_DERIVATIVE])
+
+    @property
+    def noise_known(self) -> bool:
+        return bool(rate_known(self._st, self._cfg))
+
+    @property
+    def derivative_rms(self) -> float:
+        return rate_rms(self._st)
+
+    @property
+    def value_rms(self) -> float:
+        return math.sqrt(self._st[S_SIG + SIG_VS]) if self.noise_known else 0.0
