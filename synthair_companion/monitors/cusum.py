@@ -114,6 +114,16 @@ _JIT = jit_together(globals(), ("cusum_update", "cusum_reset", "cusum_quiet",
                                 "cusum_hit"))
 
 
+def cusum_detail(s) -> dict:
+    """What a ``cusum`` event reports, from the state of the sample that fired."""
+    return {"cusum_statistic": float(s[S_STATISTIC]), "baseline_mps": float(s[S_BASELINE])}
+
+
+def cusum_restart(s) -> None:
+    """A latched fault cleared: the sums restart, the baseline is kept."""
+    s[S_G_POS] = s[S_G_NEG] = 0.0
+
+
 def _optional(st, have: int, at: int) -> float | None:
     return float(st[at]) if st[have] else None
 

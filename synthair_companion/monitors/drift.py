@@ -253,3 +253,14 @@ def drift_detail(s: np.ndarray) -> dict:
 
 
 _JIT = jit_together(globals(), ("drift_step", "drift_settled"))  # from pitot_sample
+
+
+def drift_latch(s: np.ndarray) -> float:
+    """The monitor latched a fault this criterion fired: how long it had held [s]."""
+    s[S_LATCHED] = 1.0
+    return float(s[S_HELD])
+
+
+def drift_release(s: np.ndarray) -> None:
+    """A latched fault cleared: the criterion's hold restarts, nothing is latched."""
+    s[S_HAVE_SINCE] = s[S_LATCHED] = 0.0

@@ -254,6 +254,17 @@ def window(s, buf) -> np.ndarray:
     return np.array([row[int(s[S_I0]):int(s[S_I1])] for row in buf])
 
 
+def glr_detail(s) -> dict:
+    """What a ``glr`` event reports, from the state of the sample that fired."""
+    return {"glr_statistic": float(s[S_STATISTIC]), "glr_threshold": float(s[S_THRESHOLD]),
+            "ramp_rate_mps2": float(s[S_SLOPE]), "ramp_error_mps": float(s[S_ERROR])}
+
+
+def glr_held(s) -> float:
+    """How long the fitted ramp has run [s] (the onset's age)."""
+    return float(-s[S_ONSET])
+
+
 class GlrView:
     """The ramp GLR's readings (read-only)."""
 

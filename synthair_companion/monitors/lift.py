@@ -39,7 +39,14 @@ import numpy as np
 from synthair_companion.compiled import jit_together
 from synthair_companion.core.butterworth import LP_PRIMED, LP_SIZE, MAX_FRACTION, adaptive_lowpass
 from synthair_companion.monitors.config import LiftSection
-from synthair_companion.monitors.criteria import PS_HAVE_SINCE, PS_SIZE, persist_block, pmax, pmin
+from synthair_companion.monitors.criteria import (
+    PS_HAVE_SINCE,
+    PS_SIZE,
+    held_block,
+    persist_block,
+    pmax,
+    pmin,
+)
 from synthair_companion.monitors.residual import DEV_RMS_TAU_S, DEV_RMS_WARMUP_S
 
 G0 = 9.80665
@@ -293,6 +300,17 @@ def lift_detail(s) -> dict:
             "lift_residual_drop_mps": float(s[S_E_DROP]),
             "lift_residual_threshold_mps": float(s[S_E_DEV_THRESHOLD]),
             "lift_residual_rms_mps": float(s[S_E_DEV_RMS])}
+
+
+def lift_held(s) -> float:
+    """How long the test's condition has held [s]."""
+    return float(held_block(s, S_P))
+
+
+def lift_score(s) -> float | None:
+    """The joint score at the last sample (1.0: the threshold), or None where the test
+    was not offered."""
+    return float(s[S_C]) if s[S_OFFERED] != 0.0 else None
 
 
 class LiftView:

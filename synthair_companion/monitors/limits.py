@@ -170,3 +170,13 @@ def limits_interrupt(s, stuck_too):
 _JIT = jit_together(globals(), ("stuck_step", "synthetic_step", "magnitude_thresholds",
                                 "high_step", "derivative_step", "gust_ratio", "low_step",
                                 "dead_hit", "limits_interrupt"))
+
+
+def dead_detail(s, v_lift: float) -> dict:
+    """What a ``dead`` event reports: V_lift and the margin (z_high) [m/s]."""
+    return {"lift_airspeed_mps": float(v_lift), "dead_margin_mps": float(s[S_Z_HIGH])}
+
+
+def rate_threshold(s) -> float:
+    """This sample's derivative threshold z_der [m/s^2]."""
+    return float(s[S_Z_DER])

@@ -38,34 +38,16 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from synthair_companion.compiled import HAVE_NUMBA
+from synthair_companion.monitors import cusum as CUSUM
+from synthair_companion.monitors import drift as DRIFT
+from synthair_companion.monitors import glr as GLR
+from synthair_companion.monitors import lift as LIFT
 from synthair_companion.monitors import limits as LIM
 from synthair_companion.monitors import pitot_sample as PS
+from synthair_companion.monitors import recovery as REC
 from synthair_companion.monitors.config import PitotSection
 from synthair_companion.monitors.criteria import held_block
-from synthair_companion.monitors.cusum import S_BASELINE as CUSUM_BASELINE
-from synthair_companion.monitors.cusum import S_G_NEG, S_G_POS, CusumView
-from synthair_companion.monitors.cusum import S_STATISTIC as CUSUM_STATISTIC
-from synthair_companion.monitors.drift import S_HAVE_SINCE, S_HELD, S_LATCHED, drift_detail
 from synthair_companion.monitors.events import Event
-from synthair_companion.monitors.glr import (
-    S_ERROR,
-    S_ONSET,
-    S_SLOPE,
-    S_STATISTIC,
-    S_THRESHOLD,
-    GlrView,
-    glr_reset,
-    glr_window_array,
-    make_room,
-)
-from synthair_companion.monitors.lift import S_BAD_CUTOFF as LIFT_BAD_CUTOFF
-from synthair_companion.monitors.lift import S_C as LIFT_SCORE
-from synthair_companion.monitors.lift import S_OFFERED as LIFT_OFFERED
-from synthair_companion.monitors.lift import S_P as LIFT_P
-from synthair_companion.monitors.lift import S_VLIFT as LIFT_VLIFT
-from synthair_companion.monitors.lift import LiftView, lift_detail, lift_interrupt
-from synthair_companion.monitors.recovery import recovery_clear, recovery_detect
-from synthair_companion.monitors.residual import S_BAD_CUTOFF as RESIDUAL_BAD_CUTOFF
 from synthair_companion.monitors.residual import ResidualView
 
 NO_ESTIMATE = "no synthetic estimate"
@@ -79,10 +61,6 @@ _REASONS = {PS.NO_REASON: None, PS.NO_ESTIMATE: NO_ESTIMATE, PS.NOT_JUDGEABLE: N
 _CRITERIA = {PS.EV_DEAD: "dead", PS.EV_DERIVATIVE: "derivative", PS.EV_HIGH: "high",
              PS.EV_LIFT: "lift", PS.EV_GLR: "glr", PS.EV_LOW: "low", PS.EV_CUSUM: "cusum",
              PS.EV_STUCK: "stuck", PS.EV_DRIFT: "drift"}
-#: the persistence criteria's blocks: (unit's index in PS.UNITS, first slot)
-_HELD = {PS.EV_DERIVATIVE: (2, LIM.P_DER), PS.EV_HIGH: (2, LIM.P_HIGH),
-         PS.EV_LIFT: (5, LIFT_P), PS.EV_LOW: (2, LIM.P_LOW), PS.EV_STUCK: (2, LIM.P_STUCK)}
-
 
 class SyntheticView(NamedTuple):
     """What the pitot monitor needs from the latest estimate (a named tuple: made for
@@ -111,14 +89,14 @@ class PitotMonitor:
             states = tuple(x.tolist() for x in states)
             configs = tuple(x.tolist() for x in configs)
         self._states, self._configs = states, configs
-        self._buf = glr_window_array(not HAVE_NUMBA)
+        self._buf = GLR.glr_window_array(not HAVE_NUMBA)
         (_, self._residual, self._limits, self._glr, self._cusum, self._lift, self._drift,
          self._recovery) = states
         #: the readings of the residual, the CUSUM, the lift reference and the GLR
         self.res = ResidualView(self._residual, configs[1])
-        self.cusum = CusumView(self._cusum)
-        self.lift = LiftView(self._lift, configs[5])
-        self.glr = GlrView(self._glr)
+        self.cusum = CUSUM.CusumView(self._cusum)
+        self.lift = LIFT.LiftView(self._lift, configs[5])
+        self.glr = GLR.GlrView(self._glr)
         self.faulty = False
         self.criterion = ""
         self.detected_at: float | None = None
@@ -155,9 +133,9 @@ class PitotMonitor:
         args = tuple(float(a) for a in args)
         code = kernel(self._states, self._configs, self._buf, *args)
         if code == PS.NEED_ROOM:
-            self._buf = make_room(self._glr, self._buf)
+            self._buf = GLR.make_room(self._glr, self._buf)
             code = kernel(self._states, self._configs, self._buf, *args)
-        if self._residual[RESIDUAL_BAD_CUTOFF] or self._lift[LIFT_BAD_CUTOFF]:
+        if PS.bad_cutoff(self._states):
             raise ValueError("pitot monitor: a low-pass cutoff that the sample rate "
                              "cannot have (butter2_coefficients)")
         reason = code & PS.REASON_MASK
@@ -167,31 +145,32 @@ class PitotMonitor:
         if not event:
             return []
         detail = self._detail(self.res.value, self.res.derivative,
-                              float(self._limits[LIM.S_Z_DER]), pitot_tas, syn)
+                              LIM.rate_threshold(self._limits), pitot_tas, syn)
         if event == PS.EV_CLEARED:
             return [self._clear(t_s, detail)]
         held = 0.0
-        if event in _HELD:
-            unit, block = _HELD[event]
-            held = held_block(self._states[unit], block)
-        if event == PS.EV_DEAD:  # the keys of sample's detail for it, in its order
-            detail.update(lift_airspeed_mps=float(self._lift[LIFT_VLIFT]),
-                          dead_margin_mps=float(self._limits[LIM.S_Z_HIGH]))
+        ks = self._limits
+        if event == PS.EV_DEAD:
+            detail.update(LIM.dead_detail(ks, self._lift[LIFT.S_VLIFT]))
+        elif event == PS.EV_DERIVATIVE:
+            held = held_block(ks, LIM.P_DER)
+        elif event == PS.EV_HIGH:
+            held = held_block(ks, LIM.P_HIGH)
         elif event == PS.EV_LIFT:
-            detail.update(lift_detail(self._lift))
+            detail.update(LIFT.lift_detail(self._lift))
+            held = LIFT.lift_held(self._lift)
         elif event == PS.EV_GLR:
-            g = self._glr
-            detail.update(glr_statistic=float(g[S_STATISTIC]),
-                          glr_threshold=float(g[S_THRESHOLD]),
-                          ramp_rate_mps2=float(g[S_SLOPE]), ramp_error_mps=float(g[S_ERROR]))
-            held = -g[S_ONSET]
+            detail.update(GLR.glr_detail(self._glr))
+            held = GLR.glr_held(self._glr)
         elif event == PS.EV_DRIFT:
-            detail.update(drift_detail(self._drift))
-            held = self._drift[S_HELD]
-            self._drift[S_LATCHED] = 1.0
+            detail.update(DRIFT.drift_detail(self._drift))
+            held = DRIFT.drift_latch(self._drift)
+        elif event == PS.EV_LOW:
+            held = held_block(ks, LIM.P_LOW)
         elif event == PS.EV_CUSUM:
-            detail.update(cusum_statistic=float(self._cusum[CUSUM_STATISTIC]),
-                          baseline_mps=float(self._cusum[CUSUM_BASELINE]))
+            detail.update(CUSUM.cusum_detail(self._cusum))
+        elif event == PS.EV_STUCK:
+            held = held_block(ks, LIM.P_STUCK)
         detail["held_s"] = float(held)
         return [self._detect(t_s, _CRITERIA[event], detail)]
 
@@ -221,9 +200,8 @@ class PitotMonitor:
         (``k_sigma`` times its score, so the test fires at ``k_sigma``; where a
         threshold sits on its ``min_mps`` floor this reads low), or None where the test
         was not offered. For ``synthair thresholds``."""
-        st = self._lift
-        k = self.cfg.lift.k_sigma
-        return float(st[LIFT_SCORE]) * k if st[LIFT_OFFERED] != 0.0 else None
+        score = LIFT.lift_score(self._lift)
+        return score * self.cfg.lift.k_sigma if score is not None else None
 
     def _sigma_reason(self, syn: SyntheticView) -> str:
         return f"synthetic sigma {syn.sigma_mps:.1f} m/s above {self.cfg.max_sigma_mps:.1f}"
@@ -233,7 +211,7 @@ class PitotMonitor:
         self.criterion = criterion
         self.detected_at = t_s
         self.detections += 1
-        recovery_detect(self._recovery, self.res.value - (self.cusum.baseline or 0.0))
+        REC.recovery_detect(self._recovery, self.res.value - (self.cusum.baseline or 0.0))
         detail["t_sample_s"] = t_s
         return Event(self._rx, "pitot_fault", "detected", criterion, detail)
 
@@ -243,12 +221,12 @@ class PitotMonitor:
         self.criterion = ""
         # the criteria and the GLR start afresh, the CUSUM's sums restart (its baseline
         # is kept)
-        recovery_clear(self._recovery)
+        REC.recovery_clear(self._recovery)
         LIM.limits_interrupt(self._limits, True)
-        lift_interrupt(self._lift)
-        glr_reset(self._glr)
-        self._cusum[S_G_POS] = self._cusum[S_G_NEG] = 0.0
-        self._drift[S_HAVE_SINCE] = self._drift[S_LATCHED] = 0.0
+        LIFT.lift_interrupt(self._lift)
+        GLR.glr_reset(self._glr)
+        CUSUM.cusum_restart(self._cusum)
+        DRIFT.drift_release(self._drift)
         detail = dict(detail, fault_duration_s=t_s - (self.detected_at or t_s),
                       healthy_for_s=self.cfg.recovery_s, was=crit)
         detail["t_sample_s"] = t_s

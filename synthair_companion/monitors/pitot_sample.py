@@ -52,6 +52,7 @@ from synthair_companion.monitors.glr import (
     glr_state,
     glr_update,
 )
+from synthair_companion.monitors.lift import S_BAD_CUTOFF as LIFT_BAD_CUTOFF
 from synthair_companion.monitors.lift import (
     lift_config,
     lift_gap,
@@ -82,6 +83,7 @@ from synthair_companion.monitors.recovery import (
     recovery_state,
     recovery_step,
 )
+from synthair_companion.monitors.residual import S_BAD_CUTOFF as RESIDUAL_BAD_CUTOFF
 from synthair_companion.monitors.residual import (
     dev_rms,
     deviation_learn,
@@ -235,3 +237,8 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
 _JIT = jit_together(globals(), ("suspension", "sample"), entries=("sample",))
 #: :func:`sample` as Python calls it: compiled, or the plain function
 sample_kernel = _JIT.get("sample", sample)
+
+
+def bad_cutoff(states) -> bool:
+    """A low-pass (the residual's or the lift reference's) could not be designed."""
+    return bool(states[1][RESIDUAL_BAD_CUTOFF] or states[5][LIFT_BAD_CUTOFF])
