@@ -167,14 +167,8 @@ def signal_learn(st, o, rms_tau_s, dt):
     st[o + SIG_VS] += a * (v * v - st[o + SIG_VS])
 
 
-_JIT = jit_together(globals(), ("pmax", "pmin", "persist", "held", "persist_block",
-                                "held_block", "signal_update", "signal_reset",
-                                "signal_learn"))  # called from compiled kernels only
-#: the compiled copies, for detector_kernel.py (None without numba)
-persist_compiled = _JIT.get("persist")
-held_compiled = _JIT.get("held")
-signal_update_compiled = _JIT.get("signal_update")
-signal_learn_compiled = _JIT.get("signal_learn")
+jit_together(globals(), ("pmax", "pmin", "persist", "held", "persist_block", "held_block",
+                         "signal_update", "signal_reset", "signal_learn"))  # from kernels
 
 
 def finite(x: float | None) -> bool:

@@ -1,20 +1,20 @@
 """The innovation detector's update (``sensors.InnovationDetector.update``): one source,
-compiled by numba where it can run, run as plain Python where it cannot.
+compiled by numba where it can run (``compiled.jit_together``), run as plain Python
+where it cannot.
 
 A detector update is a filtered signal (criteria.signal_update: the low-pass with its
 learnt rate, the finite difference, the healthy RMS of both) and three persistence
 criteria (criteria.persist) on one float array. Each detector runs once per filter
-step and axis (and once per GNSS fix). ``plain_update_kernel`` is the plain run in a
-namespace of its own (tests/acceptance/test_compiled_paths.py holds the two equal);
-``update_kernel`` is what the detectors call.
+step and axis (and once per GNSS fix). ``update`` is the plain function,
+``update_kernel`` what the detectors call (tests/acceptance/test_compiled_paths.py
+holds the two equal).
 """
 
 from __future__ import annotations
 
 import math
-import types
 
-from synthair_companion.compiled import HAVE_NUMBA, njit
+from synthair_companion.compiled import jit_together
 from synthair_companion.core.butterworth import (
     LP_A1,
     LP_A2,
@@ -30,14 +30,7 @@ from synthair_companion.core.butterworth import (
     LP_Z1,
     LP_Z2,
 )
-from synthair_companion.monitors.criteria import (
-    persist,
-    persist_compiled,
-    signal_learn,
-    signal_learn_compiled,
-    signal_update,
-    signal_update_compiled,
-)
+from synthair_companion.monitors.criteria import persist, signal_learn, signal_update
 
 # State layout (one float array): the filtered signal (criteria.SIG_*, its low-pass
 # block from slot 10), the persistence of the derivative, magnitude and healthy
@@ -105,14 +98,13 @@ FIRED_NONE, FIRED_DERIVATIVE, FIRED_HIGH = 0, 1, 2
 BAD_CUTOFF = -1
 
 
-
-def _update_nb(st, cfg, t_s, x, floor, rate_floor):  # pragma: no cover - compiled
+def update(st, cfg, t_s, x, floor, rate_floor):
     """One innovation ``x`` at ``t_s``: ``2 * fired + healthy`` (see FIRED_*), or
     BAD_CUTOFF. |x_f| >= Z for T, or |dx_f/dt| >= Z' for T' (Table 3), with
     Z = max(threshold, floor, gain * value RMS) and Z' = max(threshold, gain *
     derivative RMS, rate_floor); healthy again when both are below half their
     thresholds for ``recovery_s``. The noise is learnt only while nothing fires."""
-    y, designed = _signal_update(st, 0, cfg[C_CUTOFF_HZ], cfg[C_MAX_FRACTION], t_s, x)
+    y, designed = signal_update(st, 0, cfg[C_CUTOFF_HZ], cfg[C_MAX_FRACTION], t_s, x)
     if not designed:
         return BAD_CUTOFF
     dy = st[S_DERIVATIVE]
@@ -132,35 +124,22 @@ def _update_nb(st, cfg, t_s, x, floor, rate_floor):  # pragma: no cover - compil
     if rate_floor > zd:
         zd = rate_floor
     fired = FIRED_NONE
-    if cfg[C_DER_ENABLED] != 0.0 and _persist(
+    if cfg[C_DER_ENABLED] != 0.0 and persist(
             st, S_DER_SINCE, S_DER_LAST, t_s, abs(dy) >= zd and known,
             cfg[C_DER_TIME_S]):
         fired = FIRED_DERIVATIVE
-    if cfg[C_HIGH_ENABLED] != 0.0 and _persist(
+    if cfg[C_HIGH_ENABLED] != 0.0 and persist(
             st, S_HIGH_SINCE, S_HIGH_LAST, t_s, abs(y) >= z, cfg[C_HIGH_TIME_S]):
         if fired == FIRED_NONE:
             fired = FIRED_HIGH
     quiet = abs(y) < z / 2 and abs(dy) < zd / 2
-    healthy = _persist(st, S_OK_SINCE, S_OK_LAST, t_s, quiet, cfg[C_RECOVERY_S])
+    healthy = persist(st, S_OK_SINCE, S_OK_LAST, t_s, quiet, cfg[C_RECOVERY_S])
     if fired == FIRED_NONE and st[S_HAVE_T] != 0.0:
-        _signal_learn(st, 0, cfg[C_RMS_TAU_S], t_s - st[S_T])
+        signal_learn(st, 0, cfg[C_RMS_TAU_S], t_s - st[S_T])
     st[S_T], st[S_HAVE_T] = t_s, 1.0
     return 2 * fired + (1 if healthy else 0)
 
 
-def _plain_kernel():
-    """``_update_nb`` as plain Python with plain helpers, in a namespace of its own."""
-    ns = dict(globals())
-    ns.update(_persist=persist, _signal_update=signal_update, _signal_learn=signal_learn)
-    return types.FunctionType(_update_nb.__code__, ns, "_update_nb")
-
-
-plain_update_kernel = _plain_kernel()
-
-if HAVE_NUMBA:
-    _persist = persist_compiled
-    _signal_update = signal_update_compiled
-    _signal_learn = signal_learn_compiled
-    update_kernel = njit(cache=True, nogil=True)(_update_nb)
-else:  # pragma: no cover - depends on the environment
-    update_kernel = plain_update_kernel
+_JIT = jit_together(globals(), ("update",), entries=("update",))
+#: :func:`update` as Python calls it: compiled, or the plain function
+update_kernel = _JIT.get("update", update)

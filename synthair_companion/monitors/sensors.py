@@ -67,7 +67,7 @@ class InnovationDetector:
         """(criterion fired or None, healthy-for-recovery). ``floor`` and ``rate_floor``
         raise the magnitude and derivative thresholds (e.g. to k sigma of the
         innovation, and k sigma per sample interval)."""
-        kernel = K.plain_update_kernel if self.plain else K.update_kernel
+        kernel = K.update if self.plain else K.update_kernel
         r = kernel(self._state, self._config, float(t_s), float(x), float(floor),
                    float(rate_floor))
         if r < 0:

@@ -38,7 +38,7 @@ def test_priming_compiles_every_kernel_in_the_package():
     # the filter step, the pitot monitor and the innovation detectors at least
     assert {"synthair_companion.core.ekf_step.step",
             "synthair_companion.monitors.pitot_sample.sample",
-            "synthair_companion.monitors.detector_kernel._update_nb"} <= set(kernels)
+            "synthair_companion.monitors.detector_kernel.update"} <= set(kernels)
     missing = sorted(k for k, d in kernels.items() if not d.signatures)
     assert missing == [], f"not compiled by the warm-up: {missing}"
     assert prime_compiled_paths() == 0.0  # once per process
