@@ -63,8 +63,8 @@ _CRITERIA = {PS.EV_DEAD: "dead", PS.EV_DERIVATIVE: "derivative", PS.EV_HIGH: "hi
              PS.EV_STUCK: "stuck", PS.EV_DRIFT: "drift"}
 
 class SyntheticView(NamedTuple):
-    """What the pitot monitor needs from the latest estimate (a named tuple: made for
-    every pitot sample, where a frozen dataclass' construction cost 2.6 us)."""
+    """What the pitot monitor needs from the latest estimate (a named tuple: one is made
+    for every pitot sample, and it is cheaper to build than a frozen dataclass)."""
 
     airspeed_mps: float
     sigma_mps: float

@@ -47,8 +47,8 @@ DEV_RMS_WARMUP_S = 10.0
 #: Time constant of the low-pass whose healthy variance gives the long-run variance
 #: [s]: for an exponential autocorrelation of time constant T, 2 tau Var(EMA_tau) =
 #: 2 T s^2 tau / (tau + T); 10 s is long against the real flight's correlation (about
-#: 1 s) and short enough to be learnt within the first 20 s of verdicts (the
-#: measurements behind it: docs/fault-detection.md).
+#: 1 s) and short enough to be learnt within the first 20 s of verdicts (how 5 s and
+#: 20 s did: ``git log -S LR_TAU_S``).
 LR_TAU_S = 10.0
 
 # ---------------------------------------------------------------- state layout
