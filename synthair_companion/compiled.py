@@ -11,8 +11,8 @@ both ways).
 The compiled kernels are cached (``cache=True``) in a directory named by a hash of the
 sources compiled code can come from (``_cache_dir``, ``_kernel_sources``): numba
 checks a cached function against its own file's content only, and a kernel that calls
-a helper from another module (the pitot kernel calls ``monitors/drift.py``,
-``butterworth.py``, ``glr.py``) would otherwise load its old compiled copy of a helper
+a helper from another module (the filter step calls ``ekf_kernels.py``,
+``butterworth.py``, ``force_model.py``) would otherwise load its old compiled copy of a helper
 that has since changed. An edit elsewhere (the CLI, the daemon, a test) recompiles
 nothing.
 """

@@ -16,7 +16,7 @@ from synthair_companion.compiled import HAVE_NUMBA, compiled_helper
 
 # The one source of the filter: the design, the biquad step and its priming, and the
 # adaptive scalar low-pass on a state block, plain Python on floats. The compiled
-# kernels (ekf_step, pitot_kernel, detector_kernel) call the compiled versions of
+# kernels (ekf_step, the pitot criteria, detector_kernel) call the compiled versions of
 # these very functions; uncompiled, they call these.
 
 
