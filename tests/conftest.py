@@ -52,13 +52,17 @@ def fd_jacobian(f, x, h=1e-6):
 
 @pytest.fixture(scope="session")
 def faulty_vsqp(tmp_path_factory):
-    """A simulated VSQP flight with a GNSS and an RPM fault (exclusions, re-admission),
-    for the tests that hold the compiled filter step equal to the Python one."""
+    """A simulated VSQP flight with a GNSS, an RPM and a pitot fault (exclusions,
+    re-admission, a pitot verdict), for the tests that hold the compiled filter step
+    equal to the Python one (test_compiled_paths, test_model_bias, test_gust_states).
+    The one fixture of this name: a test module that wants another flight names it
+    differently."""
     from synthair_companion.sim import SimConfig, simulate_to_files
 
     log = tmp_path_factory.mktemp("faulty_vsqp") / "vsqp.tlog"
     simulate_to_files(SimConfig("vsqp-transition", seed=5, duration_s=140.0,
-                                faults=["gnss-zero@45/8", "rpm-zero@75/6"]), log)
+                                faults=["gnss-zero@45/8", "rpm-zero@75/6",
+                                        "pitot-drop@100/8"]), log)
     return log
 
 

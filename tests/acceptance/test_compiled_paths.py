@@ -28,7 +28,6 @@ from synthair_companion.monitors.config import Criterion
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
-from synthair_companion.sim import SimConfig, simulate_to_files
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba cannot run here: only the "
                                 "plain kernels exist, nothing to compare them with")
@@ -45,15 +44,6 @@ def _run(log, profile: str, estimator: str | None, compiled: bool, **kw):
     p = mp.pipeline
     return (_rep(run.results), _rep(mp.events), _rep(p.counters),
             _rep((p.ekf.x.tolist(), p.ekf.P.tolist(), p.ekf.fs.tolist())))
-
-
-@pytest.fixture(scope="module")
-def faulty_vsqp(tmp_path_factory):
-    log = tmp_path_factory.mktemp("compiled") / "vsqp.tlog"
-    simulate_to_files(SimConfig("vsqp-transition", seed=5, duration_s=140.0,
-                                faults=["gnss-zero@45/8", "rpm-zero@75/6",
-                                        "pitot-drop@100/8"]), log)
-    return log
 
 
 @pytest.mark.parametrize("log,profile,estimator,end_s", [

@@ -265,7 +265,7 @@ def test_covariance_with_gust_states_stays_symmetric_positive_definite():
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba cannot run here: nothing to compare")
 @pytest.mark.parametrize("q_bias", [None, [1e-6, 0.0, 0.0]])
 def test_compiled_step_equals_the_plain_step_with_gust_states(faulty_vsqp, q_bias):
-    """The same numbers to the last bit, through GNSS and RPM faults (exclusions, the
+    """The same numbers to the last bit, through GNSS, RPM and pitot faults (exclusions, the
     GNSS re-admission that restarts the velocity, gated fixes) with the monitors on."""
     prof = _profile(q_bias=q_bias)
 

@@ -227,7 +227,7 @@ def test_covariance_with_bias_states_stays_symmetric_positive_definite():
 # ------------------------------------------------------------------ pipeline paths
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba cannot run here: nothing to compare")
 def test_compiled_step_equals_the_plain_step_with_bias_states(faulty_vsqp):
-    """The same numbers to the last bit, through GNSS and RPM faults (exclusions, the
+    """The same numbers to the last bit, through GNSS, RPM and pitot faults (exclusions, the
     GNSS re-admission that restarts the velocity, gated fixes) with the monitors on."""
     prof = _biased_profile()
 

@@ -58,8 +58,9 @@ def _assert_same(log, profile, **kw) -> dict:
 
 
 @pytest.fixture(scope="module")
-def faulty_vsqp(tmp_path_factory) -> Path:
-    """A simulated VSQP flight with GNSS, RPM and pitot faults (events, exclusions)."""
+def frozen_gnss_vsqp(tmp_path_factory) -> Path:
+    """A simulated VSQP flight with a frozen GNSS, an RPM and a pitot fault (events,
+    exclusions); not conftest's ``faulty_vsqp`` (a zeroed GNSS, another seed)."""
     log = tmp_path_factory.mktemp("parallel") / "vsqp_faults.tlog"
     simulate_to_files(SimConfig("vsqp-transition", seed=3, duration_s=150.0,
                                 faults=["gnss-frozen@50/10", "rpm-zero@80/5",
@@ -78,15 +79,15 @@ def test_shared_logs_give_the_same_outputs_on_both_paths(log, profile):
     assert len(out["results"]) > 300
 
 
-def test_a_simulated_flight_with_faults_gives_the_same_outputs(faulty_vsqp):
-    out = _assert_same(faulty_vsqp, "vsqp")
+def test_a_simulated_flight_with_faults_gives_the_same_outputs(frozen_gnss_vsqp):
+    out = _assert_same(frozen_gnss_vsqp, "vsqp")
     assert len(out["events"]) >= 2 and len(out["results"]) > 3000
 
 
-def test_windows_and_disabled_monitors_give_the_same_outputs(faulty_vsqp):
-    _assert_same(faulty_vsqp, "vsqp", start_s=30.0, end_s=100.0)
+def test_windows_and_disabled_monitors_give_the_same_outputs(frozen_gnss_vsqp):
+    _assert_same(frozen_gnss_vsqp, "vsqp", start_s=30.0, end_s=100.0)
     _assert_same(SITL_PLANE, "kinematic", end_s=60.0)
-    _assert_same(faulty_vsqp, "vsqp", monitors=MonitorsSection(enabled=False))
+    _assert_same(frozen_gnss_vsqp, "vsqp", monitors=MonitorsSection(enabled=False))
 
 
 def test_a_damaged_log_gives_the_same_outputs(tmp_path):
