@@ -244,12 +244,20 @@ def _pitot_monitor(cfg, compiled: bool):
     return pm
 
 
+def _bits(x) -> bytes:
+    """A float64 array's bytes with every NaN made one NaN: equal exactly where the
+    repr of every element is (-0.0 is not 0.0, NaN is NaN), without a repr per float."""
+    x = np.asarray(x, np.float64)
+    return np.where(np.isnan(x), np.nan, x).tobytes()
+
+
 def _pitot_state(pm) -> tuple:
-    """The kernel's arrays: the state, the GLR window's live columns, the drift state."""
+    """The kernel's arrays, bit by bit: the state, the GLR window's live columns (its
+    bytes as they are), the drift state."""
     from synthair_companion.monitors import pitot_compiled as PC
 
-    return (pm._state.tolist(), np.ascontiguousarray(PC.window(pm._state, pm._buf)).tobytes(),
-            pm._drift.tolist())
+    return (_bits(pm._state), np.ascontiguousarray(PC.window(pm._state, pm._buf)).tobytes(),
+            _bits(pm._drift))
 
 
 def _python_side(pm) -> tuple:
@@ -357,12 +365,12 @@ def test_compiled_pitot_monitor_equals_the_plain_one(pitot_logs):
                 ev_slow = getattr(slow, kind)(*args)
                 where = (name, variant, k, kind, args[0])
                 assert _rep(ev_fast) == _rep(ev_slow), where
-                # to the bit (repr: a float's is its shortest round trip, so -0.0 and
-                # NaN count) on every 7th sample and at events, == on the others
+                # the kernel's arrays to the bit after every call; the Python-side
+                # fields to the bit (repr: a float's is its shortest round trip, so
+                # -0.0 and NaN count) on every 7th sample and at events, == on the others
+                assert _pitot_state(fast) == _pitot_state(slow), where
                 bits = k % 7 == 0 or ev_fast
                 a, b = _python_side(fast), _python_side(slow)
-                assert (a == b and not bits) or repr(a) == repr(b), where
-                a, b = _pitot_state(fast), _pitot_state(slow)
                 assert (a == b and not bits) or repr(a) == repr(b), where
                 fired.update(e.criterion for e in ev_fast)
                 reasons.add((slow.suspended_reason or "")[:12])
