@@ -77,23 +77,34 @@ class DefaultFlights:
         self.root = root
 
     def __call__(self, scenario: str, seed: int) -> tuple[Path, Path]:
+        import fcntl
+
         from synthair_companion.sim import SimConfig, simulate_to_files
 
         tlog = self.root / f"{scenario}-{seed}.tlog"
         truth = self.root / f"{scenario}-{seed}.truth.csv"
-        if not (tlog.exists() and truth.exists()):
-            tmp_tlog, tmp_truth = tlog.with_suffix(".part"), truth.with_suffix(".part")
-            simulate_to_files(SimConfig(scenario, seed=seed), tmp_tlog, tmp_truth)
-            tmp_truth.replace(truth)
-            tmp_tlog.replace(tlog)
+        # one process flies it, any other (an xdist worker, a pool worker) waits for it
+        with open(self.root / f"{scenario}-{seed}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not (tlog.exists() and truth.exists()):
+                tmp_tlog, tmp_truth = tlog.with_suffix(".part"), truth.with_suffix(".part")
+                simulate_to_files(SimConfig(scenario, seed=seed), tmp_tlog, tmp_truth)
+                tmp_truth.replace(truth)
+                tmp_tlog.replace(tlog)
         return tlog, truth
 
 
 @pytest.fixture(scope="session")
-def default_flight(tmp_path_factory) -> DefaultFlights:
-    """The default flights, once per session: test_sim_accuracy and
-    test_sim_no_false_alarms both fly vsqp-transition seeds 1 and 2 at the defaults."""
-    return DefaultFlights(tmp_path_factory.mktemp("default_flights"))
+def default_flight(tmp_path_factory, worker_id) -> DefaultFlights:
+    """The default flights, once per run: test_sim_accuracy, test_sim_no_false_alarms
+    and test_gnss_isolation fly vsqp-transition seeds 1 and 2 at the defaults. Under
+    pytest-xdist the workers share one directory (their base temporary directories'
+    parent, this run's), so a flight is flown once whichever worker asks first."""
+    if worker_id == "master":
+        return DefaultFlights(tmp_path_factory.mktemp("default_flights"))
+    root = tmp_path_factory.getbasetemp().parent / "default_flights"
+    root.mkdir(exist_ok=True)
+    return DefaultFlights(root)
 
 
 def assert_stays_spd(ekf, rng, steps: int, check_last: int = 0,
