@@ -30,13 +30,14 @@ demo: $(STAMP)
 	$(VENV)/bin/synthair demo
 
 # The whole suite: tests/unit and tests/acceptance (simulated flights, the logs in
-# tests/data) one test file per worker on the two cores, then tests/integration (sockets,
+# tests/data), with the integration tests that time nothing (marked concurrent), one
+# test file per worker on the two cores; then the rest of tests/integration (sockets,
 # Zenoh, the daemon, MAVSDK, ArduPilot SITL when present) alone: its timing and
-# liveliness checks want the machine to themselves.
+# liveliness checks want the machine to themselves (tests/integration/conftest.py).
 test: $(STAMP)
 	$(VENV)/bin/ruff check synthair_companion tests tools benchmarks
-	$(PY) -m pytest -q -n 2 --dist loadfile tests/unit tests/acceptance
-	$(PY) -m pytest -q tests/integration
+	$(PY) -m pytest -q -n 2 --dist loadfile -m "not alone" tests/unit tests/acceptance tests/integration
+	$(PY) -m pytest -q -m alone tests/integration
 
 # The edit loop: lint and tests/unit, in seconds.
 check: $(STAMP)

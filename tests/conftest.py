@@ -33,6 +33,10 @@ def load_tool(name: str):
 
 
 def pytest_configure(config):
+    config.addinivalue_line("markers", "concurrent: an integration test that times nothing, "
+                            "run beside other tests (tests/integration/conftest.py)")
+    config.addinivalue_line("markers", "alone: an integration test that wants the machine "
+                            "to itself (every one not marked concurrent)")
     if not ALFA.exists():
         raise pytest.UsageError(f"test flight logs not found at {DATA} (tests/data/README.md)")
 

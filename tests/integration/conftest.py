@@ -1,4 +1,11 @@
-"""Integration tests against real peers: ArduPilot SITL (sitl.py)."""
+"""Integration tests against real peers: ArduPilot SITL (sitl.py).
+
+Most of them time a daemon, a replay or a simulator against the wall clock, so
+``make test`` runs this directory alone (``-m alone``). The few that time nothing
+(start-up imports, configuration errors, unit files) carry ``@pytest.mark.concurrent``
+and run in the parallel pass with tests/unit and tests/acceptance (``-m "not alone"``);
+every other test here is marked ``alone``. Unmarked means alone: a new test that waits
+on the clock needs no marker."""
 
 from __future__ import annotations
 
@@ -10,6 +17,14 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from sitl import HOW_TO_GET, sitl_binary  # noqa: E402
+
+
+def pytest_collection_modifyitems(config, items):
+    here = Path(__file__).resolve().parent
+    for item in items:
+        if here in Path(item.fspath).resolve().parents and \
+                item.get_closest_marker("concurrent") is None:
+            item.add_marker(pytest.mark.alone)
 
 
 @pytest.fixture(scope="session")

@@ -354,6 +354,7 @@ def _synthair(*argv: str, **kw) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, cwd=ROOT, timeout=30, **kw)
 
 
+@pytest.mark.concurrent
 def test_cli_help_bad_config_and_sigterm(tmp_path):
     h = _synthair("run", "--help")
     assert h.returncode == 0 and "--mavlink" in h.stdout and "--record" in h.stdout
@@ -384,6 +385,7 @@ def test_cli_help_bad_config_and_sigterm(tmp_path):
     assert p.returncode == 0 and "stopped:" in err
 
 
+@pytest.mark.concurrent
 def test_example_config_is_valid():
     from synthair_companion.settings.service import load_config
 
@@ -603,6 +605,7 @@ def test_zenoh_republishes_airdata_events_and_health(faulty_log):
     assert "imu" in health[-1]["inputs"] and health[-1]["links"]
 
 
+@pytest.mark.concurrent
 def test_statustext_wording_and_severity_by_consequence():
     from synthair_companion.monitors.events import Event
     from synthair_companion.service.daemon import event_text
@@ -629,6 +632,7 @@ def test_statustext_wording_and_severity_by_consequence():
     assert sev == 5 and text.startswith("GNSS OK again after 6.0 s")
 
 
+@pytest.mark.concurrent
 def test_other_systems_are_ignored_unless_configured():
     from synthair_companion.links import Received
     from synthair_companion.mavlink.dialect import mavlink

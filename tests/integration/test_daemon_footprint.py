@@ -90,6 +90,7 @@ def _startup(config: str | None, mdwe: bool) -> dict:
     return json.loads(proc.stdout.splitlines()[-1])
 
 
+@pytest.mark.concurrent
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda c: c or "default")
 def test_startup_imports_no_plotting_or_jsbsim(config):
     out = _startup(config, mdwe=False)
@@ -97,6 +98,7 @@ def test_startup_imports_no_plotting_or_jsbsim(config):
     assert not set(out["modules"]) & unwanted
 
 
+@pytest.mark.concurrent
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda c: c or "default")
 def test_startup_under_memory_deny_write_execute_imports_no_numba(config):
     out = _startup(config, mdwe=True)

@@ -92,6 +92,7 @@ def test_demo_writes_a_png_and_the_truth(demo_run):
     assert any(e["kind"] == "pitot_fault" and e["state"] == "detected" for e in events)
 
 
+@pytest.mark.concurrent
 @pytest.mark.parametrize("argv", [
     ["--speed", "0"],
     ["--no-fault", "--fault", "pitot-drop@100"],

@@ -10,6 +10,8 @@ import pytest
 
 from synthair_companion.service.notify import Notifier, watchdog_interval
 
+pytestmark = pytest.mark.concurrent  # times nothing (conftest.py)
+
 
 def _receiver(address):
     s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)

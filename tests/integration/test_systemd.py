@@ -29,6 +29,8 @@ EXEC_START = (
 )
 MAX_EXPOSURE = 4.5
 
+pytestmark = pytest.mark.concurrent  # times nothing (conftest.py)
+
 
 def _analyze() -> str:
     exe = shutil.which("systemd-analyze")

@@ -220,6 +220,7 @@ def check_liveliness_goes(session: zenoh.Session, pub: ZenohPublisher) -> None:
 
 
 # ---------------------------------------------------------------------- settings
+@pytest.mark.concurrent
 def test_settings_defaults_are_loopback_only():
     cfg = ZenohSection()
     zc = cfg.zenoh_config()
@@ -233,6 +234,7 @@ def test_settings_defaults_are_loopback_only():
     zenoh.Config.from_json5(json.dumps(zc))
 
 
+@pytest.mark.concurrent
 @pytest.mark.parametrize("kw, field", [
     ({"listen": ["127.0.0.1:7447"]}, "listen"),
     ({"connect": ["tcp/127.0.0.1"]}, "connect"),
@@ -252,6 +254,7 @@ def test_settings_errors_name_the_field(kw, field):
     assert field in str(exc.value)
 
 
+@pytest.mark.concurrent
 def test_settings_tls_auth_and_extra_pass_through(tmp_path):
     pw = tmp_path / "pw"
     pw.write_text("s3cret\n")
@@ -272,6 +275,7 @@ def test_settings_tls_auth_and_extra_pass_through(tmp_path):
     zenoh.Config.from_json5(json.dumps(zc))
 
 
+@pytest.mark.concurrent
 def test_modules_import_without_zenoh():
     code = (
         "import sys; sys.modules['zenoh'] = None\n"
@@ -295,6 +299,7 @@ def test_modules_import_without_zenoh():
     assert out.stdout.strip() == "False", out.stderr
 
 
+@pytest.mark.concurrent
 def test_schema_command(tmp_path, capsys):
     from synthair_companion.cli import main
 
@@ -451,6 +456,7 @@ def test_blocking_subscriber_does_not_stall_publisher(flight):
         sub_s.close()
 
 
+@pytest.mark.concurrent
 def test_start_errors_and_idempotent_close():
     port = free_port()
     a = ZenohPublisher(ZenohSection(listen=[f"tcp/127.0.0.1:{port}"]), VID)
