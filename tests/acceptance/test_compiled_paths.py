@@ -28,7 +28,6 @@ from synthair_companion.monitors.config import Criterion
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
-from synthair_companion.sim import SimConfig, simulate_to_files
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba cannot run here: only the "
                                 "plain kernels exist, nothing to compare them with")
@@ -45,15 +44,6 @@ def _run(log, profile: str, estimator: str | None, compiled: bool, **kw):
     p = mp.pipeline
     return (_rep(run.results), _rep(mp.events), _rep(p.counters),
             _rep((p.ekf.x.tolist(), p.ekf.P.tolist(), p.ekf.fs.tolist())))
-
-
-@pytest.fixture(scope="module")
-def faulty_vsqp(tmp_path_factory):
-    log = tmp_path_factory.mktemp("compiled") / "vsqp.tlog"
-    simulate_to_files(SimConfig("vsqp-transition", seed=5, duration_s=140.0,
-                                faults=["gnss-zero@45/8", "rpm-zero@75/6",
-                                        "pitot-drop@100/8"]), log)
-    return log
 
 
 @pytest.mark.parametrize("log,profile,estimator,end_s", [
@@ -212,11 +202,19 @@ def _pitot_monitor(cfg, compiled: bool):
     return pm
 
 
+def _bits(x) -> bytes:
+    """A float64 array's bytes with every NaN made one NaN: equal exactly where the
+    repr of every element is (-0.0 is not 0.0, NaN is NaN), without a repr per float."""
+    x = np.asarray(x, np.float64)
+    return np.where(np.isnan(x), np.nan, x).tobytes()
+
+
 def _pitot_state(pm) -> tuple:
-    """The units' arrays: every state and the GLR window's live columns."""
+    """The units' arrays, bit by bit: every state and the GLR window's live columns
+    (its bytes as they are)."""
     from synthair_companion.monitors.glr import window
 
-    return (tuple(np.asarray(s).tolist() for s in pm._states),
+    return (tuple(_bits(s) for s in pm._states),
             np.ascontiguousarray(window(pm._glr, pm._buf)).tobytes())
 
 
@@ -325,12 +323,12 @@ def test_compiled_pitot_monitor_equals_the_plain_one(pitot_logs):
                 ev_slow = getattr(slow, kind)(*args)
                 where = (name, variant, k, kind, args[0])
                 assert _rep(ev_fast) == _rep(ev_slow), where
-                # to the bit (repr: a float's is its shortest round trip, so -0.0 and
-                # NaN count) on every 7th sample and at events, == on the others
+                # the kernel's arrays to the bit after every call; the Python-side
+                # fields to the bit (repr: a float's is its shortest round trip, so
+                # -0.0 and NaN count) on every 7th sample and at events, == on the others
+                assert _pitot_state(fast) == _pitot_state(slow), where
                 bits = k % 7 == 0 or ev_fast
                 a, b = _python_side(fast), _python_side(slow)
-                assert (a == b and not bits) or repr(a) == repr(b), where
-                a, b = _pitot_state(fast), _pitot_state(slow)
                 assert (a == b and not bits) or repr(a) == repr(b), where
                 fired.update(e.criterion for e in ev_fast)
                 reasons.add((slow.suspended_reason or "")[:12])
