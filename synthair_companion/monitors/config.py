@@ -108,12 +108,9 @@ class LiftSection(_Strict):
     #: accelerometers carry 25 m/s^2 of vibration (gap RMS 5-6 m/s); the real flight's
     #: gap RMS is 0.8 m/s.
     max_rms_mps: Pos = 1.5
-    #: The real flight's largest healthy joint score is 0.70 of the threshold with 2.5
-    #: (0.69 before dev_rms was the RMS of the tested drop itself; 0.87 with 2.0, 0.58
-    #: with 3.0, measured then); with a 5 s GNSS fault injected, up to 0.86. Counted on
-    #: 14 h of healthy simulated flight (benchmarks/bench_false_alarms.py): 1.1 false
-    #: alarms per hour in light turbulence; k_sigma 2.25 with time_s 0.3 gives 0.14 per
-    #: hour, at the cost of the early drift onsets on the real flight (README).
+    #: The joint score's threshold in sigmas: the real flight's largest healthy score
+    #: stays at 0.70 of it; the false-alarm and detection trade-off of other values is
+    #: in docs/fault-detection.md.
     k_sigma: Pos = 2.5
     min_mps: Pos = 1.5
     #: [s]; the gap's noise is fast (0.1-0.3 s spikes), a fault's gap lasts
@@ -147,11 +144,8 @@ class DriftSection(_Strict):
         fire when |lowpass(r) - b(t - D)| >= max(k_sigma max(s(t - D), noise_floor_mps),
         min_error_mps) for time_s
 
-    Where the lift reference is quiet enough it must agree. Measured in ArduPlane SITL
-    (6-10 m/s of wind, SITL turbulence; the pitot drifting 0.5-0.6 %/s, 0.11-0.13 m/s
-    per second, either way, from a learnt baseline): caught 2.8 m/s wrong; no alarm on
-    the shared logs, two healthy SITL flights, 24 short simulated flights (seeds 1-4)
-    and 15 hours of simulated flight (docs/fault-detection.md).
+    Where the lift reference is quiet enough it must agree. What it catches and what
+    it leaves alone: docs/fault-detection.md.
     """
 
     enabled: bool = True
