@@ -1,17 +1,19 @@
 """The daemon's memory and CPU against the live built-in simulator (issue 15).
 
-Target: under 120 MB of RSS (VmHWM) for the systemd unit's configuration on a
-companion computer. ``synthair sim SCENARIO --udp udpout:...`` streams a simulated
-autopilot in real time; ``synthair run --mavlink udpin:... --no-zenoh --duration S``
-flies against it; this process reads the daemon's /proc/PID/status (VmHWM, VmRSS) and
-/proc/PID/stat (utime + stime) four times a second until it exits.
+Target: under 120 MB of RSS (VmHWM) for the light configuration on a companion
+computer (``MemoryDenyWriteExecute=yes`` in a drop-in, docs/deployment.md; the shipped
+unit allows the compiled kernels and is reported as it is).
+``synthair sim SCENARIO --udp udpout:...`` streams a simulated autopilot in real time;
+``synthair run --mavlink udpin:... --no-zenoh --duration S`` flies against it; this
+process reads the daemon's /proc/PID/status (VmHWM, VmRSS) and /proc/PID/stat
+(utime + stime) four times a second until it exits.
 
     .venv/bin/python benchmarks/bench_footprint.py [--duration 60] [--only NAME]
 
-Each case runs twice: as installed (numba, where it runs) and under the unit's
+Each case runs twice: as installed (numba, where it runs) and under
 MemoryDenyWriteExecute=yes, emulated by the kernel's PR_SET_MDWE (Linux >= 6.3), which
 refuses executable memory the same way: numba cannot run there, and the daemon runs
-the numpy path. CPU is given from 20 s after start (start-up and warm-up excluded) to
+the same kernels uncompiled. CPU is given from 20 s after start (start-up and warm-up excluded) to
 the end, as % of one core and CPU seconds per simulated hour (real time: one
 simulated second per wall second), and over the whole run.
 """
@@ -115,14 +117,15 @@ def main() -> int:
             continue
         for mdwe in (False, True):
             r = measure(scenario, run_args, args.duration, mdwe)
-            mode = ("numpy" if not r["numba"] else "numba") + (" MDWE" if mdwe else "")
+            mode = ("plain" if not r["numba"] else "numba") + (" MDWE" if mdwe else "")
             print(f"{name:14s} {mode:9s} {r['hwm_mb']:9.1f} {r['rss_mb']:9.1f} "
                   f"{100 * r['steady_core']:7.2f} {3600 * r['steady_core']:12.0f} "
                   f"{r['cpu_s']:9.2f}/{r['wall_s']:.0f}s   ({r['stopped']})", flush=True)
             if mdwe:
                 worst_unit = max(worst_unit, r["hwm_mb"])
-    print(f"unit configuration (MemoryDenyWriteExecute=yes): peak {worst_unit:.1f} MB, "
-          f"target < 120 MB: {'met' if worst_unit < 120 else 'NOT met'}")
+    print(f"light configuration (MemoryDenyWriteExecute=yes): peak {worst_unit:.1f} MB, "
+          f"target < 120 MB: {'met' if worst_unit < 120 else 'NOT met'}; the shipped unit "
+          "runs the numba rows")
     return 0 if worst_unit < 120 else 1
 
 
