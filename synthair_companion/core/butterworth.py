@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from synthair_companion.compiled import HAVE_NUMBA, compiled_helper
+from synthair_companion.compiled import jit_together
 
 # The one source of the filter: the design, the biquad step and its priming, and the
 # adaptive scalar low-pass on a state block, plain Python on floats. The compiled
@@ -104,16 +104,11 @@ def adaptive_lowpass(st, o: int, cutoff_hz: float, max_fraction: float, x: float
 #: The default cap of a low-pass cutoff, as a fraction of the sample rate.
 MAX_FRACTION = 0.4
 
-#: The compiled versions, for the compiled kernels (None without numba): the
-#: adaptive low-pass with its callees compiled too, the biquad for the prefilter.
-adaptive_lowpass_compiled = biquad_step_compiled = biquad_prime_compiled = None
-if HAVE_NUMBA:
-    biquad_step_compiled = compiled_helper(biquad_step)
-    biquad_prime_compiled = compiled_helper(biquad_prime)
-    adaptive_lowpass_compiled = compiled_helper(
-        adaptive_lowpass, learn_rate=compiled_helper(learn_rate),
-        butter2_design=compiled_helper(butter2_design), biquad_prime=biquad_prime_compiled,
-        biquad_step=biquad_step_compiled)
+# Compiled as one unit where numba runs: the kernels that call these (ekf_step, the
+# pitot criteria, detector_kernel) are compiled with jit_together, which binds their
+# compiled copies.
+jit_together(globals(), ("butter2_design", "biquad_prime", "biquad_step", "learn_rate",
+                         "adaptive_lowpass"))
 
 
 def butter2_coefficients(cutoff_hz: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
