@@ -115,8 +115,12 @@ class Sitl:
                                  self.params.get("SIM_WIND_DIR", 0.0))
         self._boot_s = 0.0
         self._listeners: list[Callable] = []
-        #: the autopilot's flight mode as its last HEARTBEAT reported it
+        #: the autopilot's flight mode and armed flag as its last HEARTBEAT reported them
         self.custom_mode: int | None = None
+        self.armed = False
+        #: SYS_STATUS: the autopilot's pre-arm checks pass; EKF_STATUS_REPORT.flags
+        self.prearm_ok = False
+        self.ekf_flags = 0
 
     # -- process ---------------------------------------------------------------------
     def start(self) -> Sitl:
@@ -220,6 +224,12 @@ class Sitl:
             r.alt_rel_m.append((now, m.relative_alt * 1e-3))
         elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
             self.custom_mode = m.custom_mode
+            self.armed = bool(m.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif t == "SYS_STATUS":
+            self.prearm_ok = bool(m.onboard_control_sensors_health
+                                  & mavutil.mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+        elif t == "EKF_STATUS_REPORT":
+            self.ekf_flags = m.flags
         for fn in self._listeners:
             fn(m)
 
@@ -313,6 +323,18 @@ class Sitl:
         texts = [x[3] for x in self.rec.texts[-5:]]
         raise RuntimeError(f"mode {name} refused {tries} times (last result {result}): "
                            f"{texts}")
+
+    #: EKF_STATUS_REPORT flags a pilot waits for before arming: attitude, velocity and
+    #: an absolute position, horizontal and vertical
+    EKF_READY = (mavutil.mavlink.EKF_ATTITUDE | mavutil.mavlink.EKF_VELOCITY_HORIZ
+                 | mavutil.mavlink.EKF_VELOCITY_VERT | mavutil.mavlink.EKF_POS_HORIZ_ABS
+                 | mavutil.mavlink.EKF_POS_VERT_ABS)
+
+    def ready_to_arm(self) -> bool:
+        """What a ground station shows as "ready to arm": the pre-arm checks pass and the
+        EKF has an absolute position (ArduPlane's SITL GPS takes 10-50 s after boot)."""
+        return (self.prearm_ok and self.ekf_flags & self.EKF_READY == self.EKF_READY
+                and not self.ekf_flags & mavutil.mavlink.EKF_UNINITIALIZED)
 
     def arm(self, force: bool = True) -> int:
         return self.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1,

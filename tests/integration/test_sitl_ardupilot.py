@@ -54,13 +54,24 @@ def _first(items, t0: float, needle: str, comp: int | None = None) -> float | No
 
 
 def _arm(s: Sitl) -> None:
-    """Arm as a pilot would, with every pre-arm check on (retried while the EKF settles)."""
-    for _ in range(40):
-        if s.arm(force=False) == 0:
+    """Arm as a pilot would: wait for "ready to arm" (pre-arm checks pass, the EKF has a
+    position), arm with every check on, and see the HEARTBEAT say armed. A refusal is
+    retried: the checks are re-run at arming and may still fail once."""
+    s.run_for(120, until=s.ready_to_arm)
+    for _ in range(20):
+        if s.arm(force=False) == 0 and s.run_for(3, until=lambda: s.armed):
             return
         s.run_for(2)
     arm_texts = [x[3] for x in s.rec.texts if x[3].startswith(("Arm", "PreArm"))]
-    raise AssertionError(f"the vehicle did not arm: {arm_texts[-5:]}")
+    raise AssertionError(f"the vehicle did not arm (ready {s.ready_to_arm()}, EKF flags "
+                         f"{s.ekf_flags:#x}): {arm_texts[-5:]}")
+
+
+def _texts_since(s: Sitl, t0: float) -> str:
+    """The autopilot's and the daemon's STATUSTEXTs since ``t0``, one per line, for an
+    assertion message pytest does not shorten."""
+    return "\n".join(f"{t:8.2f} {c:3d} {sev} {text}" for t, c, sev, text in s.rec.texts
+                     if t >= t0)
 
 
 def _primary_series(s: Sitl, sim_s: float, every_s: float = 2.0) -> list[tuple[float, float]]:
@@ -219,7 +230,9 @@ def test_quadplane_every_phase_no_false_alarm_and_blocked_pitot_replaced(tmp_pat
         t_arm = s.boot_s
         lifted = s.run_for(30, until=lambda: bool(s.rec.alt_rel_m)
                            and s.rec.alt_rel_m[-1][1] > 3)
-        assert lifted, ("no VTOL takeoff", s.rec.texts[-10:])
+        assert lifted, (f"no VTOL takeoff: armed {s.armed}, mode {s.custom_mode}, altitude "
+                        f"{s.rec.alt_rel_m[-3:]}, texts since arming:\n"
+                        + _texts_since(s, t_arm - 5))
         s.run_for(max(0.0, t_arm + 10 - s.boot_s))  # climbing on, as a pilot would wait
         s.set_wind(4, 200, 0.5)
         s.run_for(6)
