@@ -58,7 +58,7 @@ def fd_jacobian(f, x, h=1e-6):
 def faulty_vsqp(tmp_path_factory):
     """A simulated VSQP flight with a GNSS, an RPM and a pitot fault (exclusions,
     re-admission, a pitot verdict), for the tests that hold the compiled filter step
-    equal to the Python one (test_compiled_paths, test_model_bias, test_gust_states).
+    equal to the Python one (test_compiled_paths) in each shape of the filter.
     The one fixture of this name: a test module that wants another flight names it
     differently."""
     from synthair_companion.sim import SimConfig, simulate_to_files

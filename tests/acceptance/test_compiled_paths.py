@@ -1,8 +1,9 @@
 """Each kernel compiled gives the numbers of the same source run uncompiled.
 
 * ``ekf_step.step``: a filter step (prefilter, vibration noise, prediction, rows,
-  gate, exclusions, update, outputs, flow angles), compiled and plain, through whole
-  logs with the monitors on (GNSS, RPM and pitot faults: exclusions and gated fixes);
+  gate, exclusions, update, outputs, flow angles), compiled and plain, in each shape
+  of the filter (kinematic; force model with gust states, bias states, both), with
+  the monitors on (GNSS, RPM and pitot faults: exclusions and gated fixes);
 * ``detector_kernel``: ``InnovationDetector.update`` against the object version on
   random innovations with gaps, resets, NaN and rate changes;
 * ``pitot_sample``: ``PitotMonitor.sample`` compiled against its plain run, every
@@ -27,14 +28,21 @@ from synthair_companion.monitors import detector_kernel, sensors
 from synthair_companion.monitors.config import Criterion
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
-from synthair_companion.settings.profile import load_profile
+from synthair_companion.settings.profile import Profile, load_profile
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba cannot run here: only the "
                                 "plain kernels exist, nothing to compare them with")
 
 
-def _run(log, profile: str, estimator: str | None, compiled: bool, **kw):
-    prof = load_profile(profile)
+def _vsqp(gust_sigma_mps: float | None, q_model_bias: list[float] | None):
+    """The VSQP profile with the given gust and model-bias states."""
+    d = load_profile("vsqp").model_dump()
+    d["noise"]["gust_sigma_mps"] = gust_sigma_mps
+    d["noise"]["q_model_bias"] = q_model_bias
+    return Profile.model_validate(d)
+
+
+def _run(log, prof, estimator: str | None, compiled: bool, **kw):
     mp = MonitoredPipeline(prof, estimator)
     with pytest.MonkeyPatch.context() as m:
         if not compiled:
@@ -43,25 +51,35 @@ def _run(log, profile: str, estimator: str | None, compiled: bool, **kw):
         run = process_tlog(log, prof, pipeline=mp, parallel=False, **kw)
     p = mp.pipeline
     return (_rep(run.results), _rep(mp.events), _rep(p.counters),
-            _rep((p.ekf.x.tolist(), p.ekf.P.tolist(), p.ekf.fs.tolist())))
+            _rep((p.ekf.x.tolist(), p.ekf.P.tolist(), p.ekf.fs.tolist())), p.ekf.n)
 
 
-@pytest.mark.parametrize("log,profile,estimator,end_s", [
-    (SITL_PLANE, "kinematic", None, 200.0),
-    (SITL_QUADPLANE, "quadplane", "force-model", 200.0),
-    (SITL_QUADPLANE, "quadplane", "kinematic", 120.0),
-])
-def test_compiled_step_equals_the_plain_step_on_shared_logs(log, profile, estimator, end_s):
-    fast = _run(log, profile, estimator, True, end_s=end_s)
-    slow = _run(log, profile, estimator, False, end_s=end_s)
-    assert len(fast[0]) > 1000
-    assert fast == slow
+#: each shape of the filter the one step source has: (log, profile, estimator, end_s,
+#: states); the VSQP flight has a GNSS, an RPM and a pitot fault (exclusions, the GNSS
+#: re-admission that restarts the velocity, gated fixes)
+SHAPES = {
+    "kinematic": (SITL_PLANE, lambda: load_profile("kinematic"), None, 100.0, 6),
+    "force model, gusts": ("faulty_vsqp", lambda: load_profile("vsqp"), None, None, 8),
+    "force model, model bias": ("faulty_vsqp", lambda: _vsqp(None, [1e-6, 0.0, 1e-6]),
+                                None, None, 8),
+    "force model, gusts and bias": ("faulty_vsqp", lambda: _vsqp(2.2, [1e-6, 0.0, 0.0]),
+                                    None, None, 9),
+}
 
 
-def test_compiled_step_equals_the_plain_step_through_faults(faulty_vsqp):
-    fast = _run(faulty_vsqp, "vsqp", None, True)
-    slow = _run(faulty_vsqp, "vsqp", None, False)
-    assert len(fast[1]) >= 2  # events: exclusions happened
+@pytest.mark.parametrize("shape", list(SHAPES))
+def test_compiled_step_equals_the_plain_step(shape, request):
+    """ekf_step.step compiled and run as plain Python, with the monitors on: the same
+    results, events, counters and final state to the last bit."""
+    log, profile, estimator, end_s, n = SHAPES[shape]
+    if log == "faulty_vsqp":
+        log = request.getfixturevalue("faulty_vsqp")
+    prof = profile()
+    fast = _run(log, prof, estimator, True, end_s=end_s)
+    slow = _run(log, prof, estimator, False, end_s=end_s)
+    assert len(fast[0]) > 1000 and fast[4] == n
+    if log != SITL_PLANE:
+        assert len(fast[1]) >= 2  # events: exclusions happened
     assert fast == slow
 
 

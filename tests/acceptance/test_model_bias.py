@@ -17,15 +17,12 @@ import numpy as np
 import pytest
 from conftest import assert_stays_spd, fd_jacobian, load_tool
 
-from synthair_companion.compiled import HAVE_NUMBA
-from synthair_companion.core import ekf, ekf_step
 from synthair_companion.core import ekf_kernels as K
+from synthair_companion.core import ekf_step
 from synthair_companion.core.ekf import AirDataEkf, Noise, rotation_integrals
 from synthair_companion.core.ekf_step import model_bias_gain
 from synthair_companion.core.frames import dcm_body_to_ned
 from synthair_companion.core.pipeline import Pipeline
-from synthair_companion.monitors.runner import MonitoredPipeline
-from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import Profile, load_profile
 from synthair_companion.sim import SimConfig, simulate_to_files
 
@@ -222,30 +219,6 @@ def test_covariance_with_bias_states_stays_symmetric_positive_definite():
     ekf = AirDataEkf(_noise(), (0, 2))
     ekf.initialise(np.array((15.0, 0.0, 1.0)), 1.0, np.array((25.0, 25.0, 1.0)), 0.25)
     assert_stays_spd(ekf, rng, 20_000)
-
-
-# ------------------------------------------------------------------ pipeline paths
-@pytest.mark.skipif(not HAVE_NUMBA, reason="numba cannot run here: nothing to compare")
-def test_compiled_step_equals_the_plain_step_with_bias_states(faulty_vsqp):
-    """The same numbers to the last bit, through GNSS, RPM and pitot faults (exclusions, the
-    GNSS re-admission that restarts the velocity, gated fixes) with the monitors on."""
-    prof = _biased_profile()
-
-    def run(compiled):
-        mp = MonitoredPipeline(prof, None)
-        with pytest.MonkeyPatch.context() as m:
-            if not compiled:
-                m.setattr(ekf, "step_kernel", ekf_step.step)
-            r = process_tlog(faulty_vsqp, prof, pipeline=mp, parallel=False)
-        assert mp.pipeline.ekf.n == 8
-        out = [(x.airspeed_mps, x.wind_ned_mps, x.model_bias_mps2, sorted(x.innovations.items()))
-               for x in r.results]
-        return out, [(e.kind, e.state, e.t_s) for e in mp.events], mp.pipeline.ekf.P.tolist()
-
-    fast, slow = run(True), run(False)
-    assert len(fast[0]) > 2000
-    assert any(b[0] != 0.0 for _, _, b, _ in fast[0])
-    assert fast == slow
 
 
 def test_bias_state_learns_a_coefficient_error_in_calm_air(tmp_path):

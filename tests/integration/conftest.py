@@ -1,11 +1,13 @@
 """Integration tests against real peers: ArduPilot SITL (sitl.py).
 
 Most of them time a daemon, a replay or a simulator against the wall clock, so
-``make test`` runs this directory alone (``-m alone``). The few that time nothing
-(start-up imports, configuration errors, unit files) carry ``@pytest.mark.concurrent``
-and run in the parallel pass with tests/unit and tests/acceptance (``-m "not alone"``);
-every other test here is marked ``alone``. Unmarked means alone: a new test that waits
-on the clock needs no marker."""
+``make test`` runs them apart from the CPU-bound tests (``-m alone``), two files at a
+time: between them they use about 40 % of one core, and every port is their own
+(ephemeral, or a SITL instance of its own: sitl.py, test_sitl_msp.py). The few that
+time nothing (start-up imports, configuration errors, unit files) carry
+``@pytest.mark.concurrent`` and run in the parallel pass with tests/unit and
+tests/acceptance (``-m "not alone"``); every other test here is marked ``alone``.
+Unmarked means alone: a new test that waits on the clock needs no marker."""
 
 from __future__ import annotations
 

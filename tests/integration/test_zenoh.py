@@ -209,7 +209,16 @@ def check_liveliness_goes(session: zenoh.Session, pub: ZenohPublisher) -> None:
         f"synthair/{VID}/alive", lambda s: changes.append(s.kind), history=True)
     try:
         wait_until(lambda: zenoh.SampleKind.PUT in changes, what="liveliness token")
-        alive = list(session.liveliness().get(f"synthair/{VID}/alive", timeout=READY_S))
+        # a query routed through a router may reach it before the token's declaration
+        # has (the subscriber above can hear the token first): asked again until it is
+        # there, and then exactly once
+        alive: list = []
+
+        def answered() -> bool:
+            alive[:] = list(session.liveliness().get(f"synthair/{VID}/alive", timeout=1.0))
+            return bool(alive)
+
+        wait_until(answered, what="liveliness token in a query")
         assert len(alive) == 1 and alive[0].ok is not None
         pub.close()
         wait_until(lambda: zenoh.SampleKind.DELETE in changes, what="token removal")
