@@ -142,6 +142,13 @@ def _usable_njit():
     if not _can_make_executable():
         return None
     _cache_dir()
+    # numba's CPU target, when it first loads, asks scipy for BLAS (numba.np.arraymath
+    # imports scipy.linalg: a third of a short `process` run's start, docs/performance.md).
+    # No kernel calls BLAS (np.dot, @, np.linalg; tests/unit/test_compiled_cache.py), so
+    # the target starts without it; scipy.linalg imports normally afterwards.
+    blocked = "scipy.linalg" not in sys.modules
+    if blocked:
+        sys.modules["scipy.linalg"] = None  # type: ignore[assignment]
     try:
         from numba import njit
 
@@ -152,6 +159,9 @@ def _usable_njit():
         return njit
     except Exception:  # ImportError, OSError/PermissionError from the JIT, numba errors
         return None
+    finally:
+        if blocked:
+            sys.modules.pop("scipy.linalg", None)
 
 
 njit = _usable_njit()

@@ -77,3 +77,27 @@ def test_the_hashed_sources_are_the_compiled_modules_and_their_imports():
                         todo.append(found)
     assert set(compiled._kernel_sources()) == closure | {pkg / "compiled.py"}
     assert pkg / "monitors" / "glr.py" in closure  # compiled into the pitot kernel
+
+
+def test_no_compiled_source_calls_blas():
+    """numba's target is started without scipy's BLAS (compiled._usable_njit): no source
+    compiled code can come from may use what needs it (np.dot, @, np.linalg, ...)."""
+    import re
+
+    blas = re.compile(r"np\.(dot|vdot|inner|outer|matmul|linalg|kron|tensordot|einsum)\b"
+                      r"|[\w)\]] @ [\w(]")
+    hits = [f"{p.name}:{n}" for p in compiled._kernel_sources()
+            for n, line in enumerate(p.read_text().splitlines(), 1)
+            if blas.search(line.split("#")[0])]
+    assert not hits, hits
+
+
+def test_numba_starts_without_scipy_linalg_which_still_imports_after():
+    import subprocess
+
+    code = ("import sys; import synthair_companion.compiled as c\n"
+            "print(c.HAVE_NUMBA, 'scipy.linalg' in sys.modules)\n"
+            "import scipy.linalg; print(scipy.linalg.solve([[2.0]], [4.0])[0])\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120).stdout.split()
+    assert out[1:] == ["False", "2.0"], out
