@@ -77,13 +77,13 @@ def wrap_pi(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def _clip(x: float, lo: float, hi: float) -> float:
+def clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else (hi if x > hi else x)
 
 
 def euler_from_dcm(r: tuple[float, ...]) -> tuple[float, float, float]:
     """ZYX Euler (roll, pitch, yaw) from a row-major R_Eb."""
-    pitch = -math.asin(_clip(r[6], -1.0, 1.0))
+    pitch = -math.asin(clip(r[6], -1.0, 1.0))
     return math.atan2(r[7], r[8]), pitch, math.atan2(r[3], r[0])
 
 
@@ -148,11 +148,11 @@ class Autopilot:
             a[0] *= ah_max / ah
             a[1] *= ah_max / ah
         sat_v = abs(a[2]) > 3.0
-        a[2] = _clip(a[2], -3.0, 3.0)
+        a[2] = clip(a[2], -3.0, 3.0)
         for i in range(3):
             if (i < 2 and sat_h) or (i == 2 and sat_v):
                 continue
-            self.integ[i] = _clip(self.integ[i] + e[i] * dt, -imax, imax)
+            self.integ[i] = clip(self.integ[i] + e[i] * dt, -imax, imax)
         return a
 
     def update(
@@ -216,14 +216,14 @@ class Autopilot:
         if theta is None:
             rho = math.hypot(f1, f3)
             delta = math.atan2(f3, f1)
-            theta = -math.acos(_clip(ax / rho, -1.0, 1.0)) - delta
+            theta = -math.acos(clip(ax / rho, -1.0, 1.0)) - delta
             theta = wrap_pi(theta)
-        theta = _clip(theta, -tilt, tilt)
+        theta = clip(theta, -tilt, tilt)
         g3 = math.sin(theta) * f1 + math.cos(theta) * f3
         rho2 = math.hypot(f2, g3)
         beta2 = math.atan2(f2, g3)
-        phi = wrap_pi(math.pi - math.asin(_clip(ay / rho2, -1.0, 1.0)) - beta2)
-        phi = _clip(phi, -tilt, tilt)
+        phi = wrap_pi(math.pi - math.asin(clip(ay / rho2, -1.0, 1.0)) - beta2)
+        phi = clip(phi, -tilt, tilt)
         z = -math.sin(phi) * f2 + math.cos(phi) * g3
         th_n = m * (az - z)
         hover = nom.hover_rpm_for(th_n, spec.hover_rpm_max) if spec.has_hover else 0.0
@@ -246,8 +246,8 @@ class Autopilot:
         xn, xe, xd = pa[0] / va, pa[1] / va, pa[2] / va
         # Airspeed loop replaces the along-flow part of the velocity loop (TECS-like).
         e_va = cmd.va_cmd - va
-        self.va_integ = _clip(self.va_integ + e_va * dt, -10.0, 10.0)
-        a_par_cmd = _clip(0.6 * e_va + 0.08 * self.va_integ, -3.0, 2.5)
+        self.va_integ = clip(self.va_integ + e_va * dt, -10.0, 10.0)
+        a_par_cmd = clip(0.6 * e_va + 0.08 * self.va_integ, -3.0, 2.5)
         a_par = a[0] * xn + a[1] * xe + a[2] * xd
         k = a_par_cmd - a_par
         fn, fe, fd = a[0] + k * xn, a[1] + k * xe, a[2] + k * xd - G0
@@ -271,7 +271,7 @@ class Autopilot:
             target = m * (f_par * math.sin(al) - lift * math.cos(al)) / q
             if abs(kz[1]) > 1e-9:
                 al = (target - kz[0] - kz[2] * al * al) / kz[1]
-            al = _clip(al, math.radians(-6.0), math.radians(13.0))
+            al = clip(al, math.radians(-6.0), math.radians(13.0))
         self._fw_last_alpha = al
         # Sideslip in turns (adverse yaw, not modelled by the estimator): proportional
         # to the bank of the wind axes, atan2(y_w,d, z_w,d), plus a slow offset.

@@ -41,7 +41,7 @@ from synthair_companion.core.airdata import eas2tas as eas2tas_of
 from synthair_companion.mavlink.dialect import mavlink
 from synthair_companion.sim import sensors as sens
 from synthair_companion.sim.atmosphere import Wind, isa_pressure_pa, isa_temperature_k
-from synthair_companion.sim.control import Autopilot, _clip, dcm, wrap_pi
+from synthair_companion.sim.control import Autopilot, clip, dcm, wrap_pi
 from synthair_companion.sim.faults_adapter import make_injector, parse_fault, targets_active
 from synthair_companion.sim.scenarios import Ctx, Ground, build_scenario
 from synthair_companion.sim.telemetry import Snapshot, Telemetry, esc_layout, esc_rpm
@@ -368,7 +368,7 @@ class Simulation:
             w_i = wn if i < 2 else wn * 0.6
             acc = w_i * w_i * e - 2.0 * zeta * w_i * datt[i]
             lim = 2.0 if i < 2 else 1.0
-            datt[i] = _clip(datt[i] + acc * dt, -lim, lim)
+            datt[i] = clip(datt[i] + acc * dt, -lim, lim)
             att[i] += datt[i] * dt
         att[2] = wrap_pi(att[2])
 
@@ -388,7 +388,7 @@ class Simulation:
         self.prop_thr += dt / spec.tau_inflow_s * (self.prop_rpm - self.prop_thr)
         if spec.has_skew_actuator:
             rate = math.radians(spec.skew_rate_dps) * dt
-            self.skew += _clip(act.skew - self.skew, -rate, rate)
+            self.skew += clip(act.skew - self.skew, -rate, rate)
 
     # ------------------------------------------------------------------ outputs
     def _phase(self, cmd) -> str:
@@ -405,7 +405,7 @@ class Simulation:
         vb = r[1] * an + r[4] * ae + r[7] * ad
         w = r[2] * an + r[5] * ae + r[8] * ad
         alpha = math.degrees(math.atan2(w, u)) if u * u + w * w > 1e-6 else 0.0
-        beta = math.degrees(math.asin(_clip(vb / tas, -1.0, 1.0))) if tas > 1e-6 else 0.0
+        beta = math.degrees(math.asin(clip(vb / tas, -1.0, 1.0))) if tas > 1e-6 else 0.0
         k = self._eas2tas(-self.p[2])
         act = targets_active(self.faults, t)
         return (self.cfg.t0_epoch + t, tas, tas / k, wm[0], wm[1], wm[2], alpha, beta,
@@ -514,9 +514,9 @@ class Simulation:
         5-8 VTOL motors, 9 wing skew (VSQP)."""
         spec = self.spec
         g = self.gyro
-        ail = 1500 + 400 * _clip(g[0] / 1.5, -1, 1)
-        ele = 1500 + 400 * _clip(g[1] / 1.5, -1, 1)
-        rud = 1500 + 400 * _clip(g[2] / 1.0, -1, 1)
+        ail = 1500 + 400 * clip(g[0] / 1.5, -1, 1)
+        ele = 1500 + 400 * clip(g[1] / 1.5, -1, 1)
+        rud = 1500 + 400 * clip(g[2] / 1.0, -1, 1)
         thr = 1000 + 1000 * self.prop_rpm / spec.prop_rpm_max
         mot = tuple(1000 + 1000 * x / spec.hover_rpm_max if spec.has_hover else 0
                     for x in self.hover_rpm)

@@ -110,7 +110,7 @@ from synthair_companion.core.airdata import RHO0_KGPM3
 from synthair_companion.mavlink.dialect import mavlink
 from synthair_companion.sim import sensors as sens
 from synthair_companion.sim.atmosphere import TURBULENCE_W20_MPS, Wind
-from synthair_companion.sim.control import _clip, dcm, wrap_pi
+from synthair_companion.sim.control import clip, dcm, wrap_pi
 from synthair_companion.sim.engine import EARTH_R, G0, SimConfig
 from synthair_companion.sim.faults_adapter import make_injector, parse_fault, targets_active
 from synthair_companion.sim.telemetry import ARDUPLANE_PUSHER_ESC, Snapshot, Telemetry, esc_rpm
@@ -200,7 +200,7 @@ class Pid:
     i: float = 0.0
 
     def update(self, err: float, dt: float, rate: float = 0.0) -> float:
-        self.i = _clip(self.i + self.ki * err * dt, -self.i_lim, self.i_lim)
+        self.i = clip(self.i + self.ki * err * dt, -self.i_lim, self.i_lim)
         return self.kp * err + self.i - self.kd * rate
 
 
@@ -237,14 +237,14 @@ class JsbsimAutopilot:
         tr = self.trim
         ail = tr.aileron + self.bank.update(cmd.bank_rad - phi, dt, p)
         rud = tr.rudder + self.beta.update(-beta, dt)
-        hdot_c = _clip(0.25 * (cmd.alt_agl_m - h), -2.5, 2.5)
+        hdot_c = clip(0.25 * (cmd.alt_agl_m - h), -2.5, 2.5)
         theta_c = self.theta_trim + self.climb.update(hdot_c - hdot, dt)
-        theta_c = _clip(theta_c, math.radians(-10.0), math.radians(15.0))
+        theta_c = clip(theta_c, math.radians(-10.0), math.radians(15.0))
         # Elevator + pitches nose down: the pitch loop's output enters with a minus.
         ele = tr.elevator - self.pitch.update(theta_c - theta, dt, q)
         thr = tr.throttle + self.speed.update(cmd.airspeed_mps - va, dt)
-        return Controls(_clip(ail, -1.0, 1.0), _clip(ele, -1.0, 1.0), _clip(rud, -1.0, 1.0),
-                        _clip(thr, 0.0, 1.0))
+        return Controls(clip(ail, -1.0, 1.0), clip(ele, -1.0, 1.0), clip(rud, -1.0, 1.0),
+                        clip(thr, 0.0, 1.0))
 
 
 class LoiterPlan:
@@ -292,7 +292,7 @@ class StraightPlan:
         e = xn * rn + xe * re  # cross-track error, right of the line > 0
         chi_c = c - self.approach * (2.0 / math.pi) * math.atan(e / self.xt_scale_m)
         chi = math.atan2(ve, vn)
-        bank = _clip(1.0 * wrap_pi(chi_c - chi), -self.max_bank, self.max_bank)
+        bank = clip(1.0 * wrap_pi(chi_c - chi), -self.max_bank, self.max_bank)
         return FlightCommand(bank, self.alt, self.va)
 
 
@@ -569,7 +569,7 @@ class JsbsimFlight:
         tas_mean = math.sqrt((v[0] - wm[0]) ** 2 + (v[1] - wm[1]) ** 2 + (v[2] - wm[2]) ** 2)
         k_e2t = math.sqrt(RHO0_KGPM3 / self.rho)  # EAS2TAS of JSBSim's density
         u, vb, w = self.uvw
-        beta = math.asin(_clip(vb / tas, -1.0, 1.0)) if tas > 1e-6 else 0.0
+        beta = math.asin(clip(vb / tas, -1.0, 1.0)) if tas > 1e-6 else 0.0
 
         # ---- guidance and control for this frame
         cmd = self.plan.command(t, self.pn, self.pe, v[0], v[1])
@@ -631,7 +631,7 @@ class JsbsimFlight:
         vb = r[1] * an + r[4] * ae + r[7] * ad
         w = r[2] * an + r[5] * ae + r[8] * ad
         alpha = math.degrees(math.atan2(w, u)) if u * u + w * w > 1e-6 else 0.0
-        beta = math.degrees(math.asin(_clip(vb / tas, -1.0, 1.0))) if tas > 1e-6 else 0.0
+        beta = math.degrees(math.asin(clip(vb / tas, -1.0, 1.0))) if tas > 1e-6 else 0.0
         act = targets_active(self.faults, t)
         return (self.cfg.t0_epoch + t, tas, tas / k_e2t, wind[0], wind[1], wind[2], alpha,
                 beta, 90.0, "forward", 1, int(act["pitot"]), int(act["gnss"]),
