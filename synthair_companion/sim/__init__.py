@@ -6,7 +6,8 @@ CSVs or a live MAVLink stream (issue 4).
 
 See ``engine`` (dynamics), ``vehicles`` (truth vs nominal force model), ``atmosphere``
 (wind, Dryden turbulence), ``sensors``, ``telemetry`` (ArduPilot message set),
-``scenarios`` (guidance legs), ``faults_adapter`` and ``live``.
+``scenarios`` (the flights), ``legs`` and ``fw_legs`` (their guidance legs),
+``faults_adapter`` and ``live``.
 """
 
 from synthair_companion.sim.engine import (

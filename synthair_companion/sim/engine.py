@@ -43,7 +43,8 @@ from synthair_companion.sim import sensors as sens
 from synthair_companion.sim.atmosphere import Wind, isa_pressure_pa, isa_temperature_k
 from synthair_companion.sim.control import Autopilot, clip, dcm, wrap_pi
 from synthair_companion.sim.faults_adapter import make_injector, parse_fault, targets_active
-from synthair_companion.sim.scenarios import Ctx, Ground, build_scenario
+from synthair_companion.sim.legs import Ctx, Ground
+from synthair_companion.sim.scenarios import build_scenario
 from synthair_companion.sim.telemetry import Snapshot, Telemetry, esc_layout, esc_rpm
 from synthair_companion.sim.vehicles import ForceParams, perturb_model, vehicle_spec
 
