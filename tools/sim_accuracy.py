@@ -31,7 +31,7 @@ import numpy as np
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import Profile, load_profile
 from synthair_companion.sim import SimConfig, simulate_to_files
-from synthair_companion.sim.engine import TRUTH_COLUMNS
+from synthair_companion.sim.config import TRUTH_COLUMNS
 
 PHASES = ("hover", "transition", "forward")
 TARGET_OVERALL_MPS = 1.2

@@ -72,7 +72,7 @@ def _setup(args: argparse.Namespace):
     """Validate the flags, build the simulator and the daemon configuration."""
     from synthair_companion.commands.run import build_config
     from synthair_companion.demo.runner import DemoSetup, free_port
-    from synthair_companion.sim.engine import SimConfig
+    from synthair_companion.sim.config import SimConfig
     from synthair_companion.sim.faults_adapter import parse_fault
     from synthair_companion.sim.scenarios import PROFILE_OF, SCENARIOS, build_scenario
 

@@ -18,7 +18,8 @@ from pathlib import Path
 
 from synthair_companion.cli import UsageError
 from synthair_companion.sim.atmosphere import TURBULENCE_W20_MPS
-from synthair_companion.sim.engine import SimConfig, Simulation
+from synthair_companion.sim.config import SimConfig
+from synthair_companion.sim.engine import Simulation
 from synthair_companion.sim.faults_adapter import fault_kinds_help, parse_fault
 from synthair_companion.sim.jsbsim_flight import (
     JSBSIM_SCENARIOS,
@@ -130,7 +131,7 @@ def run(args) -> int:
         sim = _simulation(cfg)
         truth_fh = None
         if args.truth is not None:
-            from synthair_companion.sim.engine import format_truth_row, truth_header
+            from synthair_companion.sim.config import format_truth_row, truth_header
 
             truth_fh = open(args.truth, "w")
             truth_fh.write(truth_header() + "\n")

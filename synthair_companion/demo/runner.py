@@ -37,7 +37,8 @@ from synthair_companion.mavlink.dialect import mavlink, new_parser
 from synthair_companion.monitors.events import Event
 from synthair_companion.settings.profile import Profile
 from synthair_companion.settings.service import ServiceConfig
-from synthair_companion.sim.engine import SimConfig, Simulation, format_truth_row, truth_header
+from synthair_companion.sim.config import SimConfig, format_truth_row, truth_header
+from synthair_companion.sim.engine import Simulation
 from synthair_companion.sim.live import LiveStats, stream_live
 
 M = mavlink

@@ -15,7 +15,7 @@ from synthair_companion.demo.runner import DemoRun, severity_name
 from synthair_companion.evaluation.metrics import error_stats
 from synthair_companion.evaluation.truth import PHASES, at, phase_at
 from synthair_companion.monitors.config import PitotSection
-from synthair_companion.sim.engine import TRUTH_COLUMNS
+from synthair_companion.sim.config import TRUTH_COLUMNS
 
 #: Below this fraction of the simulator's frames received, the summary warns (at 1x
 #: and on a quiet machine the daemon takes them all; UDP drops the rest).

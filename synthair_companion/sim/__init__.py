@@ -10,13 +10,8 @@ See ``engine`` (dynamics), ``vehicles`` (truth vs nominal force model), ``atmosp
 ``faults_adapter`` and ``live``.
 """
 
-from synthair_companion.sim.engine import (
-    RECORD_COLUMNS,
-    TRUTH_COLUMNS,
-    SimConfig,
-    Simulation,
-    record_array,
-)
+from synthair_companion.sim.config import TRUTH_COLUMNS, SimConfig
+from synthair_companion.sim.engine import RECORD_COLUMNS, Simulation, record_array
 from synthair_companion.sim.scenarios import PROFILE_OF, SCENARIOS, build_scenario
 from synthair_companion.sim.writer import SimSummary, simulate_to_files
 

@@ -1,5 +1,8 @@
 """The simulation loop: point mass + attitude, truth forces, sensors, telemetry.
 
+The dynamics are here; what a step outputs (truth row, sensor readings, telemetry) is
+``engine_outputs``, the configuration and the truth CSV format ``config``.
+
 Translational dynamics (NED, flat earth), integrated with the physics step dt:
 
     a_imu = F_truth(u, v, w, rotor speeds, skew) / m          (specific force, body FRD)
@@ -33,32 +36,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from synthair_companion.core.airdata import eas2tas as eas2tas_of
-from synthair_companion.mavlink.dialect import mavlink
 from synthair_companion.sim import sensors as sens
-from synthair_companion.sim.atmosphere import Wind, isa_pressure_pa, isa_temperature_k
+from synthair_companion.sim.atmosphere import Wind
+from synthair_companion.sim.config import G0, SimConfig
 from synthair_companion.sim.control import Autopilot, clip, dcm, wrap_pi
-from synthair_companion.sim.faults_adapter import make_injector, parse_fault, targets_active
-from synthair_companion.sim.legs import Ctx, Ground
+from synthair_companion.sim.engine_outputs import SimulationOutputs
+from synthair_companion.sim.faults_adapter import make_injector, parse_fault
+from synthair_companion.sim.legs import Ctx
 from synthair_companion.sim.scenarios import build_scenario
-from synthair_companion.sim.telemetry import Snapshot, Telemetry, esc_layout, esc_rpm
+from synthair_companion.sim.telemetry import Snapshot, Telemetry, esc_layout
 from synthair_companion.sim.vehicles import ForceParams, perturb_model, vehicle_spec
-
-G0 = 9.80665
-EARTH_R = 6_378_137.0
-
-#: Effects of the truth the estimator does not model (SimConfig.effects).
-EFFECTS = ("rotor_drag", "motor_split", "vibration", "sideslip", "ahrs_error", "imu_bias")
-
-TRUTH_COLUMNS = (
-    "t_s", "tas_true_mps", "eas_true_mps", "wind_n_mps", "wind_e_mps", "wind_d_mps",
-    "alpha_deg", "beta_deg", "skew_deg", "phase", "in_air", "pitot_fault", "gnss_fault",
-    "rpm_fault",
-)
 
 #: Columns of :attr:`Simulation.record` (full physics rate, when ``record=True``).
 RECORD_COLUMNS = (
@@ -68,43 +58,7 @@ RECORD_COLUMNS = (
 )
 
 
-@dataclass
-class SimConfig:
-    """Everything that defines a simulated flight (deterministic given ``seed``)."""
-
-    scenario: str
-    seed: int = 1
-    duration_s: float | None = None
-    faults: list[str] = field(default_factory=list)
-    #: Truth coefficients = nominal x (1 + U(-p, p)); 0 = the estimator's own model.
-    perturbation: float = 0.15
-    #: "coefficient": each coefficient its own factor; "term": one per force term
-    #: (``vehicles.perturb_model``).
-    perturb_by: str = "coefficient"
-    wind_mps: float | None = None
-    wind_from_deg: float | None = None
-    turbulence: str | None = None
-    dt_s: float = 0.02
-    truth_rate_hz: float = 50.0
-    #: Epoch time of boot [s] (tlog time base: record time = t0_epoch + sim time).
-    t0_epoch: float = 1_800_000_000.0
-    #: Keep every physics step in :attr:`Simulation.record` (tests).
-    record: bool = False
-    #: Rotor-speed-proportional hover drag, per-motor thrust, vibration, sideslip in
-    #: turns, AHRS error, IMU bias: False switches these unmodelled effects off.
-    unmodelled_effects: bool = True
-    #: Wind of the truth CSV: "total" (steady + turbulence, the true airspeed) or "mean".
-    truth_wind: str = "total"
-    #: Subset of EFFECTS to apply (None: all of them, if ``unmodelled_effects``).
-    effects: tuple[str, ...] | None = None
-
-    def has(self, effect: str) -> bool:
-        if effect not in EFFECTS:
-            raise ValueError(f"unknown effect {effect!r} (choose from {', '.join(EFFECTS)})")
-        return self.unmodelled_effects and (self.effects is None or effect in self.effects)
-
-
-class Simulation:
+class Simulation(SimulationOutputs):
     """One simulated flight. Iterate :meth:`steps` for (epoch time, frames); truth
     rows go to ``truth_sink`` (a callable taking a tuple in TRUTH_COLUMNS order)."""
 
@@ -391,148 +345,6 @@ class Simulation:
             rate = math.radians(spec.skew_rate_dps) * dt
             self.skew += clip(act.skew - self.skew, -rate, rate)
 
-    # ------------------------------------------------------------------ outputs
-    def _phase(self, cmd) -> str:
-        if self.spec.has_skew_actuator:
-            # Paper Table 6: transition = skew between 30 and 80 deg.
-            sk = math.degrees(self.skew)
-            return "hover" if sk < 30.0 else ("transition" if sk < 80.0 else "forward")
-        return cmd.phase
-
-    def _truth_row(self, t, r, wm, tas, cmd) -> tuple:
-        v = self.v
-        an, ae, ad = v[0] - wm[0], v[1] - wm[1], v[2] - wm[2]
-        u = r[0] * an + r[3] * ae + r[6] * ad
-        vb = r[1] * an + r[4] * ae + r[7] * ad
-        w = r[2] * an + r[5] * ae + r[8] * ad
-        alpha = math.degrees(math.atan2(w, u)) if u * u + w * w > 1e-6 else 0.0
-        beta = math.degrees(math.asin(clip(vb / tas, -1.0, 1.0))) if tas > 1e-6 else 0.0
-        k = self._eas2tas(-self.p[2])
-        act = targets_active(self.faults, t)
-        return (self.cfg.t0_epoch + t, tas, tas / k, wm[0], wm[1], wm[2], alpha, beta,
-                math.degrees(self.skew), self._phase(cmd), int(not self.on_ground),
-                int(act["pitot"]), int(act["gnss"]), int(act["rpm"]))
-
-    def _eas2tas(self, h: float) -> float:
-        return eas2tas_of(isa_pressure_pa(self.alt0 + h))
-
-    def _sensors_and_telemetry(self, t, r, att, acc, gyro, uvw_inst, cmd, leg) -> list[bytes]:
-        s = self.snap
-        spec = self.spec
-        inj = self.injector
-        dt = self.dt
-        s.t = t
-        hm = sum(self.hover_rpm) * 0.25
-        a_meas, g_meas = self.imu.sample(acc, gyro, hm, self.prop_rpm)
-        s.acc, s.gyr = a_meas, g_meas
-        e = self.ahrs_err.step()
-        s.att = (att[0] + e[0], att[1] + e[1], wrap_pi(att[2] + e[2]))
-        # Navigation filter (GLOBAL_POSITION_INT): IMU propagation + delayed fixes.
-        if self.on_ground and t < 1e-9:
-            self.nav.reset(self.v)
-        pos = self._latlon()
-        lost = any(f.kind == "gnss-loss" and f.active(t) for f in self.faults)
-        sens.navigation(s, r, a_meas, t, self.v, pos, self.gnss, self.nav, inj, lost, G0)
-        s.lat_e7, s.lon_e7 = pos[0], pos[1]
-        h = -self.p[2]
-        s.alt_amsl_m = self.alt0 + h
-        s.rel_alt_m = h
-        s.static_pa = isa_pressure_pa(s.alt_amsl_m)
-        s.temp_c = isa_temperature_k(s.alt_amsl_m) - 273.15
-        if self.k % self.pitot_period == 0:
-            self._pitot(t, uvw_inst)
-        # State reporting.
-        armed = not isinstance(leg, Ground) or leg.armed(self._ctx())
-        s.armed = armed
-        s.mode = leg.mode_name
-        s.vtol_state = leg.vtol_state if spec.has_hover else 0
-        if self.on_ground:
-            s.landed_state = (mavlink.MAV_LANDED_STATE_LANDING
-                              if leg.landing or t - self.ground_since < 1.0 and self.air_since
-                              else mavlink.MAV_LANDED_STATE_ON_GROUND)
-            if cmd.mode == "rail":
-                s.landed_state = mavlink.MAV_LANDED_STATE_TAKEOFF
-        elif leg.landing:
-            s.landed_state = mavlink.MAV_LANDED_STATE_LANDING
-        elif self.air_since is not None and t - self.air_since < 5.0:
-            s.landed_state = mavlink.MAV_LANDED_STATE_TAKEOFF
-        else:
-            s.landed_state = mavlink.MAV_LANDED_STATE_IN_AIR
-        s.throttle_pct = int(round(100.0 * self.prop_rpm / spec.prop_rpm_max))
-        power = 4 * 180.0 * (hm / 4000.0) ** 3 + 250.0 * (self.prop_rpm / 8000.0) ** 3 + 10.0
-        s.battery_v = 25.0 - 0.0004 * self.mah
-        s.current_a = power / s.battery_v
-        self.mah += s.current_a * dt / 3.6
-        due = self.telemetry.due(t)
-        out = []
-        for name in due:
-            if name.startswith("ESC_TELEMETRY"):
-                self._esc(t)
-            elif name == "NAMED_VALUE_FLOAT":
-                n = self._misc_n.next()
-                s.skew_deg = inj.skew(t, math.degrees(self.skew) + 0.2 * n[0], "SKEW")
-            elif name == "SERVO_OUTPUT_RAW":
-                self._servos(hm)
-            fr = self.telemetry.pack(name, s)
-            if fr is not None:
-                out.append(fr)
-        return out
-
-    def _latlon(self) -> tuple[int, int, float]:
-        lat = self.lat0 + math.degrees(self.p[0] / EARTH_R)
-        lon = self.lon0 + math.degrees(self.p[1] / (EARTH_R * math.cos(math.radians(self.lat0))))
-        return int(round(lat * 1e7)), int(round(lon * 1e7)), self.alt0 - self.p[2]
-
-    def _pitot(self, t: float, uvw) -> None:
-        """Pitot sample (20 Hz): dp of the instantaneous flow, noise, faults."""
-        s = self.snap
-        k = self._eas2tas(-self.p[2])
-        eas = sens.pitot_eas(uvw[0], uvw[1], uvw[2], k)
-        ratio = sens.ARSPD_RATIO
-        dp = eas * eas / ratio + 1.0 * self._pitot_n.next()[0]
-        eas_meas = math.sqrt(ratio * dp) if dp > 0 else 0.0
-        eas_f = self.injector.airspeed(t, eas_meas, "pitot")
-        if eas_f != eas_meas or any(f.target == "pitot" and f.active(t) for f in self.faults):
-            dp = eas_f * eas_f / ratio
-        s.dp_pa = dp
-        s.eas_mps = eas_f
-
-    def _esc(self, t: float) -> None:
-        s = self.snap
-        if self._esc_hold is not None and self._esc_hold[0] == self.k:
-            return
-        n = self._esc_n.next()
-        hov = tuple(max(0.0, self.hover_rpm[i] + 10.0 * n[i]) if self.hover_rpm[i] > 100 else 0.0
-                    for i in range(4))
-        prop = max(0.0, self.prop_rpm + 15.0 * n[4]) if self.prop_rpm > 100 else 0.0
-        prop = self.injector.rpm(t, prop, "pusher")
-        s.esc_rpm = esc_rpm(self.esc_pusher, self.esc_hover, prop,
-                            hov if self.spec.has_hover else ())
-        self._esc_hold = (self.k,)
-
-    def _servos(self, hm: float) -> None:
-        """ArduPlane-style outputs: 1 aileron, 2 elevator, 3 throttle, 4 rudder,
-        5-8 VTOL motors, 9 wing skew (VSQP)."""
-        spec = self.spec
-        g = self.gyro
-        ail = 1500 + 400 * clip(g[0] / 1.5, -1, 1)
-        ele = 1500 + 400 * clip(g[1] / 1.5, -1, 1)
-        rud = 1500 + 400 * clip(g[2] / 1.0, -1, 1)
-        thr = 1000 + 1000 * self.prop_rpm / spec.prop_rpm_max
-        mot = tuple(1000 + 1000 * x / spec.hover_rpm_max if spec.has_hover else 0
-                    for x in self.hover_rpm)
-        skew = 1000 + 1000 * self.skew / (math.pi / 2) if spec.has_skew_actuator else 0
-        self.snap.servo = (ail, ele, thr, rud, *mot, skew)
-
-
-def truth_header() -> str:
-    return ",".join(TRUTH_COLUMNS)
-
-
-def format_truth_row(row: tuple) -> str:
-    t, tas, eas, wn, we, wd, al, be, sk, ph, ia, pf, gf, rf = row
-    return (f"{t:.3f},{tas:.6f},{eas:.6f},{wn:.6f},{we:.6f},{wd:.6f},{al:.3f},{be:.3f},"
-            f"{sk:.3f},{ph},{ia},{pf},{gf},{rf}")
 
 
 def record_array(sim: Simulation) -> np.ndarray:

@@ -7,7 +7,7 @@ table-driven aerodynamics, piston engine and propeller). Everything downstream o
 the physics is shared with the built-in simulator: the sensor models
 (``sensors.py``: IMU, AHRS error, GNSS receiver, the autopilot's navigation filter,
 pitot), the telemetry (``telemetry.py``: ArduPilot's message set and rates), the
-fault injector (``faults_adapter.py``) and the truth CSV (``engine.TRUTH_COLUMNS``).
+fault injector (``faults_adapter.py``) and the truth CSV (``config.TRUTH_COLUMNS``).
 
 Units: SI inside. JSBSim's feet, pounds, slugs, psf and Rankine are converted once,
 where a property is read (``FT_M``, ``SLUGFT3_KGM3``, ``PSF_PA``, ``RANKINE_K``).
@@ -110,8 +110,8 @@ from synthair_companion.core.airdata import RHO0_KGPM3
 from synthair_companion.mavlink.dialect import mavlink
 from synthair_companion.sim import sensors as sens
 from synthair_companion.sim.atmosphere import TURBULENCE_W20_MPS, Wind
+from synthair_companion.sim.config import EARTH_R, G0, SimConfig
 from synthair_companion.sim.control import clip, dcm, wrap_pi
-from synthair_companion.sim.engine import EARTH_R, G0, SimConfig
 from synthair_companion.sim.faults_adapter import make_injector, parse_fault, targets_active
 from synthair_companion.sim.telemetry import ARDUPLANE_PUSHER_ESC, Snapshot, Telemetry, esc_rpm
 

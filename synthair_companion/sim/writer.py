@@ -7,12 +7,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from synthair_companion.sim.engine import (
-    SimConfig,
-    Simulation,
-    format_truth_row,
-    truth_header,
-)
+from synthair_companion.sim.config import SimConfig, format_truth_row, truth_header
+from synthair_companion.sim.engine import Simulation
 from synthair_companion.sim.jsbsim_flight import JsbsimFlight, is_jsbsim_scenario
 
 _TS = struct.Struct(">Q")
