@@ -21,9 +21,9 @@ from synthair_companion.sim.atmosphere import TURBULENCE_W20_MPS
 from synthair_companion.sim.config import SimConfig
 from synthair_companion.sim.engine import Simulation
 from synthair_companion.sim.faults_adapter import fault_kinds_help, parse_fault
-from synthair_companion.sim.jsbsim_flight import (
+from synthair_companion.sim.jsbsim_flight import JsbsimFlight
+from synthair_companion.sim.jsbsim_scenarios import (
     JSBSIM_SCENARIOS,
-    JsbsimFlight,
     is_jsbsim_scenario,
     jsbsim_scenario_help,
 )

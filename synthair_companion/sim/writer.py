@@ -9,7 +9,8 @@ from pathlib import Path
 
 from synthair_companion.sim.config import SimConfig, format_truth_row, truth_header
 from synthair_companion.sim.engine import Simulation
-from synthair_companion.sim.jsbsim_flight import JsbsimFlight, is_jsbsim_scenario
+from synthair_companion.sim.jsbsim_flight import JsbsimFlight
+from synthair_companion.sim.jsbsim_scenarios import is_jsbsim_scenario
 
 _TS = struct.Struct(">Q")
 
