@@ -9,7 +9,7 @@ machine (issue 16): a monitored 25 Hz VSQP step at most 150 us median, and
 
 ``--hour`` also simulates a one-hour VSQP flight (about 40 s) and processes it.
 
-``process`` runs on two cores for a log this large (``offline.py``: the decoding and
+``process`` runs on two cores for a log this large (``offline/``: the decoding and
 the pipeline's front in a worker process); each throughput is the best of
 ``--repeat`` runs (the machine is shared), with the CPU time of this process and of
 the worker per step, the load average and the machine's speed (a plain Python loop),

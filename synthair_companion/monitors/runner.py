@@ -126,7 +126,7 @@ class MonitoredPipeline:
             self._step(res)
         return res
 
-    # -- the filter side of feed, for a front run elsewhere (offline.py) ----------------
+    # -- the filter side of feed, for a front run elsewhere (offline/parallel.py) -------
     # The pipeline's front (plausibility, synchroniser, takeoff) reads nothing of the
     # filter or the monitors, so the offline edge may run it in another process and
     # replay here, in order, what ``feed`` does on this side for each sample.

@@ -1,9 +1,9 @@
 """The two-process offline path gives exactly what the single-process path gives.
 
 ``process_tlog`` runs the log reading, decoding and the pipeline's front in a worker
-process and the filter and monitors here (offline.py). Every output must be the same
-to the last bit as feeding every sample through ``MonitoredPipeline.feed`` in one
-process: step results (every field, inputs included), events and when they are
+process and the filter and monitors here (offline/parallel.py). Every output must be
+the same to the last bit as feeding every sample through ``MonitoredPipeline.feed`` in
+one process: step results (every field, inputs included), events and when they are
 popped, counters, statistics, the decoder's and the front's final state. Also: the
 fallbacks and that a failing or dying worker is reported, not waited for.
 """
@@ -18,10 +18,10 @@ import pytest
 from bitimage import rep as _rep
 from conftest import ALFA, SITL_PLANE, SITL_QUADPLANE, SITL_VTOL
 
-from synthair_companion import offline
 from synthair_companion.core.pipeline import Pipeline
 from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.runner import MonitoredPipeline
+from synthair_companion.offline import parallel as offline_parallel
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
 from synthair_companion.sim import SimConfig, simulate_to_files
@@ -115,26 +115,27 @@ def test_plain_pipeline_and_kept_results_are_the_same(tmp_path):
 
 def test_which_path_is_taken(monkeypatch, tmp_path):
     prof = load_profile("kinematic")
-    assert offline._use_worker(SITL_PLANE, Pipeline(prof), None)  # large file: auto
-    assert not offline._use_worker(SITL_PLANE, Pipeline(prof), False)
-    assert not offline._use_worker(SITL_PLANE.read_bytes(), Pipeline(prof), True)
+    assert offline_parallel.use_worker(SITL_PLANE, Pipeline(prof), None)  # large file: auto
+    assert not offline_parallel.use_worker(SITL_PLANE, Pipeline(prof), False)
+    assert not offline_parallel.use_worker(SITL_PLANE.read_bytes(), Pipeline(prof), True)
     small = tmp_path / "small.tlog"
     small.write_bytes(SITL_PLANE.read_bytes()[:200_000])
-    assert not offline._use_worker(small, Pipeline(prof), None)
-    assert offline._use_worker(small, Pipeline(prof), True)
+    assert not offline_parallel.use_worker(small, Pipeline(prof), None)
+    assert offline_parallel.use_worker(small, Pipeline(prof), True)
 
     class Custom(Pipeline):
         pass
 
-    assert not offline._use_worker(SITL_PLANE, Custom(prof), True)
+    assert not offline_parallel.use_worker(SITL_PLANE, Custom(prof), True)
     patched = Pipeline(prof)
     patched.feed = lambda s: None
-    assert not offline._use_worker(SITL_PLANE, patched, True)
-    monkeypatch.setattr(offline.sys, "platform", "darwin")
-    assert not offline._use_worker(SITL_PLANE, Pipeline(prof), True)
-    monkeypatch.setattr(offline.sys, "platform", "linux")
-    monkeypatch.setattr(offline.multiprocessing, "get_all_start_methods", lambda: ["spawn"])
-    assert not offline._use_worker(SITL_PLANE, Pipeline(prof), True)
+    assert not offline_parallel.use_worker(SITL_PLANE, patched, True)
+    monkeypatch.setattr(offline_parallel.sys, "platform", "darwin")
+    assert not offline_parallel.use_worker(SITL_PLANE, Pipeline(prof), True)
+    monkeypatch.setattr(offline_parallel.sys, "platform", "linux")
+    monkeypatch.setattr(offline_parallel.multiprocessing, "get_all_start_methods",
+                        lambda: ["spawn"])
+    assert not offline_parallel.use_worker(SITL_PLANE, Pipeline(prof), True)
 
 
 def test_a_failing_worker_is_reported(monkeypatch):
@@ -142,7 +143,7 @@ def test_a_failing_worker_is_reported(monkeypatch):
         raise ValueError("decoder exploded")
         yield
 
-    monkeypatch.setattr(offline, "iter_sample_batches", broken)
+    monkeypatch.setattr(offline_parallel, "iter_sample_batches", broken)
     with pytest.raises(RuntimeError, match="decoder exploded"):
         process_tlog(ALFA, load_profile("kinematic"), parallel=True)
 
@@ -152,7 +153,7 @@ def test_a_dying_worker_is_reported(monkeypatch):
         os._exit(3)
         yield
 
-    monkeypatch.setattr(offline, "iter_sample_batches", dies)
+    monkeypatch.setattr(offline_parallel, "iter_sample_batches", dies)
     with pytest.raises(RuntimeError, match="exited without a result"):
         process_tlog(ALFA, load_profile("kinematic"), parallel=True)
 

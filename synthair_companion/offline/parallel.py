@@ -1,37 +1,31 @@
-"""Offline processing of a tlog through the one pipeline (what ``synthair process``,
-``evaluate``, the benchmarks and the tests share).
-
-A long log is processed on two cores: a worker process reads and decodes the log and
-runs the pipeline's front (plausibility check, synchroniser, takeoff detector: a
-function of the sample stream alone, see ``SampleFront``) while this process runs the
-filter and the monitors on what it sends. The worker sends, in sample order, exactly
-what the filter side of ``feed`` sees (step inputs, velocity and pitot samples,
-rejections), so the results are those of feeding every sample here (the tests hold
-the two paths equal). Short logs, ``bytes`` input, pipelines of other types and
-systems other than Linux take the single-process path.
+"""The two-process offline path: a forked worker reads and decodes the log and runs the
+pipeline's front (``SampleFront``: plausibility check, synchroniser, takeoff
+detector, a function of the sample stream alone) and sends, in sample order, what
+the filter side of ``feed`` sees (step inputs, velocity and pitot samples,
+rejections); this process replays it on the filter and the monitors. The results
+are those of feeding every sample here (the tests hold the two paths equal).
 """
 
 from __future__ import annotations
 
-import gc
 import io
 import multiprocessing
 import pickle
 import sys
 import traceback
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from dataclasses import dataclass, field, fields
+from collections.abc import Callable
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 from synthair_companion.core import samples as S
-from synthair_companion.core.pipeline import Pipeline, SampleFront, StepResult, plausible
+from synthair_companion.core.pipeline import Pipeline, SampleFront, plausible
 from synthair_companion.core.synchroniser import StepInputs
 from synthair_companion.mavlink.decode import Decoder
-from synthair_companion.mavlink.tlog import ScannedLog, TlogStats, prepare_scan
+from synthair_companion.mavlink.tlog import TlogStats, prepare_scan
 from synthair_companion.monitors.runner import MonitoredPipeline
-from synthair_companion.settings.profile import Profile
+from synthair_companion.offline.decoding import iter_sample_batches
+from synthair_companion.offline.serial import OfflineRun, ResultSink, process_serial
 
 try:
     import fcntl
@@ -43,196 +37,8 @@ except ImportError:  # pragma: no cover - not on this platform
 PARALLEL_MIN_BYTES = 1_500_000
 
 
-@dataclass
-class OfflineRun:
-    """Everything a processed log produced."""
-
-    results: list[StepResult] = field(default_factory=list)
-    #: The autopilot's own wind estimate at each result (None before the first WIND).
-    reference_wind: list[tuple[float, float, float] | None] = field(default_factory=list)
-    #: The ground velocity used for the reference synthetic airspeed at each result.
-    ground_velocity: list[tuple[float, float, float] | None] = field(default_factory=list)
-    log_start_rx_s: float | None = None
-    log_end_rx_s: float | None = None
-    tlog: TlogStats = field(default_factory=TlogStats)
-    decoder: Decoder | None = None
-    pipeline: Pipeline | None = None
-    #: the log was decoded in a worker process (the two-process path)
-    parallel: bool = False
-
-
-def iter_samples(
-    path: str | Path | bytes,
-    decoder: Decoder,
-    stats: TlogStats,
-    start_s: float | None = None,
-    end_s: float | None = None,
-) -> Iterator[tuple[float, S.Sample]]:
-    """(log-relative record time, sample) for every sample in [start_s, end_s].
-    ``stats`` is complete when the iteration ends."""
-    for batch in iter_sample_batches(path, decoder, stats, start_s, end_s):
-        for rel, samples in batch:
-            for s in samples:
-                yield rel, s
-
-
-def iter_sample_batches(
-    path: str | Path | bytes,
-    decoder: Decoder,
-    stats: TlogStats,
-    start_s: float | None = None,
-    end_s: float | None = None,
-) -> Iterator[list[tuple[float, list[S.Sample]]]]:
-    """:func:`iter_samples` in lists of (log-relative record time, the samples of one
-    message): the offline loops iterate over lists, as a generator step per sample
-    costs more than some of the work per sample. ``stats`` is complete when the
-    iteration ends (exhausted, or closed after ``end_s``)."""
-    wanted = decoder.wanted_ids
-    buf = path if isinstance(path, bytes | bytearray) else Path(path).read_bytes()
-    scanned = ScannedLog(buf, wanted)
-    used, exhausted = 0, False
-    t0 = 0.0
-    try:
-        for a, us_l, msgs, _ in scanned.chunks():
-            if a == 0:
-                t0 = us_l[0] * 1e-6
-            stop = False
-            batch, used = _decode_chunk(us_l, msgs, t0, decoder, start_s, end_s)
-            if used < len(msgs):
-                stop = True
-            used += a
-            yield batch
-            if stop:
-                return
-        exhausted = True
-    finally:
-        scanned.apply_stats(stats, used, exhausted)
-
-
-def _decode_chunk(us_l: list[int], msgs: list, t0: float, decoder: Decoder,
-                  start_s: float | None, end_s: float | None,
-                  ) -> tuple[list[tuple[float, list[S.Sample]]], int]:
-    """Decode one chunk of messages: (rel, samples) for each with samples in the
-    window, and how many records were taken (fewer than all: ``end_s`` reached; the
-    record past it counts, as in the record loop)."""
-    decode = decoder.decode
-    out = []
-    append = out.append
-    for j, msg in enumerate(msgs):
-        rx_s = us_l[j] * 1e-6
-        rel = rx_s - t0
-        if end_s is not None and rel > end_s:
-            return out, j + 1
-        samples = decode(msg, rx_s)
-        if samples and (start_s is None or rel >= start_s):
-            append((rel, samples))
-    return out, len(msgs)
-
-
-def process_tlog(
-    path: str | Path | bytes,
-    profile: Profile,
-    estimator: str | None = None,
-    start_s: float | None = None,
-    end_s: float | None = None,
-    on_result: Callable[[StepResult], None] | None = None,
-    keep_results: bool = True,
-    pipeline: Pipeline | MonitoredPipeline | None = None,
-    parallel: bool | None = None,
-    on_reference: Callable[[StepResult, S.Vec3 | None, S.Vec3 | None], None] | None = None,
-) -> OfflineRun:
-    """Run the pipeline over a tlog as fast as possible. ``on_result`` sees each step
-    as it is produced (monitors, CSV writers, progress) so a long log need not be kept
-    in memory (``keep_results=False``). ``on_reference``, if given, sees each step
-    after ``on_result`` with what ``keep_results`` would store beside it: the
-    autopilot's latest WIND (NED, None before the first) and the ground velocity of
-    the step's fix (None without one).
-
-    ``parallel``: None decides by the log's size; False keeps one process; True uses
-    the worker process wherever it can (``bytes`` input and pipelines of other types
-    than Pipeline and MonitoredPipeline always take the single-process path)."""
-    run = OfflineRun()
-    run.decoder = Decoder(profile.inputs)
-    run.pipeline = pipeline if pipeline is not None else Pipeline(profile, estimator)
-    sink = _ResultSink(run, on_result, keep_results, on_reference)
-    with _collector_paused():
-        if _use_worker(path, run.pipeline, parallel):
-            _process_parallel(Path(path), run, sink, start_s, end_s)
-        else:
-            _process_serial(path, run, sink, start_s, end_s)
-    return run
-
-
-@contextmanager
-def _collector_paused() -> Iterator[None]:
-    """Pause Python's cyclic garbage collector for the run. The offline loops make
-    millions of small objects (messages, samples, results) and no reference cycles;
-    the collector's passes over them and over a growing result list cost 5-20 % of
-    the run and free nothing. Reference counting still frees everything as usual."""
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if enabled:
-            gc.enable()
-
-
-class _ResultSink:
-    """Where each step result goes (callback, kept lists), for both paths."""
-
-    def __init__(self, run: OfflineRun, on_result: Callable[[StepResult], None] | None,
-                 keep: bool, on_reference: Callable[..., None] | None = None):
-        self.run = run
-        self.on_result = on_result
-        self.on_reference = on_reference
-        #: ``add`` must see every result (else the parallel path calls on_result alone)
-        self.full = keep or on_reference is not None
-        self.keep = keep
-        self.ref_wind: tuple[float, float, float] | None = None
-
-    def add(self, res: StepResult, last_velocity: S.VelocitySample | None) -> None:
-        if self.on_result is not None:
-            self.on_result(res)
-        if self.on_reference is not None:
-            self.on_reference(res, self.ref_wind,
-                              last_velocity.vel_ned_mps if last_velocity is not None else None)
-        if self.keep:
-            run = self.run
-            run.results.append(res)
-            run.reference_wind.append(self.ref_wind)
-            run.ground_velocity.append(
-                last_velocity.vel_ned_mps if last_velocity is not None else None)
-
-
-def _process_serial(path: str | Path | bytes, run: OfflineRun, sink: _ResultSink,
-                    start_s: float | None, end_s: float | None) -> None:
-    """Every sample through ``pipeline.feed`` in this process (the daemon's path)."""
-    pipe = run.pipeline
-    feed = pipe.feed
-    first = None
-    rel = 0.0
-    for batch in iter_sample_batches(path, run.decoder, run.tlog, start_s, end_s):
-        if not batch:
-            continue
-        if first is None:
-            rel, samples = batch[0]
-            first = samples[0].rx_s - rel
-        for _, samples in batch:
-            for s in samples:
-                if isinstance(s, S.ReferenceWindSample):
-                    sink.ref_wind = s.wind_ned_mps
-                    continue
-                res = feed(s)
-                if res is not None:
-                    sink.add(res, pipe.sync.last_velocity)
-        rel = batch[-1][0]
-    run.log_start_rx_s = first
-    run.log_end_rx_s = (first + rel) if first is not None else None
-
-
-# ---------------------------------------------------------------- the two-process path
-def _use_worker(path: str | Path | bytes, pipe: object, parallel: bool | None) -> bool:
+def use_worker(path: str | Path | bytes, pipe: object, parallel: bool | None) -> bool:
+    """Whether ``process_tlog`` takes this path (its ``parallel`` argument)."""
     if parallel is False or isinstance(path, bytes | bytearray):
         return False
     if type(pipe) not in (Pipeline, MonitoredPipeline) or "feed" in vars(pipe):
@@ -347,7 +153,7 @@ def _worker_main(conn, buf: bytes, decoder: Decoder, front: SampleFront,
         conn.close()
 
 
-def _process_parallel(path: Path, run: OfflineRun, sink: _ResultSink,
+def process_parallel(path: Path, run: OfflineRun, sink: ResultSink,
                       start_s: float | None, end_s: float | None) -> None:
     buf = path.read_bytes()  # here, so a missing file raises as on the other path
     prepare_scan(run.decoder.wanted_ids)  # once per process, inherited by its workers
@@ -363,7 +169,7 @@ def _process_parallel(path: Path, run: OfflineRun, sink: _ResultSink,
     except OSError:
         recv.close()
         send.close()
-        _process_serial(buf, run, sink, start_s, end_s)
+        process_serial(buf, run, sink, start_s, end_s)
         return
     send.close()
     run.parallel = True
@@ -401,7 +207,7 @@ def _widen(conn) -> None:
 
 
 def _consume(recv, pipe: Pipeline | MonitoredPipeline, filt: Pipeline,
-             sink: _ResultSink) -> tuple:
+             sink: ResultSink) -> tuple:
     """Replay the worker's events on the filter side until its final message."""
     monitored = isinstance(pipe, MonitoredPipeline)
     step = pipe.step
