@@ -6,53 +6,29 @@ On a detected sensor fault the disturbed measurements are excluded from the upda
 healthy again for its recovery period, re-admitted with the state covariance
 inflated so the filter accepts them. While a fault that degrades the synthetic
 estimate is active (and for a settle period after it), pitot verdicts are suspended
-so the pitot is not blamed for another sensor's fault.
+so the pitot is not blamed for another sensor's fault. Whether the IMU explains the
+GNSS fixes (their re-admission, the Table 4 isolation of a GNSS alarm) is
+``gnss_isolation``.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from synthair_companion.core import samples as S
-from synthair_companion.core.ekf import GRAVITY_MPS2
 from synthair_companion.core.frames import dcm_body_to_ned
 from synthair_companion.core.pipeline import Pipeline, StepResult, plausible
 from synthair_companion.core.synchroniser import StepInputs
 from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.criteria import Persistence
 from synthair_companion.monitors.events import KINDS, Event
+from synthair_companion.monitors.gnss_isolation import GnssIsolation
 from synthair_companion.monitors.pitot import PitotMonitor, SyntheticView
 from synthair_companion.monitors.sensors import AxisMonitor, GnssMonitor
 from synthair_companion.settings.profile import Profile
 
 _AXES = ("accel_x", "accel_y", "accel_z")
 _GNSS = ("gnss_n", "gnss_e", "gnss_d")
-#: A GNSS velocity change that the IMU cannot explain by more than this [m/s] between
-#: two fixes is inconsistent (used to re-admit a GNSS after a fault).
-GNSS_CONSISTENCY_MPS = 1.0
-
-
-def _norm3(a: float, b: float, c: float) -> float:
-    """``np.linalg.norm`` of a 3-vector as numpy computes it (sqrt of the BLAS dot),
-    without its argument handling."""
-    x = np.array((a, b, c))
-    return math.sqrt(x.dot(x))
-
-
-def _norm3_below(a: float, b: float, c: float, limit: float) -> bool:
-    """``_norm3(a, b, c) < limit``, the same answer on every machine, with numpy's
-    norm computed only near the threshold (this runs for every GNSS fix). The plain
-    sum of the three squares and the BLAS dot differ by a few ulps at most, so a sum
-    clear of limit^2 by a relative 1e-9 decides; NaN and infinities fall through."""
-    ss = a * a + b * b + c * c
-    lim2 = limit * limit
-    if ss < lim2 * (1.0 - 1e-9):
-        return True
-    if ss > lim2 * (1.0 + 1e-9):
-        return False
-    return _norm3(a, b, c) < limit
 
 
 class MonitoredPipeline:
@@ -72,19 +48,13 @@ class MonitoredPipeline:
         self._pending: list[Event] = []
         self._degraded_until = -math.inf
         self._gnss_consistent = Persistence(self.cfg.gnss.recovery_s)
-        self._gnss_prev: S.VelocitySample | None = None
-        #: velocity change the IMU explains since the last fix [m/s], NED
-        self._dv_imu = [0.0, 0.0, 0.0]
+        #: the fixes against the IMU (re-admission, Table 4 isolation)
+        self.gnss_isolation = GnssIsolation(self.cfg.gnss)
         self._axis_fault_kind: dict[int, str] = {}
-        self._gnss_sigma = 0.0
         self._rx_shift: float | None = None
         self._last_fix_t: float | None = None
         self._skew_bad = Persistence(0.5)
         self._skew_ok = Persistence(self.cfg.skew.recovery_s)
-        #: (time, NED velocity change the IMU cannot explain [m/s]) of each recent fix
-        self._gnss_unexplained: list[tuple[float, float, float, float]] = []
-        #: last step time a fused model axis's innovation exceeded model_jolt_sigma
-        self._model_jolt_t = -math.inf
         #: GNSS innovation alarms withheld because the IMU vouched for the GNSS while
         #: the force model had just jolted the estimate (health counter)
         self.gnss_alarms_withheld = 0
@@ -195,66 +165,19 @@ class MonitoredPipeline:
     def _velocity(self, s: S.VelocitySample) -> None:
         # Moving: the last trusted fix said so (a hovering vehicle legitimately
         # repeats 0 cm/s).
-        prev = self._gnss_prev
+        iso = self.gnss_isolation
+        prev = iso.prev
         moving = prev is not None and math.hypot(*prev.vel_ned_mps[:2]) >= (
             self.cfg.gnss.min_speed_for_frozen_mps)
         if self.state["gnss_fault"] and self.criteria.get("gnss_fault") == "frozen":
             moving = True
         frozen = self.gnss.velocity_sample(s.t_s, s.vel_ned_mps, moving)
-        if prev is not None:
-            # the fix-to-fix change the IMU cannot explain (numpy's norm where it decides)
-            (vn, ve, vd), (pn, pe, pd) = s.vel_ned_mps, prev.vel_ned_mps
-            dvi = self._dv_imu
-            dd = vd - pd
-            if not math.isfinite(dd):
-                dd = dvi[2] = 0.0
-            e0, e1, e2 = vn - pn - dvi[0], ve - pe - dvi[1], dd - dvi[2]
-            limit = self._gnss_consistency_limit()
-            consistent = _norm3_below(e0, e1, e2, limit) and not frozen
-            hist = self._gnss_unexplained
-            hist.append((s.t_s, e0, e1, e2))
-            w = self.cfg.gnss.isolation_window_s
-            while hist and hist[0][0] < s.t_s - w:
-                hist.pop(0)
-        else:
-            consistent = not frozen
-        self._gnss_prev = s
-        self._dv_imu = [0.0, 0.0, 0.0]
+        consistent = iso.fix(s, frozen)
         ok = self._gnss_consistent.update(s.t_s, consistent)
         if frozen and not self.state["gnss_fault"]:
             self._gnss_detect(s.t_s, "frozen", {"velocity_ned_mps": list(s.vel_ned_mps)})
         elif self.state["gnss_fault"] and ok:
             self._gnss_clear(s.t_s, s)
-
-    def _gnss_consistency_limit(self) -> float:
-        """Largest fix-to-fix velocity change the IMU may leave unexplained [m/s]: a
-        noisy IMU (the innovation sigma says how noisy) explains less."""
-        return max(GNSS_CONSISTENCY_MPS, 3.0 * self._gnss_sigma)
-
-    def _model_not_gnss(self, t_s: float) -> bool:
-        """Paper Table 4 isolation of a GNSS innovation alarm: a failed GNSS disturbs
-        the V^E innovations only, a force model that is wrong for a moment (a term
-        switching, an unmodelled lag) disturbs its specific-force innovation first and
-        then, through the state it drags, the V^E ones. The alarm is the model's, not
-        the GNSS's, when a fused model axis had an innovation above model_jolt_sigma
-        within isolation_window_s *and* the IMU explains every GNSS velocity change of
-        that window (the sum of the fixes' unexplained changes, |dv_GNSS - dv_IMU|,
-        below the re-admission limit): a GNSS that agrees with the inertial sensors
-        is not the sensor at fault. A zeroed fix is 10-20 m/s unexplained, a frozen
-        one in a turn grows by the turn's acceleration; both stay GNSS faults."""
-        c = self.cfg.gnss
-        if not c.imu_isolation or t_s - self._model_jolt_t > c.isolation_window_s:
-            return False
-        hist = self._gnss_unexplained
-        if not hist:
-            return False
-        limit = self._gnss_consistency_limit()
-        e0 = e1 = e2 = 0.0
-        for _, a, b, d in hist:
-            if not _norm3_below(a, b, d, limit):
-                return False  # one fix the IMU cannot explain: the GNSS jumped
-            e0, e1, e2 = e0 + a, e1 + b, e2 + d
-        return _norm3_below(e0, e1, e2, limit)
 
     def _gnss_detect(self, t_s: float, criterion: str, detail: dict) -> None:
         self.pipeline.exclude.add("gnss")
@@ -280,15 +203,9 @@ class MonitoredPipeline:
     def _step(self, res: StepResult) -> None:
         self._rx_shift = res.rx_s - res.t_s
         inp = res.inputs
+        iso = self.gnss_isolation
         if inp is not None and inp.attitude is not None:
-            # velocity change the IMU explains: (R_Eb a + g) dt, on floats (every step)
-            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self.pipeline.rotation(inp)
-            ax, ay, az = inp.accel
-            dt = res.dt_s
-            dv = self._dv_imu
-            dv[0] += (r00 * ax + r01 * ay + r02 * az) * dt
-            dv[1] += (r10 * ax + r11 * ay + r12 * az) * dt
-            dv[2] += (r20 * ax + r21 * ay + r22 * az + GRAVITY_MPS2) * dt
+            iso.imu_step(self.pipeline.rotation(inp), inp.accel, res.dt_s)
         inn = res.innovations
         g = [inn[k] for k in _GNSS if k in inn]
         if res.gnss_gated:
@@ -296,17 +213,17 @@ class MonitoredPipeline:
             # before the pitot is judged against it.
             self._degraded_until = max(self._degraded_until, res.t_s + 1.0)
         if g:
-            self._gnss_sigma = math.sqrt(sum(sv for _, sv in g))
+            iso.sigma = math.sqrt(sum(sv for _, sv in g))
         running_for = res.t_s - (self.pipeline.started_t_s or res.t_s)
         # A filter that has just started (takeoff) has large innovations while it
         # converges: like the pitot, the GNSS is judged after min_filter_time_s.
         if g and not self.state["gnss_fault"] and running_for >= self.cfg.min_filter_time_s:
             norm = math.sqrt(sum(y * y for y, _ in g))
-            sigma = self._gnss_sigma
+            sigma = iso.sigma
             interval = res.t_s - self._last_fix_t if self._last_fix_t is not None else 0.0
             self._last_fix_t = res.t_s
             fired, _ = self.gnss.innovation(res.t_s, norm, sigma, interval)
-            if fired and self._model_not_gnss(res.t_s):
+            if fired and iso.model_not_gnss(res.t_s):
                 self.gnss_alarms_withheld += 1
                 fired = None
             if fired:
@@ -316,12 +233,7 @@ class MonitoredPipeline:
         if self.pipeline.model is not None:  # else no model-axis innovations
             self._model_axes(res)
             if self.cfg.gnss.imu_isolation:
-                k = self.cfg.gnss.model_jolt_sigma
-                for name in _AXES:
-                    y_s = inn.get(name)
-                    if (y_s is not None and name in res.used
-                            and y_s[0] * y_s[0] > k * k * y_s[1]):
-                        self._model_jolt_t = res.t_s
+                iso.model_step(res.t_s, inn, res.used, _AXES)
         self._skew(res)
         flying = res.airspeed_mps >= self.cfg.pitot.min_airspeed_mps
         for ev in self.pitot.check_timeout(res.t_s, flying):

@@ -133,18 +133,18 @@ def test_detector_state_layout_is_complete():
 def test_norm_threshold_shortcut_answers_as_numpy():
     """The GNSS consistency check compares numpy's norm with a limit; the shortcut
     decides from the plain sum of squares away from the threshold, numpy near it."""
-    from synthair_companion.monitors.runner import _norm3, _norm3_below
+    from synthair_companion.monitors.gnss_isolation import norm3, norm3_below
 
     rng = np.random.default_rng(4)
     cases = [tuple(v) + (lim,) for v, lim in zip(rng.normal(0, 2, (20000, 3)),
                                                   rng.uniform(1.0, 6.0, 20000), strict=True)]
     for a, b, c in rng.normal(0, 2, (2000, 3)).tolist():  # on the threshold itself
-        cases.append((a, b, c, _norm3(a, b, c)))
-        cases.append((a, b, c, math.nextafter(_norm3(a, b, c), math.inf)))
+        cases.append((a, b, c, norm3(a, b, c)))
+        cases.append((a, b, c, math.nextafter(norm3(a, b, c), math.inf)))
     cases += [(math.nan, 0.0, 0.0, 1.0), (math.inf, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0, math.inf),
               (1e-300, 0.0, 0.0, 1.0), (3.0, 4.0, 0.0, 5.0), (0.0, 0.0, 0.0, math.nan)]
     for a, b, c, lim in cases:
-        assert _norm3_below(a, b, c, lim) == (_norm3(a, b, c) < lim), (a, b, c, lim)
+        assert norm3_below(a, b, c, lim) == (norm3(a, b, c) < lim), (a, b, c, lim)
 
 
 def _glr_by_definition(t_abs, d, w, min_duration_s, sigma):

@@ -1,4 +1,4 @@
-"""GNSS innovation alarms isolated by paper Table 4 (monitors/runner._model_not_gnss).
+"""GNSS innovation alarms isolated by paper Table 4 (monitors/gnss_isolation.py).
 
 On the simulated ``vsqp-transition`` flight, seed 1, the nominal force model meets the
 perturbed truth badly as the wing reaches 90 deg: the hover rotors spin down through

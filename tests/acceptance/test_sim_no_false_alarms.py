@@ -40,7 +40,7 @@ The VSQP transition flight, seed 1, raised a GNSS alarm at 76.4 s: the nominal f
 model steps the estimate as the wing reaches 90 deg and the hover rotors stop (the
 truth's perturbed coefficients and lagged thrust against the nominal model), a GNSS
 innovation of 2.6 m/s against a sigma of 0.4 m/s on a healthy GNSS. Paper Table 4
-isolation now puts it down to the model (monitors/runner._model_not_gnss,
+isolation now puts it down to the model (monitors/gnss_isolation.py,
 tests/test_gnss_isolation.py).
 """
 
