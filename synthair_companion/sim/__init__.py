@@ -6,16 +6,12 @@ CSVs or a live MAVLink stream (issue 4).
 
 See ``engine`` (dynamics), ``vehicles`` (truth vs nominal force model), ``atmosphere``
 (wind, Dryden turbulence), ``sensors``, ``telemetry`` (ArduPilot message set),
-``scenarios`` (guidance legs), ``faults_adapter`` and ``live``.
+``scenarios`` (the flights), ``legs`` and ``fw_legs`` (their guidance legs),
+``faults_adapter`` and ``live``.
 """
 
-from synthair_companion.sim.engine import (
-    RECORD_COLUMNS,
-    TRUTH_COLUMNS,
-    SimConfig,
-    Simulation,
-    record_array,
-)
+from synthair_companion.sim.config import TRUTH_COLUMNS, SimConfig
+from synthair_companion.sim.engine import RECORD_COLUMNS, Simulation, record_array
 from synthair_companion.sim.scenarios import PROFILE_OF, SCENARIOS, build_scenario
 from synthair_companion.sim.writer import SimSummary, simulate_to_files
 
