@@ -60,7 +60,7 @@ class SampleFront:
 
     It reads nothing of the filter or the monitors, so what it returns is a function
     of the sample stream alone: the offline edge may run it in another process than
-    the filter (``offline.py``) and get the same steps.
+    the filter (``offline/parallel.py``) and get the same steps.
     """
 
     def __init__(self, profile: Profile):

@@ -260,9 +260,9 @@ class GnssSection(_Strict):
     frozen_time_s: Pos = 0.5
     min_speed_for_frozen_mps: NonNeg = 3.0
     recovery_s: Pos = 5.0
-    #: Table 4 isolation (runner._model_not_gnss): an innovation alarm is withheld when
-    #: a fused model axis's innovation exceeded model_jolt_sigma within
-    #: isolation_window_s and the IMU explains the GNSS velocity over that window.
+    #: Table 4 isolation (gnss_isolation.GnssIsolation.model_not_gnss): an innovation
+    #: alarm is withheld when a fused model axis's innovation exceeded model_jolt_sigma
+    #: within isolation_window_s and the IMU explains the GNSS velocity over that window.
     imu_isolation: bool = True
     #: [s] from the model's jolt to the GNSS alarm it causes: the drag, the next fixes
     #: (5-10 Hz), the 5 Hz low-pass and the 0.08 s persistence; 0.45 s on the simulated
