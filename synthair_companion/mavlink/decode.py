@@ -5,8 +5,9 @@ hPa -> Pa, cdegC -> K, cdeg -> rad, mm -> m.
 
 Time base: samples are stamped with the autopilot's own clock (time_boot_ms /
 time_usec) shifted onto the epoch by the offset of the first timed message, and kept
-until the autopilot reboots (its clock goes back). Messages without a time field take
-the latest autopilot time seen. The record (arrival) time is kept as ``rx_s``.
+until the autopilot reboots (its clock goes back: ``timebase.is_reboot``, the
+session's rule too). Messages without a time field take the latest autopilot time
+seen. The record (arrival) time is kept as ``rx_s``.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from synthair_companion.core import samples as S
 from synthair_companion.core.airdata import eas2tas, pitot_eas
 from synthair_companion.mavlink.dialect import mavlink
 from synthair_companion.mavlink.fastdecode import TupleMessage
+from synthair_companion.mavlink.timebase import is_reboot
 from synthair_companion.settings.profile import ChannelSource, InputsSection
 
 G0 = 9.80665
@@ -26,8 +28,6 @@ MG_TO_MPS2 = G0 / 1000.0
 #: MAV_AUTOPILOT_INVALID: heartbeats from GCSs, companions and peripherals.
 _AUTOPILOT_INVALID = mavlink.MAV_AUTOPILOT_INVALID
 _MAV_TYPE_GCS = mavlink.MAV_TYPE_GCS
-#: A clock step back larger than this [s] is a reboot of the autopilot.
-_REBOOT_STEP_S = 1.0
 #: EXTENDED_SYS_STATE.landed_state: 1 on ground, 2 in air, 3 takeoff, 4 landing.
 _LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
 #: Plausibility limits of the decoded inputs (see the handlers).
@@ -202,7 +202,7 @@ class Decoder:
     def _clock(self, boot_s: float, rx_s: float) -> float:
         if self._offset_s is None:
             self._offset_s = rx_s - boot_s
-        elif self._last_boot_s is not None and boot_s < self._last_boot_s - _REBOOT_STEP_S:
+        elif is_reboot(self._last_boot_s, boot_s):
             self.stats.reboots += 1
             self._offset_s = rx_s - boot_s
         self._last_boot_s = boot_s

@@ -26,10 +26,11 @@ Rules, each with its source:
   ``_HEARTBEAT_TIMEOUT_S``, three missed 1 Hz heartbeats). A HEARTBEAT after a loss
   brings it back, and the streams are requested again (it may have restarted).
 - It *rebooted* when its boot clock (``time_boot_ms``, or ``time_usec`` of the IMU
-  messages) goes back by more than :data:`REBOOT_STEP_S`: the rates we set are gone
-  with the reboot, so they are requested again. The boot clock is read from the
-  messages the decoder takes its time base from (:data:`BOOT_CLOCK_FIELDS`), so the
-  two agree on when a reboot happened.
+  messages) goes back by more than
+  :data:`~synthair_companion.mavlink.timebase.REBOOT_STEP_S`: the rates we set are
+  gone with the reboot, so they are requested again. The rule and the messages the
+  boot clock is read from are the decoder's (:mod:`synthair_companion.mavlink.timebase`),
+  so the two agree on when a reboot happened.
 - Streams are requested with MAV_CMD_SET_MESSAGE_INTERVAL, one COMMAND_LONG per
   message (https://mavlink.io/en/services/message_interval.html). A COMMAND_ACK does
   not say which message it answers, so accepted ACKs are counted. A refusal, or no
@@ -51,6 +52,7 @@ from typing import Any
 
 from synthair_companion.mavlink.dialect import mavlink
 from synthair_companion.mavlink.encode import MAV_STATE_STANDBY, OutputEncoder
+from synthair_companion.mavlink.timebase import BOOT_CLOCK_FIELDS, is_reboot
 
 # --- defaults, each with its source ------------------------------------------------
 
@@ -73,21 +75,6 @@ WINDOW_S = 5.0
 SETTLE_S = 3.0
 #: Streams are not judged while the autopilot has been silent this long [s].
 STREAM_CHECK_SILENCE_S = 0.5
-#: The autopilot's boot clock going back by more than this [s] is a reboot (the
-#: decoder's rule for its time base, mavlink/decode.py ``_REBOOT_STEP_S``).
-REBOOT_STEP_S = 1.0
-
-#: Messages whose time field is the autopilot's boot clock, and that field's unit [s]
-#: (the messages mavlink/decode.py takes its time base from).
-BOOT_CLOCK_FIELDS: dict[str, tuple[str, float]] = {
-    **{n: ("time_boot_ms", 1e-3) for n in (
-        "SYSTEM_TIME", "ATTITUDE", "ATTITUDE_QUATERNION", "SCALED_IMU", "SCALED_IMU2",
-        "SCALED_IMU3", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "SCALED_PRESSURE",
-        "SCALED_PRESSURE2")},
-    "HIGHRES_IMU": ("time_usec", 1e-6),
-    "RAW_IMU": ("time_usec", 1e-6),
-}
-
 MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
 MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 _MAV_AUTOPILOT_INVALID = mavlink.MAV_AUTOPILOT_INVALID
@@ -351,7 +338,7 @@ class Session:
     def _boot_clock(self, boot_s: float, now: float, out: list[Action]) -> None:
         last = self._last_boot_s
         self._last_boot_s = boot_s
-        if last is None or boot_s >= last - REBOOT_STEP_S:
+        if not is_reboot(last, boot_s):
             return
         ap = self.autopilot
         assert ap is not None
@@ -433,13 +420,11 @@ class Session:
 
 __all__ = [
     "ACK_TIMEOUT_S",
-    "BOOT_CLOCK_FIELDS",
     "DATA_STREAM_OF",
     "HEARTBEAT_HZ",
     "HEARTBEAT_TIMEOUT_S",
     "MIN_FRACTION",
     "NOTICE",
-    "REBOOT_STEP_S",
     "SETTLE_S",
     "WINDOW_S",
     "Action",
