@@ -32,9 +32,11 @@ Rules, each with its source:
   boot clock is read from are the decoder's (:mod:`synthair_companion.mavlink.timebase`),
   so the two agree on when a reboot happened.
 - Streams are requested with MAV_CMD_SET_MESSAGE_INTERVAL, one COMMAND_LONG per
-  message (https://mavlink.io/en/services/message_interval.html). A COMMAND_ACK does
-  not say which message it answers, so accepted ACKs are counted. A refusal, or no
-  ACK for every request within ``ack_timeout_s``, falls back to the deprecated
+  message (https://mavlink.io/en/services/message_interval.html). Only a COMMAND_ACK
+  addressed to us counts (``target_system``/``target_component``, 0 included:
+  :meth:`Session._ack_is_ours`), as the autopilot acks another GCS's commands too. An
+  ACK does not say which message it answers, so accepted ACKs are counted. A refusal,
+  or no ACK for every request within ``ack_timeout_s``, falls back to the deprecated
   REQUEST_DATA_STREAM by ArduPilot stream group (:data:`DATA_STREAM_OF`), once per
   request.
 - A requested stream that arrives below ``min_fraction`` of its rate over
@@ -51,7 +53,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from synthair_companion.mavlink.dialect import mavlink
-from synthair_companion.mavlink.encode import MAV_STATE_STANDBY, OutputEncoder
+from synthair_companion.mavlink.encode import (
+    MAV_COMP_ID_ONBOARD_COMPUTER,
+    MAV_STATE_STANDBY,
+    OutputEncoder,
+)
 from synthair_companion.mavlink.timebase import BOOT_CLOCK_FIELDS, is_reboot
 
 # --- defaults, each with its source ------------------------------------------------
@@ -370,8 +376,20 @@ class Session:
         out.append(LogLine(f"requested streams from system {ap.system_id}: " + ", ".join(
             f"{n} {r:g} Hz" for n, r in cfg.rates_hz.items())))
 
+    def _ack_is_ours(self, m: Any) -> bool:
+        """Whether a COMMAND_ACK answers our command. common.xml COMMAND_ACK:
+        ``target_system`` "System ID of the target recipient. This is the ID of the
+        system that sent the command for which this COMMAND_ACK is an acknowledgement",
+        ``target_component`` likewise for the component. We send as the autopilot's
+        system id and MAV_COMP_ID_ONBOARD_COMPUTER (encode.py). 0 is taken as ours: the
+        two are MAVLink 2 extension fields, 0 when the sender's dialect predates them."""
+        ap = self.autopilot
+        assert ap is not None
+        return (m.target_system in (0, ap.system_id)
+                and m.target_component in (0, MAV_COMP_ID_ONBOARD_COMPUTER))
+
     def _command_ack(self, m: Any, out: list[Action]) -> None:
-        if m.command != MAV_CMD_SET_MESSAGE_INTERVAL:
+        if m.command != MAV_CMD_SET_MESSAGE_INTERVAL or not self._ack_is_ours(m):
             return
         if m.result == MAV_RESULT_ACCEPTED and self._ack_pending:
             self._acked.add(self._ack_pending.pop())

@@ -50,8 +50,12 @@ def heartbeat(sysid: int = 1, compid: int = 1, *, mav_type: int = FIXED_WING,
                                                                     4, 3))
 
 
-def ack(result: int, command: int = 511, sysid: int = 1, compid: int = 1):
-    return frame(sysid, compid, mavlink.MAVLink_command_ack_message(command, result))
+def ack(result: int, command: int = 511, sysid: int = 1, compid: int = 1,
+        target: tuple[int, int] = (0, 0)):
+    """A COMMAND_ACK from (sysid, compid) to ``target`` (system, component); (0, 0):
+    the extension fields left out, as by a sender whose dialect predates them."""
+    return frame(sysid, compid, mavlink.MAVLink_command_ack_message(command, result, 0, 0,
+                                                                     *target))
 
 
 def attitude(boot_ms: int, sysid: int = 1, compid: int = 1):
@@ -173,6 +177,25 @@ def test_no_ack_in_time_falls_back_and_other_commands_acks_do_not_count():
     assert fb.reason == "no COMMAND_ACK within 1.5 s"
     assert len(sent(out, "request_data_stream")) == 3
     assert not of(s.tick(T0 + 1.6), StreamsFallback)
+
+
+def test_only_acks_addressed_to_us_count():
+    # we speak as the autopilot's system (1) and component 191: another GCS's ACKs
+    # (system 255, or our system with another component) neither accept nor refuse
+    s = found()
+    for target in ((255, 190), (1, 190), (255, 191)):
+        assert s.receive(ack(mavlink.MAV_RESULT_ACCEPTED, target=target), T0 + 0.1) == []
+        assert s.receive(ack(mavlink.MAV_RESULT_DENIED, target=target), T0 + 0.1) == []
+    s.receive(attitude(1000), T0 + 1.4)
+    assert of(s.tick(T0 + 1.5), StreamsFallback)  # no ACK of ours: the timeout's
+    s = found()
+    for target in ((1, 191), (0, 191), (1, 0)):
+        assert s.receive(ack(mavlink.MAV_RESULT_ACCEPTED, target=target), T0 + 0.2) == []
+    s.receive(attitude(2000), T0 + 1.9)
+    assert not of(s.tick(T0 + 2.0), StreamsFallback)
+    s = found()
+    assert of(s.receive(ack(mavlink.MAV_RESULT_DENIED, target=(1, 191)), T0 + 0.2),
+              StreamsFallback)
 
 
 def test_no_requests_when_disabled():
