@@ -20,11 +20,9 @@ from __future__ import annotations
 import struct
 from dataclasses import asdict, dataclass
 
-from synthair_companion.mavlink.dialect import MAGIC_V1, MAGIC_V2, mavlink, new_parser
+from synthair_companion.mavlink.dialect import mavlink, new_parser
+from synthair_companion.mavlink.frame import IFLAG_SIGNED, MAGIC_V1, MAGIC_V2, frame_len
 from synthair_companion.mavlink.signing import SigningConfig, signing_timestamp
-
-#: incompat_flags bits we understand: MAVLINK_IFLAG_SIGNED.
-_IFLAG_SIGNED = 0x01
 
 
 @dataclass
@@ -112,23 +110,18 @@ class FrameParser:
                 self._bad()
                 pos = nxt
                 continue
-            if n - pos < 3:
+            flen = frame_len(buf, pos, n)
+            if flen < 0:  # the rest of the header or of the frame is still to come
                 break
-            if c == MAGIC_V2:
-                iflags = buf[pos + 2]
-                flen = buf[pos + 1] + 12 + (13 if iflags & _IFLAG_SIGNED else 0)
-            else:
-                iflags = 0
-                flen = buf[pos + 1] + 8
-            if n - pos < flen:
-                break
-            if iflags & ~_IFLAG_SIGNED:
+            # incompat_flags we understand: signed only
+            iflags = buf[pos + 2] if c == MAGIC_V2 else 0
+            if iflags & ~IFLAG_SIGNED:
                 stats.skipped_bytes += 1
                 self._bad()
                 pos += 1
                 continue
             raw = bytes(buf[pos : pos + flen])
-            self._cur_signed = bool(iflags & _IFLAG_SIGNED)
+            self._cur_signed = bool(iflags & IFLAG_SIGNED)
             try:
                 msg = mav.decode(bytearray(raw))
             except mavlink.MAVError as exc:
