@@ -1,13 +1,16 @@
 """MAVLink messages -> typed samples in SI units (body FRD, NED).
 
-Units are converted here and nowhere else: mG -> m/s^2, mrad/s -> rad/s, cm/s -> m/s,
-hPa -> Pa, cdegC -> K, cdeg -> rad, mm -> m.
+Units are converted in the decoder and nowhere else: mG -> m/s^2, mrad/s -> rad/s,
+cm/s -> m/s, hPa -> Pa, cdegC -> K, cdeg -> rad, mm -> m. :class:`Decoder` is the entry
+point: it keeps to one autopilot, dispatches by message type, chooses between the
+sources of an input (failover) and converts the attitude, IMU, velocity, altitude,
+landed-state and wind messages itself; two parts keep their own state, the pitot
+(:mod:`synthair_companion.mavlink.pitot`: pitot ratio, EAS -> TAS) and the RPM and
+skew channels (:mod:`synthair_companion.mavlink.channels`).
 
-Time base: samples are stamped with the autopilot's own clock (time_boot_ms /
-time_usec) shifted onto the epoch by the offset of the first timed message, and kept
-until the autopilot reboots (its clock goes back: ``timebase.is_reboot``, the
-session's rule too). Messages without a time field take the latest autopilot time
-seen. The record (arrival) time is kept as ``rx_s``.
+Time base (:class:`~synthair_companion.mavlink.timebase.TimeBase`): samples are
+stamped with the autopilot's own clock shifted onto the epoch, restarted when it
+reboots (the session's rule too). The record (arrival) time is kept as ``rx_s``.
 """
 
 from __future__ import annotations
@@ -16,11 +19,12 @@ import math
 from dataclasses import dataclass, field
 
 from synthair_companion.core import samples as S
-from synthair_companion.core.airdata import eas2tas, pitot_eas
+from synthair_companion.mavlink.channels import ChannelDecoder
 from synthair_companion.mavlink.dialect import mavlink
 from synthair_companion.mavlink.fastdecode import TupleMessage
-from synthair_companion.mavlink.timebase import is_reboot
-from synthair_companion.settings.profile import ChannelSource, InputsSection
+from synthair_companion.mavlink.pitot import PitotDecoder
+from synthair_companion.mavlink.timebase import TimeBase
+from synthair_companion.settings.profile import InputsSection
 
 G0 = 9.80665
 MG_TO_MPS2 = G0 / 1000.0
@@ -34,27 +38,16 @@ _LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
 _MAX_ACCEL = 16 * G0
 _MAX_GYRO = 35.0
 _MAX_VEL = 150.0
-_ESC_BASE = {"ESC_TELEMETRY_1_TO_4": 0, "ESC_TELEMETRY_5_TO_8": 4}
-_SERVO_FIELDS = tuple(f"servo{i}_raw" for i in range(1, 17))
 isfinite = math.isfinite
 
 
 @dataclass
 class DecodeStats:
     rejected: dict[str, int] = field(default_factory=dict)
-    reboots: int = 0
     foreign_system: int = 0
 
     def reject(self, why: str) -> None:
         self.rejected[why] = self.rejected.get(why, 0) + 1
-
-
-def _finite(*xs: float) -> bool:
-    isfinite = math.isfinite
-    for x in xs:
-        if not isfinite(x):
-            return False
-    return True
 
 
 #: Every message type a decoder can read.
@@ -106,18 +99,10 @@ class Decoder:
         self.wanted_ids = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in self.types)
         self.system_id = system_id
         self.stats = DecodeStats()
-        self._offset_s: float | None = None
-        self._last_boot_s: float | None = None
-        self._last_t: float | None = None
+        self._time = TimeBase()
         self._last_seen: dict[str, float] = {}
-        self._ratio = inputs.pitot_ratio
-        self._ratio_from_autocal = False
-        self._eas2tas: float | None = None
-        self._eas2tas_t = -math.inf
-        self._static_pa: float | None = None
-        self._esc_rpm: dict[int, float] = {}
-        self._servo: dict[int, float] = {}
-        self._groups_cache: dict[str, list] = {}
+        self._pitot = PitotDecoder(inputs, self._time, self._use, self.stats.reject)
+        self._channels = ChannelDecoder(inputs, self._time, self._use, self.stats.reject)
         self._bind()
 
     def __getstate__(self) -> dict:
@@ -132,6 +117,7 @@ class Decoder:
         self._bind()
 
     def _bind(self) -> None:
+        pitot, channels = self._pitot, self._channels
         handlers = {
             "HEARTBEAT": self._heartbeat,
             "ATTITUDE": self._attitude,
@@ -144,19 +130,19 @@ class Decoder:
             "GLOBAL_POSITION_INT": self._global_pos,
             "LOCAL_POSITION_NED": self._local_pos,
             "GPS_RAW_INT": self._gps_raw,
-            "SCALED_PRESSURE": self._scaled_pressure,
-            "SCALED_PRESSURE2": self._scaled_pressure,
-            "AIRSPEED": self._airspeed,
+            "SCALED_PRESSURE": pitot.scaled_pressure,
+            "SCALED_PRESSURE2": pitot.scaled_pressure,
+            "AIRSPEED": pitot.airspeed,
             "VFR_HUD": self._vfr_hud,
-            "AIRSPEED_AUTOCAL": self._autocal,
-            "PARAM_VALUE": self._param,
-            "ESC_TELEMETRY_1_TO_4": self._esc,
-            "ESC_TELEMETRY_5_TO_8": self._esc,
-            "ESC_TELEMETRY_9_TO_12": self._esc,
-            "RPM": self._rpm,
-            "RAW_RPM": self._raw_rpm,
-            "SERVO_OUTPUT_RAW": self._servo_raw,
-            "NAMED_VALUE_FLOAT": self._named_float,
+            "AIRSPEED_AUTOCAL": pitot.autocal,
+            "PARAM_VALUE": pitot.param,
+            "ESC_TELEMETRY_1_TO_4": channels.esc,
+            "ESC_TELEMETRY_5_TO_8": channels.esc,
+            "ESC_TELEMETRY_9_TO_12": channels.esc,
+            "RPM": channels.rpm,
+            "RAW_RPM": channels.raw_rpm,
+            "SERVO_OUTPUT_RAW": channels.servo_raw,
+            "NAMED_VALUE_FLOAT": channels.named_float,
             "EXTENDED_SYS_STATE": self._ext_sys_state,
             "WIND": self._wind,
             "SYSTEM_TIME": self._system_time,
@@ -198,25 +184,20 @@ class Decoder:
             self.stats.reject(f"{mtype}: malformed")
             return []
 
-    # ------------------------------------------------------------------ time base
-    def _clock(self, boot_s: float, rx_s: float) -> float:
-        if self._offset_s is None:
-            self._offset_s = rx_s - boot_s
-        elif is_reboot(self._last_boot_s, boot_s):
-            self.stats.reboots += 1
-            self._offset_s = rx_s - boot_s
-        self._last_boot_s = boot_s
-        t = boot_s + self._offset_s
-        self._last_t = t
-        return t
-
-    def _now(self, rx_s: float) -> float:
-        """Time for messages without a time field."""
-        return self._last_t if self._last_t is not None else rx_s
-
+    # ------------------------------------------------------------------ state
     @property
     def time_offset_s(self) -> float | None:
-        return self._offset_s
+        """Epoch minus the autopilot's boot clock [s] (None before a timed message)."""
+        return self._time.offset_s
+
+    def eas2tas_at(self, t: float) -> float:
+        """The EAS -> TAS factor in force at ``t``: the autopilot's (AIRSPEED_AUTOCAL,
+        30 s), else ISA from the static pressure, else 1."""
+        return self._pitot.eas2tas_at(t)
+
+    @property
+    def pitot_ratio(self) -> float:
+        return self._pitot.ratio
 
     def _use(self, kind: str, priority: list[str], mtype: str, t: float) -> bool:
         """Failover between sources of the same input (see InputsSection)."""
@@ -246,11 +227,11 @@ class Decoder:
         return []
 
     def _system_time(self, m, rx_s):
-        self._clock(m.time_boot_ms * 1e-3, rx_s)
+        self._time.stamp(m.time_boot_ms * 1e-3, rx_s)
         return []
 
     def _attitude(self, m, rx_s):
-        t = self._clock(m.time_boot_ms * 1e-3, rx_s)
+        t = self._time.stamp(m.time_boot_ms * 1e-3, rx_s)
         if not self._use("attitude", self.inputs.attitude, "ATTITUDE", t):
             return []
         roll, pitch, yaw = m.roll, m.pitch, m.yaw
@@ -260,7 +241,7 @@ class Decoder:
         return [S.AttitudeSample(t, rx_s, roll, pitch, yaw, "ATTITUDE")]
 
     def _attitude_q(self, m, rx_s):
-        t = self._clock(m.time_boot_ms * 1e-3, rx_s)
+        t = self._time.stamp(m.time_boot_ms * 1e-3, rx_s)
         if not self._use("attitude", self.inputs.attitude, "ATTITUDE_QUATERNION", t):
             return []
         qw, qx, qy, qz = m.q1, m.q2, m.q3, m.q4
@@ -291,20 +272,15 @@ class Decoder:
         return [S.ImuSample(t, rx_s, acc, gyr, mtype)]
 
     def _highres_imu(self, m, rx_s):
-        t = self._clock(m.time_usec * 1e-6, rx_s)
+        t = self._time.stamp(m.time_usec * 1e-6, rx_s)
         out = self._imu(
             "HIGHRES_IMU", t, rx_s, (m.xacc, m.yacc, m.zacc), (m.xgyro, m.ygyro, m.zgyro)
         )
-        # PX4 reports the pitot differential pressure here [hPa].
-        if "HIGHRES_IMU" in self.inputs.pitot and _finite(m.diff_pressure, m.abs_pressure):
-            if m.abs_pressure > 0:
-                self._static_pa = m.abs_pressure * 100.0
-            if self._use("pitot", self.inputs.pitot, "HIGHRES_IMU", t):
-                out += self._pitot_from_dp(t, rx_s, m.diff_pressure * 100.0, "HIGHRES_IMU")
+        out += self._pitot.highres_imu(m, t, rx_s)  # PX4's pitot
         return out
 
     def _scaled_imu(self, m, rx_s):
-        t = self._clock(m.time_boot_ms * 1e-3, rx_s)
+        t = self._time.stamp(m.time_boot_ms * 1e-3, rx_s)
         return self._imu(
             m.get_type(), t, rx_s,
             (m.xacc * MG_TO_MPS2, m.yacc * MG_TO_MPS2, m.zacc * MG_TO_MPS2),
@@ -313,7 +289,7 @@ class Decoder:
 
     def _raw_imu(self, m, rx_s):
         # ArduPilot scales RAW_IMU like SCALED_IMU (mG, mrad/s) -- integration_notes.md.
-        t = self._clock(m.time_usec * 1e-6, rx_s)
+        t = self._time.stamp(m.time_usec * 1e-6, rx_s)
         return self._imu(
             "RAW_IMU", t, rx_s,
             (m.xacc * MG_TO_MPS2, m.yacc * MG_TO_MPS2, m.zacc * MG_TO_MPS2),
@@ -331,7 +307,7 @@ class Decoder:
         return [S.VelocitySample(t, rx_s, vel, mtype, acc)]
 
     def _global_pos(self, m, rx_s):
-        t = self._clock(m.time_boot_ms * 1e-3, rx_s)
+        t = self._time.stamp(m.time_boot_ms * 1e-3, rx_s)
         out: list[S.Sample] = [S.AltitudeSample(t, rx_s, m.alt * 1e-3, m.relative_alt * 1e-3,
                                                 "GLOBAL_POSITION_INT")]
         return out + self._velocity(
@@ -339,11 +315,11 @@ class Decoder:
         )
 
     def _local_pos(self, m, rx_s):
-        t = self._clock(m.time_boot_ms * 1e-3, rx_s)
+        t = self._time.stamp(m.time_boot_ms * 1e-3, rx_s)
         return self._velocity("LOCAL_POSITION_NED", t, rx_s, (m.vx, m.vy, m.vz))
 
     def _gps_raw(self, m, rx_s):
-        t = self._now(rx_s)
+        t = self._time.now(rx_s)
         # GPS_RAW_INT has ground speed and course only: no vertical velocity, so it
         # cannot stand in for a 3-axis velocity source. It is used only when it is
         # the sole source, with vertical velocity taken as unknown (NaN is never
@@ -359,205 +335,23 @@ class Decoder:
         return [S.VelocitySample(t, rx_s, (spd * math.cos(cog), spd * math.sin(cog), math.nan),
                                  "GPS_RAW_INT", acc)]
 
-    # -- pitot --------------------------------------------------------------------
-    def eas2tas_at(self, t: float) -> float:
-        """The EAS -> TAS factor in force at ``t``: the autopilot's (AIRSPEED_AUTOCAL,
-        30 s), else ISA from the static pressure, else 1."""
-        return self._current_eas2tas(t)
-
-    def _current_eas2tas(self, t: float) -> float:
-        if self._eas2tas is not None and t - self._eas2tas_t < 30.0:
-            return self._eas2tas
-        if self._static_pa is not None and self._static_pa > 1000.0:
-            return eas2tas(self._static_pa)
-        return 1.0
-
-    def _pitot_from_dp(self, t, rx_s, dp_pa, src):
-        if not isfinite(dp_pa) or abs(dp_pa) > 20_000.0:
-            self.stats.reject(f"{src}: invalid differential pressure")
-            return []
-        eas = pitot_eas(dp_pa, self._ratio)
-        return [S.PitotSample(t, rx_s, eas * self._current_eas2tas(t), eas, src)]
-
-    def _scaled_pressure(self, m, rx_s):
-        t = self._clock(m.time_boot_ms * 1e-3, rx_s)
-        mtype = m.get_type()
-        out: list[S.Sample] = []
-        if isfinite(m.press_abs) and m.press_abs > 10.0:
-            self._static_pa = m.press_abs * 100.0
-            out.append(S.AirSample(t, rx_s, self._static_pa, None, mtype))
-        if self._use("pitot", self.inputs.pitot, mtype, t):
-            out += self._pitot_from_dp(t, rx_s, m.press_diff * 100.0, mtype)
-        return out
-
-    def _reported_airspeed(self, t, rx_s, value, src):
-        if not isfinite(value) or not 0.0 <= value < 150.0:
-            self.stats.reject(f"{src}: invalid airspeed")
-            return []
-        k = self._current_eas2tas(t)
-        if self.inputs.reported_airspeed_is_eas:
-            return [S.PitotSample(t, rx_s, value * k, value, src)]
-        return [S.PitotSample(t, rx_s, value, value / k, src)]
-
-    def _airspeed(self, m, rx_s):
-        if m.id != self.inputs.pitot_airspeed_id:  # another sensor: not the pitot
-            return []
-        t = self._now(rx_s)
-        if not self._use("pitot", self.inputs.pitot, "AIRSPEED", t):
-            return []
-        return self._reported_airspeed(t, rx_s, m.airspeed, "AIRSPEED")
-
     def _vfr_hud(self, m, rx_s):
-        t = self._now(rx_s)
-        out: list[S.Sample] = []
-        for group, src, prio, key, _ in self._groups("THROTTLE"):
-            if group != "skew" and self._use(group, prio, key, t):
-                out.append(S.RpmSample(t, rx_s, group, self._linear(src, m.throttle), "THROTTLE"))
-        if self._use("pitot", self.inputs.pitot, "VFR_HUD", t):
-            out += self._reported_airspeed(t, rx_s, m.airspeed, "VFR_HUD")
-        return out
-
-    def _autocal(self, m, rx_s):
-        t = self._now(rx_s)
-        if _finite(m.ratio, m.EAS2TAS) and 0.5 < m.ratio < 10.0 and 0.5 < m.EAS2TAS < 3.0:
-            self._ratio = m.ratio
-            self._ratio_from_autocal = True
-            self._eas2tas = m.EAS2TAS
-            self._eas2tas_t = t
-        return []
-
-    def _param(self, m, rx_s):
-        name = m.param_id.decode() if isinstance(m.param_id, bytes) else m.param_id
-        if name in ("ARSPD_RATIO", "ARSPD1_RATIO") and not self._ratio_from_autocal:
-            if isfinite(m.param_value) and 0.5 < m.param_value < 10.0:
-                self._ratio = m.param_value
-        return []
-
-    @property
-    def pitot_ratio(self) -> float:
-        return self._ratio
-
-    # -- motors and skew --------------------------------------------------------------
-    @staticmethod
-    def _linear(src: ChannelSource, raw: float) -> float:
-        f = (raw - src.raw_min) / (src.raw_max - src.raw_min)
-        f = min(max(f, 0.0), 1.0)
-        return src.value_min + f * (src.value_max - src.value_min)
-
-    def _groups(self, kind: str
-                ) -> list[tuple[str, ChannelSource, list[str], str, tuple[int, ...]]]:
-        """(group, source, priority list, priority key, the source's indices) for every
-        configured source of ``kind`` (the profile is immutable: worked out once per
-        kind; the indices as a plain tuple, as ESC telemetry reads them at 20 Hz)."""
-        got = self._groups_cache.get(kind)
-        if got is None:
-            got = []
-            for group, sources in (
-                ("pusher", self.inputs.pusher_rpm),
-                ("hover", self.inputs.hover_rpm),
-                ("skew", self.inputs.skew_deg),
-            ):
-                for i, src in enumerate(sources or ()):
-                    if src.message == kind:
-                        prio = [f"{group}{j}" for j in range(len(sources))]
-                        got.append((group, src, prio, f"{group}{i}", tuple(src.indices)))
-            self._groups_cache[kind] = got
-        return got
-
-    def _channel_samples(self, t, rx_s, kind: str, values: dict[int, float]) -> list[S.Sample]:
-        """Emit RPM/skew samples for the sources that read ``kind`` messages."""
-        out: list[S.Sample] = []
-        servo = kind == "SERVO_OUTPUT_RAW"
-        for group, src, prio, key, idx in self._groups(kind):
-            if len(idx) == 1:  # the mean of one value is that value
-                v = values.get(idx[0])
-                if v is None:
-                    continue
-            else:
-                got = [values[i] for i in idx if i in values]
-                if not got:
-                    continue
-                v = sum(got) / len(got)
-            if servo:
-                if v <= 0:  # channel not driven
-                    continue
-                v = self._linear(src, v)
-            else:
-                v *= src.scale
-            if not isfinite(v):
-                self.stats.reject(f"{kind}: non-finite")
-                continue
-            if not self._use(group, prio, key, t):
-                continue
-            if group == "skew":
-                out.append(S.SkewSample(t, rx_s, math.radians(v), kind))
-            else:
-                out.append(S.RpmSample(t, rx_s, group, max(v, 0.0), kind))
-        return out
-
-    def _esc(self, m, rx_s):
-        base = _ESC_BASE.get(m.get_type(), 8)
-        esc_rpm = self._esc_rpm
-        r0, r1, r2, r3 = m.rpm
-        esc_rpm[base] = float(r0)
-        esc_rpm[base + 1] = float(r1)
-        esc_rpm[base + 2] = float(r2)
-        esc_rpm[base + 3] = float(r3)
-        return self._channel_samples(self._now(rx_s), rx_s, "ESC_TELEMETRY", self._esc_rpm)
-
-    def _rpm(self, m, rx_s):
-        vals = {i: v for i, v in enumerate((m.rpm1, m.rpm2)) if v >= 0 and isfinite(v)}
-        return self._channel_samples(self._now(rx_s), rx_s, "RPM", vals)
-
-    def _raw_rpm(self, m, rx_s):
-        if m.frequency < 0 or not isfinite(m.frequency):
-            return []
-        return self._channel_samples(self._now(rx_s), rx_s, "RAW_RPM", {m.index: m.frequency})
-
-    def _servo_raw(self, m, rx_s):
-        base = 16 if m.port == 1 else 0
-        servo = self._servo
-        for i, name in enumerate(_SERVO_FIELDS, start=1):
-            v = getattr(m, name, None)
-            if v is not None:
-                servo[base + i] = float(v)
-        return self._channel_samples(self._now(rx_s), rx_s, "SERVO_OUTPUT_RAW", self._servo)
-
-    def _named_float(self, m, rx_s):
-        name = m.name
-        if isinstance(name, bytes):
-            name = name.decode(errors="replace")
-        name = name.rstrip("\x00")
-        t = self._now(rx_s)
-        out: list[S.Sample] = []
-        for group, src, prio, key, _ in self._groups("NAMED_VALUE_FLOAT"):
-            if src.name != name:
-                continue
-            v = m.value * src.scale
-            if not isfinite(v):
-                self.stats.reject("NAMED_VALUE_FLOAT: non-finite")
-                continue
-            if not self._use(group, prio, key, t):
-                continue
-            if group == "skew":
-                out.append(S.SkewSample(t, rx_s, math.radians(v), "NAMED_VALUE_FLOAT"))
-            else:
-                out.append(S.RpmSample(t, rx_s, group, max(v, 0.0), "NAMED_VALUE_FLOAT"))
-        return out
+        t = self._time.now(rx_s)
+        return self._channels.throttle(m, t, rx_s) + self._pitot.vfr_hud(m, t, rx_s)
 
     # -- state and references ------------------------------------------------------------
     def _ext_sys_state(self, m, rx_s):
         if m.landed_state == 0:  # MAV_LANDED_STATE_UNDEFINED
             return []
-        return [S.LandedSample(self._now(rx_s), rx_s, m.landed_state == _LANDED_ON_GROUND,
+        return [S.LandedSample(self._time.now(rx_s), rx_s, m.landed_state == _LANDED_ON_GROUND,
                                "EXTENDED_SYS_STATE")]
 
     def _wind(self, m, rx_s):
         # ArduPilot: direction = degrees(atan2(-wind.y, -wind.x)), i.e. where the wind
         # comes FROM; speed = |wind| (3D); speed_z = wind.z (NED, down positive).
-        if not _finite(m.direction, m.speed, m.speed_z):
+        if not (isfinite(m.direction) and isfinite(m.speed) and isfinite(m.speed_z)):
             return []
         d = math.radians(m.direction)
         h = math.sqrt(max(m.speed * m.speed - m.speed_z * m.speed_z, 0.0))
-        return [S.ReferenceWindSample(self._now(rx_s), rx_s,
+        return [S.ReferenceWindSample(self._time.now(rx_s), rx_s,
                                       (-h * math.cos(d), -h * math.sin(d), m.speed_z), "WIND")]
