@@ -1,5 +1,10 @@
 """What the service says in words: the STATUSTEXT of each fault transition (at most
 50 characters, MAVLink's STATUSTEXT.text) and the journal's line format.
+
+Logs (journald-friendly): plain lines on stderr, each prefixed with a syslog level
+``<N>`` (``<3>`` error, ``<4>`` warning, ``<5>`` notice, ``<6>`` info, ``<7>`` debug)
+that journald turns into the PRIORITY field (``SyslogLevelPrefix=yes`` is systemd's
+default); see :class:`JournalFormatter`.
 """
 
 from __future__ import annotations

@@ -6,7 +6,8 @@ from __future__ import annotations
 import pytest
 
 from synthair_companion.links import TcpClientLink, parse_link_url
-from synthair_companion.service.daemon import Daemon, msp_link_url
+from synthair_companion.service.connections import msp_link_url
+from synthair_companion.service.daemon import Daemon
 from synthair_companion.settings.profile import load_profile
 from synthair_companion.settings.service import ServiceConfig
 
