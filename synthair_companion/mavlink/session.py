@@ -26,14 +26,17 @@ Rules, each with its source:
   ``_HEARTBEAT_TIMEOUT_S``, three missed 1 Hz heartbeats). A HEARTBEAT after a loss
   brings it back, and the streams are requested again (it may have restarted).
 - It *rebooted* when its boot clock (``time_boot_ms``, or ``time_usec`` of the IMU
-  messages) goes back by more than :data:`REBOOT_STEP_S`: the rates we set are gone
-  with the reboot, so they are requested again. The boot clock is read from the
-  messages the decoder takes its time base from (:data:`BOOT_CLOCK_FIELDS`), so the
-  two agree on when a reboot happened.
+  messages) goes back by more than
+  :data:`~synthair_companion.mavlink.timebase.REBOOT_STEP_S`: the rates we set are
+  gone with the reboot, so they are requested again. The rule and the messages the
+  boot clock is read from are the decoder's (:mod:`synthair_companion.mavlink.timebase`),
+  so the two agree on when a reboot happened.
 - Streams are requested with MAV_CMD_SET_MESSAGE_INTERVAL, one COMMAND_LONG per
-  message (https://mavlink.io/en/services/message_interval.html). A COMMAND_ACK does
-  not say which message it answers, so accepted ACKs are counted. A refusal, or no
-  ACK for every request within ``ack_timeout_s``, falls back to the deprecated
+  message (https://mavlink.io/en/services/message_interval.html). Only a COMMAND_ACK
+  addressed to us counts (``target_system``/``target_component``, 0 included:
+  :meth:`Session._ack_is_ours`), as the autopilot acks another GCS's commands too. An
+  ACK does not say which message it answers, so accepted ACKs are counted. A refusal,
+  or no ACK for every request within ``ack_timeout_s``, falls back to the deprecated
   REQUEST_DATA_STREAM by ArduPilot stream group (:data:`DATA_STREAM_OF`), once per
   request.
 - A requested stream that arrives below ``min_fraction`` of its rate over
@@ -50,7 +53,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from synthair_companion.mavlink.dialect import mavlink
-from synthair_companion.mavlink.encode import MAV_STATE_STANDBY, OutputEncoder
+from synthair_companion.mavlink.encode import (
+    MAV_COMP_ID_ONBOARD_COMPUTER,
+    MAV_STATE_STANDBY,
+    OutputEncoder,
+)
+from synthair_companion.mavlink.timebase import BOOT_CLOCK_FIELDS, is_reboot
 
 # --- defaults, each with its source ------------------------------------------------
 
@@ -73,21 +81,6 @@ WINDOW_S = 5.0
 SETTLE_S = 3.0
 #: Streams are not judged while the autopilot has been silent this long [s].
 STREAM_CHECK_SILENCE_S = 0.5
-#: The autopilot's boot clock going back by more than this [s] is a reboot (the
-#: decoder's rule for its time base, mavlink/decode.py ``_REBOOT_STEP_S``).
-REBOOT_STEP_S = 1.0
-
-#: Messages whose time field is the autopilot's boot clock, and that field's unit [s]
-#: (the messages mavlink/decode.py takes its time base from).
-BOOT_CLOCK_FIELDS: dict[str, tuple[str, float]] = {
-    **{n: ("time_boot_ms", 1e-3) for n in (
-        "SYSTEM_TIME", "ATTITUDE", "ATTITUDE_QUATERNION", "SCALED_IMU", "SCALED_IMU2",
-        "SCALED_IMU3", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "SCALED_PRESSURE",
-        "SCALED_PRESSURE2")},
-    "HIGHRES_IMU": ("time_usec", 1e-6),
-    "RAW_IMU": ("time_usec", 1e-6),
-}
-
 MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
 MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 _MAV_AUTOPILOT_INVALID = mavlink.MAV_AUTOPILOT_INVALID
@@ -351,7 +344,7 @@ class Session:
     def _boot_clock(self, boot_s: float, now: float, out: list[Action]) -> None:
         last = self._last_boot_s
         self._last_boot_s = boot_s
-        if last is None or boot_s >= last - REBOOT_STEP_S:
+        if not is_reboot(last, boot_s):
             return
         ap = self.autopilot
         assert ap is not None
@@ -383,8 +376,20 @@ class Session:
         out.append(LogLine(f"requested streams from system {ap.system_id}: " + ", ".join(
             f"{n} {r:g} Hz" for n, r in cfg.rates_hz.items())))
 
+    def _ack_is_ours(self, m: Any) -> bool:
+        """Whether a COMMAND_ACK answers our command. common.xml COMMAND_ACK:
+        ``target_system`` "System ID of the target recipient. This is the ID of the
+        system that sent the command for which this COMMAND_ACK is an acknowledgement",
+        ``target_component`` likewise for the component. We send as the autopilot's
+        system id and MAV_COMP_ID_ONBOARD_COMPUTER (encode.py). 0 is taken as ours: the
+        two are MAVLink 2 extension fields, 0 when the sender's dialect predates them."""
+        ap = self.autopilot
+        assert ap is not None
+        return (m.target_system in (0, ap.system_id)
+                and m.target_component in (0, MAV_COMP_ID_ONBOARD_COMPUTER))
+
     def _command_ack(self, m: Any, out: list[Action]) -> None:
-        if m.command != MAV_CMD_SET_MESSAGE_INTERVAL:
+        if m.command != MAV_CMD_SET_MESSAGE_INTERVAL or not self._ack_is_ours(m):
             return
         if m.result == MAV_RESULT_ACCEPTED and self._ack_pending:
             self._acked.add(self._ack_pending.pop())
@@ -433,13 +438,11 @@ class Session:
 
 __all__ = [
     "ACK_TIMEOUT_S",
-    "BOOT_CLOCK_FIELDS",
     "DATA_STREAM_OF",
     "HEARTBEAT_HZ",
     "HEARTBEAT_TIMEOUT_S",
     "MIN_FRACTION",
     "NOTICE",
-    "REBOOT_STEP_S",
     "SETTLE_S",
     "WINDOW_S",
     "Action",
