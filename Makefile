@@ -33,12 +33,13 @@ demo: $(STAMP)
 # tests/data), with the integration tests that time nothing (marked concurrent), one
 # test file per worker on the two cores; then the rest of tests/integration (sockets,
 # Zenoh, the daemon, MAVSDK, ArduPilot SITL when present) apart from that CPU-bound
-# pass, two files at a time: these mostly wait on the wall clock (about 40 % of one
-# core between them), every port they use is their own (tests/integration/conftest.py).
+# pass, two at a time (a file, or one SITL flight): these mostly wait on the wall clock
+# (about 40 % of one core between them), every port they use is their own
+# (tests/integration/conftest.py).
 test: $(STAMP)
 	$(VENV)/bin/ruff check synthair_companion tests tools benchmarks
 	$(PY) -m pytest -q -n 2 --dist loadfile -m "not alone" tests/unit tests/acceptance tests/integration
-	$(PY) -m pytest -q -n 2 --dist loadfile -m alone tests/integration
+	$(PY) -m pytest -q -n 2 --dist loadgroup -m alone tests/integration
 
 # The edit loop: lint and tests/unit, in seconds.
 check: $(STAMP)

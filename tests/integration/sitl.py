@@ -45,6 +45,13 @@ def sitl_binary() -> Path | None:
     return p if p.is_file() and os.access(p, os.X_OK) else None
 
 
+def worker_instance() -> int:
+    """The SITL instance of this pytest-xdist worker (``gw<N>``: N; 0 without xdist).
+    test_sitl_msp.py takes instances from 5 up."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    return int(worker[2:]) if worker[2:].isdigit() else 0
+
+
 def defaults_dir(binary: Path) -> Path:
     """Where plane.parm / quadplane.parm are: beside the binary."""
     return binary.parent
@@ -90,7 +97,7 @@ class Sitl:
     """One ArduPlane SITL process and a ground-station connection to it."""
 
     def __init__(self, workdir: Path, *, model: str = "plane", params: dict[str, float],
-                 instance: int = 0, speedup: int = SPEEDUP, extra_serial: dict[int, str]
+                 instance: int | None = None, speedup: int = SPEEDUP, extra_serial: dict[int, str]
                  | None = None, script: Path | None = SCRIPT,
                  tlog: Path | None = None) -> None:
         binary = sitl_binary()
@@ -99,14 +106,16 @@ class Sitl:
         self.binary = binary
         self.workdir = Path(workdir)
         self.model = model
-        self.instance = instance
+        #: SITL's -I: its ports are 5760 + 10 I (ground station) and 14560 + 10 I (the
+        #: daemon); by default one per pytest-xdist worker, so two flights never share
+        self.instance = worker_instance() if instance is None else instance
         self.speedup = speedup
         self.params = dict(params)
         self.extra_serial = dict(extra_serial or {})
         self.script = script
         self.tlog = tlog
-        self.gcs_port = 5760 + 10 * instance
-        self.daemon_port = 14560 + 10 * instance
+        self.gcs_port = 5760 + 10 * self.instance
+        self.daemon_port = 14560 + 10 * self.instance
         self.proc: subprocess.Popen | None = None
         self.mav: mavutil.mavfile | None = None
         self.rec = Record()
