@@ -54,6 +54,15 @@ class Receiver:
                 return
             self.got.append((time.monotonic(), data))
 
+    async def settled(self, quiet_s: float = 0.1) -> int:
+        """How many datagrams came, once none came for ``quiet_s`` (loopback UDP: a
+        datagram sent is either in the socket's buffer or already read)."""
+        n = -1
+        while n != len(self.got):
+            n = len(self.got)
+            await asyncio.sleep(quiet_s)
+        return n
+
     def close(self) -> None:
         self._stop.set()
         self._t.join(2)
@@ -139,10 +148,9 @@ def test_stop_cancel_and_restart_mid_flight():
         task2.cancel()
         with pytest.raises(asyncio.CancelledError):
             await task2
-        n_before = len(rx.got)
+        n_before = await rx.settled()  # the cancelled run's last datagrams read too
         stats3 = await replay(LOG, url, speed=20.0, start_s=0.0, end_s=1.0)
-        await asyncio.sleep(0.1)
-        assert len(rx.got) == n_before + stats3.frames
+        assert await rx.settled() == n_before + stats3.frames
         return stop_latency
 
     try:
