@@ -38,8 +38,8 @@ demo: $(STAMP)
 # (tests/integration/conftest.py).
 test: $(STAMP)
 	$(VENV)/bin/ruff check synthair_companion tests tools benchmarks
-	$(PY) -m pytest -q -n 2 --dist loadfile -m "not alone" tests/unit tests/acceptance tests/integration
-	$(PY) -m pytest -q -n 2 --dist loadgroup -m alone tests/integration
+	$(PY) -m pytest -q -n 2 --dist loadfile -m "not alone" --durations=10 tests/unit tests/acceptance tests/integration
+	$(PY) -m pytest -q -n 2 --dist loadgroup -m alone --durations=10 tests/integration
 
 # The edit loop: lint and tests/unit, in seconds.
 check: $(STAMP)

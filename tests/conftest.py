@@ -150,3 +150,52 @@ def assert_stays_spd(ekf, rng, steps: int, check_last: int = 0,
             min_eig = min(min_eig, e)
             assert e > 0, f"P lost positive definiteness at step {k}: {e}"
     return min_eig
+
+
+# ------------------------------------------------------------------ compiled kernels
+def _compile_filter() -> None:
+    """The tlog scan, the decoder and the filter step (without the monitors)."""
+    from synthair_companion.offline import process_tlog
+    from synthair_companion.settings.profile import load_profile
+
+    prof = load_profile("kinematic")  # one step function whatever the estimator
+    process_tlog(SITL_PLANE, prof, end_s=60.0, keep_results=False, parallel=False)
+
+
+def _compile_monitors() -> None:
+    """The pitot monitor and the innovation detector (each one float64 signature)."""
+    from synthair_companion.monitors.config import Criterion, PitotSection
+    from synthair_companion.monitors.pitot import PitotMonitor
+    from synthair_companion.monitors.sensors import InnovationDetector
+
+    PitotMonitor(PitotSection()).sample(0.0, 20.0, None)
+    InnovationDetector(2.0, Criterion(threshold=1.0, time_s=0.2),
+                       Criterion(threshold=5.0, time_s=0.1), 5.0).update(0.0, 0.1)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels(worker_id: str) -> None:
+    """With a cold numba cache (a fresh clone, or a kernel source changed) compiling
+    takes 45-60 s a process, and both pytest-xdist workers would compile everything
+    at once. Each worker compiles one half first, holding that half's lock, then takes
+    the other half's (which waits, then loads what the other worker cached); then the
+    daemon's whole warm-up path (service/warmup.py) loads, so that no test's time limit
+    meets a compile. About 1 s with a warm cache."""
+    import fcntl
+    import os
+    import tempfile
+
+    from synthair_companion import compiled
+    from synthair_companion.service.warmup import prime_compiled_paths
+
+    if not compiled.HAVE_NUMBA:
+        return
+    parts = [("filter", _compile_filter), ("monitors", _compile_monitors)]
+    k = int(worker_id[2:]) if worker_id[2:].isdigit() else 0
+    lock_dir = Path(tempfile.gettempdir())
+    for name, part in parts[k % 2:] + parts[:k % 2]:
+        tag = Path(os.environ.get("NUMBA_CACHE_DIR", "numba")).name  # numba-<sources>
+        with open(lock_dir / f"synthair-compile-{tag}-{name}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            part()
+    prime_compiled_paths()

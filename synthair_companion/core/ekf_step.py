@@ -1,5 +1,8 @@
 """One filter step of the air data EKF, measurements included: one implementation,
-compiled by numba where it can run (``step_kernel``), plain Python elsewhere.
+compiled by numba where it can run (``step_kernel``), plain Python elsewhere. It stays
+one module of about 450 lines: its stages share the array layouts below, and the step
+is one compilation unit (its algebra is ``ekf_kernels.py``, its force model
+``models/force_model.py``).
 
 In order (``step``):
 

@@ -10,7 +10,8 @@ arrival time (:meth:`Session.receive`) and the time of each housekeeping tick
 :class:`StreamsFallback`, :class:`StreamSlow`) and lines to log (:class:`Notice`,
 :class:`LogLine`), in the order the caller must carry them out. It never reads the
 clock, sleeps or touches a socket: every time is the caller's (seconds, one clock), so
-a test drives it with plain numbers and messages.
+a test drives it with plain numbers and messages. One state machine, one module (about
+460 lines, a third of them the rules below with their sources).
 
 Rules, each with its source:
 

@@ -4,8 +4,7 @@ numba compiles a kernel at its first call (cached in ``__pycache__`` afterwards)
 fresh install, or after an upgrade that changed a kernel, that first call costs
 seconds per kernel (tens of seconds in all on a small companion computer), and a
 daemon that compiled on its first filter steps would fall that far behind the
-autopilot in flight. ``ekf_kernels.warm_up`` covers the EKF kernels with hand-made
-arguments; this runs the whole offline path (tlog scan, decode, synchroniser, the
+autopilot in flight. This runs the whole offline path (tlog scan, decode, synchroniser, the
 compiled step, force model, innovation detectors, the pitot monitor, the CSV rows) once on a
 few seconds of the built-in simulated VSQP flight, so every kernel the live path can
 reach is compiled, with the argument types it will see, before the daemon reports

@@ -64,13 +64,3 @@ def arduplane() -> Path:
     if binary is None:
         pytest.skip(HOW_TO_GET)
     return binary
-
-
-@pytest.fixture(scope="session", autouse=True)
-def compiled_kernels() -> None:
-    """The compiled kernels ready before any test times a daemon: with a cold numba
-    cache (a fresh clone, or any source changed: compiled.py) compiling them takes
-    25-50 s, which the tests' time limits (20-40 s per daemon run) do not allow for."""
-    from synthair_companion.service.warmup import prime_compiled_paths
-
-    prime_compiled_paths()
