@@ -232,7 +232,7 @@ def _pitot_state(pm) -> tuple:
     (its bytes as they are)."""
     from synthair_companion.monitors.glr import window
 
-    return (tuple(_bits(s) for s in pm._states),
+    return (_bits(np.concatenate(pm._states)),
             np.ascontiguousarray(window(pm._glr, pm._buf)).tobytes())
 
 
