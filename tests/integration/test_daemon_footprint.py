@@ -31,7 +31,8 @@ CONFIG = ROOT / "config"
 
 #: Imported by no daemon configuration (evaluation plots, the JSBSim simulator).
 NEVER = ("matplotlib", "jsbsim", "pandas")
-#: What the numba import brings (scipy.linalg: numba's BLAS and LAPACK).
+#: What the numba import brings (and the root of scipy, which numba imports; not
+#: scipy.linalg, which numba's target is started without: compiled._usable_njit).
 WITH_NUMBA = ("numba", "llvmlite", "scipy")
 RSS_LIMIT_BYTES = 120e6
 
@@ -56,7 +57,7 @@ from synthair_companion.service.warmup import prime_compiled_paths
 Daemon(profile, cfg, estimator=args.estimator)
 prime_compiled_paths()
 from synthair_companion.compiled import HAVE_NUMBA
-print(json.dumps({"numba": HAVE_NUMBA, "modules": sorted({m.split(".")[0] for m in sys.modules})}))
+print(json.dumps({"numba": HAVE_NUMBA, "modules": sorted(sys.modules)}))
 """
 
 #: ``synthair run``, then its peak RSS and whether it stepped, as the last line.
@@ -97,7 +98,8 @@ def _startup(config: str | None, mdwe: bool) -> dict:
 def test_startup_imports_no_plotting_or_jsbsim(config):
     out = _startup(config, mdwe=False)
     unwanted = set(NEVER) if out["numba"] else set(NEVER + WITH_NUMBA)
-    assert not set(out["modules"]) & unwanted
+    assert not {m.split(".")[0] for m in out["modules"]} & unwanted
+    assert "scipy.linalg" not in out["modules"]
 
 
 @pytest.mark.concurrent
@@ -105,7 +107,7 @@ def test_startup_imports_no_plotting_or_jsbsim(config):
 def test_startup_under_memory_deny_write_execute_imports_no_numba(config):
     out = _startup(config, mdwe=True)
     assert out["numba"] is False
-    assert not set(out["modules"]) & set(NEVER + WITH_NUMBA)
+    assert not {m.split(".")[0] for m in out["modules"]} & set(NEVER + WITH_NUMBA)
 
 
 def _free_udp_port() -> int:
