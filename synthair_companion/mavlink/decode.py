@@ -227,11 +227,11 @@ class Decoder:
         return []
 
     def _system_time(self, m, rx_s):
-        self._time.stamp(m.time_boot_ms * 1e-3, rx_s)
+        self._time.stamp_message(m, "SYSTEM_TIME", rx_s)
         return []
 
     def _attitude(self, m, rx_s):
-        t = self._time.stamp(m.time_boot_ms * 1e-3, rx_s)
+        t = self._time.stamp_message(m, "ATTITUDE", rx_s)
         if not self._use("attitude", self.inputs.attitude, "ATTITUDE", t):
             return []
         roll, pitch, yaw = m.roll, m.pitch, m.yaw
@@ -241,7 +241,7 @@ class Decoder:
         return [S.AttitudeSample(t, rx_s, roll, pitch, yaw, "ATTITUDE")]
 
     def _attitude_q(self, m, rx_s):
-        t = self._time.stamp(m.time_boot_ms * 1e-3, rx_s)
+        t = self._time.stamp_message(m, "ATTITUDE_QUATERNION", rx_s)
         if not self._use("attitude", self.inputs.attitude, "ATTITUDE_QUATERNION", t):
             return []
         qw, qx, qy, qz = m.q1, m.q2, m.q3, m.q4
@@ -272,7 +272,7 @@ class Decoder:
         return [S.ImuSample(t, rx_s, acc, gyr, mtype)]
 
     def _highres_imu(self, m, rx_s):
-        t = self._time.stamp(m.time_usec * 1e-6, rx_s)
+        t = self._time.stamp_message(m, "HIGHRES_IMU", rx_s)
         out = self._imu(
             "HIGHRES_IMU", t, rx_s, (m.xacc, m.yacc, m.zacc), (m.xgyro, m.ygyro, m.zgyro)
         )
@@ -280,7 +280,7 @@ class Decoder:
         return out
 
     def _scaled_imu(self, m, rx_s):
-        t = self._time.stamp(m.time_boot_ms * 1e-3, rx_s)
+        t = self._time.stamp_message(m, m.get_type(), rx_s)
         return self._imu(
             m.get_type(), t, rx_s,
             (m.xacc * MG_TO_MPS2, m.yacc * MG_TO_MPS2, m.zacc * MG_TO_MPS2),
@@ -289,7 +289,7 @@ class Decoder:
 
     def _raw_imu(self, m, rx_s):
         # ArduPilot scales RAW_IMU like SCALED_IMU (mG, mrad/s) -- integration_notes.md.
-        t = self._time.stamp(m.time_usec * 1e-6, rx_s)
+        t = self._time.stamp_message(m, "RAW_IMU", rx_s)
         return self._imu(
             "RAW_IMU", t, rx_s,
             (m.xacc * MG_TO_MPS2, m.yacc * MG_TO_MPS2, m.zacc * MG_TO_MPS2),
@@ -307,7 +307,7 @@ class Decoder:
         return [S.VelocitySample(t, rx_s, vel, mtype, acc)]
 
     def _global_pos(self, m, rx_s):
-        t = self._time.stamp(m.time_boot_ms * 1e-3, rx_s)
+        t = self._time.stamp_message(m, "GLOBAL_POSITION_INT", rx_s)
         out: list[S.Sample] = [S.AltitudeSample(t, rx_s, m.alt * 1e-3, m.relative_alt * 1e-3,
                                                 "GLOBAL_POSITION_INT")]
         return out + self._velocity(
@@ -315,7 +315,7 @@ class Decoder:
         )
 
     def _local_pos(self, m, rx_s):
-        t = self._time.stamp(m.time_boot_ms * 1e-3, rx_s)
+        t = self._time.stamp_message(m, "LOCAL_POSITION_NED", rx_s)
         return self._velocity("LOCAL_POSITION_NED", t, rx_s, (m.vx, m.vy, m.vz))
 
     def _gps_raw(self, m, rx_s):

@@ -86,8 +86,8 @@ class PitotDecoder:
         return []
 
     def scaled_pressure(self, m, rx_s):
-        t = self._time.stamp(m.time_boot_ms * 1e-3, rx_s)
         mtype = m.get_type()
+        t = self._time.stamp_message(m, mtype, rx_s)
         out: list[S.Sample] = []
         if isfinite(m.press_abs) and m.press_abs > 10.0:
             self._static_pa = m.press_abs * 100.0

@@ -45,6 +45,12 @@ class TimeBase:
         #: reboots seen (the boot clock went back)
         self.reboots = 0
 
+    def stamp_message(self, m, mtype: str, rx_s: float) -> float:
+        """The time [s] of a message of type ``mtype`` (one of :data:`BOOT_CLOCK_FIELDS`,
+        whose field and unit it reads), arrived at ``rx_s`` [s]."""
+        field, unit_s = BOOT_CLOCK_FIELDS[mtype]
+        return self.stamp(getattr(m, field) * unit_s, rx_s)
+
     def stamp(self, boot_s: float, rx_s: float) -> float:
         """The time [s] of a message whose boot clock reads ``boot_s`` [s], arrived at
         ``rx_s`` [s]."""

@@ -1,0 +1,43 @@
+"""The autopilot's boot clock (mavlink/timebase.py): one table of the messages that
+carry it, read by the decoder, and one reboot rule."""
+
+from __future__ import annotations
+
+import pytest
+
+from synthair_companion.mavlink.decode import Decoder
+from synthair_companion.mavlink.dialect import mavlink
+from synthair_companion.mavlink.timebase import BOOT_CLOCK_FIELDS, REBOOT_STEP_S, TimeBase
+from synthair_companion.settings.profile import load_profile
+
+
+def _message(mtype: str, boot_s: float):
+    """A message of ``mtype`` from the autopilot (system 1, component 1), every field 0
+    but its boot clock."""
+    cls = mavlink.mavlink_map[getattr(mavlink, f"MAVLINK_MSG_ID_{mtype}")]
+    args = [[0] * cls.array_lengths[i] if cls.array_lengths[i] else 0
+            for i in range(len(cls.fieldnames))]
+    m = cls(*args)
+    field, unit_s = BOOT_CLOCK_FIELDS[mtype]
+    setattr(m, field, int(round(boot_s / unit_s)))
+    m._header = mavlink.MAVLink_header(m.id, srcSystem=1, srcComponent=1)
+    return m
+
+
+@pytest.mark.parametrize("mtype", sorted(BOOT_CLOCK_FIELDS))
+def test_each_message_of_the_table_sets_the_decoders_time_base(mtype):
+    dec = Decoder(load_profile("vsqp").inputs)
+    if mtype not in dec.types:
+        pytest.skip(f"{mtype} is not read by this profile's decoder")
+    dec.decode(_message(mtype, 100.0), 1000.0)
+    assert dec.time_offset_s == pytest.approx(900.0)
+
+
+def test_the_clock_going_back_restarts_the_time_base():
+    tb = TimeBase()
+    assert tb.stamp(100.0, 1000.0) == 1000.0
+    assert tb.stamp(101.0, 1001.3) == 1001.0  # arrival jitter does not move the base
+    assert tb.stamp(101.0 - 0.9 * REBOOT_STEP_S, 1001.4) == pytest.approx(1000.1)
+    assert tb.reboots == 0  # out of order, not a reboot
+    assert tb.stamp(2.0, 1002.0) == 1002.0  # rebooted: the base is taken again
+    assert tb.reboots == 1
