@@ -32,6 +32,7 @@ from collections.abc import Callable, Iterable
 from enum import IntEnum
 
 from synthair_companion.mavlink.dialect import MAGIC_V1, MAGIC_V2, mavlink, new_parser
+from synthair_companion.mavlink.frame import IFLAG_SIGNED, header_len
 from synthair_companion.mavlink.signing import signing_timestamp
 
 # --- identity and field constants ---------------------------------------------------
@@ -162,16 +163,17 @@ def repack(msg: mavlink.MAVLink_message, raw: bytes) -> bytes:
     ``raw``: same version, flags, sequence, system and component, fresh CRC."""
     packer = new_parser()
     full = msg.pack(packer)  # MAVLink 2, trailing zeros stripped
-    payload = bytes(full[10 : 10 + full[1]]).ljust(msg.unpacker.size, b"\x00")
+    start = header_len(full, 0)
+    payload = bytes(full[start : start + full[1]]).ljust(msg.unpacker.size, b"\x00")
     if raw[0] == MAGIC_V1:
         payload = payload[: raw[1]]
-        header = bytes((MAGIC_V1, len(payload))) + bytes(raw[2:6])
+        header = bytes((MAGIC_V1, len(payload))) + bytes(raw[2 : header_len(raw, 0)])
     elif raw[0] == MAGIC_V2:
         n = len(payload)
         while n > 1 and payload[n - 1] == 0:
             n -= 1
         payload = payload[:n]
-        header = bytes((MAGIC_V2, n)) + bytes(raw[2:10])
+        header = bytes((MAGIC_V2, n)) + bytes(raw[2 : header_len(raw, 0)])
     else:  # pragma: no cover - iter_tlog yields framed records only
         raise ValueError("not a MAVLink frame")
     crc = mavlink.x25crc(header[1:] + payload)
@@ -181,7 +183,7 @@ def repack(msg: mavlink.MAVLink_message, raw: bytes) -> bytes:
 
 def is_signed(raw: bytes) -> bool:
     """Whether the frame ``raw`` is a signed MAVLink 2 frame."""
-    return raw[0] == MAGIC_V2 and bool(raw[2] & mavlink.MAVLINK_IFLAG_SIGNED)
+    return raw[0] == MAGIC_V2 and bool(raw[2] & IFLAG_SIGNED)
 
 
 # --- message construction -----------------------------------------------------------
