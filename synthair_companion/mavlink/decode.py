@@ -100,7 +100,7 @@ class Decoder:
         self.system_id = system_id
         self.stats = DecodeStats()
         self._time = TimeBase()
-        self._last_seen: dict[str, float] = {}
+        self._last_seen: dict[tuple[str, str], float] = {}
         self._pitot = PitotDecoder(inputs, self._time, self._use, self.stats.reject)
         self._channels = ChannelDecoder(inputs, self._time, self._use, self.stats.reject)
         self._bind()
@@ -200,18 +200,20 @@ class Decoder:
         return self._pitot.ratio
 
     def _use(self, kind: str, priority: list[str], mtype: str, t: float) -> bool:
-        """Failover between sources of the same input (see InputsSection)."""
+        """Failover between sources of the same input (see InputsSection). A source is
+        seen per input (``kind``): HIGHRES_IMU arriving as the IMU says nothing of
+        whether it still carries the pitot."""
         if priority and priority[0] == mtype:  # the preferred source: always used
-            self._last_seen[mtype] = t
+            self._last_seen[(kind, mtype)] = t
             return True
         if mtype not in priority:
             return False
-        self._last_seen[mtype] = t
+        self._last_seen[(kind, mtype)] = t
         fo = self.inputs.failover_s
         for higher in priority:
             if higher == mtype:
                 return True
-            seen = self._last_seen.get(higher)
+            seen = self._last_seen.get((kind, higher))
             if seen is not None and t - seen <= fo:
                 return False
         return True

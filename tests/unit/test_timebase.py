@@ -41,3 +41,25 @@ def test_the_clock_going_back_restarts_the_time_base():
     assert tb.reboots == 0  # out of order, not a reboot
     assert tb.stamp(2.0, 1002.0) == 1002.0  # rebooted: the base is taken again
     assert tb.reboots == 1
+
+
+def test_a_source_is_seen_per_input():
+    """PX4 (px4-vtol: IMU and pitot from HIGHRES_IMU, the pitot failing over to VFR_HUD):
+    HIGHRES_IMU without a differential pressure is still the IMU, and VFR_HUD becomes
+    the pitot once HIGHRES_IMU has given none for failover_s."""
+    from synthair_companion.core.samples import ImuSample, PitotSample
+
+    inputs = load_profile("px4-vtol").inputs
+    dec = Decoder(inputs)
+    nan = float("nan")
+    got = []
+    for k in range(40):  # 4 s at 10 Hz
+        imu = _message("HIGHRES_IMU", 10.0 + 0.1 * k)
+        imu.zacc, imu.diff_pressure, imu.abs_pressure = -9.8, nan, 1000.0
+        hud = mavlink.MAVLink_vfr_hud_message(18.0, 18.0, 0, 50, 100.0, 0.0)
+        hud._header = mavlink.MAVLink_header(hud.id, srcSystem=1, srcComponent=1)
+        rx = 1000.0 + 0.1 * k
+        got += [(rx, s) for s in dec.decode(imu, rx) + dec.decode(hud, rx + 0.01)]
+    assert sum(isinstance(s, ImuSample) for _, s in got) == 40
+    pitot = [rx for rx, s in got if isinstance(s, PitotSample) and s.source == "VFR_HUD"]
+    assert pitot and pitot[0] - 1000.0 <= inputs.failover_s + 0.15
