@@ -83,14 +83,8 @@ class JsbsimOutputs:
         s = self.snap
         u, v, w = self.uvw
         eas = sens.pitot_eas(u, v, w, k_e2t)
-        ratio = sens.ARSPD_RATIO
-        dp = eas * eas / ratio + 1.0 * self._pitot_n.next()[0]
-        eas_meas = math.sqrt(ratio * dp) if dp > 0 else 0.0
-        eas_f = self.injector.airspeed(t, eas_meas, "pitot")
-        if eas_f != eas_meas or any(f.target == "pitot" and f.active(t) for f in self.faults):
-            dp = eas_f * eas_f / ratio
-        s.dp_pa = dp
-        s.eas_mps = eas_f
+        s.dp_pa, s.eas_mps = sens.pitot_reading(eas, self._pitot_n.next()[0], self.injector,
+                                                self.faults, t)
 
     def _esc(self, t: float) -> None:
         """The engine's RPM as ESC 3 (ArduPlane's throttle output SERVO3), as the

@@ -194,6 +194,20 @@ def pitot_eas(u: float, v: float, w: float, eas2tas: float) -> float:
     return va * k / eas2tas
 
 
+def pitot_reading(eas: float, noise_pa: float, injector, faults, t: float
+                  ) -> tuple[float, float]:
+    """The pitot as the autopilot reads it: (differential pressure [Pa], EAS [m/s]).
+    The healthy EAS through ArduPilot's ratio (dp = EAS^2 / ARSPD_RATIO) plus the
+    pressure noise; then the injected faults at ``t``, whose EAS sets the pressure."""
+    ratio = ARSPD_RATIO
+    dp = eas * eas / ratio + 1.0 * noise_pa
+    eas_meas = math.sqrt(ratio * dp) if dp > 0 else 0.0
+    eas_f = injector.airspeed(t, eas_meas, "pitot")
+    if eas_f != eas_meas or any(f.target == "pitot" and f.active(t) for f in faults):
+        dp = eas_f * eas_f / ratio
+    return dp, eas_f
+
+
 def navigation(snap, r, a_meas, t: float, v_true, pos, gnss: Gnss, nav: NavFilter,
                injector, gnss_lost: bool, g0: float = 9.80665) -> None:
     """The autopilot's velocity outputs at ``t`` into ``snap``: its navigation filter
