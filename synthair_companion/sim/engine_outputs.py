@@ -32,13 +32,7 @@ class SimulationOutputs:
         return cmd.phase
 
     def _truth_row(self, t, r, wm, tas, cmd) -> tuple:
-        v = self.v
-        an, ae, ad = v[0] - wm[0], v[1] - wm[1], v[2] - wm[2]
-        u = r[0] * an + r[3] * ae + r[6] * ad
-        vb = r[1] * an + r[4] * ae + r[7] * ad
-        w = r[2] * an + r[5] * ae + r[8] * ad
-        alpha = math.degrees(math.atan2(w, u)) if u * u + w * w > 1e-6 else 0.0
-        beta = math.degrees(math.asin(clip(vb / tas, -1.0, 1.0))) if tas > 1e-6 else 0.0
+        alpha, beta = sens.flow_angles_deg(r, self.v, wm, tas)
         k = self._eas2tas(-self.p[2])
         act = targets_active(self.faults, t)
         return (self.cfg.t0_epoch + t, tas, tas / k, wm[0], wm[1], wm[2], alpha, beta,

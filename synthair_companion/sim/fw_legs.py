@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 
 from synthair_companion.sim.control import Command, clip, groundspeed_for
-from synthair_companion.sim.legs import VTOL_FW, Ctx, Leg, alt_rate
+from synthair_companion.sim.legs import VTOL_FW, Ctx, Leg, alt_rate, waypoint_ahead
 
 
 class _PathFollow(Leg):
@@ -60,11 +60,7 @@ class Mission(_PathFollow):
         self.prev = (c.p[0], c.p[1])
 
     def command(self, c: Ctx) -> Command:
-        b = self.wps[self.i]
-        if math.hypot(b[0] - c.p[0], b[1] - c.p[1]) < self.accept:
-            self.prev = b
-            self.i = (self.i + 1) % len(self.wps)
-            b = self.wps[self.i]
+        b = waypoint_ahead(self, c, self.accept)
         return self._follow(c, self.prev, b, self.alt, self.va)
 
     def done(self, c: Ctx) -> bool:

@@ -9,12 +9,10 @@ state (``v``, ``uvw``, ``rates``, ``rpm``, position, sensor models, ``snap``,
 
 from __future__ import annotations
 
-import math
-
 from synthair_companion.mavlink.dialect import mavlink
 from synthair_companion.sim import sensors as sens
 from synthair_companion.sim.config import G0
-from synthair_companion.sim.control import clip, wrap_pi
+from synthair_companion.sim.control import wrap_pi
 from synthair_companion.sim.faults_adapter import targets_active
 from synthair_companion.sim.telemetry import ARDUPLANE_PUSHER_ESC, esc_rpm
 
@@ -23,13 +21,7 @@ class JsbsimOutputs:
     """Truth, sensors and telemetry of :class:`jsbsim_flight.JsbsimFlight` at a frame."""
 
     def _truth_row(self, t, r, wind, tas, k_e2t) -> tuple:
-        v = self.v
-        an, ae, ad = v[0] - wind[0], v[1] - wind[1], v[2] - wind[2]
-        u = r[0] * an + r[3] * ae + r[6] * ad
-        vb = r[1] * an + r[4] * ae + r[7] * ad
-        w = r[2] * an + r[5] * ae + r[8] * ad
-        alpha = math.degrees(math.atan2(w, u)) if u * u + w * w > 1e-6 else 0.0
-        beta = math.degrees(math.asin(clip(vb / tas, -1.0, 1.0))) if tas > 1e-6 else 0.0
+        alpha, beta = sens.flow_angles_deg(r, self.v, wind, tas)
         act = targets_active(self.faults, t)
         return (self.cfg.t0_epoch + t, tas, tas / k_e2t, wind[0], wind[1], wind[2], alpha,
                 beta, 90.0, "forward", 1, int(act["pitot"]), int(act["gnss"]),

@@ -59,6 +59,18 @@ def alt_rate(h_ref: float, h: float, k: float = 0.4, vmax: float = 2.5) -> float
     return -clip(k * (h_ref - h), -vmax, vmax)
 
 
+def waypoint_ahead(leg, c: Ctx, accept_m: float) -> tuple[float, float]:
+    """The waypoint a looping leg flies to (``leg.wps[leg.i]``): once within
+    ``accept_m`` of it, it becomes ``leg.prev`` (the start of the path) and the next
+    one, in a loop, is the target."""
+    b = leg.wps[leg.i]
+    if math.hypot(b[0] - c.p[0], b[1] - c.p[1]) < accept_m:
+        leg.prev = b
+        leg.i = (leg.i + 1) % len(leg.wps)
+        b = leg.wps[leg.i]
+    return b
+
+
 class Leg:
     """Base: ``start`` once, then ``command`` every step until ``done``."""
 
@@ -263,11 +275,7 @@ class SkewedFlight(Leg):
         self.prev = (c.p[0], c.p[1])
 
     def command(self, c: Ctx) -> Command:
-        b = self.wps[self.i]
-        if math.hypot(b[0] - c.p[0], b[1] - c.p[1]) < 25.0:
-            self.prev = b
-            self.i = (self.i + 1) % len(self.wps)
-            b = self.wps[self.i]
+        b = waypoint_ahead(self, c, 25.0)
         a = self.prev
         tn, te = b[0] - a[0], b[1] - a[1]
         ln = max(math.hypot(tn, te), 1e-6)

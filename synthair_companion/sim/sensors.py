@@ -29,6 +29,8 @@ from collections import deque
 
 import numpy as np
 
+from synthair_companion.sim.control import clip
+
 G0 = 9.80665
 ACCEL_VAR = (1.2e-4, 6.2e-4, 3.0e-4)
 GYRO_VAR = (3.1e-9, 1.2e-9, 1.3e-9)
@@ -192,6 +194,19 @@ def pitot_eas(u: float, v: float, w: float, eas2tas: float) -> float:
     climit = math.cos(math.radians(PITOT_FLOW_LIMIT_DEG))
     k = 1.0 if c >= climit else max(c / climit, 0.0)
     return va * k / eas2tas
+
+
+def flow_angles_deg(r, v, wind, tas: float) -> tuple[float, float]:
+    """True angle of attack and sideslip [deg] of the ground velocity ``v`` in the
+    ``wind`` (NED) [m/s], with ``r`` the body-to-NED rotation (row-major 9) and ``tas``
+    |v - wind|: the body air velocity (u, v, w) = R^T (v - wind)."""
+    an, ae, ad = v[0] - wind[0], v[1] - wind[1], v[2] - wind[2]
+    u = r[0] * an + r[3] * ae + r[6] * ad
+    vb = r[1] * an + r[4] * ae + r[7] * ad
+    w = r[2] * an + r[5] * ae + r[8] * ad
+    alpha = math.degrees(math.atan2(w, u)) if u * u + w * w > 1e-6 else 0.0
+    beta = math.degrees(math.asin(clip(vb / tas, -1.0, 1.0))) if tas > 1e-6 else 0.0
+    return alpha, beta
 
 
 def pitot_reading(eas: float, noise_pa: float, injector, faults, t: float

@@ -27,8 +27,7 @@ def _message(mtype: str, boot_s: float):
 @pytest.mark.parametrize("mtype", sorted(BOOT_CLOCK_FIELDS))
 def test_each_message_of_the_table_sets_the_decoders_time_base(mtype):
     dec = Decoder(load_profile("vsqp").inputs)
-    if mtype not in dec.types:
-        pytest.skip(f"{mtype} is not read by this profile's decoder")
+    assert mtype in dec.types  # the table names only messages the decoder reads
     dec.decode(_message(mtype, 100.0), 1000.0)
     assert dec.time_offset_s == pytest.approx(900.0)
 
