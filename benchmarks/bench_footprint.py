@@ -1,8 +1,7 @@
 """The daemon's memory and CPU against the live built-in simulator (issue 15).
 
-Target: under 120 MB of RSS (VmHWM) for the light configuration on a companion
-computer (``MemoryDenyWriteExecute=yes`` in a drop-in, docs/deployment.md; the shipped
-unit allows the compiled kernels and is reported as it is).
+Target: under 120 MB of RSS (VmHWM) for the daemon as the shipped unit runs it
+(``MemoryDenyWriteExecute=yes``, the kernels compiled ahead of time; docs/deployment.md).
 ``synthair sim SCENARIO --udp udpout:...`` streams a simulated autopilot in real time;
 ``synthair run --mavlink udpin:... --no-zenoh --duration S`` flies against it; this
 process reads the daemon's /proc/PID/status (VmHWM, VmRSS) and /proc/PID/stat
@@ -10,12 +9,14 @@ process reads the daemon's /proc/PID/status (VmHWM, VmRSS) and /proc/PID/stat
 
     .venv/bin/python benchmarks/bench_footprint.py [--duration 60] [--only NAME]
 
-Each case runs twice: as installed (numba, where it runs) and under
-MemoryDenyWriteExecute=yes, emulated by the kernel's PR_SET_MDWE (Linux >= 6.3), which
-refuses executable memory the same way: numba cannot run there, and the daemon runs
-the same kernels uncompiled. CPU is given from 20 s after start (start-up and warm-up excluded) to
-the end, as % of one core and CPU seconds per simulated hour (real time: one
-simulated second per wall second), and over the whole run.
+Each case runs three ways: as the unit runs it (MemoryDenyWriteExecute=yes, emulated by
+the kernel's PR_SET_MDWE, Linux >= 6.3, which refuses executable memory the same way;
+the kernels compiled ahead of time where ``synthair kernels --build`` built them);
+under numba's JIT (``SYNTHAIR_KERNELS=jit``, a drop-in with MemoryDenyWriteExecute=no);
+and as plain Python (``SYNTHAIR_KERNELS=plain``). CPU is given from 20 s after start
+(start-up and warm-up excluded) to the end, as % of one core and CPU seconds per
+simulated hour (real time: one simulated second per wall second), and over the whole
+run.
 """
 
 from __future__ import annotations
@@ -62,7 +63,8 @@ def _status_kb(pid: int) -> dict[str, int]:
             if line.startswith(("VmHWM", "VmRSS"))}
 
 
-def measure(scenario: str, run_args: list[str], duration: float, mdwe: bool) -> dict:
+def measure(scenario: str, run_args: list[str], duration: float, mdwe: bool,
+            kernels: str = "auto") -> dict:
     port = _free_udp_port()
     sim = subprocess.Popen(
         [sys.executable, "-m", "synthair_companion", "sim", scenario, "--udp",
@@ -73,7 +75,8 @@ def measure(scenario: str, run_args: list[str], duration: float, mdwe: bool) -> 
     daemon = subprocess.Popen(
         [*pre, "-m", "synthair_companion", "run", "--mavlink", f"udpin:127.0.0.1:{port}",
          "--no-zenoh", "--duration", str(duration), *run_args],
-        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "SYNTHAIR_KERNELS": kernels})
     last: dict = {}
     steady_start = None
     try:
@@ -99,7 +102,10 @@ def measure(scenario: str, run_args: list[str], duration: float, mdwe: bool) -> 
     stopped = next((ln for ln in err.splitlines() if "stopped:" in ln), "")
     return {"hwm_mb": last["VmHWM"] * 1024 / 1e6, "rss_mb": last["VmRSS"] * 1024 / 1e6,
             "steady_core": steady, "cpu_s": last["cpu"], "wall_s": last["t"],
-            "numba": "compiled kernels ready" in err, "stopped": stopped.split(": ", 2)[-1]}
+            "kernels": ("aot" if "kernels: compiled ahead of time" in err else
+                        "jit" if "kernels: compiled by numba" in err else
+                        "plain" if "kernels: plain" in err else "?"),
+            "stopped": stopped.split(": ", 2)[-1]}
 
 
 def main() -> int:
@@ -115,17 +121,16 @@ def main() -> int:
     for name, (scenario, run_args) in CASES.items():
         if args.only and name != args.only:
             continue
-        for mdwe in (False, True):
-            r = measure(scenario, run_args, args.duration, mdwe)
-            mode = ("plain" if not r["numba"] else "numba") + (" MDWE" if mdwe else "")
+        for mdwe, kernels in ((True, "auto"), (False, "jit"), (True, "plain")):
+            r = measure(scenario, run_args, args.duration, mdwe, kernels)
+            mode = r["kernels"] + (" MDWE" if mdwe else "")
             print(f"{name:14s} {mode:9s} {r['hwm_mb']:9.1f} {r['rss_mb']:9.1f} "
                   f"{100 * r['steady_core']:7.2f} {3600 * r['steady_core']:12.0f} "
                   f"{r['cpu_s']:9.2f}/{r['wall_s']:.0f}s   ({r['stopped']})", flush=True)
-            if mdwe:
+            if kernels == "auto":
                 worst_unit = max(worst_unit, r["hwm_mb"])
-    print(f"light configuration (MemoryDenyWriteExecute=yes): peak {worst_unit:.1f} MB, "
-          f"target < 120 MB: {'met' if worst_unit < 120 else 'NOT met'}; the shipped unit "
-          "runs the numba rows")
+    print(f"as the unit runs it (MemoryDenyWriteExecute=yes): peak {worst_unit:.1f} MB, "
+          f"target < 120 MB: {'met' if worst_unit < 120 else 'NOT met'}")
     return 0 if worst_unit < 120 else 1
 
 

@@ -1,11 +1,13 @@
 """Run a benchmark the way the installed service runs: under the systemd unit's
 ``MemoryDenyWriteExecute`` setting (``systemd/synthair-companion.service``).
 
-With ``=yes`` the kernel's ``PR_SET_MDWE`` (Linux >= 6.3; the same refusal systemd
-enforces by a seccomp filter) is set on this process before the package is imported,
-so the benchmark measures the uncompiled kernels, as the service would run them; with
-``=no`` (shipped) it measures the compiled ones. Call :func:`restrict_as_the_unit`
-first thing in a benchmark's ``main``-module top level, before importing the package.
+With ``=yes`` (shipped) the kernel's ``PR_SET_MDWE`` (Linux >= 6.3; the same refusal
+systemd enforces by a seccomp filter) is set on this process before the package is
+imported, so the benchmark measures what the service can run there: the kernels
+compiled ahead of time (``synthair kernels --build``, run by ``make bench``), or plain
+Python where that module is not built; no JIT. With ``=no`` numba's JIT may run too.
+Call :func:`restrict_as_the_unit` first thing in a benchmark's ``main``-module top
+level, before importing the package.
 """
 
 from __future__ import annotations
@@ -32,8 +34,8 @@ def restrict_as_the_unit() -> str:
     if "synthair_companion" in sys.modules:
         raise RuntimeError("restrict_as_the_unit() must run before the package is imported")
     if not unit_denies_write_execute():
-        return "MemoryDenyWriteExecute=no (compiled kernels)"
+        return "MemoryDenyWriteExecute=no (kernels: ahead of time, else numba's JIT)"
     if ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_MDWE, _REFUSE_EXEC_GAIN, 0, 0, 0):
         sys.exit("the unit sets MemoryDenyWriteExecute=yes, and this kernel has no "
                  "PR_SET_MDWE (Linux >= 6.3) to measure under it")
-    return "MemoryDenyWriteExecute=yes (uncompiled kernels)"
+    return "MemoryDenyWriteExecute=yes (kernels: ahead of time, else plain Python)"

@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("evaluate", "metrics and plots for one flight (against truth or the pitot)"),
     "check-config": ("check_config", "validate a config and print the effective settings"),
     "fit": ("fit", "identify force-model coefficients from a flight with a healthy pitot"),
+    "kernels": ("kernels", "how the hot kernels run here; --build compiles them ahead of time"),
     "demo": ("demo", "the whole product on a simulated flight: simulator + daemon + Zenoh, "
              "with an injected pitot fault"),
 }

@@ -1,25 +1,38 @@
-"""The numba shim: the one place that decides whether the hot kernels are compiled.
+"""The kernel shim: the one place that decides how the hot kernels run.
 
-A kernel is plain Python on floats and numpy arrays. Where numba can run, ``njit``
-compiles it (``njit(cache=True, nogil=True)(fn)``); where it cannot (not installed, or a
-sandbox that forbids executable memory: systemd ``MemoryDenyWriteExecute=yes``) ``njit``
-is None, ``HAVE_NUMBA`` is False, and the very same functions run as plain Python.
-``jit_together`` compiles a module's kernels as one unit from their plain source, so
-no kernel is ever written twice (tests/acceptance/test_compiled_paths.py runs one log
-both ways).
+A kernel is plain Python on floats and numpy arrays, written once. It runs one of three
+ways, chosen here at import (``KERNELS``):
 
-The compiled kernels are cached (``cache=True``) in a directory named by a hash of the
-sources compiled code can come from (``_cache_dir``, ``_kernel_sources``): numba
+- ``"aot"``: compiled ahead of time. ``synthair kernels --build`` (run by ``make``;
+  ``kernels_build.py``) compiles the entry kernels, with everything they call, from
+  this very source into one extension module beside the package,
+  ``_kernels_<hash>_<cpu>.<ext>``, named by a hash of the kernel sources
+  (``_sources_hash``) and of the CPU's features. When the module of the current sources
+  is there it is imported: numba is not (its import and its JIT cost about 0.7 s of
+  every start and 140 MB of RSS), and no memory is ever made executable, so it runs
+  under systemd's ``MemoryDenyWriteExecute=yes``.
+- ``"jit"``: numba compiles each kernel at its first call (``njit(cache=True,
+  nogil=True)``, cached on disk), where numba can make code executable.
+- ``"plain"``: the very same functions run as Python (no numba, no built module, or a
+  sandbox that forbids executable memory), giving the same numbers, slower.
+
+``SYNTHAIR_KERNELS`` (``auto``, the default, or ``jit`` or ``plain``) forces a choice.
+``jit_together`` compiles a module's kernels as one unit from their plain source, so no
+kernel is ever written twice (tests/acceptance/test_compiled_paths.py runs one log both
+ways).
+
+The JIT cache lives in a directory named by the same hash (``_cache_dir``): numba
 checks a cached function against its own file's content only, and a kernel that calls
 a helper from another module (the filter step calls ``ekf_kernels.py``,
-``butterworth.py``, ``force_model.py``) would otherwise load its old compiled copy of a helper
-that has since changed. An edit elsewhere (the CLI, the daemon, a test) recompiles
-nothing.
+``butterworth.py``, ``force_model.py``) would otherwise load its old compiled copy of a
+helper that has since changed. An edit elsewhere (the CLI, the daemon, a test)
+recompiles nothing.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib
 import os
 import re
 import shutil
@@ -164,8 +177,90 @@ def _usable_njit():
             sys.modules.pop("scipy.linalg", None)
 
 
-njit = _usable_njit()
-HAVE_NUMBA = njit is not None
+#: the environment variable that forces a choice: auto (default), jit or plain
+KERNELS_ENV = "SYNTHAIR_KERNELS"
+
+
+def _cpu_tag() -> str:
+    """A short hash of this CPU's instruction-set features (Linux: the ``flags`` or
+    ``Features`` line of /proc/cpuinfo; elsewhere the machine type). The module is
+    compiled for the CPU it was built on, and one carried to another CPU could execute
+    instructions that CPU lacks; named by the features, it is simply not found there."""
+    import platform
+
+    tag = platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as fh:
+            for line in fh:
+                if line.startswith(("flags", "Features")):
+                    tag += line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return hashlib.sha256(tag.encode()).hexdigest()[:8]
+
+
+def aot_module_name(sources_hash: str | None = None) -> str:
+    """The ahead-of-time module's name for these sources and this CPU
+    (``_kernels_<sources hash>_<cpu tag>``)."""
+    return f"_kernels_{sources_hash or _sources_hash()}_{_cpu_tag()}"
+
+
+def export_name(module: str, name: str) -> str:
+    """The name entry ``module.name`` has in the ahead-of-time module
+    (``core.ekf_step.step`` -> ``core_ekf_step__step``)."""
+    return module.removeprefix("synthair_companion.").replace(".", "_") + "__" + name
+
+
+def _load_aot():
+    """The ahead-of-time module built from these very sources, or None."""
+    try:
+        return importlib.import_module(f"synthair_companion.{aot_module_name()}")
+    except ImportError:  # not built, built for other sources, or not loadable here
+        return None
+
+
+def _choose() -> tuple[str, object, object]:
+    """(KERNELS, the ahead-of-time module, numba's njit) for this process."""
+    want = os.environ.get(KERNELS_ENV, "auto").strip().lower() or "auto"
+    if want not in ("auto", "jit", "plain"):
+        print(f"synthair: {KERNELS_ENV}={want!r} is not one of auto, jit, plain; using auto",
+              file=sys.stderr)
+        want = "auto"
+    if want == "auto":
+        aot = _load_aot()
+        if aot is not None:
+            return "aot", aot, None
+    if want in ("auto", "jit"):
+        jit = _usable_njit()
+        if jit is not None:
+            return "jit", None, jit
+    return "plain", None, None
+
+
+KERNELS, _AOT, njit = _choose()
+#: True where the kernels run compiled (ahead of time or by numba's JIT)
+HAVE_COMPILED = KERNELS != "plain"
+#: what each choice is, for logs and ``synthair kernels``
+DESCRIPTION = {"aot": "compiled ahead of time", "jit": "compiled by numba at first use",
+               "plain": "plain Python (uncompiled)"}[KERNELS]
+
+#: the entries Python code calls, for the ahead-of-time build (kernels_build.py), in the
+#: "jit" choice: (module, name) -> (compiled function, its argument types in numba's
+#: signature syntax)
+ENTRIES: dict[tuple[str, str], tuple[object, str]] = {}
+
+
+def entry(module: str, name: str, compiled=None, argtypes: str = ""):
+    """The compiled entry ``module.name`` as Python calls it: the ahead-of-time one, or
+    ``compiled`` (numba's, recorded for the build with its ``argtypes``); None
+    uncompiled."""
+    if _AOT is not None:
+        return getattr(_AOT, export_name(module, name))
+    if compiled is not None:
+        ENTRIES[(module, name)] = (compiled, argtypes)
+    return compiled
+
 
 #: compiled functions the live path calls from compiled kernels only (compiled into
 #: their callers; the daemon's warm-up, service/warmup.py, need not reach them)
@@ -196,14 +291,20 @@ def compiled_helper(fn, **callees):
     return d
 
 
-def jit_together(ns: dict, names: tuple[str, ...], entries: tuple[str, ...] = ()) -> dict:
+def jit_together(ns: dict, names: tuple[str, ...], entries: dict[str, str] | None = None
+                 ) -> dict:
     """Compile the plain functions ``ns[name]`` (a module's ``globals()``) as one unit,
     the one-source rule made mechanical: each compiled copy resolves its globals in a
     copy of ``ns`` where these names, and every plain function compiled before (by
     this or :func:`compiled_helper`, in any module), are their compiled copies. The
     plain functions in ``ns`` are untouched: without numba they are what runs, calling
-    each other. Returns name -> compiled function ({} without numba); those not in
-    ``entries`` (what the live path calls from Python) count as :data:`HELPERS`."""
+    each other. Returns name -> compiled function ({} uncompiled). ``entries``: the
+    names Python calls, each with its argument types (numba's signature syntax, for the
+    ahead-of-time build); the others count as :data:`HELPERS`. With the ahead-of-time
+    module only the entries are returned, from it."""
+    entries = entries or {}
+    if _AOT is not None:
+        return {name: entry(ns["__name__"], name) for name in entries}
     if njit is None:
         return {}
     scope = dict(ns)
@@ -219,6 +320,8 @@ def jit_together(ns: dict, names: tuple[str, ...], entries: tuple[str, ...] = ()
         scope[name] = d
         out[name] = d
         _COMPILED[fn] = d
-        if name not in entries:
+        if name in entries:
+            entry(ns["__name__"], name, d, entries[name])
+        else:
             HELPERS.add(d)
     return out

@@ -37,6 +37,16 @@ def pytest_configure(config):
                             "run beside other tests (tests/integration/conftest.py)")
     config.addinivalue_line("markers", "alone: an integration test that wants the machine "
                             "to itself (every one not marked concurrent)")
+    config.addinivalue_line("markers", "jit: needs numba's JIT (what it compiles, its cache, "
+                            "its helpers); make test runs these with SYNTHAIR_KERNELS=jit")
+
+
+def pytest_runtest_setup(item):
+    from synthair_companion import compiled
+
+    if item.get_closest_marker("jit") is not None and compiled.KERNELS != "jit":
+        pytest.skip(f"needs numba's JIT, and the kernels here are {compiled.DESCRIPTION} "
+                    f"(make test runs these with {compiled.KERNELS_ENV}=jit)")
     if not ALFA.exists():
         raise pytest.UsageError(f"test flight logs not found at {DATA} (tests/data/README.md)")
 
@@ -188,7 +198,7 @@ def compiled_kernels(worker_id: str) -> None:
     from synthair_companion import compiled
     from synthair_companion.service.warmup import prime_compiled_paths
 
-    if not compiled.HAVE_NUMBA:
+    if compiled.KERNELS != "jit":  # ahead of time or plain: nothing compiles
         return
     parts = [("filter", _compile_filter), ("monitors", _compile_monitors)]
     k = int(worker_id[2:]) if worker_id[2:].isdigit() else 0

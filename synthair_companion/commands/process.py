@@ -21,11 +21,11 @@ import numpy as np
 
 from synthair_companion.cli import UsageError
 from synthair_companion.evaluation.metrics import error_stats
+from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.outputs.csv_writer import CsvWriter
 from synthair_companion.settings.profile import ESTIMATORS, Profile, load_profile
-from synthair_companion.settings.service import ServiceConfig, load_config
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -44,11 +44,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress and no summary")
 
 
-def _load(args) -> tuple[Profile, ServiceConfig]:
+def _load(args) -> tuple[Profile, str | None, MonitorsSection]:
+    """The profile, the configured estimator (None: the profile's) and the monitors'
+    settings. A service config is read only when given: with a profile alone the
+    service's defaults apply (``ServiceConfig().estimator`` None, ``.monitors`` the
+    defaults; tests/unit/test_config.py holds the two equal), and its models, a
+    tenth of this command's start, are not built."""
     try:
         if args.config is not None:
-            return load_config(args.config)
-        return load_profile(args.profile or "kinematic"), ServiceConfig()
+            from synthair_companion.settings.service import load_config
+
+            profile, service = load_config(args.config)
+            return profile, service.estimator, service.monitors
+        return load_profile(args.profile or "kinematic"), None, MonitorsSection()
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
 
@@ -79,12 +87,12 @@ class _Progress:
 def run(args: argparse.Namespace) -> int:
     if not args.log.is_file():
         raise UsageError(f"{args.log}: no such file")
-    profile, service = _load(args)
+    profile, configured_estimator, monitors_cfg = _load(args)
     try:
-        estimator = profile.estimator_name(args.estimator or service.estimator)
+        estimator = profile.estimator_name(args.estimator or configured_estimator)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
-    monitors = MonitoredPipeline(profile, estimator, service.monitors)
+    monitors = MonitoredPipeline(profile, estimator, monitors_cfg)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     events_fh = args.events.open("w") if args.events else None
     progress = _Progress(not args.quiet)

@@ -30,7 +30,7 @@ import math
 
 import numpy as np
 
-from synthair_companion.compiled import jit_together
+from synthair_companion.compiled import HELPERS, jit_together
 
 GRAVITY_MPS2 = 9.80665
 
@@ -408,7 +408,15 @@ def all_finite(x, P):
 _JIT = jit_together(globals(), (
     "rodrigues_coefficients", "ikk2", "gust_decay", "add_process_noise", "gust_rows",
     "predict_gust", "predict", "update", "update_packed", "quad_forms", "all_finite",
-    "outputs"))  # the live path calls them from compiled code only (ekf_step)
+    "outputs"), entries={  # the live path calls them from compiled code only (ekf_step)
+        "predict": "float64[::1], float64[:, ::1], float64[::1]",
+        "update": "float64[::1], float64[:, ::1], float64[:, :], float64[:], float64[:], "
+                  "float64[::1]",
+        "update_packed": "float64[::1], float64[:, ::1], float64[:, :], float64[::1]",
+        "quad_forms": "float64[:, ::1], float64[:, :], float64[::1]",
+        "all_finite": "float64[::1], float64[:, ::1]",
+        "outputs": "float64[::1], float64[:, ::1], float64[::1]"})
+HELPERS.update(_JIT.values())  # numba's warm-up (service/warmup.py) need not reach them
 #: the kernels as Python calls them: compiled, or the plain functions above
 predict_kernel = _JIT.get("predict", predict)
 update_kernel = _JIT.get("update", update)

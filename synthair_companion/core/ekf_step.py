@@ -448,6 +448,7 @@ def measure(x, P, consts, fm_prm, inp, filt, res):
 
 _JIT = jit_together(globals(), (
     "az_skew_gain", "model_bias_gain", "vertical_prior", "prefilter", "gnss_rows",
-    "gnss_gated", "model_rows", "measure", "step"), entries=("step",))
+    "gnss_gated", "model_rows", "measure", "step"),
+    entries={"step": "float64[::1], float64[:, ::1]" + ", float64[::1]" * 5})
 #: :func:`step` as Python calls it: compiled, or the plain function
 step_kernel = _JIT.get("step", step)

@@ -176,7 +176,7 @@ class BatchDecoder:
         """The messages of the frames at ``buf[fp[i]]`` with ids ``ids[i]``, in order."""
         arr = np.frombuffer(buf, dtype=np.uint8)
         out: list = [None] * len(fp)
-        for mid in np.unique(ids).tolist():
+        for mid in sorted(set(ids.tolist())):  # np.unique would import numpy.ma
             sel = np.flatnonzero(ids == mid)
             layout = self.layouts.get(mid)
             if layout is not None:

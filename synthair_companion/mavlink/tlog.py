@@ -129,7 +129,7 @@ class ScannedLog:
     FIRST_CHUNK = 256
 
     def __init__(self, buf: bytes | bytearray, wanted_ids: frozenset[int] | None,
-                 fast: bool = True, compiled: bool = tlog_kernel.HAVE_NUMBA):
+                 fast: bool = True, compiled: bool = tlog_kernel.HAVE_COMPILED):
         if fast and wanted_ids is None:
             raise ValueError("fast decoding needs wanted_ids")
         self.buf = buf

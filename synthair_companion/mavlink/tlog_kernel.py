@@ -27,7 +27,7 @@ import types
 
 import numpy as np
 
-from synthair_companion.compiled import HAVE_NUMBA, compiled_helper, njit
+from synthair_companion.compiled import HAVE_COMPILED, compiled_helper, entry, njit
 from synthair_companion.mavlink.frame import CRC_TABLE, crc_ok, frame_len, header_len, msg_id
 
 #: the id tables' length: every id of the dialect is below it (larger wanted ids grow
@@ -155,8 +155,11 @@ def _scan(buf, wanted, crc_extra, beyond_wanted: bool, beyond_extra: int, max_ju
 
 
 plain_scan_kernel = _scan
+#: :func:`_scan`'s argument types, for the ahead-of-time build (compiled.entry)
+SCAN_ARGS = ("Array(uint8, 1, 'C', readonly=True), bool_[::1], int16[::1], boolean, int64, "
+             "int64, int64[::1], int64[::1], int64[::1], int64[:, ::1]")
 
-if HAVE_NUMBA:
+if njit is not None:
     _header_len = compiled_helper(header_len)
     _frame_len = compiled_helper(frame_len)
     _u32_c = compiled_helper(_u32)
@@ -174,8 +177,10 @@ if HAVE_NUMBA:
                 # a global array is a constant of the compiled code (a tuple, of Python's)
                 CRC_TABLE=np.array(CRC_TABLE, dtype=np.int64))),
     }
-    scan_kernel = njit(cache=True, nogil=True)(types.FunctionType(
-        _scan.__code__, {**_scan.__globals__, **_callees}, "scan_kernel"))
+    scan_kernel = entry(__name__, "scan", njit(cache=True, nogil=True)(types.FunctionType(
+        _scan.__code__, {**_scan.__globals__, **_callees}, "scan_kernel")), SCAN_ARGS)
+elif HAVE_COMPILED:  # ahead of time
+    scan_kernel = entry(__name__, "scan")
 else:  # pragma: no cover - depends on the environment
     scan_kernel = plain_scan_kernel
 
@@ -187,11 +192,11 @@ class Scanner:
 
     def __init__(self, buf: bytes | bytearray, wanted: np.ndarray, crc_extra: np.ndarray,
                  beyond_wanted: bool, beyond_extra: int, max_jump_us: int,
-                 compiled: bool = HAVE_NUMBA):
+                 compiled: bool = HAVE_COMPILED):
         if not 0 <= max_jump_us <= MAX_JUMP_LIMIT:
             raise ValueError(f"max_jump_us must be in [0, {MAX_JUMP_LIMIT}]")
         self.arr = np.frombuffer(buf, dtype=np.uint8)
-        self.compiled = compiled and HAVE_NUMBA
+        self.compiled = compiled and HAVE_COMPILED
         # plain Python reads a bytes object's items as ints (a numpy array's as numpy
         # scalars, several times slower)
         self._buf = self.arr if self.compiled else bytes(buf)

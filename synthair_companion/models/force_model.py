@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from synthair_companion.compiled import jit_together
+from synthair_companion.compiled import HELPERS, jit_together
 
 #: Below this airspeed [m/s] the flow angles are undefined; they are taken as 0.
 MIN_FLOW_SPEED_MPS = 0.5
@@ -163,7 +163,10 @@ def specific_force(prm, u, v, w, rpm_p, rpm_h, skew, out):
     out[9], out[10], out[11] = j20 * inv_m, j21 * inv_m, j22 * inv_m
 
 
-_JIT = jit_together(globals(), ("specific_force",))  # live: from ekf_step only
+_JIT = jit_together(globals(), ("specific_force",),  # live: from ekf_step only
+                    entries={"specific_force": "float64[::1]" + ", float64" * 6
+                             + ", float64[::1]"})
+HELPERS.update(_JIT.values())  # numba's warm-up (service/warmup.py) need not reach it
 #: :func:`specific_force` as Python calls it: compiled, or the plain function
 specific_force_kernel = _JIT.get("specific_force", specific_force)
 

@@ -140,6 +140,7 @@ def update(st, cfg, t_s, x, floor, rate_floor):
     return 2 * fired + (1 if healthy else 0)
 
 
-_JIT = jit_together(globals(), ("update",), entries=("update",))
+_JIT = jit_together(globals(), ("update",),
+                    entries={"update": "float64[::1], float64[::1]" + ", float64" * 4})
 #: :func:`update` as Python calls it: compiled, or the plain function
 update_kernel = _JIT.get("update", update)

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from synthair_companion.compiled import HAVE_NUMBA
+from synthair_companion.compiled import HAVE_COMPILED
 from synthair_companion.monitors import cusum as CUSUM
 from synthair_companion.monitors import drift as DRIFT
 from synthair_companion.monitors import glr as GLR
@@ -85,11 +85,11 @@ class PitotMonitor:
     def __init__(self, cfg: PitotSection):
         self.cfg = cfg
         states, configs = PS.pitot_arrays(cfg)
-        if not HAVE_NUMBA:  # plain Python indexes a list twice as fast as an array
+        if not HAVE_COMPILED:  # plain Python indexes a list twice as fast as an array
             states = tuple(x.tolist() for x in states)
             configs = tuple(x.tolist() for x in configs)
         self._states, self._configs = states, configs
-        self._buf = GLR.glr_window_array(not HAVE_NUMBA)
+        self._buf = GLR.glr_window_array(not HAVE_COMPILED)
         (_, self._residual, self._limits, self._glr, self._cusum, self._lift, self._drift,
          self._recovery) = states
         #: the readings of the residual, the CUSUM, the lift reference and the GLR

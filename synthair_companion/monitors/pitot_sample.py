@@ -234,7 +234,9 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
     return (ev << EVENT_SHIFT) | reason
 
 
-_JIT = jit_together(globals(), ("suspension", "sample"), entries=("sample",))
+_JIT = jit_together(globals(), ("suspension", "sample"), entries={
+    "sample": "UniTuple(float64[::1], 8), UniTuple(float64[::1], 8), float64[:, ::1]"
+              + ", float64" * 14})
 #: :func:`sample` as Python calls it: compiled, or the plain function
 sample_kernel = _JIT.get("sample", sample)
 

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from synthair_companion.compiled import HAVE_NUMBA
+from synthair_companion.compiled import HAVE_COMPILED
 from synthair_companion.core.butterworth import MAX_FRACTION, butter2_coefficients
 from synthair_companion.monitors import detector_kernel as K
 from synthair_companion.monitors.config import AccelSection, Criterion, GnssSection
@@ -52,7 +52,7 @@ class InnovationDetector:
         self.high, self.derivative = high, derivative
         self._state = np.zeros(K.N_STATE)
         self._config = _kernel_config(lowpass_hz, high, derivative, recovery_s, noise_gain)
-        if not HAVE_NUMBA:  # plain Python indexes a list twice as fast as an array
+        if not HAVE_COMPILED:  # plain Python indexes a list twice as fast as an array
             self._state, self._config = self._state.tolist(), self._config.tolist()
         self.sig = _SignalView(self._state, self._config)
         #: run the kernel as plain Python even where numba compiles it (what runs

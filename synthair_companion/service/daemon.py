@@ -48,6 +48,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
+from synthair_companion import compiled
 from synthair_companion.core import samples as S
 from synthair_companion.core.pipeline import StepResult
 from synthair_companion.links import Link, LinkState, Received, Router
@@ -189,11 +190,15 @@ class Daemon:
 
     async def start(self) -> None:
         """Open every link (a bind error propagates), start the housekeeping task and,
-        when enabled, the Zenoh publisher. The compiled kernels are compiled (or loaded
-        from numba's cache) first, before any link delivers a message (warmup.py)."""
+        when enabled, the Zenoh publisher. Under numba's JIT the kernels are compiled
+        (or loaded from its cache) first, before any link delivers a message
+        (warmup.py); compiled ahead of time they need nothing."""
         primed_s = prime_compiled_paths()
         if primed_s > 0.0:
             log.info("compiled kernels ready in %.1f s", primed_s)
+        level = logging.INFO if compiled.KERNELS == "aot" else logging.WARNING
+        log.log(level, "kernels: %s%s", compiled.DESCRIPTION, "" if compiled.KERNELS == "aot"
+                else " (`synthair kernels --build` compiles them ahead of time)")
         await self.router.start()
         if self.msp is not None:
             await self.msp.start()

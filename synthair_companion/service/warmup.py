@@ -1,4 +1,5 @@
-"""Compile every numba kernel before a live link starts.
+"""Compile every numba kernel before a live link starts (the "jit" choice of
+``compiled.py``; kernels compiled ahead of time need no warm-up).
 
 numba compiles a kernel at its first call (cached in ``__pycache__`` afterwards). On a
 fresh install, or after an upgrade that changed a kernel, that first call costs
@@ -26,11 +27,11 @@ PRIME_FLIGHT_S = 20.0
 
 def prime_compiled_paths() -> float:
     """Run the offline pipeline once on a short simulated flight; seconds it took
-    (0.0 when already done in this process or when numba cannot run here)."""
+    (0.0 when already done in this process, or when the kernels are not numba's JIT)."""
     global _done
-    from synthair_companion.compiled import HAVE_NUMBA
+    from synthair_companion.compiled import KERNELS
 
-    if _done or not HAVE_NUMBA:
+    if _done or KERNELS != "jit":
         return 0.0
     import io
 

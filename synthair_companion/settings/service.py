@@ -8,6 +8,7 @@ is (``--config``), with default monitors.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import tomllib
@@ -17,7 +18,6 @@ from pathlib import Path
 from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
-from pydantic_settings import BaseSettings, EnvSettingsSource, SettingsConfigDict
 
 from synthair_companion.mavlink import session
 from synthair_companion.monitors.config import MonitorsSection
@@ -200,28 +200,36 @@ def read_toml(path: Path) -> dict:
 ENV_PREFIX = "SYNTHAIR_"
 ENV_NESTED_DELIMITER = "__"
 #: the project's variables under the same prefix that are not settings (the test
-#: suite's ArduPilot SITL binary, README): ignored here, not rejected
-NOT_SETTINGS = frozenset({"ARDUPILOT_SITL"})
+#: suite's ArduPilot SITL binary, README; the kernels' choice, compiled.py): ignored
+#: here, not rejected
+NOT_SETTINGS = frozenset({"ARDUPILOT_SITL", "KERNELS"})
 
 
-class _EnvView(BaseSettings):
+@functools.cache
+def _env_view() -> type:
     """pydantic-settings reads the environment with our prefix and nesting; the values
     are validated afterwards by ServiceConfig (so file and environment share one schema
-    and one set of error messages)."""
+    and one set of error messages). Defined at first use: a command that reads no
+    configuration (``process --profile``) does not import pydantic-settings (and the
+    asyncio it imports), a tenth of its start."""
+    from pydantic_settings import BaseSettings, SettingsConfigDict
 
-    model_config = SettingsConfigDict(env_prefix=ENV_PREFIX,
-                                      env_nested_delimiter=ENV_NESTED_DELIMITER,
-                                      extra="ignore", case_sensitive=False)
+    class _EnvView(BaseSettings):
+        model_config = SettingsConfigDict(env_prefix=ENV_PREFIX,
+                                          env_nested_delimiter=ENV_NESTED_DELIMITER,
+                                          extra="ignore", case_sensitive=False)
 
-    profile: str | None = None
-    estimator: str | None = None
-    vehicle_id: str | None = None
-    monitors: dict[str, Any] | None = None
-    mavlink: dict[str, Any] | None = None
-    outputs: dict[str, Any] | None = None
-    streams: dict[str, Any] | None = None
-    health: dict[str, Any] | None = None
-    zenoh: dict[str, Any] | None = None
+        profile: str | None = None
+        estimator: str | None = None
+        vehicle_id: str | None = None
+        monitors: dict[str, Any] | None = None
+        mavlink: dict[str, Any] | None = None
+        outputs: dict[str, Any] | None = None
+        streams: dict[str, Any] | None = None
+        health: dict[str, Any] | None = None
+        zenoh: dict[str, Any] | None = None
+
+    return _EnvView
 
 
 def environment_overrides(environ: Mapping[str, str] | None = None) -> dict[str, Any]:
@@ -238,7 +246,9 @@ def environment_overrides(environ: Mapping[str, str] | None = None) -> dict[str,
         if environ is not None:  # the source reads os.environ when it is built
             os.environ.clear()
             os.environ.update(env)
-        source = EnvSettingsSource(_EnvView, env_prefix=ENV_PREFIX,
+        from pydantic_settings import EnvSettingsSource
+
+        source = EnvSettingsSource(_env_view(), env_prefix=ENV_PREFIX,
                                    env_nested_delimiter=ENV_NESTED_DELIMITER,
                                    case_sensitive=False)
         data = source()

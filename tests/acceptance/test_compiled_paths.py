@@ -22,7 +22,7 @@ from bitimage import rep as _rep
 from conftest import ALFA, DATA, SITL_PLANE, SITL_QUADPLANE
 
 from synthair_companion.cli import main
-from synthair_companion.compiled import HAVE_NUMBA
+from synthair_companion.compiled import HAVE_COMPILED
 from synthair_companion.core import ekf, ekf_step
 from synthair_companion.monitors import detector_kernel, sensors
 from synthair_companion.monitors.config import Criterion
@@ -30,7 +30,7 @@ from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import Profile, load_profile
 
-pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba cannot run here: only the "
+pytestmark = pytest.mark.skipif(not HAVE_COMPILED, reason="numba cannot run here: only the "
                                 "plain kernels exist, nothing to compare them with")
 
 
@@ -106,9 +106,9 @@ def _same(a: float, b: float) -> bool:
 def test_compiled_detector_equals_the_plain_one(seed):
     """detector_kernel.py compiled and as plain Python: the same answers and state to
     the last bit (NaN equal to NaN), through repeats, steps back, gaps and resets."""
-    from synthair_companion.compiled import HAVE_NUMBA
+    from synthair_companion.compiled import HAVE_COMPILED
 
-    if not HAVE_NUMBA:
+    if not HAVE_COMPILED:
         pytest.skip("numba cannot run here: only the plain run exists")
     rng = random.Random(seed)
     high = Criterion(threshold=rng.uniform(0.2, 3.0), time_s=rng.choice([0.0, 0.12, 2.0]),
@@ -189,11 +189,11 @@ def test_glr_evaluate_is_its_definition(seed):
     """The ramp GLR's one implementation (suffix sums in one loop, compiled into the
     pitot kernel) against the formula of glr.py evaluated onset by onset; ties, windows
     too young for any onset and constant data included."""
-    from synthair_companion.compiled import HAVE_NUMBA, njit
+    from synthair_companion.compiled import njit
     from synthair_companion.monitors.glr import glr_evaluate
 
     rng = np.random.default_rng(seed)
-    compiled = njit(glr_evaluate) if HAVE_NUMBA else None
+    compiled = njit(glr_evaluate) if njit is not None else None  # the JIT's, alone
     for _ in range(200):
         n = int(rng.integers(0, 120))
         w = rng.choice([0.05, 0.1, 0.126], n) * rng.uniform(0.9, 1.1, n)
@@ -328,9 +328,9 @@ def test_compiled_pitot_monitor_equals_the_plain_one(pitot_logs):
     recovery; a compiled monitor pickled mid-flight carries on the same."""
     import pickle
 
-    from synthair_companion.compiled import HAVE_NUMBA
+    from synthair_companion.compiled import HAVE_COMPILED
 
-    if not HAVE_NUMBA:
+    if not HAVE_COMPILED:
         pytest.skip("numba cannot run here: only the plain run exists")
     fired, reasons = set(), set()
     for name, (cfg0, calls) in pitot_logs.items():
@@ -360,10 +360,10 @@ def test_compiled_pitot_monitor_equals_the_plain_one(pitot_logs):
 def test_compiled_pitot_monitor_in_the_pipeline(pitot_logs, tmp_path):
     """The monitored pipeline with the compiled pitot monitor and with the plain one:
     the same results and events on a log with pitot faults."""
-    from synthair_companion.compiled import HAVE_NUMBA
+    from synthair_companion.compiled import HAVE_COMPILED
     from synthair_companion.faults import parse_fault, rewrite_tlog
 
-    if not HAVE_NUMBA:
+    if not HAVE_COMPILED:
         pytest.skip("numba cannot run here: only the plain run exists")
     log = tmp_path / "f.tlog"
     rewrite_tlog(ALFA, log, [parse_fault("pitot-drop@40/6"), parse_fault("pitot-ramp@80:-2.5")],
@@ -451,3 +451,35 @@ def test_monitors_without_numba_give_the_same_events(tmp_path):
             for key in ("airspeed_mps", "pitot_residual_mps"):
                 if a[key] or b[key]:
                     assert float(a[key]) == pytest.approx(float(b[key]), rel=1e-9, abs=1e-9)
+
+
+# ------------------------------------------------------------------ ahead of time
+def test_the_jit_and_the_ahead_of_time_kernels_write_the_same_bytes(faulty_vsqp, tmp_path):
+    """``synthair process`` with the kernels compiled ahead of time (the default where
+    that module is built) and under numba's JIT (SYNTHAIR_KERNELS=jit), on a flight
+    with faults (force model, gust states, the monitors' events): the same CSV and the
+    same events to the byte. With the compiled-equals-plain tests above, the three ways
+    of running the one source agree."""
+    import os
+    import subprocess
+    import sys
+
+    from synthair_companion import compiled
+
+    if compiled.KERNELS != "aot":
+        pytest.skip(f"the kernels here are {compiled.DESCRIPTION}: the ahead-of-time "
+                    "module is not built (synthair kernels --build)")
+    outs = {}
+    for mode in ("auto", "jit"):
+        env = {**os.environ, compiled.KERNELS_ENV: mode}
+        chosen = subprocess.run(
+            [sys.executable, "-c", "import synthair_companion.compiled as c; print(c.KERNELS)"],
+            env=env, capture_output=True, text=True, check=True).stdout.strip()
+        assert chosen == {"auto": "aot", "jit": "jit"}[mode]
+        csv, events = tmp_path / f"{mode}.csv", tmp_path / f"{mode}.jsonl"
+        subprocess.run([sys.executable, "-m", "synthair_companion", "process", str(faulty_vsqp),
+                        "--profile", "vsqp", "--out", str(csv), "--events", str(events),
+                        "--quiet"], env=env, check=True, timeout=300)
+        outs[mode] = (csv.read_bytes(), events.read_bytes())
+    assert outs["auto"][0].count(b"\n") > 1000 and outs["auto"][1].count(b"\n") >= 2
+    assert outs["auto"] == outs["jit"]

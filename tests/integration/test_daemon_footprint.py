@@ -2,15 +2,14 @@
 
 - ``synthair run``'s start-up (the configuration, ``Daemon(...)`` and the kernel
   warm-up its ``start`` runs) imports neither matplotlib nor jsbsim for any shipped
-  configuration; scipy only where numba runs (numba imports scipy.linalg itself, for
-  BLAS);
-- under systemd's ``MemoryDenyWriteExecute=yes`` (here the kernel's ``PR_SET_MDWE``,
-  the same refusal), the light configuration of docs/deployment.md, numba, llvmlite
-  and scipy are not imported at all: numba could not run there, and importing it cost
-  about 130 MB of RSS;
-- the daemon in that light configuration flown against the live built-in simulator
-  peaks below 120 MB of RSS (VmHWM; docs/performance.md). The shipped unit allows
-  numba (MemoryDenyWriteExecute=no) and is not held to this.
+  configuration; numba, llvmlite and scipy only where the kernels run under numba's
+  JIT (compiled ahead of time, ``make``'s default, they are not imported);
+- under systemd's ``MemoryDenyWriteExecute=yes`` (the shipped unit; here the kernel's
+  ``PR_SET_MDWE``, the same refusal) numba is not imported at all, and the kernels run
+  compiled ahead of time where that module is built;
+- the daemon as the unit runs it, flown against the live built-in simulator, peaks
+  below 120 MB of RSS (VmHWM; docs/performance.md), with the kernels compiled ahead
+  of time where they are built.
 
 Each check runs in a fresh interpreter: this test process has long imported everything.
 """
@@ -56,8 +55,8 @@ from synthair_companion.service.daemon import Daemon
 from synthair_companion.service.warmup import prime_compiled_paths
 Daemon(profile, cfg, estimator=args.estimator)
 prime_compiled_paths()
-from synthair_companion.compiled import HAVE_NUMBA
-print(json.dumps({"numba": HAVE_NUMBA, "modules": sorted(sys.modules)}))
+from synthair_companion.compiled import KERNELS
+print(json.dumps({"kernels": KERNELS, "modules": sorted(sys.modules)}))
 """
 
 #: ``synthair run``, then its peak RSS and whether it stepped, as the last line.
@@ -97,7 +96,7 @@ def _startup(config: str | None, mdwe: bool) -> dict:
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda c: c or "default")
 def test_startup_imports_no_plotting_or_jsbsim(config):
     out = _startup(config, mdwe=False)
-    unwanted = set(NEVER) if out["numba"] else set(NEVER + WITH_NUMBA)
+    unwanted = set(NEVER) if out["kernels"] == "jit" else set(NEVER + WITH_NUMBA)
     assert not {m.split(".")[0] for m in out["modules"]} & unwanted
     assert "scipy.linalg" not in out["modules"]
 
@@ -106,8 +105,14 @@ def test_startup_imports_no_plotting_or_jsbsim(config):
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda c: c or "default")
 def test_startup_under_memory_deny_write_execute_imports_no_numba(config):
     out = _startup(config, mdwe=True)
-    assert out["numba"] is False
+    assert out["kernels"] == ("aot" if _aot_built() else "plain")
     assert not {m.split(".")[0] for m in out["modules"]} & set(NEVER + WITH_NUMBA)
+
+
+def _aot_built() -> bool:
+    from synthair_companion import compiled
+
+    return any(compiled.PACKAGE.glob(compiled.aot_module_name() + ".*"))
 
 
 def _free_udp_port() -> int:
@@ -116,7 +121,7 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def test_daemon_peak_rss_in_the_light_configuration_against_the_live_simulator():
+def test_daemon_peak_rss_as_the_unit_runs_it_against_the_live_simulator():
     """The VSQP force-model service (the heaviest shipped configuration) for 10 s
     against the built-in simulator at 4x (40 s of flight: takeoff, hover, the
     start of the transition; every input, the filter and the monitors running)."""
@@ -137,4 +142,6 @@ def test_daemon_peak_rss_in_the_light_configuration_against_the_live_simulator()
     assert out["rc"] == 0
     steps = re.search(r"stopped: \d+ messages, (\d+) steps", proc.stderr)
     assert steps and int(steps.group(1)) > 500, proc.stderr[-2000:]  # 25 Hz x 40 s
+    if _aot_built():
+        assert "kernels: compiled ahead of time" in proc.stderr, proc.stderr[-2000:]
     assert out["hwm_kB"] * 1024 < RSS_LIMIT_BYTES, out

@@ -96,8 +96,9 @@ def test_numba_starts_without_scipy_linalg_which_still_imports_after():
     import subprocess
 
     code = ("import sys; import synthair_companion.compiled as c\n"
-            "print(c.HAVE_NUMBA, 'scipy.linalg' in sys.modules)\n"
+            "print(c.HAVE_COMPILED, 'scipy.linalg' in sys.modules)\n"
             "import scipy.linalg; print(scipy.linalg.solve([[2.0]], [4.0])[0])\n")
+    env = {**compiled.os.environ, compiled.KERNELS_ENV: "jit"}  # numba's target, started
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, timeout=120).stdout.split()
+                         check=True, timeout=120, env=env).stdout.split()
     assert out[1:] == ["False", "2.0"], out

@@ -85,3 +85,22 @@ def test_a_config_stream_table_replaces_the_default_one(tmp_path):
     cfg.write_text("[streams]\nack_timeout_s = 2.5\n")
     st = load_service(cfg, environ={}).config.streams
     assert st.ack_timeout_s == 2.5 and st.rates == DEFAULT_STREAM_RATES_HZ
+
+
+def test_the_service_defaults_are_what_process_uses_without_a_config():
+    """``synthair process --profile`` reads no service config (commands/process.py): it
+    takes the estimator None and the monitors' defaults, which must be the service's."""
+    from synthair_companion.monitors.config import MonitorsSection
+    from synthair_companion.settings.service import ServiceConfig
+
+    assert ServiceConfig().estimator is None
+    assert ServiceConfig().monitors == MonitorsSection()
+
+
+def test_the_kernels_choice_is_not_a_setting():
+    """SYNTHAIR_KERNELS (compiled.py) shares the prefix; it is ignored, not rejected."""
+    from synthair_companion.settings.service import environment_overrides
+
+    assert environment_overrides({"SYNTHAIR_KERNELS": "jit"}) == {}
+    with pytest.raises(ValueError, match="unknown setting 'kernel'"):
+        environment_overrides({"SYNTHAIR_KERNEL": "jit"})

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from synthair_companion.compiled import HAVE_NUMBA, compiled_of
+from synthair_companion.compiled import compiled_of
 from synthair_companion.monitors import drift as D
 from synthair_companion.monitors.config import DriftSection
 
@@ -125,7 +125,7 @@ def test_a_latched_drift_settles_only_when_the_residual_is_back():
     assert latched and not settled_while_wrong and settled_after
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="numba cannot run here")
+@pytest.mark.jit
 def test_compiled_and_plain_agree():
     n0, n = int(150 * RATE_HZ), int(250 * RATE_HZ)
     rf = _residual(7, n) + _ramp(n0, n, 0.13)

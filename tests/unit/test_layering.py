@@ -22,6 +22,7 @@ INNER = ("core", "models", "monitors")
 #: What the inner layers never import: offline runs, I/O, the service and the CLI.
 OUTER = ("offline", "fitting", "links", "outputs", "service", "commands", "cli", "demo")
 #: The only module that imports numba.
+AOT_BUILD = "synthair_companion.kernels_build"
 NUMBA_SHIM = f"{PKG}.compiled"
 #: Code that benchmarks peers or scores accuracy: never imported by the run-time package.
 SCORING = ("tools", "benchmarks", "tests")
@@ -210,9 +211,11 @@ def test_no_import_cycles() -> None:
 
 
 def test_only_the_shim_imports_numba() -> None:
-    offences = [str(imp) for module, imps in IMPORTS.items() if module != NUMBA_SHIM
+    """The shim, and the ahead-of-time build it runs (numba's compiler, at install)."""
+    offences = [str(imp) for module, imps in IMPORTS.items()
+                if module not in (NUMBA_SHIM, AOT_BUILD)
                 for imp in imps if imp.target == "numba" or imp.target.startswith("numba.")]
-    _fail(f"numba is imported only by {NUMBA_SHIM}", offences)
+    _fail(f"numba is imported only by {NUMBA_SHIM} and {AOT_BUILD}", offences)
 
 
 def _private(name: str) -> bool:

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from synthair_companion.compiled import HAVE_NUMBA
+from synthair_companion.compiled import HAVE_COMPILED
 from synthair_companion.mavlink.decode import Decoder
 from synthair_companion.mavlink.tlog import ScannedLog
 
@@ -25,7 +25,7 @@ def _scan(buf: bytes, compiled: bool, **kw) -> tuple[list, tuple]:
                                    batch[2][:, None], batch[3][:, None], batch[4]], axis=1))
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="numba cannot run here: nothing to compare")
+@pytest.mark.skipif(not HAVE_COMPILED, reason="numba cannot run here: nothing to compare")
 @pytest.mark.parametrize("kw", [dict(wanted_ids=Decoder.WANTED, fast=True),
                                 dict(wanted_ids=None, fast=False)])
 def test_compiled_and_plain_record_loops_agree_on_a_stored_log(kw):

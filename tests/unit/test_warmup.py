@@ -8,7 +8,6 @@ import pkgutil
 import pytest
 
 import synthair_companion
-from synthair_companion.compiled import HAVE_NUMBA
 from synthair_companion.service.warmup import prime_compiled_paths
 
 
@@ -31,7 +30,7 @@ def _dispatchers():
     return found
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="numba cannot run here: nothing to compile")
+@pytest.mark.jit
 def test_priming_compiles_every_kernel_in_the_package():
     prime_compiled_paths()
     kernels = _dispatchers()
