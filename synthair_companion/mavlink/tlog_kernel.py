@@ -16,9 +16,9 @@ MAVLink frame (the frame rules: ``mavlink/frame.py``). For each record the loop
 The counters (records, bad frames, resyncs, skipped bytes) are kept per record found, so
 a consumer that stops early sees what the loop had counted when it found its last record.
 
-``scan_kernel`` is this loop compiled with numba where numba runs (``compiled.py``); where
-it cannot, ``plain_scan_kernel``, the very same function, runs as plain Python on a
-``bytes`` buffer (docs/performance.md has what that costs).
+``scan_kernel`` is this loop compiled (ahead of time, or by numba's JIT: ``compiled.py``);
+where neither runs, ``plain_scan_kernel``, the very same function, runs as plain Python
+on a ``bytes`` buffer (docs/performance.md has what that costs).
 """
 
 from __future__ import annotations
@@ -188,7 +188,7 @@ else:  # pragma: no cover - depends on the environment
 class Scanner:
     """The record loop over one buffer, a batch of records at a time (the offline path
     decodes the first records while the rest is still unscanned). ``compiled``: run
-    ``scan_kernel`` (numba), else ``plain_scan_kernel``."""
+    ``scan_kernel`` (compiled), else ``plain_scan_kernel``."""
 
     def __init__(self, buf: bytes | bytearray, wanted: np.ndarray, crc_extra: np.ndarray,
                  beyond_wanted: bool, beyond_extra: int, max_jump_us: int,

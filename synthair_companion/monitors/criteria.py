@@ -1,6 +1,6 @@
 """Persistence criteria and residual conditioning shared by all monitors: one
 implementation each, plain Python on float state arrays, compiled together
-(``compiled.jit_together``) where numba runs; the compiled kernels that call them get
+(``compiled.jit_together``); the compiled kernels that call them get
 the compiled copies, everything else calls them as they are.
 
 Paper Section VI.A: a fault is declared when |r| >= Z for a time T (criterion 1) or

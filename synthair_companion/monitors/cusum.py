@@ -10,7 +10,7 @@ independent of the sample rate. The baseline follows r with time constant
 ``baseline_tau_s`` only while both sums are below h/4, so a drift is not learnt away;
 over its first tau seconds it is the running mean.
 
-Plain Python on float arrays, compiled with the other pitot units where numba runs.
+Plain Python on float arrays, compiled with the other pitot units.
 """
 
 from __future__ import annotations

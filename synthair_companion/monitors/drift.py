@@ -33,7 +33,7 @@ estimate is still converging: on a SITL plane with 8 m/s of crosswind the residu
 2.4 m/s between the first and the fourth leg of a healthy circuit.
 
 One implementation: ``drift_step`` is plain Python on two float arrays (the state and
-the configuration below), compiled with the other pitot units where numba runs
+the configuration below), compiled with the other pitot units
 (pitot_sample.py); the monitor without numba calls it as it is.
 """
 

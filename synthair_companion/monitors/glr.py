@@ -23,7 +23,7 @@ The ``glr`` criterion of the pitot monitor (GlrSection) is this module's unit: i
 configuration and state arrays (``glr_config``, ``glr_state``), the window (a separate
 3 x n array: rows t [s], d [m/s], dt [s]; a list of three lists where numba does not
 run, so that ``glr_evaluate`` reads Python floats), ``glr_update`` on every sample and
-``glr_hit``. Plain Python, compiled with the other pitot units where numba runs.
+``glr_hit``. Plain Python, compiled with the other pitot units.
 """
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ sample times; alpha is the estimate's angle of attack.
 The ``lift`` criterion (LiftSection) is this module's unit: the reference
 (``lift_reference``, ``rls``), its update on a pitot sample (``lift_update``) and the
 test (``lift_test``), on a configuration and a state array of their own. Plain Python,
-compiled with the other pitot units where numba runs.
+compiled with the other pitot units.
 """
 
 from __future__ import annotations

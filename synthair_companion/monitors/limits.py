@@ -17,7 +17,7 @@ Table 3) and on the raw reading: one unit, one configuration and one state array
 
 dev_rms: the healthy residual's RMS around its baseline (residual.py): gusts the
 estimate cannot follow stay in the residual, and the thresholds rise with them.
-Plain Python, compiled with the other pitot units where numba runs.
+Plain Python, compiled with the other pitot units.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ estimator's bias wanders while the baselines are frozen). The residual itself mu
 below the high threshold, its rate below the derivative one, nothing stuck or
 suspended, and a fault the drift criterion latched settled (drift.drift_settled).
 
-Plain Python, compiled with the other pitot units where numba runs.
+Plain Python, compiled with the other pitot units.
 """
 
 from __future__ import annotations
