@@ -15,6 +15,7 @@ BENCHES = [
     ("daemon: memory and CPU against the live simulator", ["bench_footprint.py"]),
     ("detection times: ours vs ArduPilot and PX4", ["../tools/detection_table.py"]),
     ("false alarms per hour on 15 h of healthy simulated flight", ["bench_false_alarms.py"]),
+    ("pitot events on the ground, every scenario, seeds 1-12", ["bench_ground_verdicts.py"]),
 ]
 
 

@@ -141,12 +141,14 @@ class AltitudeSample:
 @_fast_init
 @dataclass(frozen=True, slots=True)
 class LandedSample:
-    """The autopilot's own landed state: True on ground, False in air."""
+    """The autopilot's own landed state: True on ground, False in air;
+    ``taking_off_or_landing`` while it reports MAV_LANDED_STATE_TAKEOFF or _LANDING."""
 
     t_s: float
     rx_s: float
     on_ground: bool
     source: str = ""
+    taking_off_or_landing: bool = False
 
 
 @_fast_init

@@ -34,6 +34,7 @@ _AUTOPILOT_INVALID = mavlink.MAV_AUTOPILOT_INVALID
 _MAV_TYPE_GCS = mavlink.MAV_TYPE_GCS
 #: EXTENDED_SYS_STATE.landed_state: 1 on ground, 2 in air, 3 takeoff, 4 landing.
 _LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
+_LANDED_TAKEOFF_OR_LANDING = (mavlink.MAV_LANDED_STATE_TAKEOFF, mavlink.MAV_LANDED_STATE_LANDING)
 #: Plausibility limits of the decoded inputs (see the handlers).
 _MAX_ACCEL = 16 * G0
 _MAX_GYRO = 35.0
@@ -346,7 +347,8 @@ class Decoder:
         if m.landed_state == 0:  # MAV_LANDED_STATE_UNDEFINED
             return []
         return [S.LandedSample(self._time.now(rx_s), rx_s, m.landed_state == _LANDED_ON_GROUND,
-                               "EXTENDED_SYS_STATE")]
+                               "EXTENDED_SYS_STATE",
+                               m.landed_state in _LANDED_TAKEOFF_OR_LANDING)]
 
     def _wind(self, m, rx_s):
         # ArduPilot: direction = degrees(atan2(-wind.y, -wind.x)), i.e. where the wind

@@ -54,9 +54,10 @@ NO_ESTIMATE = "no synthetic estimate"
 NOT_JUDGEABLE = "estimate not converged or degraded by a sensor fault"
 TOO_SLOW = "airspeed too low for a pitot verdict"
 FLOW_ANGLE = "flow angle outside the pitot's range"
+ON_GROUND = "on or near the ground"
 #: the kernel's reason codes (the sigma's is formatted: ``_sigma_reason``)
 _REASONS = {PS.NO_REASON: None, PS.NO_ESTIMATE: NO_ESTIMATE, PS.NOT_JUDGEABLE: NOT_JUDGEABLE,
-            PS.TOO_SLOW: TOO_SLOW, PS.FLOW_ANGLE: FLOW_ANGLE}
+            PS.TOO_SLOW: TOO_SLOW, PS.FLOW_ANGLE: FLOW_ANGLE, PS.ON_GROUND: ON_GROUND}
 #: the kernel's event codes: the criterion that fired
 _CRITERIA = {PS.EV_DEAD: "dead", PS.EV_DERIVATIVE: "derivative", PS.EV_HIGH: "high",
              PS.EV_LIFT: "lift", PS.EV_GLR: "glr", PS.EV_LOW: "low", PS.EV_CUSUM: "cusum",
@@ -79,6 +80,8 @@ class SyntheticView(NamedTuple):
     #: how far the filter's ground course has swept [deg] (the ``drift`` criterion
     #: judges from DriftSection.min_course_change_deg; 0: not known, never judged)
     course_span_deg: float = 0.0
+    #: the vehicle on or near the ground (core/takeoff.py ``near_ground``): no verdict
+    near_ground: bool = False
 
 
 class PitotMonitor:
@@ -120,14 +123,15 @@ class PitotMonitor:
         kernel = PS.sample if self.plain else PS.sample_kernel
         if syn is None:
             args = (t_s, pitot_tas, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                    0.0)
+                    0.0, 0.0)
         else:
             fz, hover = syn.fz_mps2, syn.hover_rpm
             args = (t_s, pitot_tas, 1.0, syn.airspeed_mps, syn.sigma_mps, syn.alpha_deg,
                     syn.beta_deg, 1.0 if syn.converging else 0.0,
                     1.0 if syn.judgeable else 0.0, 0.0 if fz is None else fz,
                     0.0 if fz is None else 1.0, 0.0 if hover is None else hover,
-                    0.0 if hover is None else 1.0, syn.course_span_deg)
+                    0.0 if hover is None else 1.0, syn.course_span_deg,
+                    1.0 if syn.near_ground else 0.0)
             self.residual_mps = pitot_tas - syn.airspeed_mps
         # all float64: the kernel's one compiled signature (an int would compile another)
         args = tuple(float(a) for a in args)

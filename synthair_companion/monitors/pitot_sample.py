@@ -100,7 +100,7 @@ from synthair_companion.monitors.residual import (
 
 # ---------------------------------------------------------------- results
 #: suspension reasons (``code & REASON_MASK``); SIGMA_HIGH is formatted with the sigma
-NO_REASON, NO_ESTIMATE, NOT_JUDGEABLE, SIGMA_HIGH, TOO_SLOW, FLOW_ANGLE = range(6)
+NO_REASON, NO_ESTIMATE, NOT_JUDGEABLE, SIGMA_HIGH, TOO_SLOW, FLOW_ANGLE, ON_GROUND = range(7)
 REASON_MASK = 7
 #: ``code >> EVENT_SHIFT``: the criterion that fired, or a latched fault cleared
 EVENT_SHIFT = 4
@@ -140,10 +140,14 @@ def pitot_arrays(cfg: PitotSection) -> tuple[tuple, tuple]:
     return states, configs
 
 
-def suspension(c, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable):
+def suspension(c, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable, near_ground):
     """Why no verdict is possible, as a reason code (NO_REASON: verdicts possible): the
-    estimate not judgeable, its sigma too high, too slow for a pitot, flow angles
-    outside the pitot's range (+-25 deg: paper Section VI.A)."""
+    vehicle on or near the ground (the ground reaction is in the accelerometer, and the
+    pitot reads the wind over a vehicle at rest), the estimate not judgeable, its sigma
+    too high, too slow for a pitot, flow angles outside the pitot's range (+-25 deg:
+    paper Section VI.A)."""
+    if near_ground:
+        return ON_GROUND
     if not judgeable:
         return NOT_JUDGEABLE
     if sigma > c[C_MAX_SIGMA]:
@@ -156,7 +160,8 @@ def suspension(c, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable):
 
 
 def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_deg,
-           beta_deg, converging, judgeable, fz, have_fz, hover, have_hover, course_deg):
+           beta_deg, converging, judgeable, fz, have_fz, hover, have_hover, course_deg,
+           near_ground):
     """One pitot sample (the flags 0.0/1.0): ``(event << EVENT_SHIFT) | reason``, or
     NEED_ROOM. The order:
 
@@ -186,7 +191,8 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
     r = pitot - airspeed
     rf = residual_update(rs, rc, t_s, r)
     drf = residual_rate(rs)
-    reason = suspension(mc, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable != 0.0)
+    reason = suspension(mc, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable != 0.0,
+                        near_ground != 0.0)
     faulty = latched(vs)
     judged = reason == NO_REASON
     s_total = sigma_total(rs, rc, sigma)
@@ -236,7 +242,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
 
 _JIT = jit_together(globals(), ("suspension", "sample"), entries={
     "sample": "UniTuple(float64[::1], 8), UniTuple(float64[::1], 8), float64[:, ::1]"
-              + ", float64" * 14})
+              + ", float64" * 15})
 #: :func:`sample` as Python calls it: compiled, or the plain function
 sample_kernel = _JIT.get("sample", sample)
 

@@ -91,7 +91,7 @@ class MonitoredPipeline:
             self._velocity(s)
         res = self.pipeline.feed_plausible(s)
         if t is S.PitotSample or (t is not S.ImuSample and isinstance(s, S.PitotSample)):
-            self._pitot_sample(s)
+            self._pitot_sample(s, self.pipeline.front.takeoff.near_ground)
         if res is not None:
             self._step(res)
         return res
@@ -113,10 +113,11 @@ class MonitoredPipeline:
         if self.cfg.enabled:
             self._velocity(s)
 
-    def pitot_seen(self, s: S.PitotSample) -> None:
-        """``feed``'s monitor side of a plausible pitot sample."""
+    def pitot_seen(self, s: S.PitotSample, near_ground: bool = False) -> None:
+        """``feed``'s monitor side of a plausible pitot sample; ``near_ground`` the
+        front's takeoff detector's, after the sample (``TakeoffDetector.near_ground``)."""
         if self.cfg.enabled:
-            self._pitot_sample(s)
+            self._pitot_sample(s, near_ground)
 
     # -- events -------------------------------------------------------------------
     def _emit(self, ev: Event) -> None:
@@ -141,7 +142,7 @@ class MonitoredPipeline:
                     or st["skew_fault"])
 
     # -- pitot -------------------------------------------------------------------
-    def _pitot_sample(self, s: S.PitotSample) -> None:
+    def _pitot_sample(self, s: S.PitotSample, near_ground: bool) -> None:
         res = self.pipeline.last_result
         syn = None
         if res is not None and self.pipeline.running:
@@ -157,7 +158,7 @@ class MonitoredPipeline:
                                 res.beta_deg, res.converging, judgeable,
                                 inp.accel[2] if inp is not None else None,
                                 inp.hover_rpm if inp is not None else None,
-                                res.course_change_deg)
+                                res.course_change_deg, near_ground)
         for ev in self.pitot.sample(s.t_s, s.tas_mps, syn, s.rx_s):
             self._emit(ev)
 

@@ -123,7 +123,7 @@ class _FrontRun:
             append((_VELOCITY, s))
         inputs = self.front.feed(s)
         if isinstance(s, S.PitotSample):
-            append((_PITOT, s))
+            append((_PITOT, s, self.front.takeoff.near_ground))
         if inputs is not None:
             front = self.front
             append((_STEP, inputs, front.takeoff.in_air, front.sync.last_velocity))
@@ -239,7 +239,7 @@ def _consume(recv, pipe: Pipeline | MonitoredPipeline, filt: Pipeline,
                     velocity_seen(ev[1])
             elif tag == _PITOT:
                 if pitot_seen is not None:
-                    pitot_seen(ev[1])
+                    pitot_seen(ev[1], ev[2])
             elif tag == _WIND:
                 sink.ref_wind = ev[1]
             else:

@@ -354,7 +354,7 @@ def test_compiled_pitot_monitor_equals_the_plain_one(pitot_logs):
                     fast = pickle.loads(pickle.dumps(fast))
     assert fired >= {"dead", "derivative", "high", "lift", "glr", "low", "cusum", "stuck",
                      "missing", "recovered"}, fired
-    assert len(reasons) == 6, reasons  # none, and each of the five suspensions
+    assert len(reasons) == 7, reasons  # none, and each of the six suspensions
 
 
 def test_compiled_pitot_monitor_in_the_pipeline(pitot_logs, tmp_path):
