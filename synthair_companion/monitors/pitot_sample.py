@@ -229,7 +229,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
         if cusum_has_baseline(cs) and 0 < dt and dt < 1.0 and cusum_quiet(cc, stat):
             deviation_learn(rs, rc, cusum_deviation(cs, rf), dt)
     if faulty:
-        healthy = recovery_step(vs, vc, t_s, rf - cusum_baseline(cs), dt, rms, known,
+        healthy = recovery_step(vs, vc, t_s, rf, rf - cusum_baseline(cs), dt, rms, known,
                                 z_low, z_high, abs(drf) < z_der,
                                 not stuck and judged and drift_settled(ds, dc))
         return (EV_CLEARED << EVENT_SHIFT) | reason if healthy else reason

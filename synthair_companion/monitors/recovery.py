@@ -2,16 +2,19 @@
 healthy for ``recovery_s`` (PitotSection.recovery_*).
 
 Healthy is judged on the residual's low-pass y (``recovery_lowpass_s``) around the
-CUSUM's baseline, restarted at every sample beyond the high threshold so that it holds
-the healthy readings, not the fault's level (a noisy but healthy pitot would otherwise
-restart the period at every excursion). Toward the side the fault read, |y| must stay
-below half the residual at detection, at least ``recovery_k_sigma`` healthy RMS (the
-configured noise floor until that is learnt), at most the low threshold: a drift is
-not healthy while it grows, while after a large drop a gust may move the healthy
-residual a few m/s that way. Away from it the bound is the low threshold (the
-estimator's bias wanders while the baselines are frozen). The residual itself must be
-below the high threshold, its rate below the derivative one, nothing stuck or
-suspended, and a fault the drift criterion latched settled (drift.drift_settled).
+CUSUM's baseline, restarted at every sample whose residual is beyond the high
+threshold so that it holds the healthy readings, not the fault's level (a noisy but
+healthy pitot would otherwise restart the period at every excursion). Toward the side
+the fault read, |y| must stay below half the residual at detection, at least
+``recovery_k_sigma`` healthy RMS (the configured noise floor until that is learnt), at
+most the low threshold: a drift is not healthy while it grows, while after a large
+drop a gust may move the healthy residual a few m/s that way. Away from it the bound
+is the low threshold (the estimator's bias wanders while the baselines are frozen).
+The filtered residual itself must also be below the low threshold: a baseline learnt
+while the pitot was already wrong (a fault present before the first verdict, a drift)
+holds the fault's level, and what ``low`` would call a fault is not healthy. Its rate
+must be below the derivative threshold, nothing stuck or suspended, and a fault the
+drift criterion latched settled (drift.drift_settled).
 
 Plain Python, compiled with the other pitot units.
 """
@@ -63,23 +66,24 @@ def latched(s):
     return s[S_FAULTY] != 0.0
 
 
-def recovery_step(s, c, t_s, d, dt, dev_rms, noise_known, z_low, z_high, rate_ok, others_ok):
+def recovery_step(s, c, t_s, r, d, dt, dev_rms, noise_known, z_low, z_high, rate_ok,
+                  others_ok):
     """One sample of a latched fault: True once it has been healthy for ``recovery_s``.
-    ``d``: the filtered residual minus the CUSUM baseline [m/s]; ``rate_ok``: its rate
-    below the derivative threshold; ``others_ok``: nothing stuck or suspended, the
-    drift criterion settled."""
+    ``r``: the filtered residual [m/s]; ``d``: ``r`` minus the CUSUM baseline;
+    ``rate_ok``: its rate below the derivative threshold; ``others_ok``: nothing stuck
+    or suspended, the drift criterion settled."""
     d0 = s[S_D0]
     side = 1.0 if d0 > 0.0 else -1.0 if d0 < 0.0 else 0.0
     noise = dev_rms if noise_known else c[C_NOISE_FLOOR]
     bound = pmin(z_low, pmax(0.5 * abs(d0), c[C_K_SIGMA] * noise))
-    if s[S_HAVE_Y] == 0.0 or not (0.0 < dt and dt < 1.0) or abs(d) >= z_high:
+    if s[S_HAVE_Y] == 0.0 or not (0.0 < dt and dt < 1.0) or abs(r) >= z_high:
         s[S_Y], s[S_HAVE_Y] = d, 1.0
     else:
         s[S_Y] += pmin(dt / c[C_LOWPASS_S], 1.0) * (d - s[S_Y])
     y = s[S_Y]
     toward = side * y if side != 0.0 else abs(y)
-    healthy = (toward < bound and -side * y < z_low and abs(d) < z_high and rate_ok
-               and others_ok)
+    healthy = (toward < bound and -side * y < z_low and abs(d) < z_high and abs(r) < z_high
+               and rate_ok and others_ok)
     return persist_block(s, P_HEALTHY, t_s, healthy, c[C_RECOVERY_S])
 
 

@@ -198,6 +198,31 @@ def test_a_growing_drift_is_not_recovered_while_it_grows(tmp_path):
     assert ev[0][0] < 70.0 and 75.0 <= ev[1][0] <= 78.0, ev
 
 
+@pytest.mark.parametrize(("src", "spec", "profile"), [
+    (SITL_PLANE, "pitot-const@80:8", "fixedwing"),
+    (SITL_PLANE, "pitot-drift@80:-0.3", "fixedwing"),
+    (SITL_QUADPLANE, "pitot-const@120:8", "quadplane"),
+], ids=["plane-const", "plane-drift", "quadplane-const"])
+def test_a_pitot_wrong_before_the_first_verdict_is_never_readmitted(tmp_path, src, spec,
+                                                                   profile):
+    """A pitot blocked (or drifting) on the ground, before takeoff, held to the end of
+    the flight: the residual's baselines learn the fault's level from the first
+    verdict. Judged around them alone the fault "recovered" every 5 s and was detected
+    again 0.3 s later (40 detections on the plane, as ArduPilot re-enables a failed
+    pitot every 44 s); the filtered residual itself must be healthy too
+    (monitors/recovery.py): one detection, never cleared."""
+    ev = _pitot_events(src, spec, profile, tmp_path)
+    assert [s for _, s in ev] == ["detected"], ev
+
+
+def test_a_blockage_is_not_readmitted_before_it_ends(tmp_path):
+    """A constant 8 m/s for 8 s from 200 s of the SITL plane: it cleared at 205.1 s, while
+    the pitot still read 8 m/s, and was detected again at 205.4 s."""
+    ev = _pitot_events(SITL_PLANE, "pitot-const@200:8/8", "fixedwing", tmp_path)
+    assert ev[0][1] == "detected" and ev[0][0] < 200.5, ev
+    assert all(t > 208.0 for t, s in ev if s == "cleared"), ev
+
+
 def test_frozen_pitot_is_detected(tmp_path):
     dt, ev = _first(_events(_inject(tmp_path, "pitot-frozen@60")), "pitot_fault", 60.0)
     assert dt is not None and dt <= 2.6 and ev.criterion == "stuck"
