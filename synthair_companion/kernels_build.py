@@ -3,11 +3,12 @@
 Each entry kernel (the ones Python calls: the filter step, the pitot monitor's sample,
 the innovation detectors, the tlog scan, ...) is exported, with every helper it calls
 compiled into it, by numba's ahead-of-time compiler (``numba.pycc``) into one extension
-module, ``synthair_companion/_kernels_<hash>.<ext>``, for this machine's CPU. The
-functions compiled are the very ones the JIT compiles (``compiled.ENTRIES``, each with
-the argument types it declares at its ``jit_together``/``entry`` call): nothing is
-written twice, and the module is named by the hash of the sources it came from, so a
-module of older sources is never loaded.
+module, ``synthair_companion/_kernels_<sources hash>_<cpu tag>.<ext>``, for this
+machine's CPU. The functions compiled are the very ones the JIT compiles
+(``compiled.ENTRIES``, each with the argument types it declares at its
+``jit_together``/``entry`` call): nothing is written twice, and the module is named by
+the hash of the sources it came from and of the CPU's features, so a module of older
+sources, or built for another CPU, is never loaded.
 
 It needs numba and a C compiler with Python's headers at build time; the module it makes
 needs neither (nor executable memory). Run it in the "jit" choice
