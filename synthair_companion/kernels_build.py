@@ -37,6 +37,11 @@ def _import_kernel_modules() -> None:
         importlib.import_module(".".join(["synthair_companion", *parts]))
 
 
+def built_module(directory: Path = compiled.PACKAGE) -> Path | None:
+    """The module built for the current sources and this CPU, if there is one."""
+    return next(iter(sorted(directory.glob(compiled.aot_module_name() + ".*"))), None)
+
+
 def stale_modules(directory: Path, keep: str) -> list[Path]:
     """Built kernel modules in ``directory`` other than ``keep`` (older sources)."""
     return [p for p in directory.glob("_kernels_*") if not p.name.startswith(keep + ".")]

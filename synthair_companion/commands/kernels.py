@@ -16,6 +16,7 @@ import subprocess
 import sys
 
 from synthair_companion import compiled
+from synthair_companion.kernels_build import built_module
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -25,14 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="with --build: build even if built")
 
 
-def _built() -> list:
-    name = compiled.aot_module_name()
-    return sorted(compiled.PACKAGE.glob(name + ".*"))
-
-
 def run(args: argparse.Namespace) -> int:
     built_now = False
-    if args.build and (args.force or not _built()):
+    if args.build and (args.force or built_module() is None):
         env = {**os.environ, compiled.KERNELS_ENV: "jit"}
         print("compiling the kernels ahead of time (about a minute) ...", file=sys.stderr,
               flush=True)
@@ -41,9 +37,9 @@ def run(args: argparse.Namespace) -> int:
         if rc:
             return 1
         built_now = True
-    built = _built()
+    built = built_module()
     print(f"ahead-of-time module for these sources: "
-          f"{built[0] if built else 'not built (synthair kernels --build)'}")
+          f"{built or 'not built (synthair kernels --build)'}")
     if built_now:
         print("kernels: compiled ahead of time from the next start on")
         return 0

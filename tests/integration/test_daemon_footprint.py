@@ -110,9 +110,9 @@ def test_startup_under_memory_deny_write_execute_imports_no_numba(config):
 
 
 def _aot_built() -> bool:
-    from synthair_companion import compiled
+    from synthair_companion.kernels_build import built_module
 
-    return any(compiled.PACKAGE.glob(compiled.aot_module_name() + ".*"))
+    return built_module() is not None
 
 
 def _free_udp_port() -> int:

@@ -23,7 +23,7 @@ def _choice(env_value: str) -> dict:
 
 
 def _built() -> bool:
-    return any(compiled.PACKAGE.glob(compiled.aot_module_name() + ".*"))
+    return kernels_build.built_module() is not None
 
 
 def test_the_module_is_named_by_the_sources_and_the_cpu():
