@@ -16,6 +16,8 @@ BENCHES = [
     ("detection times: ours vs ArduPilot and PX4", ["../tools/detection_table.py"]),
     ("false alarms per hour on 15 h of healthy simulated flight", ["bench_false_alarms.py"]),
     ("pitot events on the ground, every scenario, seeds 1-12", ["bench_ground_verdicts.py"]),
+    ("model-input faults isolated, not blamed on the pitot, seeds 1-24",
+     ["bench_isolation.py"]),
 ]
 
 

@@ -285,10 +285,20 @@ class AccelSection(_Strict):
     high: Criterion = Criterion(threshold=1.25, time_s=2.0)
     derivative: Criterion = Criterion(threshold=250.0, time_s=0.12)
     noise_gain: Pos = 6.0
-    #: The paper implemented the x axis only; y and z use the same law when enabled.
+    #: The paper implemented the x axis only. The z axis is judged too, wing-borne
+    #: only (hover rotors stopped, pusher running: runner._wing_borne) and not while
+    #: the filter converges after its start: a skew sensor
+    #: stuck in the hover position is a 1 g lift deficit there (Table 4), while in
+    #: hover and sustained skew the z model's own error is larger than that test's
+    #: threshold (1.6 m/s^2 of steady offset in hover on vsqp-transition seed 17; 4+
+    #: on vsqp-skewed). y uses the x law when enabled.
     axes: Annotated[list[bool], Field(min_length=3, max_length=3)] = Field(
-        default_factory=lambda: [True, False, False]
+        default_factory=lambda: [True, False, True]
     )
+    #: The z innovation carries the Eq. 38 schedule's transition error: 1.5 m/s^2 at
+    #: most on healthy simulated flights (0.1 Hz low-pass), so its threshold is higher;
+    #: that margin lets it hold for 1 s rather than the x axis' 2.
+    high_z: Criterion = Criterion(threshold=4.0, time_s=1.0)
     recovery_s: Pos = 5.0
 
 
@@ -297,7 +307,33 @@ class SkewSection(_Strict):
 
     min_deg: float = -5.0
     max_deg: float = 95.0
+    #: below this the wing is in the hover position (paper Table 6: the transition is
+    #: 30-80 deg); read so while wing-borne, the skew is suspect (runner._suspect_input)
+    hover_max_deg: float = 30.0
     recovery_s: Pos = 5.0
+
+
+class ModelVoteSection(_Strict):
+    """The pitot, the estimate and the airspeed through the wind held when they last
+    agreed (monitors/model_vote.py): which of pitot and model input is wrong."""
+
+    enabled: bool = True
+    #: pitot and estimate agree: the held wind is refreshed [m/s]
+    agree_mps: Pos = 1.5
+    #: the held wind is refreshed only at a wing-borne airspeed [m/s]
+    min_airspeed_mps: NonNeg = 7.0
+    #: the vote is asked only of a disagreement at least this large [m/s]; the pitot
+    #: monitor's abrupt criteria start at 5.5 (paper Table 3)
+    min_disagreement_mps: Pos = 3.0
+    #: the pitot is at most this fraction as far from the reference as the estimate
+    side_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.5
+    #: the held wind averages the estimate's over this time constant [s]
+    wind_tau_s: Pos = 5.0
+    #: a held wind older than this is not a reference [s]
+    max_age_s: Pos = 60.0
+    #: leaning to the model this long is a model fault [s] (under the pitot's 0.25 s
+    #: high criterion would not matter: no pitot verdict is made while it leans)
+    time_s: NonNeg = 0.3
 
 
 class MonitorsSection(_Strict):
@@ -308,3 +344,4 @@ class MonitorsSection(_Strict):
     gnss: GnssSection = GnssSection()
     accel: AccelSection = AccelSection()
     skew: SkewSection = SkewSection()
+    model_vote: ModelVoteSection = ModelVoteSection()

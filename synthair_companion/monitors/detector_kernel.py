@@ -88,7 +88,8 @@ C_DER_ENABLED = 8
 C_RECOVERY_S = 9
 C_RMS_TAU_S = 10
 C_WARMUP_S = 11
-N_CONFIG = 12
+C_NOISE_CEILING = 12
+N_CONFIG = 13
 #: name -> index, for Python callers
 STATE = {name[2:].lower(): i for name, i in globals().items() if name.startswith("S_")}
 CONFIG = {name[2:].lower(): i for name, i in globals().items() if name.startswith("C_")}
@@ -101,9 +102,12 @@ BAD_CUTOFF = -1
 def update(st, cfg, t_s, x, floor, rate_floor):
     """One innovation ``x`` at ``t_s``: ``2 * fired + healthy`` (see FIRED_*), or
     BAD_CUTOFF. |x_f| >= Z for T, or |dx_f/dt| >= Z' for T' (Table 3), with
-    Z = max(threshold, floor, gain * value RMS) and Z' = max(threshold, gain *
-    derivative RMS, rate_floor); healthy again when both are below half their
-    thresholds for ``recovery_s``. The noise is learnt only while nothing fires."""
+    Z = max(threshold, floor, min(gain * value RMS, ceiling * threshold)) and
+    Z' = max(threshold, min(gain * derivative RMS, ceiling * threshold), rate_floor);
+    healthy again when both are below half their thresholds for ``recovery_s``. The
+    noise is learnt only while both are below half their thresholds: a fault that
+    builds up slowly would otherwise be learnt as noise and raise Z ahead of itself,
+    and the ceiling bounds what noise can do to a threshold."""
     y, designed = signal_update(st, 0, cfg[C_CUTOFF_HZ], cfg[C_MAX_FRACTION], t_s, x)
     if not designed:
         return BAD_CUTOFF
@@ -114,13 +118,19 @@ def update(st, cfg, t_s, x, floor, rate_floor):
     gain = cfg[C_NOISE_GAIN]
     # max(threshold, floor, gain * rms), as Python's max: the first of the largest
     z = cfg[C_HIGH_THRESHOLD]
+    z_noise = gain * value_rms
+    if z_noise > cfg[C_NOISE_CEILING] * cfg[C_HIGH_THRESHOLD]:
+        z_noise = cfg[C_NOISE_CEILING] * cfg[C_HIGH_THRESHOLD]
     if floor > z:
         z = floor
-    if gain * value_rms > z:
-        z = gain * value_rms
+    if z_noise > z:
+        z = z_noise
     zd = cfg[C_DER_THRESHOLD]
-    if gain * derivative_rms > zd:
-        zd = gain * derivative_rms
+    zd_noise = gain * derivative_rms
+    if zd_noise > cfg[C_NOISE_CEILING] * cfg[C_DER_THRESHOLD]:
+        zd_noise = cfg[C_NOISE_CEILING] * cfg[C_DER_THRESHOLD]
+    if zd_noise > zd:
+        zd = zd_noise
     if rate_floor > zd:
         zd = rate_floor
     fired = FIRED_NONE
@@ -134,7 +144,7 @@ def update(st, cfg, t_s, x, floor, rate_floor):
             fired = FIRED_HIGH
     quiet = abs(y) < z / 2 and abs(dy) < zd / 2
     healthy = persist(st, S_OK_SINCE, S_OK_LAST, t_s, quiet, cfg[C_RECOVERY_S])
-    if fired == FIRED_NONE and st[S_HAVE_T] != 0.0:
+    if fired == FIRED_NONE and quiet and st[S_HAVE_T] != 0.0:
         signal_learn(st, 0, cfg[C_RMS_TAU_S], t_s - st[S_T])
     st[S_T], st[S_HAVE_T] = t_s, 1.0
     return 2 * fired + (1 if healthy else 0)

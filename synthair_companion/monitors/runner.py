@@ -6,7 +6,9 @@ On a detected sensor fault the disturbed measurements are excluded from the upda
 healthy again for its recovery period, re-admitted with the state covariance
 inflated so the filter accepts them. While a fault that degrades the synthetic
 estimate is active (and for a settle period after it), pitot verdicts are suspended
-so the pitot is not blamed for another sensor's fault. Whether the IMU explains the
+so the pitot is not blamed for another sensor's fault; before any is detected, the
+vote of pitot, estimate and held-wind reference (``model_vote``) withholds the pitot
+verdict while it sides with the pitot, and names the input. Whether the IMU explains the
 GNSS fixes (their re-admission, the Table 4 isolation of a GNSS alarm) is
 ``gnss_isolation``.
 """
@@ -23,12 +25,18 @@ from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.criteria import Persistence
 from synthair_companion.monitors.events import KINDS, Event
 from synthair_companion.monitors.gnss_isolation import GnssIsolation
+from synthair_companion.monitors.model_vote import ModelVote
 from synthair_companion.monitors.pitot import PitotMonitor, SyntheticView
 from synthair_companion.monitors.sensors import AxisMonitor, GnssMonitor
 from synthair_companion.settings.profile import Profile
 
 _AXES = ("accel_x", "accel_y", "accel_z")
 _GNSS = ("gnss_n", "gnss_e", "gnss_d")
+#: an RPM that fell below idle this long before the last agreement of pitot and
+#: estimate still counts as fallen since [s]
+_RPM_FELL_S = 2.0
+#: hover rotors below this fraction of their idle are stopped
+_HOVER_STOPPED_FRACTION = 0.1
 
 
 class MonitoredPipeline:
@@ -40,7 +48,7 @@ class MonitoredPipeline:
         self.cfg = cfg or MonitorsSection()
         self.pitot = PitotMonitor(self.cfg.pitot)
         self.gnss = GnssMonitor(self.cfg.gnss)
-        self.axes = [AxisMonitor(self.cfg.accel) for _ in range(3)]
+        self.axes = [AxisMonitor(self.cfg.accel, i) for i in range(3)]
         self.state: dict[str, int] = {k: 0 for k in KINDS}
         self.criteria: dict[str, str] = {}
         self.events: list[Event] = []
@@ -53,6 +61,18 @@ class MonitoredPipeline:
         self._axis_fault_kind: dict[int, str] = {}
         self._rx_shift: float | None = None
         self._last_fix_t: float | None = None
+        #: pitot, estimate and held-wind reference: pitot or model input
+        self.vote = ModelVote(self.cfg.model_vote)
+        #: the RPM input that failed ("pusher_rpm") and its recovery
+        self._rpm_fault: str | None = None
+        self._rpm_ok = Persistence(self.cfg.accel.recovery_s)
+        self._skew_range_fault = False
+        #: the last step time the pusher RPM read at or above idle
+        self._pusher_on_t = -math.inf
+        #: model rows re-admitted: the axes are not judged until then (the state is
+        #: the kinematic estimate's and the first innovations are its transient)
+        self._axes_settle_until = -math.inf
+        self._lateral_paused = True
         self._skew_bad = Persistence(0.5)
         self._skew_ok = Persistence(self.cfg.skew.recovery_s)
         #: GNSS innovation alarms withheld because the IMU vouched for the GNSS while
@@ -154,6 +174,22 @@ class MonitoredPipeline:
                 and s.t_s >= self._degraded_until
             )
             inp = res.inputs
+            if self.cfg.model_vote.enabled and self.pipeline.model is not None:
+                vel = self.pipeline.sync.last_velocity
+                w, g = res.wind_ned_mps, res.gust_ned_mps
+                if len(g) >= 2:
+                    w = (w[0] + g[0], w[1] + g[1], w[2])
+                confirmed = self.vote.update(
+                    s.t_s, s.tas_mps, res.airspeed_mps, w,
+                    vel.vel_ned_mps if vel is not None else None,
+                    judgeable and not near_ground and not self.state["pitot_fault"],
+                    self._model_quiet(),
+                    inp is not None and self._suspect_input(inp, self.pipeline.model)
+                    is not None)
+                if self.vote.leaning:
+                    judgeable = False  # the model, not the pitot, looks wrong
+                if confirmed:
+                    self._isolate_model(s, res)
             syn = SyntheticView(res.airspeed_mps, res.airspeed_sigma_mps, res.alpha_deg,
                                 res.beta_deg, res.converging, judgeable,
                                 inp.accel[2] if inp is not None else None,
@@ -161,6 +197,106 @@ class MonitoredPipeline:
                                 res.course_change_deg, near_ground)
         for ev in self.pitot.sample(s.t_s, s.tas_mps, syn, s.rx_s):
             self._emit(ev)
+
+    def _model_quiet(self) -> bool:
+        """No judged model axis' filtered innovation is above half its threshold."""
+        cfg = self.cfg.accel
+        return all(not cfg.axes[i] or abs(ax.value) < 0.5 * ax.high.threshold
+                   for i, ax in enumerate(self.axes))
+
+    def _isolate_model(self, s: S.PitotSample, res: StepResult) -> None:
+        """The vote found the model wrong: which input (Table 4)? An RPM that reads
+        below its component's idle while the vehicle flies on it. With no such input
+        nothing is named: the verdict stays withheld while the vote leans (a model
+        error, counted in ``vote.withheld``)."""
+        if self._degrading_fault():
+            return
+        inp, model = res.inputs, self.pipeline.model
+        if inp is None or model is None:
+            return
+        name = self._suspect_input(inp, model)
+        detail = {"pitot_mps": s.tas_mps, "synthetic_mps": res.airspeed_mps,
+                  "reference_mps": self.vote.reference_mps}
+        if name == "skew":
+            if self._axis_fault_kind.get(2) is None:
+                self._axis_fault_kind[2] = "skew_fault"
+                self.pipeline.exclude.update(_AXES)
+                self._restore_wind()
+                self._emit(Event(res.t_s, "skew_fault", "detected", "model_vote", {
+                    "input": "skew", "skew_deg": math.degrees(inp.skew_rad), **detail}))
+        elif name is not None:
+            self._rpm_detect(res.t_s, name, "model_vote", detail)
+
+    def _suspect_input(self, inp, model) -> str | None:
+        """The model input the vote is asked about: "pusher_rpm" for a pusher RPM that
+        fell below idle since the last agreement (``_failed_pusher``), or "skew" for a
+        skew in the hover position (below SkewSection.hover_max_deg) while wing-borne
+        (``_wing_borne``): nothing would carry the vehicle."""
+        if self._failed_pusher(inp, model, pusher_since=self.vote.agreed_t - _RPM_FELL_S):
+            return "pusher_rpm"
+        if (model.wing is not None and self.pipeline.has_skew_input
+                and inp.skew_rad is not None and self._wing_borne(inp, model)
+                and math.degrees(inp.skew_rad) < self.cfg.skew.hover_max_deg):
+            return "skew"
+        return None
+
+    def _failed_pusher(self, inp, model, pusher_since: float = -math.inf) -> bool:
+        """The pusher RPM reads below idle where the vehicle flies on it (Table 4: it
+        drives a_x): the hover rotors are stopped, so it is the only propulsion, and
+        it ran at or after ``pusher_since`` (a pusher stopped in hover, or cut for
+        the transition back, is not a fault)."""
+        prop, hover = model.propeller, model.hover
+        return (prop is not None and inp.pusher_rpm is not None
+                and inp.pusher_rpm < prop.min_rpm
+                and (hover is None or inp.hover_rpm is None
+                     or inp.hover_rpm < _HOVER_STOPPED_FRACTION * hover.min_rpm)
+                and self._pusher_on_t >= pusher_since)
+
+    def _rpm_detect(self, t_s: float, name: str, criterion: str, detail: dict) -> None:
+        """A failed RPM input (``name``: "pusher_rpm"): every model row is excluded
+        (without the thrust the force balance is unknown, and the remaining rows do not
+        hold the along-track air speed against the gust states), the wind restarted
+        from the one held at the last agreement of pitot and estimate; the estimate is
+        kinematic until the RPM reads at or above idle again for the recovery period."""
+        inp = self.pipeline.last_result.inputs if self.pipeline.last_result else None
+        self._rpm_fault = name
+        self._rpm_ok.reset()
+        self.pipeline.exclude.update(_AXES)
+        self._restore_wind()
+        self._emit(Event(t_s, "rpm_fault", "detected", criterion, {
+            "input": name, "pusher_rpm": inp.pusher_rpm if inp else None,
+            "hover_rpm": inp.hover_rpm if inp else None, **detail}))
+
+    def _restore_wind(self) -> None:
+        """Restart the wind from the one the vote held while pitot and estimate last
+        agreed, if it is fresh: the failed input had dragged it."""
+        res = self.pipeline.last_result
+        vel = self.pipeline.sync.last_velocity
+        if (res is None or vel is None or res.inputs is None or res.inputs.attitude is None
+                or not self.vote.fresh(res.t_s) or self.vote.wind_ned_mps is None):
+            return
+        self.pipeline.ekf.restore_wind(self.vote.wind_ned_mps, (0.0, 0.0, 0.0),
+                                       vel.vel_ned_mps, dcm_body_to_ned(*res.inputs.attitude),
+                                       self.pipeline.profile.filter.p0_velocity)
+
+    def _rpm_recovery(self, res: StepResult) -> None:
+        inp, model = res.inputs, self.pipeline.model
+        if inp is None or model is None:
+            return
+        name = self._rpm_fault
+        prop = model.propeller
+        ok = prop is not None and inp.pusher_rpm is not None and inp.pusher_rpm >= prop.min_rpm
+        if self._rpm_ok.update(res.t_s, ok):
+            self._rpm_fault = None
+            held = {nm for k, ax in self._axis_fault_kind.items()
+                    for nm in self._disturbed(ax, k)}
+            self.pipeline.exclude.difference_update(set(_AXES) - held)
+            for ax in self.axes:
+                ax.reset()
+            self._degraded_until = res.t_s + self.cfg.pitot.settle_after_sensor_fault_s
+            self._axes_settle_until = self._degraded_until
+            self._emit(Event(res.t_s, "rpm_fault", "cleared", "recovered",
+                             {"input": name, "healthy_for_s": self.cfg.accel.recovery_s}))
 
     # -- GNSS ------------------------------------------------------------------------
     def _velocity(self, s: S.VelocitySample) -> None:
@@ -236,6 +372,12 @@ class MonitoredPipeline:
             if self.cfg.gnss.imu_isolation:
                 iso.model_step(res.t_s, inn, res.used, _AXES)
         self._skew(res)
+        if self._rpm_fault is not None:
+            self._rpm_recovery(res)
+        model = self.pipeline.model
+        if (inp is not None and inp.pusher_rpm is not None and model is not None
+                and model.propeller is not None and inp.pusher_rpm >= model.propeller.min_rpm):
+            self._pusher_on_t = res.t_s
         flying = res.airspeed_mps >= self.cfg.pitot.min_airspeed_mps
         for ev in self.pitot.check_timeout(res.t_s, flying):
             self._emit(ev)
@@ -251,28 +393,67 @@ class MonitoredPipeline:
         inn = res.innovations
         inp = res.inputs
         model = self.pipeline.model
+        # y and z are judged wing-borne only (AccelSection.axes), and not while the
+        # filter converges (its air velocity, so the lift, is not right yet)
+        lateral = self._wing_borne(inp, model) and not res.converging
         for i, name in enumerate(_AXES):
             if not cfg.axes[i] or name not in inn:
                 continue
+            if i > 0:
+                # the low-pass restarts when they are judged again (the noise is kept)
+                if not lateral:
+                    self._lateral_paused = True
+                    continue
+                if self._lateral_paused:
+                    self.axes[1].reset()
+                    self.axes[2].reset()
+                    self._lateral_paused = False
             fired, healthy = self.axes[i].update(res.t_s, inn[name][0])
             kind = self._axis_fault_kind.get(i)
-            if kind is None and fired:
+            if (kind is None and fired and name not in self.pipeline.exclude
+                    and res.t_s >= self._axes_settle_until):
+                # (a row another fault excluded is not judged: its innovation is the
+                # kinematic estimate's, reported for recovery)
+                if (i == 0 and model is not None and inp is not None
+                        and self._failed_pusher(inp, model)):
+                    if self._rpm_fault is None:
+                        self._rpm_detect(res.t_s, "pusher_rpm", f"{name}_innovation_{fired}",
+                                         {"innovation_mps2": self.axes[i].value})
+                    continue
                 kind = self._isolate(i, inp, model)
                 self._axis_fault_kind[i] = kind
                 for nm in self._disturbed(kind, i):
                     self.pipeline.exclude.add(nm)
+                if kind != "accel_fault":
+                    self._restore_wind()
                 self._emit(Event(res.t_s, kind, "detected", f"{name}_innovation_{fired}",
-                                 {"innovation_mps2": self.axes[i].value,
+                                 {"input": "skew" if kind == "skew_fault" else name,
+                                  "innovation_mps2": self.axes[i].value,
                                   "pusher_rpm": inp.pusher_rpm if inp else None,
                                   "hover_rpm": inp.hover_rpm if inp else None}))
             elif kind is not None and healthy:
                 del self._axis_fault_kind[i]
                 if kind not in self._axis_fault_kind.values():
-                    for nm in self._disturbed(kind, i):
-                        self.pipeline.exclude.discard(nm)
+                    # (an RPM fault still active keeps every model row out)
+                    back = set(self._disturbed(kind, i))
+                    if self._rpm_fault is not None:
+                        back -= set(_AXES)
+                    self.pipeline.exclude.difference_update(back)
                     self._degraded_until = res.t_s + self.cfg.pitot.settle_after_sensor_fault_s
                     self._emit(Event(res.t_s, kind, "cleared", "recovered",
                                      {"healthy_for_s": cfg.recovery_s}))
+
+    @staticmethod
+    def _wing_borne(inp, model) -> bool:
+        """The hover rotors stopped (below _HOVER_STOPPED_FRACTION of idle) and the
+        pusher at or above idle; a vehicle without hover rotors always."""
+        if inp is None or model is None or model.hover is None:
+            return True
+        prop = model.propeller
+        return (inp.hover_rpm is not None
+                and inp.hover_rpm < _HOVER_STOPPED_FRACTION * model.hover.min_rpm
+                and (prop is None or (inp.pusher_rpm is not None
+                                      and inp.pusher_rpm >= prop.min_rpm)))
 
     def _skew(self, res: StepResult) -> None:
         """Skew-sensor plausibility: a reading outside the wing's mechanical range."""
@@ -285,25 +466,24 @@ class MonitoredPipeline:
         fired = self._skew_bad.update(res.t_s, bad)
         healthy = self._skew_ok.update(res.t_s, not bad)
         if fired and not self.state["skew_fault"]:
+            self._skew_range_fault = True
             self.pipeline.exclude.update(_AXES)
             self._emit(Event(res.t_s, "skew_fault", "detected", "out_of_range",
                              {"skew_deg": deg}))
-        elif self.state["skew_fault"] and healthy:
+        elif self._skew_range_fault and healthy:
+            self._skew_range_fault = False
             self.pipeline.exclude.difference_update(_AXES)
             self._emit(Event(res.t_s, "skew_fault", "cleared", "recovered", {"skew_deg": deg}))
 
-    @staticmethod
-    def _isolate(axis: int, inp, model) -> str:
-        """Paper Table 4: which sensor disturbs this axis' innovation. An RPM input that
-        reads below its component's idle speed is the culprit; otherwise the fault is
-        put on the accelerometer/model axis itself."""
-        if model is not None and inp is not None:
-            if axis == 0 and model.propeller is not None and inp.pusher_rpm is not None:
-                if inp.pusher_rpm < model.propeller.min_rpm:
-                    return "rpm_fault"
-            if axis in (1, 2) and model.hover is not None and inp.hover_rpm is not None:
-                if inp.hover_rpm < model.hover.min_rpm and math.isclose(inp.hover_rpm, 0.0):
-                    return "rpm_fault"
+    def _isolate(self, axis: int, inp, model) -> str:
+        """Paper Table 4 for a fault the pusher RPM does not explain: the skew
+        drives all three axes, so an a_y or a_z fault on a vehicle with a skew input is
+        the skew's (the hover rotors are stopped in forward flight, where a lift
+        deficit is the wing's). Otherwise the fault is put on the accelerometer/model
+        axis itself."""
+        if (axis in (1, 2) and model is not None and inp is not None
+                and self.pipeline.has_skew_input and inp.skew_rad is not None):
+            return "skew_fault"
         return "accel_fault"
 
     @staticmethod

@@ -88,6 +88,8 @@ class InnovationDetector:
 
 
 _FIRED = (None, "derivative", "high")
+#: the noise may raise a threshold to at most this multiple of its configured value
+NOISE_CEILING = 4.0
 
 
 def _kernel_config(lowpass_hz: float, high: Criterion, derivative: Criterion,
@@ -100,6 +102,7 @@ def _kernel_config(lowpass_hz: float, high: Criterion, derivative: Criterion,
         ("der_threshold", derivative.threshold), ("der_time_s", derivative.time_s),
         ("der_enabled", 1.0 if derivative.enabled else 0.0), ("recovery_s", recovery_s),
         ("rms_tau_s", SIGNAL_RMS_TAU_S), ("warmup_s", SIGNAL_WARMUP_S),
+        ("noise_ceiling", NOISE_CEILING),
     ):
         cfg[K.CONFIG[name]] = value
     return cfg
@@ -176,6 +179,6 @@ class GnssMonitor:
 class AxisMonitor(InnovationDetector):
     """One model specific-force axis (Table 3, a_xm row)."""
 
-    def __init__(self, cfg: AccelSection):
-        super().__init__(cfg.lowpass_hz, cfg.high, cfg.derivative, cfg.recovery_s,
-                         cfg.noise_gain)
+    def __init__(self, cfg: AccelSection, axis: int = 0):
+        super().__init__(cfg.lowpass_hz, cfg.high_z if axis == 2 else cfg.high,
+                         cfg.derivative, cfg.recovery_s, cfg.noise_gain)

@@ -22,6 +22,8 @@ __all__ = ["NOTICE", "STATUSTEXT_MAX", "JournalFormatter", "event_text"]
 #: Kinds of fault and how they are worded in STATUSTEXT.
 _SENSOR_OF = {"pitot_fault": "PITOT", "gnss_fault": "GNSS", "accel_fault": "ACCEL",
               "rpm_fault": "RPM", "skew_fault": "SKEW"}
+#: the model input an rpm or skew event names (``detail["input"]``)
+_INPUT_NAME = {"pusher_rpm": "PUSHER RPM", "skew": "SKEW"}
 
 
 class JournalFormatter(logging.Formatter):
@@ -73,5 +75,8 @@ def event_text(ev: Event, res: StepResult | None,
         why = f"{res_:+.1f}m/s " if res_ is not None and math.isfinite(res_) else ""
         text = f"PITOT FAIL {ev.criterion} {why}{_fmt(held)}s, synth {_fmt(syn)}"
         return int(Severity.CRITICAL), text[:STATUSTEXT_MAX]
+    if d.get("input") in _INPUT_NAME:  # a model input names itself; the pitot is fine
+        text = f"{_INPUT_NAME[d['input']]} FAULT {ev.criterion}, model excluded"
+        return int(Severity.WARNING), text[:STATUSTEXT_MAX]
     return int(Severity.WARNING), f"{name} FAULT {ev.criterion}: excluded, synth degraded"[
         :STATUSTEXT_MAX]

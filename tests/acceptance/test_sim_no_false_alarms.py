@@ -62,7 +62,9 @@ from synthair_companion.sim import PROFILE_OF, SCENARIOS, build_scenario
 
 SCENARIO_NAMES = tuple(s for s in SCENARIOS if not s.startswith("jsbsim-"))
 SEEDS = (1, 2)
-ALARM_KINDS = ("pitot_fault", "gnss_fault")
+#: every fault kind: a healthy flight blames no sensor (the model-input isolations of
+#: monitors/runner.py included)
+ALARM_KINDS = ("pitot_fault", "gnss_fault", "rpm_fault", "skew_fault", "accel_fault")
 
 #: Forward-flight accuracy bounds [m/s], RMS of the synthetic airspeed against
 #: ``tas_true_mps`` over the valid steps of the truth phase "forward". The truth is the

@@ -1,0 +1,114 @@
+"""A failed model input is named and excluded, and the pitot is not blamed (issue 17,
+paper Table 4): the simulated VSQP with its pusher RPM reading 0 for 10 s in forward
+flight, and with its skew sensor stuck in the hover position through the transition.
+benchmarks/bench_isolation.py flies seeds 1-24 of both and prints every number."""
+
+from __future__ import annotations
+
+import csv
+import multiprocessing
+
+import numpy as np
+import pytest
+
+from synthair_companion.monitors.config import MonitorsSection
+from synthair_companion.monitors.runner import MonitoredPipeline
+from synthair_companion.offline import process_tlog
+from synthair_companion.settings.profile import load_profile
+from synthair_companion.sim import SimConfig, simulate_to_files
+
+RPM_ONSET_S, RPM_FOR_S = 120.0, 10.0
+#: seed 3 is one of the issue's; 19 is held out (its pitot was blamed at +3.7 s before
+#: the held-wind reference took its offsets from the agreement)
+RPM_SEEDS = (3, 19)
+
+
+def _fly(job):
+    seed, fault, tmp, vote = job
+    tlog = tmp / f"{seed}-{fault.replace('/', '_')}-{vote}.tlog"
+    truth = tlog.with_suffix(".csv")
+    simulate_to_files(SimConfig("vsqp-transition", seed=seed, faults=[fault]), tlog, truth)
+    prof = load_profile("vsqp")
+    cfg = MonitorsSection.model_validate({"model_vote": {"enabled": vote}})
+    mp = MonitoredPipeline(prof, cfg=cfg)
+    run = process_tlog(tlog, prof, pipeline=mp, parallel=False)
+    with open(truth) as fh:
+        rows = list(csv.DictReader(fh))
+    t = np.array([float(r["t_s"]) for r in rows])
+    tas = np.array([float(r["tas_true_mps"]) for r in rows])
+    phase = np.array([r["phase"] for r in rows])
+    est = np.array([(r.rx_s, r.airspeed_mps,
+                     r.inputs.hover_rpm if r.inputs is not None and r.inputs.hover_rpm
+                     is not None else np.nan) for r in run.results])
+    return seed, fault, vote, t, tas, phase, est, mp.events
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("isolation")
+    jobs = [(s, f"rpm-zero@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True) for s in RPM_SEEDS]
+    jobs += [(3, f"rpm-zero@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, False),
+             (3, "skew-stuck@60", tmp, True)]
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        out = pool.map(_fly, jobs)
+    return {(seed, fault.split("@")[0], vote): rest
+            for seed, fault, vote, *rest in out}
+
+
+def _rms(t, tas, phase, est, start, end):
+    k = (est[:, 0] >= start) & (est[:, 0] <= end)
+    k &= phase[np.minimum(np.searchsorted(t, est[:, 0]), len(t) - 1)] == "forward"
+    return float(np.sqrt(np.mean((est[k, 1] - np.interp(est[k, 0], t, tas)) ** 2)))
+
+
+@pytest.mark.parametrize("seed", RPM_SEEDS)
+def test_a_pusher_rpm_of_zero_is_the_rpm_not_the_pitot(flights, seed):
+    t, tas, phase, est, events = flights[(seed, "rpm-zero", True)]
+    onset, end = t[0] + RPM_ONSET_S, t[0] + RPM_ONSET_S + RPM_FOR_S
+    assert [e for e in events if e.kind == "pitot_fault"] == []
+    rpm = [e for e in events if e.kind == "rpm_fault"]
+    assert [e.state for e in rpm] == ["detected", "cleared"], rpm
+    det, clr = rpm
+    assert 0.0 <= det.t_s - onset <= 4.0, det.t_s - onset
+    assert det.criterion == "model_vote" and det.detail["input"] == "pusher_rpm"
+    assert end <= clr.t_s <= end + 6.0  # the recovery period (5 s) after the RPM is back
+    # excluded: every model row, the estimate kinematic from the wind held at the last
+    # agreement; over seeds 1-24 0.9-4.0 m/s, median 1.5 (bench_isolation.py)
+    assert _rms(t, tas, phase, est, det.t_s, end) <= 2.0
+
+
+def test_without_the_vote_the_pitot_is_blamed(flights):
+    """The same flight without [monitors.model_vote]: what issue 17 found."""
+    t, tas, phase, est, events = flights[(3, "rpm-zero", False)]
+    onset = t[0] + RPM_ONSET_S
+    assert [e for e in events if e.kind == "rpm_fault"] == []
+    pitot = [e for e in events if e.kind == "pitot_fault" and e.state == "detected"]
+    assert pitot and pitot[0].t_s - onset < RPM_FOR_S
+    assert _rms(t, tas, phase, est, onset + 1.0, onset + RPM_FOR_S) > 4.0
+
+
+def _wing_borne_from(est, onset):
+    """The first time from ``onset`` the hover rotors read stopped (below 10 % of their
+    2500 rpm idle) and stay so for 2 s."""
+    stopped = est[:, 2] < 250.0
+    for i in np.flatnonzero((est[:, 0] >= onset) & stopped):
+        k = (est[:, 0] >= est[i, 0]) & (est[:, 0] <= est[i, 0] + 2.0)
+        if np.all(stopped[k]):
+            return est[i, 0]
+    raise AssertionError("the hover rotors never stopped")
+
+
+def test_a_skew_stuck_in_hover_is_the_skew_once_the_wing_carries_the_vehicle(flights):
+    """The skew reads 0 (hover) through the transition and forward flight: once the
+    hover rotors stop, nothing in the model carries the vehicle (an a_z innovation of
+    about -9 m/s^2). Named within 4 s of that (seeds 1-24: 0.36-1.00 s), no pitot
+    detection, and not cleared: the sensor stays stuck to the end, and in the hover
+    back, where a 0 skew happens to be right, the z axis is not judged."""
+    t, tas, phase, est, events = flights[(3, "skew-stuck", True)]
+    fwd = _wing_borne_from(est, t[0] + 60.0)
+    assert [e for e in events if e.kind == "pitot_fault"] == []
+    skew = [e for e in events if e.kind == "skew_fault"]
+    assert [e.state for e in skew] == ["detected"], skew
+    # the vote (a hover-position skew while wing-borne) or the a_z innovation test
+    assert skew[0].criterion in ("model_vote", "accel_z_innovation_high")
+    assert 0.0 <= skew[0].t_s - fwd <= 4.0, skew[0].t_s - fwd
