@@ -40,10 +40,11 @@ class GlrSection(_Strict):
     """
 
     enabled: bool = True
-    #: "low": only a falling pitot (blockage by water, icing, a leak: peers.md) is
-    #: tested; "both": also a rising one. Gusts move the pitot both ways; faults that
-    #: creep mostly read low. The magnitude and derivative criteria stay two-sided.
-    direction: Literal["low", "both"] = "low"
+    #: "both": a falling pitot (blockage by water, icing) and a rising one (a leak on
+    #: the static side, water in the static port) are tested; "low": only a falling
+    #: one. Two-sided cost no alarm in 15 h of healthy flight and no time on the real
+    #: flight's low faults (docs/fault-detection.md).
+    direction: Literal["low", "both"] = "both"
     window_s: Pos = 6.0
     #: Healthy residual noise [m/s] beyond the estimate's own sigma: the pitot noise
     #: and the estimator's slow errors. `synthair thresholds` measures it.
@@ -69,8 +70,11 @@ class CusumSection(_Strict):
     """
 
     enabled: bool = True
-    #: "low": only a pitot reading low is accumulated (water, ice and leaks all read
-    #: low, peers.md); "both": two-sided.
+    #: "low": only a pitot reading low is accumulated; "both": two-sided. Two-sided,
+    #: g+ keeps the statistic from quiet more often, so the residual's noise (learnt
+    #: only while it is quiet) is learnt less and the magnitude thresholds sit lower:
+    #: a healthy SITL quadplane then raised `high` at the transition (2 of 6 live runs
+    #: against 0 of 4). A high drift is the GLR's and the drift criterion's.
     direction: Literal["low", "both"] = "low"
     baseline_tau_s: Pos = 60.0
     #: Allowance k in sigma: drifts smaller than k sigma are not accumulated.
@@ -208,6 +212,10 @@ class PitotSection(_Strict):
     #: 5.5 and 3 m/s in force; moderate Dryden turbulence (1.9-2.2 m/s) raises them.
     high_noise_gain: Pos = 5.0
     low_noise_gain: Pos = 3.0
+    #: The noise raises the high, low and derivative thresholds to at most this many
+    #: times their configured values (11 m/s, 6 m/s, 50 m/s^2): one flight's derivative
+    #: threshold had grown to 71 m/s^2, and a pitot 12 m/s high went unjudged.
+    noise_ceiling: Annotated[float, Field(ge=1)] = 2.0
     #: Magnitude thresholds are at least this many sigma of the synthetic estimate, so
     #: a poorly observed estimate cannot blame a healthy pitot.
     sigma_gain: Pos = 4.0

@@ -89,7 +89,8 @@ C_RECOVERY_S = 9
 C_RMS_TAU_S = 10
 C_WARMUP_S = 11
 C_NOISE_CEILING = 12
-N_CONFIG = 13
+C_QUIET_LEARN = 13
+N_CONFIG = 14
 #: name -> index, for Python callers
 STATE = {name[2:].lower(): i for name, i in globals().items() if name.startswith("S_")}
 CONFIG = {name[2:].lower(): i for name, i in globals().items() if name.startswith("C_")}
@@ -105,9 +106,10 @@ def update(st, cfg, t_s, x, floor, rate_floor):
     Z = max(threshold, floor, min(gain * value RMS, ceiling * threshold)) and
     Z' = max(threshold, min(gain * derivative RMS, ceiling * threshold), rate_floor);
     healthy again when both are below half their thresholds for ``recovery_s``. The
-    noise is learnt only while both are below half their thresholds: a fault that
-    builds up slowly would otherwise be learnt as noise and raise Z ahead of itself,
-    and the ceiling bounds what noise can do to a threshold."""
+    noise is learnt while nothing fires, or with ``quiet_learn`` only while both are
+    below half their thresholds (a fault that builds up slowly would otherwise be
+    learnt as noise and raise Z ahead of itself); the ceiling bounds what noise can do
+    to a threshold."""
     y, designed = signal_update(st, 0, cfg[C_CUTOFF_HZ], cfg[C_MAX_FRACTION], t_s, x)
     if not designed:
         return BAD_CUTOFF
@@ -144,7 +146,7 @@ def update(st, cfg, t_s, x, floor, rate_floor):
             fired = FIRED_HIGH
     quiet = abs(y) < z / 2 and abs(dy) < zd / 2
     healthy = persist(st, S_OK_SINCE, S_OK_LAST, t_s, quiet, cfg[C_RECOVERY_S])
-    if fired == FIRED_NONE and quiet and st[S_HAVE_T] != 0.0:
+    if fired == FIRED_NONE and (quiet or cfg[C_QUIET_LEARN] == 0.0) and st[S_HAVE_T] != 0.0:
         signal_learn(st, 0, cfg[C_RMS_TAU_S], t_s - st[S_T])
     st[S_T], st[S_HAVE_T] = t_s, 1.0
     return 2 * fired + (1 if healthy else 0)

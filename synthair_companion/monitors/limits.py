@@ -31,6 +31,7 @@ from synthair_companion.monitors.criteria import (
     PS_SIZE,
     persist_block,
     pmax,
+    pmin,
 )
 
 # ---------------------------------------------------------------- state layout
@@ -50,8 +51,8 @@ BLOCKS = {P_STUCK: PS_SIZE, P_HIGH: PS_SIZE, P_LOW: PS_SIZE, P_DER: PS_SIZE}
 (C_STUCK_TOL, C_STUCK_TIME, C_MIN_AIRSPEED, C_HIGH_ENABLED, C_HIGH_THRESHOLD, C_HIGH_TIME,
  C_LOW_ENABLED, C_LOW_THRESHOLD, C_LOW_TIME, C_DER_ENABLED, C_DER_THRESHOLD, C_DER_TIME,
  C_SIGMA_GAIN, C_HIGH_NOISE_GAIN, C_LOW_NOISE_GAIN, C_NOISE_GAIN, C_DEAD_ENABLED,
- C_DEAD_MAX_READING) = range(18)
-N_CONFIG = 18
+ C_DEAD_MAX_READING, C_NOISE_CEILING) = range(19)
+N_CONFIG = 19
 CONFIG = {n[2:].lower(): i for n, i in dict(globals()).items()
           if n.startswith("C_") and isinstance(i, int)}
 
@@ -77,6 +78,7 @@ def limits_config(cfg: PitotSection) -> np.ndarray:
     c[C_HIGH_NOISE_GAIN] = cfg.high_noise_gain
     c[C_LOW_NOISE_GAIN] = cfg.low_noise_gain
     c[C_NOISE_GAIN] = cfg.noise_gain
+    c[C_NOISE_CEILING] = cfg.noise_ceiling
     c[C_DEAD_ENABLED] = on[cfg.dead.enabled]
     c[C_DEAD_MAX_READING] = cfg.dead.max_reading_mps
     return c
@@ -110,11 +112,13 @@ def synthetic_step(s, airspeed):
 
 def magnitude_thresholds(s, c, sigma, dev_rms):
     """(z_high, z_low) [m/s]: the configured thresholds, raised by the estimate's sigma
-    and the flight's healthy residual RMS."""
+    and by the flight's healthy residual RMS, the latter to at most noise_ceiling times
+    the configured value (a pitot fault of that size is judged in any turbulence)."""
+    ceil = c[C_NOISE_CEILING]
     z_high = pmax(pmax(c[C_HIGH_THRESHOLD], c[C_SIGMA_GAIN] * sigma),
-                  c[C_HIGH_NOISE_GAIN] * dev_rms)
+                  pmin(c[C_HIGH_NOISE_GAIN] * dev_rms, ceil * c[C_HIGH_THRESHOLD]))
     z_low = pmax(pmax(c[C_LOW_THRESHOLD], c[C_SIGMA_GAIN] * sigma),
-                 c[C_LOW_NOISE_GAIN] * dev_rms)
+                 pmin(c[C_LOW_NOISE_GAIN] * dev_rms, ceil * c[C_LOW_THRESHOLD]))
     s[S_Z_HIGH] = z_high
     return z_high, z_low
 
@@ -125,10 +129,18 @@ def high_step(s, c, t_s, rf, z_high):
                                                       c[C_HIGH_TIME])
 
 
+def healthy_rate(c, drf, z_der, rate_rms):
+    """The residual's rate is healthy for recovery: below the derivative threshold, or
+    below the flight's own noise level for it uncapped (the ceiling bounds what noise
+    may hide of a fault; it must not keep a healthy noisy pitot out)."""
+    return abs(drf) < pmax(z_der, c[C_NOISE_GAIN] * rate_rms)
+
+
 def derivative_step(s, c, t_s, drf, rate_rms, rate_known, pitot, airspeed):
     """The ``derivative`` criterion on this sample, isolated by the pitot's own
     movement: (fired, z_der [m/s^2])."""
-    z_der = pmax(c[C_DER_THRESHOLD], c[C_NOISE_GAIN] * rate_rms)
+    z_der = pmax(c[C_DER_THRESHOLD],
+                 pmin(c[C_NOISE_GAIN] * rate_rms, c[C_NOISE_CEILING] * c[C_DER_THRESHOLD]))
     der = abs(drf) >= z_der and rate_known
     if der and s[P_DER + PS_HAVE_SINCE] == 0.0:  # it starts: the readings before it
         s[S_DER_P0] = s[S_PREV] if s[S_HAVE_PREV] != 0.0 else pitot
@@ -167,9 +179,9 @@ def limits_interrupt(s, stuck_too):
         s[P_STUCK + PS_HAVE_SINCE] = 0.0
 
 
-_JIT = jit_together(globals(), ("stuck_step", "synthetic_step", "magnitude_thresholds",
-                                "high_step", "derivative_step", "gust_ratio", "low_step",
-                                "dead_hit", "limits_interrupt"))
+_JIT = jit_together(globals(), ("healthy_rate", "stuck_step", "synthetic_step",
+                                "magnitude_thresholds", "high_step", "derivative_step",
+                                "gust_ratio", "low_step", "dead_hit", "limits_interrupt"))
 
 
 def dead_detail(s, v_lift: float) -> dict:

@@ -68,6 +68,7 @@ from synthair_companion.monitors.limits import (
     dead_hit,
     derivative_step,
     gust_ratio,
+    healthy_rate,
     high_step,
     limits_config,
     limits_interrupt,
@@ -230,7 +231,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
             deviation_learn(rs, rc, cusum_deviation(cs, rf), dt)
     if faulty:
         healthy = recovery_step(vs, vc, t_s, rf, rf - cusum_baseline(cs), dt, rms, known,
-                                z_low, z_high, abs(drf) < z_der,
+                                z_low, z_high, healthy_rate(kc, drf, z_der, rate_rms(rs)),
                                 not stuck and judged and drift_settled(ds, dc))
         return (EV_CLEARED << EVENT_SHIFT) | reason if healthy else reason
     ev = (EV_DEAD if hit_dead else EV_DERIVATIVE if hit_der else EV_HIGH if hit_high

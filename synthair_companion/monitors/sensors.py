@@ -47,11 +47,12 @@ class InnovationDetector:
     fixed at construction."""
 
     def __init__(self, lowpass_hz: float, high: Criterion, derivative: Criterion,
-                 recovery_s: float, noise_gain: float = 6.0):
+                 recovery_s: float, noise_gain: float = 6.0, quiet_learn: bool = False):
         self.noise_gain = noise_gain
         self.high, self.derivative = high, derivative
         self._state = np.zeros(K.N_STATE)
-        self._config = _kernel_config(lowpass_hz, high, derivative, recovery_s, noise_gain)
+        self._config = _kernel_config(lowpass_hz, high, derivative, recovery_s, noise_gain,
+                                      quiet_learn)
         if not HAVE_COMPILED:  # plain Python indexes a list twice as fast as an array
             self._state, self._config = self._state.tolist(), self._config.tolist()
         self.sig = _SignalView(self._state, self._config)
@@ -93,7 +94,7 @@ NOISE_CEILING = 4.0
 
 
 def _kernel_config(lowpass_hz: float, high: Criterion, derivative: Criterion,
-                   recovery_s: float, noise_gain: float) -> np.ndarray:
+                   recovery_s: float, noise_gain: float, quiet_learn: bool) -> np.ndarray:
     cfg = np.zeros(K.N_CONFIG)
     for name, value in (
         ("cutoff_hz", lowpass_hz), ("max_fraction", MAX_FRACTION), ("noise_gain", noise_gain),
@@ -102,7 +103,7 @@ def _kernel_config(lowpass_hz: float, high: Criterion, derivative: Criterion,
         ("der_threshold", derivative.threshold), ("der_time_s", derivative.time_s),
         ("der_enabled", 1.0 if derivative.enabled else 0.0), ("recovery_s", recovery_s),
         ("rms_tau_s", SIGNAL_RMS_TAU_S), ("warmup_s", SIGNAL_WARMUP_S),
-        ("noise_ceiling", NOISE_CEILING),
+        ("noise_ceiling", NOISE_CEILING), ("quiet_learn", 1.0 if quiet_learn else 0.0),
     ):
         cfg[K.CONFIG[name]] = value
     return cfg
@@ -177,8 +178,11 @@ class GnssMonitor:
 
 
 class AxisMonitor(InnovationDetector):
-    """One model specific-force axis (Table 3, a_xm row)."""
+    """One model specific-force axis (Table 3, a_xm row). Its noise is learnt only
+    while quiet: a failed input (a skew stuck as the wing takes the weight) can build
+    up over seconds. The GNSS monitor learns while nothing fires (quiet-only learning
+    there gave a false innovation_high in a healthy hour of vsqp-transition, seed 6)."""
 
     def __init__(self, cfg: AccelSection, axis: int = 0):
         super().__init__(cfg.lowpass_hz, cfg.high_z if axis == 2 else cfg.high,
-                         cfg.derivative, cfg.recovery_s, cfg.noise_gain)
+                         cfg.derivative, cfg.recovery_s, cfg.noise_gain, quiet_learn=True)
