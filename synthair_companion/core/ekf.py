@@ -324,16 +324,13 @@ class AirDataEkf:
         P[:3, :3] = np.eye(3) * p0_velocity
 
     # -- the parts on their own (tests, tools) -------------------------------------------
-    def restore_wind(self, mean_ned_mps, gust_ned_mps, vel_ned_mps, r_eb: np.ndarray,
+    def restore_wind(self, wind_ned_mps, vel_ned_mps, r_eb: np.ndarray,
                      p0_velocity: float) -> None:
-        """Set the wind (mean, and gust where the filter has gust states) to one held
-        earlier, then restart the air velocity from the fix through it
-        (:meth:`restart_velocity`)."""
-        self.x[3:6] = mean_ned_mps
-        for j in range(3):
-            k = self.gust_state(j)
-            if k >= 0:
-                self.x[k] = gust_ned_mps[j]
+        """Set the wind to one held earlier (the mean; any gust states to 0), then
+        restart the air velocity from the fix through it (:meth:`restart_velocity`)."""
+        self.x[3:6] = wind_ned_mps
+        for j in self.gust_axes:
+            self.x[self.gust_state(j)] = 0.0
         self.restart_velocity(vel_ned_mps, r_eb, p0_velocity)
 
     def predict(self, dt: float, accel, gyro, r_eb, wind_q_gain: float = 1.0) -> None:

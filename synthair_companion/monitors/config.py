@@ -339,8 +339,8 @@ class ModelVoteSection(_Strict):
     wind_tau_s: Pos = 5.0
     #: a held wind older than this is not a reference [s]
     max_age_s: Pos = 60.0
-    #: leaning to the model this long is a model fault [s] (under the pitot's 0.25 s
-    #: high criterion would not matter: no pitot verdict is made while it leans)
+    #: leaning to the model this long is a model fault [s] (it need not beat the
+    #: pitot's 0.25 s high criterion: no pitot verdict is made while it leans)
     time_s: NonNeg = 0.3
 
 

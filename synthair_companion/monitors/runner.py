@@ -179,17 +179,17 @@ class MonitoredPipeline:
                 w, g = res.wind_ned_mps, res.gust_ned_mps
                 if len(g) >= 2:
                     w = (w[0] + g[0], w[1] + g[1], w[2])
+                suspect = (self._suspect_input(inp, self.pipeline.model)
+                           if inp is not None else None)
                 confirmed = self.vote.update(
                     s.t_s, s.tas_mps, res.airspeed_mps, w,
                     vel.vel_ned_mps if vel is not None else None,
                     judgeable and not near_ground and not self.state["pitot_fault"],
-                    self._model_quiet(),
-                    inp is not None and self._suspect_input(inp, self.pipeline.model)
-                    is not None)
+                    self._model_quiet(), suspect is not None)
                 if self.vote.leaning:
                     judgeable = False  # the model, not the pitot, looks wrong
                 if confirmed:
-                    self._isolate_model(s, res)
+                    self._isolate_model(s, res, suspect)
             syn = SyntheticView(res.airspeed_mps, res.airspeed_sigma_mps, res.alpha_deg,
                                 res.beta_deg, res.converging, judgeable,
                                 inp.accel[2] if inp is not None else None,
@@ -204,17 +204,13 @@ class MonitoredPipeline:
         return all(not cfg.axes[i] or abs(ax.value) < 0.5 * ax.high.threshold
                    for i, ax in enumerate(self.axes))
 
-    def _isolate_model(self, s: S.PitotSample, res: StepResult) -> None:
-        """The vote found the model wrong: which input (Table 4)? An RPM that reads
-        below its component's idle while the vehicle flies on it. With no such input
-        nothing is named: the verdict stays withheld while the vote leans (a model
-        error, counted in ``vote.withheld``)."""
-        if self._degrading_fault():
+    def _isolate_model(self, s: S.PitotSample, res: StepResult, name: str | None) -> None:
+        """The vote found the model wrong while input ``name`` was suspect
+        (``_suspect_input``): the input is named, its fault raised and the model rows
+        excluded."""
+        inp = res.inputs
+        if self._degrading_fault() or inp is None or name is None:
             return
-        inp, model = res.inputs, self.pipeline.model
-        if inp is None or model is None:
-            return
-        name = self._suspect_input(inp, model)
         detail = {"pitot_mps": s.tas_mps, "synthetic_mps": res.airspeed_mps,
                   "reference_mps": self.vote.reference_mps}
         if name == "skew":
@@ -275,8 +271,8 @@ class MonitoredPipeline:
         if (res is None or vel is None or res.inputs is None or res.inputs.attitude is None
                 or not self.vote.fresh(res.t_s) or self.vote.wind_ned_mps is None):
             return
-        self.pipeline.ekf.restore_wind(self.vote.wind_ned_mps, (0.0, 0.0, 0.0),
-                                       vel.vel_ned_mps, dcm_body_to_ned(*res.inputs.attitude),
+        self.pipeline.ekf.restore_wind(self.vote.wind_ned_mps, vel.vel_ned_mps,
+                                       dcm_body_to_ned(*res.inputs.attitude),
                                        self.pipeline.profile.filter.p0_velocity)
 
     def _rpm_recovery(self, res: StepResult) -> None:
