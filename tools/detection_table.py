@@ -7,6 +7,9 @@ re-implementations of ArduPilot's and PX4's published pitot checks (issue 3).
 ``--config``: a service config TOML whose ``[monitors]`` replace our defaults (for
 instance what ``synthair thresholds`` proposes); the estimator stays ``kinematic``.
 
+"synthair" is our ``failed`` stage (the action), "suspect" the first warning of either
+stage (a fault that fails at once is also its first warning).
+
 Faults are written into the tlog with ``synthair_companion.faults.rewrite_tlog`` (valid
 CRCs), then every check runs on the same rewritten log. Times are seconds from the fault
 onset to the first "detected"; "-" means not detected before the log ends (132 s) or
@@ -52,16 +55,18 @@ def detect(log: Path, onset: float, t0: float,
     prof = load_profile("kinematic")
     mp = MonitoredPipeline(prof, cfg=monitors)
     run = process_tlog(log, prof, end_s=END_S, pipeline=mp)
-    ours = next((e.t_s - t0 - onset for e in mp.events
-                 if e.kind == "pitot_fault" and e.state == "detected"
-                 and e.t_s - t0 >= onset - 1e-3), None)
+    def first(stages: tuple[str, ...]) -> float | None:
+        return next((e.t_s - t0 - onset for e in mp.events
+                     if e.kind == "pitot_fault" and e.state == "detected"
+                     and e.stage in stages and e.t_s - t0 >= onset - 1e-3), None)
     peers = run_peers(peer_steps_from_run(run),
                       [ArduPilotAirspeedHealth(), ArduPilotAirspeedHealth(skip_nonpositive=False),
                        Px4AirspeedValidator()])
     rel = {k: (v - t0 - onset if v is not None and v - t0 >= onset - 1e-3 else None)
            for k, v in peers.first_detection_s.items()}
     names = list(rel)
-    return {"synthair": ours, "ArduPilot": rel[names[0]],
+    return {"synthair": first(("failed",)), "suspect": first(("suspect", "failed")),
+            "ArduPilot": rel[names[0]],
             "ArduPilot*": rel[names[1]], "PX4": rel[names[2]]}
 
 
@@ -78,7 +83,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     monitors = load_config(args.config)[1].monitors if args.config else None
     t0 = next(iter_tlog(ALFA)).rx_s
-    cols = ("synthair", "ArduPilot", "ArduPilot*", "PX4")
+    cols = ("synthair", "suspect", "ArduPilot", "ArduPilot*", "PX4")
     with tempfile.TemporaryDirectory() as tmp:
         healthy = detect(ALFA, 0.0, t0, monitors)
         print("healthy log, false alarms: " + ", ".join(

@@ -50,7 +50,8 @@ def _collect(log: Path, profile, service: ServiceConfig):
 
     def sample(t_s, tas, syn, rx_s=None):
         ev = orig(t_s, tas, syn, rx_s)
-        if pm.suspended_reason is None and not pm.faulty and syn is not None:
+        if (pm.suspended_reason is None and not pm.faulty and not pm.suspect
+                and syn is not None):
             res.t.append(t_s)
             res.x.append(pm.res.value - (pm.cusum.baseline or 0.0))
             der.t.append(t_s)
@@ -110,7 +111,9 @@ def run(args: argparse.Namespace) -> int:
         propose("pitot residual derivative", der, pc.derivative.time_s, target, floor=0.0),
         propose("GNSS innovation norm", gn, gc.high.time_s, target, floor=0.0),
     ]
-    lp = rice_proposal("lift test joint score [healthy RMS]", lift, pc.lift.k_sigma, target)
+    # the target is the failed stage's (the action): the lift test's failed level
+    lp = rice_proposal("lift test joint score [healthy RMS]", lift, pc.lift.failed_k_sigma,
+                       target)
     print(f"synthair thresholds: {len(args.logs)} flight(s), {hours * 60:.1f} judged minutes, "
           f"target {target:g} false detections per flight hour")
     if det:
@@ -133,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
         lo_r, hi_r = lp.rates
         print(f"  {lp.name}: {lp.hours * 60:.1f} min offered")
         print(f"    predicted {lo_r:.2g}-{hi_r:.2g} false alarms per flight hour at the current "
-              f"k_sigma {lp.current:g}; {lp.proposed_low:.2f}-{lp.proposed:.2f} for the "
+              f"failed_k_sigma {lp.current:g}; {lp.proposed_low:.2f}-{lp.proposed:.2f} for the "
               f"target; proposed {max(lp.proposed, lp.current):.2f} (the largest, and never "
               "below the current)")
         print(f"    {lp.note}")
@@ -147,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
     }}
     if lp.proposed is not None:
         snippet["monitors"]["pitot"]["lift"] = {
-            "k_sigma": round(max(lp.proposed, lp.current), 3)}
+            "failed_k_sigma": round(max(lp.proposed, lp.current), 3)}
     header = (f"Proposed by `synthair thresholds` from {len(args.logs)} healthy flight(s) "
               f"({hours * 60:.1f} judged minutes) for {target:g} false detections per flight "
               "hour.\nPass it with --config (a service config may include these tables).")

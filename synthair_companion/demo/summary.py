@@ -77,7 +77,11 @@ def compute(run: DemoRun, faults: list, t0_epoch: float) -> dict[str, Any]:
         end = None if f.t_end_s is None or not math.isfinite(f.t_end_s) else float(f.t_end_s)
         reached = run.sim_stats.sim_time_s >= start
         evs = [(e.t_s - t0_epoch, e) for e in run.events if e.kind == kind]
-        hit = next(((t, e) for t, e in evs if e.state == "detected" and t >= start - 1.0), None)
+        # the failure (the action); the first warning of either stage before it
+        hit = next(((t, e) for t, e in evs if e.state == "detected" and e.stage == "failed"
+                    and t >= start - 1.0), None)
+        warn = next(((t, e) for t, e in evs if e.state == "detected" and t >= start - 1.0),
+                    None)
         cleared = None
         if hit is not None:
             cleared = next(((t, e) for t, e in evs if e.state == "cleared" and t > hit[0]),
@@ -88,13 +92,17 @@ def compute(run: DemoRun, faults: list, t0_epoch: float) -> dict[str, Any]:
             "detected_s": None if hit is None else hit[0],
             "detection_delay_s": None if hit is None else hit[0] - start,
             "criterion": None if hit is None else hit[1].criterion,
+            "suspect_s": (None if warn is None or warn[1].stage != "suspect"
+                          else warn[0]),
+            "suspect_criterion": (None if warn is None or warn[1].stage != "suspect"
+                                  else warn[1].criterion),
             "cleared_s": None if cleared is None else cleared[0],
             "cleared_after_end_s": (None if cleared is None or end is None
                                     else cleared[0] - end),
         })
     out["faults"] = det
     out["events"] = [{"t_s": e.t_s - t0_epoch, "kind": e.kind, "state": e.state,
-                      "criterion": e.criterion} for e in run.events]
+                      "stage": e.stage, "criterion": e.criterion} for e in run.events]
     out["statustext"] = [{"sim_t_s": s.sim_t_s, "severity": severity_name(s.severity),
                           "text": s.text} for s in run.statustexts]
     out["zenoh"] = {"samples": sum(run.zenoh_counts.values()), "by_topic": run.zenoh_counts,
@@ -173,9 +181,14 @@ def format_summary(s: dict[str, Any], files: dict[str, Path | None], wall_s: flo
             lines.append(f"  {f['fault']}: not reached (the flight stopped before "
                          f"{f['onset_s']:g} s)")
         elif f["detected_s"] is None:
-            lines.append(f"  {f['fault']}: onset {f['onset_s']:g} s, NOT detected")
+            sus = ("" if f.get("suspect_s") is None else
+                   f" (suspect at {f['suspect_s']:.2f} s, {f['suspect_criterion']})")
+            lines.append(f"  {f['fault']}: onset {f['onset_s']:g} s, NOT failed{sus}")
         else:
-            txt = (f"  {f['fault']}: onset {f['onset_s']:g} s, detected at "
+            if f.get("suspect_s") is not None:
+                lines.append(f"  {f['fault']}: suspect at {f['suspect_s']:.2f} s "
+                             f"({f['suspect_criterion']}, a warning)")
+            txt = (f"  {f['fault']}: onset {f['onset_s']:g} s, failed at "
                    f"{f['detected_s']:.2f} s -> detection time {f['detection_delay_s']:.2f} s "
                    f"({f['criterion']})")
             if f["cleared_s"] is not None:

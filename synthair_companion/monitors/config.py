@@ -112,13 +112,20 @@ class LiftSection(_Strict):
     #: accelerometers carry 25 m/s^2 of vibration (gap RMS 5-6 m/s); the real flight's
     #: gap RMS is 0.8 m/s.
     max_rms_mps: Pos = 1.5
-    #: The joint score's threshold in sigmas: the real flight's largest healthy score
-    #: stays at 0.70 of it; the false-alarm and detection trade-off of other values is
-    #: in docs/fault-detection.md.
+    #: The joint score's threshold in sigmas for a ``suspect`` (a warning): the real
+    #: flight's largest healthy score stays at 0.70 of it; the false-alarm and
+    #: detection trade-off of other values is in docs/fault-detection.md.
     k_sigma: Pos = 2.5
     min_mps: Pos = 1.5
-    #: [s]; the gap's noise is fast (0.1-0.3 s spikes), a fault's gap lasts
-    time_s: NonNeg = 0.1
+    #: [s]; the gap's noise is fast (0.1-0.3 s spikes), a fault's gap lasts: 0.1 s
+    #: raised 27 suspects in 22 h of healthy flight with the test offered, over the
+    #: 0.5 per hour budget (docs/fault-detection.md)
+    time_s: NonNeg = 0.2
+    #: The same score for ``failed`` (the action): a -2.5 m/s^2 ramp on the real flight
+    #: within 2.5 s at every onset (the paper's figure), at a rate of healthy alarms
+    #: the counted budget allows (docs/fault-detection.md).
+    failed_k_sigma: Pos = 3.4
+    failed_time_s: NonNeg = 0.3
 
 
 class DeadSection(_Strict):

@@ -8,6 +8,12 @@ from dataclasses import dataclass, field
 
 #: Event kinds and the fault column each one drives.
 KINDS = ("pitot_fault", "gnss_fault", "accel_fault", "rpm_fault", "skew_fault")
+#: Stages (design.md, ``stage``): ``suspect`` warns and changes nothing (the fault
+#: column, PITOT_FLT and the exclusions stay as they were); ``failed`` is the confirmed
+#: fault with its action. A fault goes suspect -> failed -> cleared, suspect -> cleared,
+#: or failed -> cleared; a ``cleared`` event carries the stage it ends.
+SUSPECT, FAILED = "suspect", "failed"
+STAGES = (SUSPECT, FAILED)
 
 
 def _clean(v):
@@ -27,10 +33,12 @@ class Event:
     state: str  # "detected" | "cleared"
     criterion: str
     detail: dict = field(default_factory=dict)
+    stage: str = FAILED  # SUSPECT | FAILED
 
     def to_dict(self) -> dict:
         return {"t_s": round(self.t_s, 6), "kind": self.kind, "state": self.state,
-                "criterion": self.criterion, "detail": _clean(self.detail)}
+                "stage": self.stage, "criterion": self.criterion,
+                "detail": _clean(self.detail)}
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), separators=(",", ":"))

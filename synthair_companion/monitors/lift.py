@@ -62,6 +62,9 @@ RMS_TAU_S = 60.0
 BASELINE_TAU_S = 10.0
 HOLD_S = 3.0
 
+#: ``lift_test``'s results: no hit, the suspect level, the failed level
+NO_HIT, HIT_SUSPECT, HIT_FAILED = 0, 1, 2
+
 # ---------------------------------------------------------------- state layout
 # the reference: its clock, the fit theta and its covariance P, how long it has learnt,
 # the healthy gap's mean square, the gap V_lift - V_pitot and V_lift of this sample
@@ -80,16 +83,18 @@ S_LP_FZ = S_E_DEV_RMS + 1
 S_LP_V = S_LP_FZ + LP_SIZE
 S_LP_A = S_LP_V + LP_SIZE
 S_BAD_CUTOFF = S_LP_A + LP_SIZE  # a low-pass could not be designed (PitotMonitor raises)
-N_STATE = S_BAD_CUTOFF + 1
+S_PF = S_BAD_CUTOFF + 1  # the failed level's persistence block
+N_STATE = S_PF + PS_SIZE
 STATE = {n[2:].lower(): i for n, i in dict(globals()).items()
          if n.startswith("S_") and isinstance(i, int)}
-BLOCKS = {S_P: PS_SIZE, S_LP_FZ: LP_SIZE, S_LP_V: LP_SIZE, S_LP_A: LP_SIZE}
+BLOCKS = {S_P: PS_SIZE, S_PF: PS_SIZE, S_LP_FZ: LP_SIZE, S_LP_V: LP_SIZE, S_LP_A: LP_SIZE}
 
 # ---------------------------------------------------------------- configuration layout
 (C_ENABLED, C_LOWPASS_HZ, C_MAX_FRACTION, C_TAU, C_MIN_FZ, C_WARMUP, C_RMS_TAU,
  C_MAX_HOVER_RPM, C_MAX_RMS, C_K_SIGMA, C_MIN_MPS, C_TIME, C_BASELINE_TAU, C_HOLD,
- C_DEV_TAU, C_DEV_WARMUP, C_LOW_THRESHOLD, C_DEG2RAD) = range(18)
-N_CONFIG = 18
+ C_DEV_TAU, C_DEV_WARMUP, C_LOW_THRESHOLD, C_DEG2RAD, C_FAILED_K_SIGMA,
+ C_FAILED_TIME) = range(20)
+N_CONFIG = 20
 CONFIG = {n[2:].lower(): i for n, i in dict(globals()).items()
           if n.startswith("C_") and isinstance(i, int)}
 
@@ -116,6 +121,8 @@ def lift_config(cfg: LiftSection, low_threshold_mps: float) -> np.ndarray:
     c[C_DEV_WARMUP] = DEV_RMS_WARMUP_S
     c[C_LOW_THRESHOLD] = low_threshold_mps
     c[C_DEG2RAD] = math.pi / 180.0  # math.radians' factor
+    c[C_FAILED_K_SIGMA] = cfg.failed_k_sigma
+    c[C_FAILED_TIME] = cfg.failed_time_s
     return c
 
 
@@ -200,8 +207,10 @@ def lift_update(s, c, t_s, pitot, fz, have_fz, hover, have_hover, alpha_deg, lea
 
 def lift_test(s, c, t_s, pitot, rf, faulty, noise_known, converging, fz, have_fz,
               hover, have_hover, alpha_deg):
-    """The ``lift`` criterion: both references say the pitot is low. Whether it fires;
-    its event's numbers in the S_E_ slots when it does.
+    """The ``lift`` criterion: both references say the pitot is low. NO_HIT, HIT_SUSPECT
+    (the joint score at ``k_sigma`` for ``time_s``) or HIT_FAILED (at
+    ``failed_k_sigma`` for ``failed_time_s``: the two stages, one score); its event's
+    numbers in the S_E_ slots wherever the score reaches 1.
 
     Its residual baseline (the estimator's slow bias, time constant BASELINE_TAU_S)
     and the lift fit hold still while a drop builds up, so a fault is not absorbed
@@ -238,7 +247,8 @@ def lift_test(s, c, t_s, pitot, rf, faulty, noise_known, converging, fz, have_fz
         s[S_C] = 0.0
         s[S_OFFERED] = 0.0
         persist_block(s, S_P, t_s, False, c[C_TIME])
-        return False
+        persist_block(s, S_PF, t_s, False, c[C_FAILED_TIME])
+        return NO_HIT
     s[S_OFFERED] = 1.0
     # each reference on its own: the pitot below the synthetic airspeed by z_dev (a
     # gust does that too) and below the lift-implied airspeed by z_gap (a gust does
@@ -249,26 +259,40 @@ def lift_test(s, c, t_s, pitot, rf, faulty, noise_known, converging, fz, have_fz
     z_gap = pmax(c[C_MIN_MPS], c[C_K_SIGMA] * gap_rms)
     score = pmin(-dev / z_dev, gap / z_gap)
     s[S_C] = score
-    hit = persist_block(s, S_P, t_s, score >= 1.0, c[C_TIME])
-    if hit:
-        s[S_E_GAP_RMS] = gap_rms
-        s[S_E_SCORE] = score
-        s[S_E_GAP_THRESHOLD] = z_gap
-        s[S_E_DROP] = -dev
-        s[S_E_DEV_THRESHOLD] = z_dev
-        s[S_E_DEV_RMS] = dev_rms
-    return hit
+    zf_dev = pmax(c[C_MIN_MPS], c[C_FAILED_K_SIGMA] * dev_rms)
+    zf_gap = pmax(c[C_MIN_MPS], c[C_FAILED_K_SIGMA] * gap_rms)
+    failed = persist_block(s, S_PF, t_s, pmin(-dev / zf_dev, gap / zf_gap) >= 1.0,
+                           c[C_FAILED_TIME])
+    suspect = persist_block(s, S_P, t_s, score >= 1.0, c[C_TIME])
+    if failed:
+        z_dev, z_gap = zf_dev, zf_gap
+    elif score < 1.0:
+        return NO_HIT
+    s[S_E_GAP_RMS] = gap_rms
+    s[S_E_SCORE] = score
+    s[S_E_GAP_THRESHOLD] = z_gap
+    s[S_E_DROP] = -dev
+    s[S_E_DEV_THRESHOLD] = z_dev
+    s[S_E_DEV_RMS] = dev_rms
+    return HIT_FAILED if failed else HIT_SUSPECT if suspect else NO_HIT
 
 
 def lift_interrupt(s):
     """The test's condition no longer holds (suspended or cleared)."""
     s[S_P + PS_HAVE_SINCE] = 0.0
+    s[S_PF + PS_HAVE_SINCE] = 0.0
 
 
 def lift_offered(s):
     """The test was offered at this sample (fitted, quiet, the filter converged): the
     gap and V_lift are this sample's."""
     return s[S_OFFERED] != 0.0 and s[S_HAVE_GAP] != 0.0
+
+
+def lift_confirms(s):
+    """Both references say the pitot is low at this sample (the joint score at the
+    suspect level, without its persistence)."""
+    return s[S_OFFERED] != 0.0 and s[S_C] >= 1.0
 
 
 def lift_vlift(s):
@@ -288,8 +312,8 @@ def lift_gap(s):
 
 
 _JIT = jit_together(globals(), ("_lowpass", "rls", "lift_reference", "lift_update",
-                                "lift_test", "lift_interrupt", "lift_offered", "lift_vlift",
-                                "lift_quiet", "lift_gap"))
+                                "lift_test", "lift_interrupt", "lift_offered", "lift_confirms",
+                                "lift_vlift", "lift_quiet", "lift_gap"))
 
 
 def lift_detail(s) -> dict:
@@ -302,9 +326,9 @@ def lift_detail(s) -> dict:
             "lift_residual_rms_mps": float(s[S_E_DEV_RMS])}
 
 
-def lift_held(s) -> float:
-    """How long the test's condition has held [s]."""
-    return float(held_block(s, S_P))
+def lift_held(s, failed: bool = False) -> float:
+    """How long the test's condition (the failed level's with ``failed``) has held [s]."""
+    return float(held_block(s, S_PF if failed else S_P))
 
 
 def lift_score(s) -> float | None:

@@ -12,14 +12,21 @@ Criteria, each with a persistence time (defaults from Table 3 / vsqp_model.md):
   its long-run (autocorrelation-inflated) sigma, whichever is largest
   (residual.sigma_total)
 * ``lift``: the pitot low against both the synthetic and the lift-implied airspeed
-  (lift.py): gusts move pitot and lift together, so a smaller drop is believed
+  (lift.py): gusts move pitot and lift together, so a smaller drop is believed; a
+  suspect at ``k_sigma``, failed at ``failed_k_sigma``
 * ``dead``: the raw reading near zero (<= 4 m/s) while the synthetic and the
   lift-implied airspeed both exceed it by the ``high`` threshold: one sample suffices
   (config.DeadSection)
-* ``cusum``: two-sided CUSUM on r minus its long-term baseline (slow drift)
+* ``cusum``: CUSUM on r minus its long-term baseline (slow drift), a suspect only
 * ``drift``: r's slow level against its level 30 s before, in units of its healthy
   wander then (slow drift either way, where the CUSUM learns the drift as noise), drift.py
 * ``stuck``: identical readings for 2 s (PX4's check), ``missing``: no data for 1 s
+
+Two stages (design.md ``stage``): a ``suspect`` (the lift test's lower level, the
+CUSUM: the tests whose healthy alarms come by the hour) warns and changes nothing;
+every other criterion, or the lift test's higher level, makes it ``failed``, the
+confirmed fault with its action. Both latch and clear alike; while a suspect is
+latched the failed criteria keep judging.
 
 A verdict needs: the filter running long enough and converged (sigma below
 ``max_sigma_mps``), an airspeed where a pitot means something, flow angles inside
@@ -47,7 +54,7 @@ from synthair_companion.monitors import pitot_sample as PS
 from synthair_companion.monitors import recovery as REC
 from synthair_companion.monitors.config import PitotSection
 from synthair_companion.monitors.criteria import held_block
-from synthair_companion.monitors.events import Event
+from synthair_companion.monitors.events import FAILED, SUSPECT, Event
 from synthair_companion.monitors.residual import ResidualView
 
 NO_ESTIMATE = "no synthetic estimate"
@@ -100,14 +107,18 @@ class PitotMonitor:
         self.cusum = CUSUM.CusumView(self._cusum)
         self.lift = LIFT.LiftView(self._lift, configs[5])
         self.glr = GLR.GlrView(self._glr)
+        #: failed (the action) / suspect (a warning only): at most one is True
         self.faulty = False
+        self.suspect = False
+        self.suspect_since: float | None = None
         self.criterion = ""
         self.detected_at: float | None = None
         self.residual_mps: float | None = None
         self.suspended_reason: str | None = "no estimate yet"
         self._last_sample_t: float | None = None
         self._rx = 0.0
-        self.detections = 0
+        self.detections = 0  # failed
+        self.suspicions = 0
         #: run the units as plain Python even where numba compiles them (what runs
         #: without numba; tests/acceptance/test_compiled_paths.py compares the two)
         self.plain = False
@@ -148,6 +159,7 @@ class PitotMonitor:
         event = code >> PS.EVENT_SHIFT
         if not event:
             return []
+        stage = FAILED if code & PS.FAILED_BIT else SUSPECT
         detail = self._detail(self.res.value, self.res.derivative,
                               LIM.rate_threshold(self._limits), pitot_tas, syn)
         if event == PS.EV_CLEARED:
@@ -162,7 +174,7 @@ class PitotMonitor:
             held = held_block(ks, LIM.P_HIGH)
         elif event == PS.EV_LIFT:
             detail.update(LIFT.lift_detail(self._lift))
-            held = LIFT.lift_held(self._lift)
+            held = LIFT.lift_held(self._lift, stage == FAILED)
         elif event == PS.EV_GLR:
             detail.update(GLR.glr_detail(self._glr))
             held = GLR.glr_held(self._glr)
@@ -176,7 +188,7 @@ class PitotMonitor:
         elif event == PS.EV_STUCK:
             held = held_block(ks, LIM.P_STUCK)
         detail["held_s"] = float(held)
-        return [self._detect(t_s, _CRITERIA[event], detail)]
+        return [self._detect(t_s, _CRITERIA[event], detail, stage)]
 
     @staticmethod
     def _detail(rf: float, drf: float, z_der: float, pitot_tas: float,
@@ -193,7 +205,7 @@ class PitotMonitor:
         if self._last_sample_t is None or not flying:
             return []
         silent = t_s - self._last_sample_t
-        if silent >= self.cfg.timeout_s and not self.faulty:
+        if silent >= self.cfg.timeout_s and not self.faulty:  # a suspect escalates
             self._rx = self._rx + silent
             return [self._detect(t_s, "missing", {"silent_s": silent})]
         return []
@@ -210,17 +222,28 @@ class PitotMonitor:
     def _sigma_reason(self, syn: SyntheticView) -> str:
         return f"synthetic sigma {syn.sigma_mps:.1f} m/s above {self.cfg.max_sigma_mps:.1f}"
 
-    def _detect(self, t_s: float, criterion: str, detail: dict) -> Event:
-        self.faulty = True
+    def _detect(self, t_s: float, criterion: str, detail: dict,
+                stage: str = FAILED) -> Event:
+        if stage == FAILED:
+            self.faulty, self.suspect = True, False
+            self.detections += 1
+        else:
+            self.suspect = True
+            self.suspicions += 1
+        if self.suspect_since is not None:  # a suspect confirmed
+            detail["suspect_for_s"] = t_s - self.suspect_since
+        self.suspect_since = t_s if self.suspect else None
         self.criterion = criterion
         self.detected_at = t_s
-        self.detections += 1
-        REC.recovery_detect(self._recovery, self.res.value - (self.cusum.baseline or 0.0))
+        REC.recovery_detect(self._recovery, self.res.value - (self.cusum.baseline or 0.0),
+                            stage == SUSPECT)
         detail["t_sample_s"] = t_s
-        return Event(self._rx, "pitot_fault", "detected", criterion, detail)
+        return Event(self._rx, "pitot_fault", "detected", criterion, detail, stage)
 
     def _clear(self, t_s: float, detail: dict) -> Event:
-        self.faulty = False
+        stage = FAILED if self.faulty else SUSPECT
+        self.faulty = self.suspect = False
+        self.suspect_since = None
         crit = self.criterion
         self.criterion = ""
         # the criteria and the GLR start afresh, the CUSUM's sums restart (its baseline
@@ -234,4 +257,4 @@ class PitotMonitor:
         detail = dict(detail, fault_duration_s=t_s - (self.detected_at or t_s),
                       healthy_for_s=self.cfg.recovery_s, was=crit)
         detail["t_sample_s"] = t_s
-        return Event(self._rx, "pitot_fault", "cleared", "recovered", detail)
+        return Event(self._rx, "pitot_fault", "cleared", "recovered", detail, stage)

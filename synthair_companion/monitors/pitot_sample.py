@@ -52,9 +52,12 @@ from synthair_companion.monitors.glr import (
     glr_state,
     glr_update,
 )
+from synthair_companion.monitors.lift import HIT_FAILED as LIFT_FAILED
+from synthair_companion.monitors.lift import HIT_SUSPECT as LIFT_SUSPECT
 from synthair_companion.monitors.lift import S_BAD_CUTOFF as LIFT_BAD_CUTOFF
 from synthair_companion.monitors.lift import (
     lift_config,
+    lift_confirms,
     lift_gap,
     lift_interrupt,
     lift_offered,
@@ -80,6 +83,7 @@ from synthair_companion.monitors.limits import (
 )
 from synthair_companion.monitors.recovery import (
     latched,
+    latched_suspect,
     recovery_config,
     recovery_state,
     recovery_step,
@@ -103,6 +107,8 @@ from synthair_companion.monitors.residual import (
 #: suspension reasons (``code & REASON_MASK``); SIGMA_HIGH is formatted with the sigma
 NO_REASON, NO_ESTIMATE, NOT_JUDGEABLE, SIGMA_HIGH, TOO_SLOW, FLOW_ANGLE, ON_GROUND = range(7)
 REASON_MASK = 7
+#: ``code & FAILED_BIT``: the event is at the failed stage (else a suspect)
+FAILED_BIT = 8
 #: ``code >> EVENT_SHIFT``: the criterion that fired, or a latched fault cleared
 EVENT_SHIFT = 4
 (EV_NONE, EV_DERIVATIVE, EV_HIGH, EV_LIFT, EV_GLR, EV_LOW, EV_CUSUM, EV_STUCK,
@@ -163,8 +169,8 @@ def suspension(c, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable, near_g
 def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_deg,
            beta_deg, converging, judgeable, fz, have_fz, hover, have_hover, course_deg,
            near_ground):
-    """One pitot sample (the flags 0.0/1.0): ``(event << EVENT_SHIFT) | reason``, or
-    NEED_ROOM. The order:
+    """One pitot sample (the flags 0.0/1.0): ``(event << EVENT_SHIFT) | stage |
+    reason`` (stage: FAILED_BIT or 0, a suspect), or NEED_ROOM. The order:
 
     1. ``stuck`` on the raw reading; no synthetic estimate: NO_ESTIMATE.
     2. The residual r = pitot - synthetic filtered; the suspension reason.
@@ -175,9 +181,13 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
     5. The criteria: high, derivative, low, glr, cusum, lift, dead (after lift: it
        reads this sample's lift reference), drift.
     6. Healthy (nothing latched, no abrupt criterion fired): the noise learns.
-    7. Latched: the recovery test, EV_CLEARED once healthy for recovery_s. Else the
-       first criterion that fired wins, in the order dead, derivative, high, lift,
-       glr, drift, low, cusum, stuck: the fastest and most specific first.
+    7. Latched: the recovery test, EV_CLEARED once healthy for recovery_s.
+    8. Nothing latched, or a suspect: the first criterion that fired wins, in the order
+       dead, derivative, high, lift (its failed level, or its suspect level with the
+       residual beyond the high threshold on the same sample), glr, drift, low, stuck (the
+       failed stage, FAILED_BIT set: the fastest and most specific first); then, with
+       nothing latched, lift (its suspect level) and cusum (the suspect stage: the
+       tests whose healthy alarms are counted in hours, docs/fault-detection.md).
     """
     ms, rs, ks, gs, cs, ls, ds, vs = states
     mc, rc, kc, gc, cc, lc, dc, vc = configs
@@ -229,15 +239,23 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
         residual_learn(rs, rc, dt)
         if cusum_has_baseline(cs) and 0 < dt and dt < 1.0 and cusum_quiet(cc, stat):
             deviation_learn(rs, rc, cusum_deviation(cs, rf), dt)
+    # the lift reference confirming a residual beyond the high threshold on the same
+    # sample: two references rule out the gust that high's persistence waits out
+    lift_high = lift_confirms(ls) and -rf >= z_high
+    fail = (EV_DEAD if hit_dead else EV_DERIVATIVE if hit_der else EV_HIGH if hit_high
+            else EV_LIFT if hit_lift == LIFT_FAILED or lift_high else EV_GLR if hit_glr
+            else EV_DRIFT if hit_drift else EV_LOW if hit_low else EV_STUCK if stuck
+            else EV_NONE)
     if faulty:
+        if latched_suspect(vs) and fail != EV_NONE and judged:  # never while suspended
+            return (fail << EVENT_SHIFT) | FAILED_BIT | reason
         healthy = recovery_step(vs, vc, t_s, rf, rf - cusum_baseline(cs), dt, rms, known,
                                 z_low, z_high, healthy_rate(kc, drf, z_der, rate_rms(rs)),
                                 not stuck and judged and drift_settled(ds, dc))
         return (EV_CLEARED << EVENT_SHIFT) | reason if healthy else reason
-    ev = (EV_DEAD if hit_dead else EV_DERIVATIVE if hit_der else EV_HIGH if hit_high
-          else EV_LIFT if hit_lift else EV_GLR if hit_glr else EV_DRIFT if hit_drift
-          else EV_LOW if hit_low else EV_CUSUM if hit_cusum else EV_STUCK if stuck
-          else EV_NONE)
+    if fail != EV_NONE:
+        return (fail << EVENT_SHIFT) | FAILED_BIT | reason
+    ev = (EV_LIFT if hit_lift == LIFT_SUSPECT else EV_CUSUM if hit_cusum else EV_NONE)
     return (ev << EVENT_SHIFT) | reason
 
 

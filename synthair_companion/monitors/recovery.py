@@ -33,9 +33,10 @@ S_Y = 1  # the residual's low-pass around the baseline [m/s]
 S_HAVE_Y = 2
 S_D0 = 3  # the residual around the baseline when the fault was detected [m/s]
 P_HEALTHY = 4  # the healthy condition's persistence block
-N_STATE = P_HEALTHY + PS_SIZE
+S_SUSPECT = P_HEALTHY + PS_SIZE  # what is latched is a suspect (a warning), not failed
+N_STATE = S_SUSPECT + 1
 STATE = {"faulty": S_FAULTY, "y": S_Y, "have_y": S_HAVE_Y, "d0": S_D0,
-         "healthy": P_HEALTHY}
+         "healthy": P_HEALTHY, "suspect": S_SUSPECT}
 BLOCKS = {P_HEALTHY: PS_SIZE}
 
 # ---------------------------------------------------------------- configuration layout
@@ -62,8 +63,13 @@ def recovery_state() -> np.ndarray:
 
 
 def latched(s):
-    """A fault is latched."""
+    """A fault is latched (suspect or failed)."""
     return s[S_FAULTY] != 0.0
+
+
+def latched_suspect(s):
+    """What is latched is a suspect: the failed criteria still judge."""
+    return s[S_FAULTY] != 0.0 and s[S_SUSPECT] != 0.0
 
 
 def recovery_step(s, c, t_s, r, d, dt, dev_rms, noise_known, z_low, z_high, rate_ok,
@@ -87,12 +93,14 @@ def recovery_step(s, c, t_s, r, d, dt, dev_rms, noise_known, z_low, z_high, rate
     return persist_block(s, P_HEALTHY, t_s, healthy, c[C_RECOVERY_S])
 
 
-_JIT = jit_together(globals(), ("latched", "recovery_step"))
+_JIT = jit_together(globals(), ("latched", "latched_suspect", "recovery_step"))
 
 
-def recovery_detect(s, d0: float) -> None:
-    """A fault is detected: latched, the healthy period starts afresh."""
+def recovery_detect(s, d0: float, suspect: bool = False) -> None:
+    """A fault is detected (``suspect``: at the suspect stage; a failed one ends a
+    suspect): latched, the healthy period starts afresh."""
     s[S_FAULTY] = 1.0
+    s[S_SUSPECT] = 1.0 if suspect else 0.0
     s[P_HEALTHY + PS_HAVE_SINCE] = 0.0
     s[S_HAVE_Y] = 0.0
     s[S_D0] = d0
@@ -101,3 +109,4 @@ def recovery_detect(s, d0: float) -> None:
 def recovery_clear(s) -> None:
     """The latched fault cleared."""
     s[S_FAULTY] = 0.0
+    s[S_SUSPECT] = 0.0

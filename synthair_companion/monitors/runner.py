@@ -23,7 +23,7 @@ from synthair_companion.core.pipeline import Pipeline, StepResult, plausible
 from synthair_companion.core.synchroniser import StepInputs
 from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.criteria import Persistence
-from synthair_companion.monitors.events import KINDS, Event
+from synthair_companion.monitors.events import KINDS, SUSPECT, Event
 from synthair_companion.monitors.gnss_isolation import GnssIsolation
 from synthair_companion.monitors.model_vote import ModelVote
 from synthair_companion.monitors.pitot import PitotMonitor, SyntheticView
@@ -51,6 +51,8 @@ class MonitoredPipeline:
         self.axes = [AxisMonitor(self.cfg.accel, i) for i in range(3)]
         self.state: dict[str, int] = {k: 0 for k in KINDS}
         self.criteria: dict[str, str] = {}
+        #: kinds with a ``suspect`` stage open (a warning; ``state`` holds the failed)
+        self.suspects: dict[str, int] = {k: 0 for k in KINDS}
         self.events: list[Event] = []
         self.all_events = 0
         self._pending: list[Event] = []
@@ -146,12 +148,16 @@ class MonitoredPipeline:
         stamped already)."""
         if self._rx_shift is not None and ev.kind != "pitot_fault":
             ev = Event(ev.t_s + self._rx_shift, ev.kind, ev.state, ev.criterion,
-                       dict(ev.detail, t_sample_s=ev.t_s))
-        self.state[ev.kind] = 1 if ev.state == "detected" else 0
-        if ev.state == "detected":
-            self.criteria[ev.kind] = ev.criterion
+                       dict(ev.detail, t_sample_s=ev.t_s), ev.stage)
+        if ev.stage == SUSPECT:  # a warning: the fault state and its actions stay
+            self.suspects[ev.kind] = 1 if ev.state == "detected" else 0
         else:
-            self.criteria.pop(ev.kind, None)
+            self.suspects[ev.kind] = 0
+            self.state[ev.kind] = 1 if ev.state == "detected" else 0
+            if ev.state == "detected":
+                self.criteria[ev.kind] = ev.criterion
+            else:
+                self.criteria.pop(ev.kind, None)
         self._pending.append(ev)
         self.events.append(ev)
         self.all_events += 1

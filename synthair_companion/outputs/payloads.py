@@ -57,6 +57,9 @@ class EventPayload(_Payload):
     t_s: float = Field(description="transition time [s since the Unix epoch, log time base]")
     kind: str = Field(description="pitot_fault | gnss_fault | accel_fault | rpm_fault | ...")
     state: Literal["detected", "cleared"]
+    stage: Literal["suspect", "failed"] = Field(
+        default="failed", description="suspect: a warning, nothing changes; failed: the "
+        "confirmed fault and its action (PITOT_FLT 1, exclusion). A missing stage is failed")
     criterion: str = Field(description="the criterion that decided the transition")
     detail: dict[str, Any] = Field(default_factory=dict, description="criterion values")
 

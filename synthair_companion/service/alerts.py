@@ -15,7 +15,7 @@ import math
 from synthair_companion.core.pipeline import StepResult
 from synthair_companion.mavlink.encode import Severity
 from synthair_companion.mavlink.session import NOTICE
-from synthair_companion.monitors.events import Event
+from synthair_companion.monitors.events import SUSPECT, Event
 
 __all__ = ["NOTICE", "STATUSTEXT_MAX", "JournalFormatter", "event_text"]
 
@@ -55,7 +55,8 @@ def event_text(ev: Event, res: StepResult | None,
     """(severity, STATUSTEXT of at most 50 characters) for a fault transition: what
     happened (the criterion and its values) and what we do about it. Pitot failure
     CRITICAL (``PITOT FAIL high -9.8m/s 0.3s, synth 21.4``: the residual, how long it
-    held, the synthetic airspeed used instead), another sensor degraded WARNING, any
+    held, the synthetic airspeed used instead), a pitot suspect WARNING (``PITOT
+    SUSPECT lift ...``, nothing changes), another sensor degraded WARNING, any
     recovery NOTICE. ``fault_s``: how long the fault lasted (for a recovery whose event
     does not say). The full detail is in the event (``--events``, Zenoh)."""
     d = ev.detail
@@ -73,6 +74,9 @@ def event_text(ev: Event, res: StepResult | None,
         res_ = d.get("residual_mps")
         held = d.get("held_s", d.get("silent_s"))
         why = f"{res_:+.1f}m/s " if res_ is not None and math.isfinite(res_) else ""
+        if ev.stage == SUSPECT:  # a warning: the autopilot keeps its pitot
+            text = f"PITOT SUSPECT {ev.criterion} {why}{_fmt(held)}s, synth {_fmt(syn)}"
+            return int(Severity.WARNING), text[:STATUSTEXT_MAX]
         text = f"PITOT FAIL {ev.criterion} {why}{_fmt(held)}s, synth {_fmt(syn)}"
         return int(Severity.CRITICAL), text[:STATUSTEXT_MAX]
     if d.get("input") in _INPUT_NAME:  # a model input names itself; the pitot is fine

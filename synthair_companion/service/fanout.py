@@ -26,7 +26,7 @@ from synthair_companion.links import Link, Received, Router
 from synthair_companion.mavlink.decode import Decoder
 from synthair_companion.mavlink.encode import NVF_PITOT_FLT, OutputEncoder, Severity
 from synthair_companion.mavlink.session import NOTICE, Session
-from synthair_companion.monitors.events import Event
+from synthair_companion.monitors.events import FAILED, Event
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.outputs.csv_writer import CsvWriter
 from synthair_companion.outputs.mavlink_out import RateScheduler, StatusRateLimiter
@@ -102,7 +102,9 @@ class Fanout:
         if ev.state == "detected":
             self._fault_since[ev.kind] = t_ev
         sev, text = event_text(ev, res, None if since is None else t_ev - since)
-        for st in self.limiter.offer(ev.kind, t_ev, sev, text):
+        # a suspect's warnings have their own budget: they never delay the failure
+        key = ev.kind if ev.stage == FAILED else f"{ev.kind}.{ev.stage}"
+        for st in self.limiter.offer(key, t_ev, sev, text):
             self._send_statustext(st.severity, st.text)
         sent = time.monotonic()
         level = logging.CRITICAL if sev <= Severity.CRITICAL else (

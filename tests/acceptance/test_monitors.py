@@ -119,21 +119,50 @@ def test_dead_needs_the_lift_reference(tmp_path):
 RAMP_ONSETS = CRUISE_ONSETS
 
 
-def test_ramp_detected_faster_than_the_paper(tmp_path):
+def test_ramp_is_suspect_fast_and_failed_within_the_papers_time(tmp_path):
     """-2.5 m/s^2 ramp: the paper needs 2.5 s (its Fig. 8b), PX4's and ArduPilot's checks
-    5-10 s on this flight (tools/detection_table.py). Ours, mostly by the lift-confirmed
-    test (monitors/lift.py): median 1.21 s, 14 of these 17 onsets within the issue's
-    1.5 s, the slowest 1.83 s (a gust that moves the pitot up as the ramp starts)."""
-    times, crits = [], []
+    5-10 s on this flight (tools/detection_table.py). Ours: the lift-confirmed test
+    (monitors/lift.py) raises a suspect at median 1.23 s, 14 of these 17 onsets within
+    the issue's 1.5 s, the slowest 1.91 s (a gust that moves the pitot up as the ramp
+    starts); its higher level, or the magnitude criteria, confirm the failure within
+    2.5 s at every onset (1.10-2.32 s)."""
+    suspect, failed, crits = [], [], []
     for onset in RAMP_ONSETS:
-        dt, ev = _first(_events(_inject(tmp_path, f"pitot-ramp@{onset}:-2.5")), "pitot_fault",
-                        onset)
-        assert dt is not None and dt <= 2.2, (onset, dt, ev)
-        times.append(dt)
+        events = _events(_inject(tmp_path, f"pitot-ramp@{onset}:-2.5"))
+        dt, ev = _first(events, "pitot_fault", onset)
+        assert dt is not None, onset
+        suspect.append(dt)
         crits.append(ev.criterion)
-    assert sorted(times)[len(times) // 2] <= 1.3, times
-    assert sum(t <= 1.5 for t in times) >= 12, times
+        dt_f, ev_f = _first([e for e in events if e.stage == "failed"], "pitot_fault", onset)
+        assert dt_f is not None and dt_f <= 2.5, (onset, dt_f, ev_f)
+        failed.append(dt_f)
+    assert sorted(suspect)[len(suspect) // 2] <= 1.3, suspect
+    assert sum(t <= 1.5 for t in suspect) >= 12, suspect
+    assert max(suspect) <= 2.2, suspect
     assert crits.count("lift") >= len(crits) // 2, crits
+    print(f"\nramp: suspect {sorted(suspect)}\nfailed {sorted(failed)}")
+
+
+def test_a_suspect_changes_nothing_until_the_failure_is_confirmed(tmp_path):
+    """The stages of design.md: a suspect warns and leaves the fault state (the CSV
+    column, PITOT_FLT, the exclusions) at 0; the failure that confirms it sets it; the
+    recovery ends the failed stage."""
+    prof = load_profile("kinematic")
+    mp = MonitoredPipeline(prof)
+    seen = []
+
+    def on_result(_res):
+        for e in mp.pop_events():
+            seen.append((e.stage, e.state, mp.state["pitot_fault"], mp.suspects["pitot_fault"]))
+
+    process_tlog(_inject(tmp_path, "pitot-ramp@60:-2.5/8"), prof, end_s=ALFA_ENGINE_FAILURE_S,
+                 pipeline=mp, on_result=on_result)
+    assert seen == [("suspect", "detected", 0, 1), ("failed", "detected", 1, 0),
+                    ("failed", "cleared", 0, 0)], seen
+    det = [e for e in mp.events if e.state == "detected"]
+    assert det[1].detail["suspect_for_s"] == pytest.approx(
+        det[1].detail["t_sample_s"] - det[0].detail["t_sample_s"])
+    assert [e.to_dict()["stage"] for e in mp.events] == ["suspect", "failed", "failed"]
 
 
 @pytest.mark.parametrize("onset", ONSETS[:4])

@@ -46,9 +46,11 @@ def test_command_writes_a_snippet_that_config_accepts(tmp_path, capsys):
     assert service.monitors.pitot.derivative.threshold > 0
     assert service.monitors.pitot.high.threshold >= 5.5  # empirical: never looser than set
     # the lift test is offered on this flight: three tail fits, the largest proposed
-    # (measured 3.19-4.09 for 0.1 % per flight hour)
+    # (measured 3.19-4.09 for 0.1 % per flight hour) for its failed level, never below
+    # the current 3.4
     assert "tail fits" in text and "lift test" in text
-    assert 3.0 <= service.monitors.pitot.lift.k_sigma <= 4.5
+    assert 3.4 <= service.monitors.pitot.lift.failed_k_sigma <= 4.5
+    assert service.monitors.pitot.lift.k_sigma == 2.5  # the suspect level is left alone
 
 
 def _ar1(rng, hours: float, rate_hz: float = 10.0, tau_s: float = 1.0) -> SignalSeries:

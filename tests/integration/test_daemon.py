@@ -617,6 +617,11 @@ def test_statustext_wording_and_severity_by_consequence():
     sev, text = event_text(Event(15.0, "pitot_fault", "cleared", "recovered",
                                  {"fault_duration_s": 5.0, "healthy_for_s": 5.0}), None)
     assert sev == 5 and text.startswith("PITOT OK again after 5.0 s")
+    # a suspect warns (WARNING) and names itself: the autopilot keeps its pitot
+    sev, text = event_text(Event(10.0, "pitot_fault", "detected", "lift",
+                                 {"residual_mps": -2.04, "held_s": 0.1,
+                                  "synthetic_mps": 21.4}, "suspect"), None)
+    assert (sev, text) == (4, "PITOT SUSPECT lift -2.0m/s 0.1s, synth 21.4")
     sev, text = event_text(Event(20.0, "gnss_fault", "detected", "frozen",
                                  {"velocity_ned_mps": [1, 2, 3]}), None)
     assert (sev, text) == (4, "GNSS FAULT frozen: excluded, synth degraded")
@@ -630,6 +635,22 @@ def test_statustext_wording_and_severity_by_consequence():
     sev, text = event_text(Event(26.0, "gnss_fault", "cleared", "recovered",
                                  {"healthy_for_s": 3.0}), None, fault_s=6.0)
     assert sev == 5 and text.startswith("GNSS OK again after 6.0 s")
+
+
+@pytest.mark.concurrent
+def test_a_suspect_never_delays_the_failure_that_follows():
+    """A suspect's STATUSTEXTs have their own rate budget: the CRITICAL that confirms it
+    0.4 s later goes out at once (one key would hold it for the limiter's 1 s)."""
+    from synthair_companion.monitors.events import Event
+
+    d = Daemon(load_profile("kinematic"), _config())
+    sent: list[tuple[int, str]] = []
+    d.fanout._send_statustext = lambda sev, text: sent.append((sev, text))
+    d.fanout.event(Event(10.0, "pitot_fault", "detected", "lift", {"residual_mps": -2.0},
+                         "suspect"), None, None)
+    d.fanout.event(Event(10.4, "pitot_fault", "detected", "lift", {"residual_mps": -3.5},
+                         "failed"), None, None)
+    assert [(sev, text.split(" ")[1]) for sev, text in sent] == [(4, "SUSPECT"), (2, "FAIL")]
 
 
 @pytest.mark.concurrent

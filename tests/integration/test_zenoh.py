@@ -335,6 +335,13 @@ def test_payload_helpers(flight):
     e = event_payload(ev, VID)
     assert isinstance(e, EventPayload)
     assert e.model_dump(exclude={"version", "vehicle_id"}) == ev.to_dict()
+    # the stage travels; a reader's payload without one is failed (design.md)
+    from synthair_companion.monitors.events import Event
+
+    sus = event_payload(Event(1.0, "pitot_fault", "detected", "lift", {}, "suspect"), VID)
+    assert EventPayload.model_validate_json(sus.model_dump_json()).stage == "suspect"
+    old = {k: v for k, v in e.model_dump(mode="json").items() if k != "stage"}
+    assert EventPayload.model_validate(old).stage == "failed"
 
 
 # ---------------------------------------------------------------------- sessions
