@@ -4,7 +4,8 @@ simulated VSQP (``vsqp-transition``), each seed flown with a fault injected and
 processed by the monitored pipeline with the ``vsqp`` profile.
 
     .venv/bin/python benchmarks/bench_isolation.py [--seeds 1 2 ...] [--jobs 2]
-        [--faults rpm-zero@120/10 skew-stuck@60]
+        [--faults rpm-zero@120/10 skew-stuck@60]   (also: rpm-frozen@120/10,
+        rpm-scaled@120:0.5/10; docs/fault-detection.md has their numbers)
 
 Per flight: the first event the fault raised (its kind, criterion and time), the pitot
 detections from the onset on, and the RMS of the synthetic airspeed against the truth

@@ -14,6 +14,7 @@ recovery); without it the fault lasts to the end. Examples::
     pitot-intermittent@60:2/20  0 for 1 s of every 2 s, for 20 s
     gnss-loss@60:5            no velocity messages for 5 s (same as gnss-loss@60/5)
     gnss-frozen@60/5  gnss-zero@60/5  rpm-zero@60  skew-stuck@60
+    rpm-frozen@60     rpm-scaled@60:0.5   RPM held / read at half the truth
 
 The laws and the per-stream state are in :mod:`synthair_companion.faults.transforms`.
 A :class:`FaultSpec` is immutable; what changes over time lives in a
@@ -71,6 +72,9 @@ KINDS: dict[str, KindInfo] = {
     "gnss-frozen": KindInfo("gnss", "none", "velocity held"),
     "gnss-zero": KindInfo("gnss", "none", "velocity reads 0"),
     "rpm-zero": KindInfo("rpm", "none", "RPM reads 0"),
+    "rpm-frozen": KindInfo("rpm", "none", "RPM holds the last value"),
+    "rpm-scaled": KindInfo("rpm", "required", "RPM reads this factor times the truth, "
+                           ">= 0 and not 1"),
     "skew-stuck": KindInfo("skew", "none", "skew held"),
 }
 
@@ -122,6 +126,8 @@ class FaultSpec:
                 raise ValueError(f"fault {self.kind}: airspeed must be >= 0 m/s, got {p}")
             if self.kind in ("pitot-ramp", "pitot-drift") and p == 0:
                 raise ValueError(f"fault {self.kind}: rate must be nonzero")
+            if self.kind == "rpm-scaled" and (p < 0 or p == 1):
+                raise ValueError(f"fault {self.kind}: factor must be >= 0 and not 1, got {p}")
             if self.kind in ("pitot-noise", "pitot-intermittent") and p <= 0:
                 raise ValueError(f"fault {self.kind}: parameter must be > 0, got {p}")
 
@@ -194,7 +200,7 @@ class FaultSpec:
         if not act:
             return value
         state.changed += 1
-        return scalar_law(self.kind, value, state)
+        return scalar_law(self.kind, value, state, self.param)
 
 
 def parse_fault(text: str) -> FaultSpec:

@@ -16,8 +16,9 @@ alone):
 * GNSS faults -- ``GLOBAL_POSITION_INT.vx/vy/vz`` [cm/s], ``LOCAL_POSITION_NED.vx/vy/vz``
   [m/s], ``GPS_RAW_INT.vel`` [cm/s] (with ``cog`` for a frozen vector; an unknown
   65535 speed is left as is); gnss-loss drops these three messages.
-* ``rpm-zero`` -- ``ESC_TELEMETRY_1_TO_4/5_TO_8/9_TO_12.rpm[]``, ``RPM.rpm1/rpm2``
-  (negative = not available, kept), ``RAW_RPM.frequency``.
+* ``rpm-zero``, ``rpm-frozen``, ``rpm-scaled`` --
+  ``ESC_TELEMETRY_1_TO_4/5_TO_8/9_TO_12.rpm[]``, ``RPM.rpm1/rpm2`` (negative = not
+  available, kept), ``RAW_RPM.frequency``.
 * ``skew-stuck`` -- ``NAMED_VALUE_FLOAT`` named ``skew_name`` (default "SKEW").
 
 Each message type (and ESC / RPM channel) of each system is its own fault stream

@@ -27,6 +27,8 @@ sensor's EAS or TAS (a constant or a rate then refers to that quantity):
 * ``gnss-zero``: (0, 0, 0) (a NaN component, e.g. GPS_RAW_INT's unknown vertical,
   stays NaN)
 * ``rpm-zero``: 0
+* ``rpm-frozen``: the last healthy RPM before t0 (or the first during the fault)
+* ``rpm-scaled:K``: K v(t)
 * ``skew-stuck``: the last healthy skew before t0 (or the first during the fault)
 
 State: one :class:`FaultState` per (fault, stream). Call the law for *every* sample of
@@ -137,11 +139,16 @@ def velocity_law(kind: str, vel: Vec3, state: FaultState) -> Vec3 | None:
     raise ValueError(f"{kind} is not a GNSS fault")
 
 
-def scalar_law(kind: str, value: float, state: FaultState) -> float:
-    """The faulty RPM / skew of an active rpm-zero / skew-stuck fault."""
+def scalar_law(kind: str, value: float, state: FaultState,
+               param: float | None = None) -> float:
+    """The faulty RPM / skew of an active rpm-zero / rpm-frozen / rpm-scaled /
+    skew-stuck fault (``param``: rpm-scaled's factor)."""
     if kind == "rpm-zero":
         return 0.0
-    if kind == "skew-stuck":
+    if kind == "rpm-scaled":
+        assert param is not None
+        return param * value
+    if kind in ("skew-stuck", "rpm-frozen"):
         return state.held if state.held is not None else value
     raise ValueError(f"{kind} is not an RPM or skew fault")
 

@@ -9,8 +9,8 @@ applies them (``t`` = seconds from the start of the flight):
 * gnss kinds act on the GNSS velocity: ``gnss-loss`` removes GLOBAL_POSITION_INT and
   makes GPS_RAW_INT report no fix, ``gnss-frozen`` / ``gnss-zero`` change the
   velocity of both;
-* ``rpm-zero`` acts on the propeller (pusher / tractor) ESC RPM, as the paper's
-  pusher RPM sensor fault;
+* ``rpm-zero``, ``rpm-frozen``, ``rpm-scaled`` act on the propeller (pusher /
+  tractor) ESC RPM, as the paper's pusher RPM sensor fault;
 * ``skew-stuck`` holds the SKEW value sent (the real skew keeps moving).
 """
 

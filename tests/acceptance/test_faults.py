@@ -153,6 +153,15 @@ def test_gnss_rpm_skew_laws():
                                                                 vel[4]]
     assert [inj.rpm(t, 5000.0 + t) for t in range(5)] == [5000.0, 0.0, 0.0, 5003.0, 5004.0]
     assert [inj.skew(t, 1.0 + t) for t in range(5)] == [1.0, 1.0, 1.0, 4.0, 5.0]
+    # a frozen RPM holds the last healthy reading, a scaled one reads K times the truth
+    held = FaultInjector([parse_fault("rpm-frozen@1/2")])
+    assert [held.rpm(t, 5000.0 + t) for t in range(5)] == [5000.0, 5000.0, 5000.0, 5003.0,
+                                                           5004.0]
+    half = FaultInjector([parse_fault("rpm-scaled@1:0.5/2")])
+    assert [half.rpm(t, 5000.0) for t in range(4)] == [5000.0, 2500.0, 2500.0, 5000.0]
+    for bad in ("rpm-scaled@1", "rpm-scaled@1:1", "rpm-scaled@1:-0.5", "rpm-frozen@1:2"):
+        with pytest.raises(ValueError, match="rpm-"):
+            parse_fault(bad)
     # a fault for another sensor passes values through
     assert inj.airspeed(1.5, 20.0) == 20.0
     z = FaultInjector([parse_fault("gnss-zero@0")])
