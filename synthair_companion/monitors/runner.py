@@ -37,6 +37,10 @@ _GNSS = ("gnss_n", "gnss_e", "gnss_d")
 _RPM_FELL_S = 2.0
 #: hover rotors below this fraction of their idle are stopped
 _HOVER_STOPPED_FRACTION = 0.1
+#: a spinning pusher whose RPM reads the same value this long is frozen [s] (ESC
+#: telemetry of a turning motor changes every sample; PX4's frozen-sensor check on the
+#: pitot holds 2 s, PitotSection.stuck_time_s)
+_RPM_FROZEN_S = 2.0
 
 
 class MonitoredPipeline:
@@ -71,6 +75,9 @@ class MonitoredPipeline:
         self._skew_range_fault = False
         #: the last step time the pusher RPM read at or above idle
         self._pusher_on_t = -math.inf
+        #: the pusher RPM's last value and since when it has read it [s]
+        self._pusher_value: float | None = None
+        self._pusher_same_since = math.inf
         #: model rows re-admitted: the axes are not judged until then (the state is
         #: the kinematic estimate's and the first innovations are its transient)
         self._axes_settle_until = -math.inf
@@ -234,7 +241,8 @@ class MonitoredPipeline:
         fell below idle since the last agreement (``_failed_pusher``), or "skew" for a
         skew in the hover position (below SkewSection.hover_max_deg) while wing-borne
         (``_wing_borne``): nothing would carry the vehicle."""
-        if self._failed_pusher(inp, model, pusher_since=self.vote.agreed_t - _RPM_FELL_S):
+        if (self._failed_pusher(inp, model, pusher_since=self.vote.agreed_t - _RPM_FELL_S)
+                or self._frozen_pusher(inp, model)):
             return "pusher_rpm"
         if (model.wing is not None and self.pipeline.has_skew_input
                 and inp.skew_rad is not None and self._wing_borne(inp, model)
@@ -253,6 +261,16 @@ class MonitoredPipeline:
                 and (hover is None or inp.hover_rpm is None
                      or inp.hover_rpm < _HOVER_STOPPED_FRACTION * hover.min_rpm)
                 and self._pusher_on_t >= pusher_since)
+
+    def _frozen_pusher(self, inp, model) -> bool:
+        """The pusher RPM, at or above idle with the hover rotors stopped, has read the
+        same value for _RPM_FROZEN_S (the step updates ``_pusher_same_since``)."""
+        prop, hover = model.propeller, model.hover
+        return (prop is not None and inp.pusher_rpm is not None
+                and inp.pusher_rpm >= prop.min_rpm
+                and (hover is None or inp.hover_rpm is None
+                     or inp.hover_rpm < _HOVER_STOPPED_FRACTION * hover.min_rpm)
+                and inp.t_s - self._pusher_same_since >= _RPM_FROZEN_S)
 
     def _rpm_detect(self, t_s: float, name: str, criterion: str, detail: dict) -> None:
         """A failed RPM input (``name``: "pusher_rpm"): every model row is excluded
@@ -287,7 +305,8 @@ class MonitoredPipeline:
             return
         name = self._rpm_fault
         prop = model.propeller
-        ok = prop is not None and inp.pusher_rpm is not None and inp.pusher_rpm >= prop.min_rpm
+        ok = (prop is not None and inp.pusher_rpm is not None
+              and inp.pusher_rpm >= prop.min_rpm and not self._frozen_pusher(inp, model))
         if self._rpm_ok.update(res.t_s, ok):
             self._rpm_fault = None
             held = {nm for k, ax in self._axis_fault_kind.items()
@@ -374,6 +393,9 @@ class MonitoredPipeline:
             if self.cfg.gnss.imu_isolation:
                 iso.model_step(res.t_s, inn, res.used, _AXES)
         self._skew(res)
+        if inp is not None and inp.pusher_rpm != self._pusher_value:
+            self._pusher_value = inp.pusher_rpm
+            self._pusher_same_since = inp.t_s
         if self._rpm_fault is not None:
             self._rpm_recovery(res)
         model = self.pipeline.model
