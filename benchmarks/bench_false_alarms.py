@@ -39,6 +39,8 @@ from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
 from synthair_companion.settings.service import load_config
 from synthair_companion.sim import PROFILE_OF, SimConfig, build_scenario, simulate_to_files
+from synthair_companion.sim.atmosphere import TURBULENCE_W20_MPS
+from synthair_companion.sim.scenarios import SCENARIOS as SIM_SCENARIOS
 
 #: scenario:turbulence. Light turbulence offers the lift test; moderate turns its
 #: reference off on the fixed wing (gap RMS above max_rms_mps) and raises every
@@ -126,6 +128,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     monitors = load_config(args.config)[1].monitors if args.config else None
     pairs = [f.split(":", 1) if ":" in f else (f, "") for f in args.flights]
+    for sc, turb in pairs:
+        if sc not in SIM_SCENARIOS:
+            ap.error(f"--flights: unknown scenario {sc!r} (known: {', '.join(SIM_SCENARIOS)})")
+        if turb and turb not in TURBULENCE_W20_MPS:
+            ap.error(f"--flights: unknown turbulence {turb!r} "
+                     f"(known: {', '.join(TURBULENCE_W20_MPS)})")
     jobs = [(sc, turb or build_scenario(sc).turbulence, seed, args.hours, monitors)
             for sc, turb in pairs for seed in args.seeds]
     print(f"bench_false_alarms: {len(jobs)} healthy flights of {args.hours:g} h "
