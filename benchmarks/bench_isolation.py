@@ -19,7 +19,6 @@ Default seeds 1-24 (1-12 are the issue's, 13-24 held out). About 90 s on two cor
 from __future__ import annotations
 
 import argparse
-import csv
 import multiprocessing
 import sys
 import tempfile
@@ -28,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from synthair_companion.evaluation.truth import at, phase_at, read_truth
 from synthair_companion.faults import parse_fault
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
@@ -62,11 +62,8 @@ def fly(job: tuple[str, int, str]) -> dict:
     prof = load_profile("vsqp")
     mp = MonitoredPipeline(prof)
     run = process_tlog(tlog, prof, pipeline=mp, parallel=False)
-    with open(truth) as fh:
-        rows = list(csv.DictReader(fh))
-    t = np.array([float(r["t_s"]) for r in rows])
-    tas = np.array([float(r["tas_true_mps"]) for r in rows])
-    phase = np.array([r["phase"] for r in rows])
+    tr = read_truth(truth)
+    t = tr["t_s"]
     t0 = t[0]
     onset = t0 + fault.t_start_s
     end = onset + fault.duration_s if fault.duration_s is not None else t[-1]
@@ -78,19 +75,17 @@ def fly(job: tuple[str, int, str]) -> dict:
     pitot = [round(e.t_s - ref, 2) for e in mp.events
              if e.kind == "pitot_fault" and e.state == "detected" and e.t_s >= onset]
     start = first.t_s if first is not None else ref
-    err = []
-    for r in run.results:
-        if start <= r.rx_s <= end:
-            k = min(int(np.searchsorted(t, r.rx_s)), len(t) - 1)
-            if phase[k] == "forward":
-                err.append(r.airspeed_mps - np.interp(r.rx_s, t, tas))
+    rx = np.array([r.rx_s for r in run.results])
+    k = (rx >= start) & (rx <= end)
+    k[k] = phase_at(tr, rx[k]) == "forward"
+    err = np.array([r.airspeed_mps for r in run.results])[k] - at(tr, "tas_true_mps", rx[k])
     return {
         "spec": spec, "seed": seed, "target": fault.target,
         "kind": first.kind if first else None,
         "criterion": first.criterion if first else None,
         "after_s": round(first.t_s - ref, 2) if first else None,
         "pitot": pitot,
-        "rms": float(np.sqrt(np.mean(np.square(err)))) if err else float("nan"),
+        "rms": float(np.sqrt(np.mean(np.square(err)))) if err.size else float("nan"),
     }
 
 

@@ -13,7 +13,6 @@ KINDS = ("pitot_fault", "gnss_fault", "accel_fault", "rpm_fault", "skew_fault")
 #: fault with its action. A fault goes suspect -> failed -> cleared, suspect -> cleared,
 #: or failed -> cleared; a ``cleared`` event carries the stage it ends.
 SUSPECT, FAILED = "suspect", "failed"
-STAGES = (SUSPECT, FAILED)
 
 
 def _clean(v):

@@ -118,7 +118,6 @@ class PitotMonitor:
         self._last_sample_t: float | None = None
         self._rx = 0.0
         self.detections = 0  # failed
-        self.suspicions = 0
         #: run the units as plain Python even where numba compiles them (what runs
         #: without numba; tests/acceptance/test_compiled_paths.py compares the two)
         self.plain = False
@@ -229,7 +228,6 @@ class PitotMonitor:
             self.detections += 1
         else:
             self.suspect = True
-            self.suspicions += 1
         if self.suspect_since is not None:  # a suspect confirmed
             detail["suspect_for_s"] = t_s - self.suspect_since
         self.suspect_since = t_s if self.suspect else None

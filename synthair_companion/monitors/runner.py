@@ -43,6 +43,13 @@ _HOVER_STOPPED_FRACTION = 0.1
 _RPM_FROZEN_S = 2.0
 
 
+def _hover_stopped(inp, model) -> bool:
+    """No hover rotor turns (or the model has none): the pusher is the only propulsion."""
+    hover = model.hover
+    return (hover is None or inp.hover_rpm is None
+            or inp.hover_rpm < _HOVER_STOPPED_FRACTION * hover.min_rpm)
+
+
 class MonitoredPipeline:
     """Drop-in for Pipeline (``feed`` / ``sync`` / ``last_result``) that also monitors."""
 
@@ -55,8 +62,6 @@ class MonitoredPipeline:
         self.axes = [AxisMonitor(self.cfg.accel, i) for i in range(3)]
         self.state: dict[str, int] = {k: 0 for k in KINDS}
         self.criteria: dict[str, str] = {}
-        #: kinds with a ``suspect`` stage open (a warning; ``state`` holds the failed)
-        self.suspects: dict[str, int] = {k: 0 for k in KINDS}
         self.events: list[Event] = []
         self.all_events = 0
         self._pending: list[Event] = []
@@ -156,10 +161,7 @@ class MonitoredPipeline:
         if self._rx_shift is not None and ev.kind != "pitot_fault":
             ev = Event(ev.t_s + self._rx_shift, ev.kind, ev.state, ev.criterion,
                        dict(ev.detail, t_sample_s=ev.t_s), ev.stage)
-        if ev.stage == SUSPECT:  # a warning: the fault state and its actions stay
-            self.suspects[ev.kind] = 1 if ev.state == "detected" else 0
-        else:
-            self.suspects[ev.kind] = 0
+        if ev.stage != SUSPECT:  # a suspect warns: the fault state and its actions stay
             self.state[ev.kind] = 1 if ev.state == "detected" else 0
             if ev.state == "detected":
                 self.criteria[ev.kind] = ev.criterion
@@ -255,21 +257,17 @@ class MonitoredPipeline:
         drives a_x): the hover rotors are stopped, so it is the only propulsion, and
         it ran at or after ``pusher_since`` (a pusher stopped in hover, or cut for
         the transition back, is not a fault)."""
-        prop, hover = model.propeller, model.hover
+        prop = model.propeller
         return (prop is not None and inp.pusher_rpm is not None
-                and inp.pusher_rpm < prop.min_rpm
-                and (hover is None or inp.hover_rpm is None
-                     or inp.hover_rpm < _HOVER_STOPPED_FRACTION * hover.min_rpm)
+                and inp.pusher_rpm < prop.min_rpm and _hover_stopped(inp, model)
                 and self._pusher_on_t >= pusher_since)
 
     def _frozen_pusher(self, inp, model) -> bool:
         """The pusher RPM, at or above idle with the hover rotors stopped, has read the
         same value for _RPM_FROZEN_S (the step updates ``_pusher_same_since``)."""
-        prop, hover = model.propeller, model.hover
+        prop = model.propeller
         return (prop is not None and inp.pusher_rpm is not None
-                and inp.pusher_rpm >= prop.min_rpm
-                and (hover is None or inp.hover_rpm is None
-                     or inp.hover_rpm < _HOVER_STOPPED_FRACTION * hover.min_rpm)
+                and inp.pusher_rpm >= prop.min_rpm and _hover_stopped(inp, model)
                 and inp.t_s - self._pusher_same_since >= _RPM_FROZEN_S)
 
     def _rpm_detect(self, t_s: float, name: str, criterion: str, detail: dict) -> None:

@@ -237,10 +237,10 @@ def _pitot_state(pm) -> tuple:
 
 
 def _python_side(pm) -> tuple:
-    return (pm.faulty, pm.criterion, pm.detected_at, pm.detections, pm.residual_mps,
-            pm.suspended_reason, pm._rx, pm._last_sample_t, pm.res.value,
-            pm.res.derivative, pm.cusum.baseline, pm.lift.gap_mps, pm.lift.gap_rms_mps,
-            pm.lift.v_lift_mps, pm.glr.baseline, pm.glr.last)
+    return (pm.faulty, pm.suspect, pm.suspect_since, pm.criterion, pm.detected_at,
+            pm.detections, pm.residual_mps, pm.suspended_reason, pm._rx, pm._last_sample_t,
+            pm.res.value, pm.res.derivative, pm.cusum.baseline, pm.lift.gap_mps,
+            pm.lift.gap_rms_mps, pm.lift.v_lift_mps, pm.glr.baseline, pm.glr.last)
 
 
 def _pitot_calls(log, profile: str, end_s: float | None = None):

@@ -6,12 +6,12 @@ benchmarks/bench_isolation.py flies seeds 1-24 of both and prints every number."
 
 from __future__ import annotations
 
-import csv
 import multiprocessing
 
 import numpy as np
 import pytest
 
+from synthair_companion.evaluation.truth import at, phase_at, read_truth
 from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
@@ -35,15 +35,11 @@ def _fly(job):
     cfg = MonitorsSection.model_validate({"model_vote": {"enabled": vote}})
     mp = MonitoredPipeline(prof, cfg=cfg)
     run = process_tlog(tlog, prof, pipeline=mp, parallel=False)
-    with open(truth) as fh:
-        rows = list(csv.DictReader(fh))
-    t = np.array([float(r["t_s"]) for r in rows])
-    tas = np.array([float(r["tas_true_mps"]) for r in rows])
-    phase = np.array([r["phase"] for r in rows])
+    tr = read_truth(truth)
     est = np.array([(r.rx_s, r.airspeed_mps,
                      r.inputs.hover_rpm if r.inputs is not None and r.inputs.hover_rpm
                      is not None else np.nan) for r in run.results])
-    return seed, fault, vote, t, tas, phase, est, mp.events
+    return seed, fault, vote, tr, est, mp.events
 
 
 @pytest.fixture(scope="module")
@@ -59,26 +55,34 @@ def flights(tmp_path_factory):
             for seed, fault, vote, *rest in out}
 
 
-def _rms(t, tas, phase, est, start, end):
+def _rms(tr, est, start, end):
     k = (est[:, 0] >= start) & (est[:, 0] <= end)
-    k &= phase[np.minimum(np.searchsorted(t, est[:, 0]), len(t) - 1)] == "forward"
-    return float(np.sqrt(np.mean((est[k, 1] - np.interp(est[k, 0], t, tas)) ** 2)))
+    k &= phase_at(tr, est[:, 0]) == "forward"
+    return float(np.sqrt(np.mean((est[k, 1] - at(tr, "tas_true_mps", est[k, 0])) ** 2)))
 
 
-@pytest.mark.parametrize("seed", RPM_SEEDS)
-def test_a_pusher_rpm_of_zero_is_the_rpm_not_the_pitot(flights, seed):
-    t, tas, phase, est, events = flights[(seed, "rpm-zero", True)]
-    onset, end = t[0] + RPM_ONSET_S, t[0] + RPM_ONSET_S + RPM_FOR_S
+def _pusher_rpm_named(events, onset):
+    """The pitot not blamed, the pusher RPM named by the vote and cleared once:
+    (seconds from ``onset`` to the detection, the detected and the cleared event)."""
     assert [e for e in events if e.kind == "pitot_fault"] == []
     rpm = [e for e in events if e.kind == "rpm_fault"]
     assert [e.state for e in rpm] == ["detected", "cleared"], rpm
     det, clr = rpm
-    assert 0.0 <= det.t_s - onset <= 4.0, det.t_s - onset
     assert det.criterion == "model_vote" and det.detail["input"] == "pusher_rpm"
+    return det.t_s - onset, det, clr
+
+
+@pytest.mark.parametrize("seed", RPM_SEEDS)
+def test_a_pusher_rpm_of_zero_is_the_rpm_not_the_pitot(flights, seed):
+    tr, est, events = flights[(seed, "rpm-zero", True)]
+    onset = tr["t_s"][0] + RPM_ONSET_S
+    end = onset + RPM_FOR_S
+    after, det, clr = _pusher_rpm_named(events, onset)
+    assert 0.0 <= after <= 4.0, after
     assert end <= clr.t_s <= end + 6.0  # the recovery period (5 s) after the RPM is back
     # excluded: every model row, the estimate kinematic from the wind held at the last
     # agreement; over seeds 1-24 0.9-4.0 m/s, median 1.5 (bench_isolation.py)
-    assert _rms(t, tas, phase, est, det.t_s, end) <= 2.0
+    assert _rms(tr, est, det.t_s, end) <= 2.0
 
 
 def test_a_frozen_pusher_rpm_is_the_rpm_not_the_pitot(flights):
@@ -86,25 +90,22 @@ def test_a_frozen_pusher_rpm_is_the_rpm_not_the_pitot(flights):
     not change for 2 s is a suspect input, and the vote names it once the estimate
     leaves the pitot (seeds 1-24: 5 named at 3.6-7.6 s, 7 with a pitot detection); the
     fault is held while the reading stays frozen, and clears after it moves again."""
-    t, tas, phase, est, events = flights[(FROZEN_SEED, "rpm-frozen", True)]
-    onset, end = t[0] + RPM_ONSET_S, t[0] + RPM_ONSET_S + RPM_FOR_S
-    assert [e for e in events if e.kind == "pitot_fault"] == []
-    rpm = [e for e in events if e.kind == "rpm_fault"]
-    assert [e.state for e in rpm] == ["detected", "cleared"], rpm
-    det, clr = rpm
-    assert 2.0 <= det.t_s - onset <= 4.0, det.t_s - onset  # frozen for 2 s first
-    assert det.criterion == "model_vote" and det.detail["input"] == "pusher_rpm"
+    tr, est, events = flights[(FROZEN_SEED, "rpm-frozen", True)]
+    onset = tr["t_s"][0] + RPM_ONSET_S
+    end = onset + RPM_FOR_S
+    after, det, clr = _pusher_rpm_named(events, onset)
+    assert 2.0 <= after <= 4.0, after  # frozen for 2 s first
     assert end + 5.0 <= clr.t_s <= end + 6.0
 
 
 def test_without_the_vote_the_pitot_is_blamed(flights):
     """The same flight without [monitors.model_vote]: what issue 17 found."""
-    t, tas, phase, est, events = flights[(3, "rpm-zero", False)]
-    onset = t[0] + RPM_ONSET_S
+    tr, est, events = flights[(3, "rpm-zero", False)]
+    onset = tr["t_s"][0] + RPM_ONSET_S
     assert [e for e in events if e.kind == "rpm_fault"] == []
     pitot = [e for e in events if e.kind == "pitot_fault" and e.state == "detected"]
     assert pitot and pitot[0].t_s - onset < RPM_FOR_S
-    assert _rms(t, tas, phase, est, onset + 1.0, onset + RPM_FOR_S) > 4.0
+    assert _rms(tr, est, onset + 1.0, onset + RPM_FOR_S) > 4.0
 
 
 def _wing_borne_from(est, onset):
@@ -124,8 +125,8 @@ def test_a_skew_stuck_in_hover_is_the_skew_once_the_wing_carries_the_vehicle(fli
     about -9 m/s^2). Named within 4 s of that (seeds 1-24: 0.36-1.00 s), no pitot
     detection, and not cleared: the sensor stays stuck to the end, and in the hover
     back, where a 0 skew happens to be right, the z axis is not judged."""
-    t, tas, phase, est, events = flights[(3, "skew-stuck", True)]
-    fwd = _wing_borne_from(est, t[0] + 60.0)
+    tr, est, events = flights[(3, "skew-stuck", True)]
+    fwd = _wing_borne_from(est, tr["t_s"][0] + 60.0)
     assert [e for e in events if e.kind == "pitot_fault"] == []
     skew = [e for e in events if e.kind == "skew_fault"]
     assert [e.state for e in skew] == ["detected"], skew

@@ -153,7 +153,7 @@ def test_a_suspect_changes_nothing_until_the_failure_is_confirmed(tmp_path):
 
     def on_result(_res):
         for e in mp.pop_events():
-            seen.append((e.stage, e.state, mp.state["pitot_fault"], mp.suspects["pitot_fault"]))
+            seen.append((e.stage, e.state, mp.state["pitot_fault"], int(mp.pitot.suspect)))
 
     process_tlog(_inject(tmp_path, "pitot-ramp@60:-2.5/8"), prof, end_s=ALFA_ENGINE_FAILURE_S,
                  pipeline=mp, on_result=on_result)
