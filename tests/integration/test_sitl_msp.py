@@ -120,7 +120,11 @@ def test_msp_airspeed_follows_syn_aspd(tmp_path):
         s.upload_mission(circuit(80))
         s.set_mode("AUTO")
         assert s.arm() == 0
-        s.run_for(25)  # takeoff, climb to 80 m
+        # takeoff, climb to 80 m, then on until the MSP sensor reads healthy: the estimate
+        # is valid from a boot time that varies with the arming time and the load
+        s.run_for(25)
+        assert s.run_for(30, until=lambda: any(not f & UNHEALTHY for _, _, f in msp)), \
+            f"no healthy MSP reading 55 s after arming; daemon log: {daemon.log()[-800:]}"
         t0 = s.boot_s
         s.run_for(CRUISE_S)
         t1 = s.boot_s
