@@ -219,10 +219,15 @@ class PitotSection(_Strict):
     #: 5.5 and 3 m/s in force; moderate Dryden turbulence (1.9-2.2 m/s) raises them.
     high_noise_gain: Pos = 5.0
     low_noise_gain: Pos = 3.0
-    #: The noise raises the high, low and derivative thresholds to at most this many
-    #: times their configured values (11 m/s, 6 m/s, 50 m/s^2): one flight's derivative
+    #: The noise raises the high and derivative thresholds to at most this many times
+    #: their configured values (11 m/s, 50 m/s^2): one flight's derivative
     #: threshold had grown to 71 m/s^2, and a pitot 12 m/s high went unjudged.
     noise_ceiling: Annotated[float, Field(ge=1)] = 2.0
+    #: The ceiling of the low threshold alone (9 m/s). Held for 7 s, it sees the slow
+    #: part of the estimate's error, correlated over tens of seconds: the kinematic
+    #: estimate in moderate turbulence (healthy residual RMS 2-3.3 m/s) stayed 6 m/s
+    #: off for 7 s 6 times in 32 healthy flight hours (docs/fault-detection.md).
+    low_noise_ceiling: Annotated[float, Field(ge=1)] = 3.0
     #: Magnitude thresholds are at least this many sigma of the synthetic estimate, so
     #: a poorly observed estimate cannot blame a healthy pitot.
     sigma_gain: Pos = 4.0

@@ -51,8 +51,8 @@ BLOCKS = {P_STUCK: PS_SIZE, P_HIGH: PS_SIZE, P_LOW: PS_SIZE, P_DER: PS_SIZE}
 (C_STUCK_TOL, C_STUCK_TIME, C_MIN_AIRSPEED, C_HIGH_ENABLED, C_HIGH_THRESHOLD, C_HIGH_TIME,
  C_LOW_ENABLED, C_LOW_THRESHOLD, C_LOW_TIME, C_DER_ENABLED, C_DER_THRESHOLD, C_DER_TIME,
  C_SIGMA_GAIN, C_HIGH_NOISE_GAIN, C_LOW_NOISE_GAIN, C_NOISE_GAIN, C_DEAD_ENABLED,
- C_DEAD_MAX_READING, C_NOISE_CEILING) = range(19)
-N_CONFIG = 19
+ C_DEAD_MAX_READING, C_NOISE_CEILING, C_LOW_NOISE_CEILING) = range(20)
+N_CONFIG = 20
 CONFIG = {n[2:].lower(): i for n, i in dict(globals()).items()
           if n.startswith("C_") and isinstance(i, int)}
 
@@ -79,6 +79,7 @@ def limits_config(cfg: PitotSection) -> np.ndarray:
     c[C_LOW_NOISE_GAIN] = cfg.low_noise_gain
     c[C_NOISE_GAIN] = cfg.noise_gain
     c[C_NOISE_CEILING] = cfg.noise_ceiling
+    c[C_LOW_NOISE_CEILING] = cfg.low_noise_ceiling
     c[C_DEAD_ENABLED] = on[cfg.dead.enabled]
     c[C_DEAD_MAX_READING] = cfg.dead.max_reading_mps
     return c
@@ -112,13 +113,15 @@ def synthetic_step(s, airspeed):
 
 def magnitude_thresholds(s, c, sigma, dev_rms):
     """(z_high, z_low) [m/s]: the configured thresholds, raised by the estimate's sigma
-    and by the flight's healthy residual RMS, the latter to at most noise_ceiling times
-    the configured value (a pitot fault of that size is judged in any turbulence)."""
-    ceil = c[C_NOISE_CEILING]
+    and by the flight's healthy residual RMS, the latter to at most noise_ceiling
+    (high) and low_noise_ceiling (low) times the configured value (a pitot fault of
+    that size is judged in any turbulence)."""
     z_high = pmax(pmax(c[C_HIGH_THRESHOLD], c[C_SIGMA_GAIN] * sigma),
-                  pmin(c[C_HIGH_NOISE_GAIN] * dev_rms, ceil * c[C_HIGH_THRESHOLD]))
+                  pmin(c[C_HIGH_NOISE_GAIN] * dev_rms,
+                       c[C_NOISE_CEILING] * c[C_HIGH_THRESHOLD]))
     z_low = pmax(pmax(c[C_LOW_THRESHOLD], c[C_SIGMA_GAIN] * sigma),
-                 pmin(c[C_LOW_NOISE_GAIN] * dev_rms, ceil * c[C_LOW_THRESHOLD]))
+                 pmin(c[C_LOW_NOISE_GAIN] * dev_rms,
+                      c[C_LOW_NOISE_CEILING] * c[C_LOW_THRESHOLD]))
     s[S_Z_HIGH] = z_high
     return z_high, z_low
 
