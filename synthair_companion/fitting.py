@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import butter, filtfilt
 
-from synthair_companion.offline import process_tlog
+from synthair_companion.offline import OfflineRun
 from synthair_companion.settings.profile import Profile
 
 #: Rows below this pitot airspeed are left out: a pitot reads noise near zero.
@@ -57,9 +57,9 @@ class FitReport:
         return out
 
 
-def collect(path, profile: Profile, start_s=None, end_s=None) -> dict[str, np.ndarray]:
-    """Time series for the fit from a kinematic run over the log."""
-    run = process_tlog(path, profile, "kinematic", start_s, end_s)
+def collect(run: OfflineRun, profile: Profile) -> dict[str, np.ndarray]:
+    """Time series for the fit from a kinematic run over the log
+    (``process_tlog(log, profile, "kinematic")``)."""
     rows = []
     for r in run.results:
         inp = r.inputs

@@ -3,9 +3,10 @@
     synthair check-config FILE [--changed]
 
 Loads FILE (a service config or a vehicle profile) with the SYNTHAIR_* environment
-overrides, exactly as ``synthair run`` does, and prints every effective setting with
-where it came from: ``default``, ``file`` or ``environment``. Exit 2 with the field
-and the reason when the configuration is invalid.
+overrides, exactly as ``synthair run`` does, checks what ``run`` reads at start
+(``settings.service.check_run_files``: the signing key), and prints every effective
+setting with where it came from: ``default``, ``file`` or ``environment``. Exit 2 with
+the field and the reason when the configuration is invalid.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from synthair_companion.cli import UsageError
 from synthair_companion.settings.service import (
     ENV_NESTED_DELIMITER,
     ENV_PREFIX,
+    check_run_files,
     flatten,
     load_service,
 )
@@ -36,6 +38,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         loaded = load_service(args.file)
         estimator = loaded.profile.estimator_name(loaded.config.estimator)
+        check_run_files(loaded.config)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     cfg, prof = loaded.config, loaded.profile

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from synthair_companion.cli import UsageError
+from synthair_companion.cli import UsageError, check_output_dir, unusable_log
 from synthair_companion.evaluation.metrics import error_stats
 from synthair_companion.evaluation.report import phase_table, plot
 from synthair_companion.evaluation.truth import read_truth
@@ -39,6 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if not args.log.is_file():
         raise UsageError(f"{args.log}: no such file")
+    check_output_dir(args.report, "--report")
     try:
         if args.config:
             profile, service = load_config(args.config)
@@ -46,12 +47,15 @@ def run(args: argparse.Namespace) -> int:
             profile, service = load_profile(args.profile or "kinematic"), ServiceConfig()
         truth = read_truth(args.truth) if args.truth else None
         estimator = profile.estimator_name(args.estimator or service.estimator)
-    except (ValueError, OSError) as exc:
+    except ValueError as exc:
         raise UsageError(str(exc)) from exc
+    except OSError as exc:
+        raise UsageError(f"{exc.filename}: {exc.strerror or exc}") from exc
     mp = MonitoredPipeline(profile, estimator, service.monitors)
     run_ = process_tlog(args.log, profile, estimator, args.start, args.end, pipeline=mp)
     if not run_.results:
-        raise UsageError(f"{args.log}: no filter step (no takeoff, or missing messages)")
+        raise unusable_log(args.log, run_.tlog.records,
+                           args.start is not None or args.end is not None)
     lines = [f"{args.log.name}: profile {profile.vehicle.name!r}, estimator {estimator!r}, "
              f"{len(run_.results)} steps"]
     if truth is not None:
@@ -63,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
                         for r in run_.results if r.valid])
         lines.append(f"  against the pitot (valid outputs): {error_stats(est, pit)}")
     lines.extend("  " + s for s in mp.summary_lines())
-    args.report.mkdir(parents=True, exist_ok=True)
+    args.report.mkdir(exist_ok=True)
     (args.report / "summary.txt").write_text("\n".join(lines) + "\n")
     with (args.report / "events.jsonl").open("w") as fh:
         for e in mp.events:

@@ -11,8 +11,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from synthair_companion.cli import UsageError
+from synthair_companion.cli import UsageError, check_output, output_file, unusable_log
 from synthair_companion.fitting import collect, fit
+from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
 from synthair_companion.settings.toml_write import dumps
 
@@ -29,16 +30,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if not args.log.is_file():
         raise UsageError(f"{args.log}: no such file")
+    check_output(args.out, "--out", [args.log])
     try:
         template = load_profile(args.profile)
-        data = collect(args.log, template, args.start, args.end)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+    if template.model is None:
+        raise UsageError(f"--profile {args.profile}: the profile has no [model] section "
+                         "to fit")
+    run_ = process_tlog(args.log, template, "kinematic", args.start, args.end)
+    if not run_.results:
+        raise unusable_log(args.log, run_.tlog.records,
+                           args.start is not None or args.end is not None)
+    try:
+        data = collect(run_, template)
+    except ValueError as exc:
+        raise UsageError(f"{args.log}: {exc}") from exc
+    try:
         fitted, report = fit(data, template)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     header = (f"Profile {template.vehicle.name!r} with force-model coefficients identified by\n"
               f"`synthair fit` from {args.log.name} ({report.rows} rows).")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(dumps(fitted.model_dump(exclude_none=True), header=header))
+    with output_file(args.out, "--out", inputs=[args.log]) as fh:
+        fh.write(dumps(fitted.model_dump(exclude_none=True), header=header))
     print(f"synthair fit: {args.log.name}, template {template.vehicle.name!r}")
     for line in report.lines():
         print("  " + line)

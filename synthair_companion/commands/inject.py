@@ -10,9 +10,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from synthair_companion.cli import UsageError
+from synthair_companion.cli import UsageError, check_output, output_file, unusable_log
 from synthair_companion.faults import KINDS, parse_fault
 from synthair_companion.faults.tlog_rewrite import rewrite_tlog
+from synthair_companion.mavlink.tlog import scan_frames
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,19 +38,27 @@ def run(args: argparse.Namespace) -> int:
     dst = Path(args.out)
     if not src.is_file():
         raise UsageError(f"{src}: no such file")
-    if dst.exists() and dst.resolve() == src.resolve():
-        raise UsageError("--out must differ from the input log")
+    check_output(dst, "--out", [src])
     if args.ratio is not None and not args.ratio > 0:
         raise UsageError(f"--ratio must be > 0, got {args.ratio}")
     try:
         faults = [parse_fault(f) for f in args.fault]
     except ValueError as exc:
         raise UsageError(f"--fault: {exc}") from None
-    try:
-        stats = rewrite_tlog(src, dst, faults, seed=args.seed, ratio=args.ratio,
+    buf = src.read_bytes()
+    scan = scan_frames(buf)
+    if not scan.records:
+        raise unusable_log(src, 0)
+    # fault times count from the first record (faults/tlog_rewrite.py): an onset at or
+    # past the last one would change nothing
+    span_s = (max(scan.us) - scan.us[0]) * 1e-6
+    for text, f in zip(args.fault, faults, strict=True):
+        if f.t_start_s >= span_s:
+            raise UsageError(f"--fault {text}: onset {f.t_start_s:g} s is past the end of "
+                             f"{src} ({span_s:.1f} s from its first record)")
+    with output_file(dst, "--out", "wb", inputs=[src]) as fh:
+        stats = rewrite_tlog(buf, fh, faults, seed=args.seed, ratio=args.ratio,
                              skew_name=args.skew_name)
-    except OSError as exc:
-        raise UsageError(f"{exc.filename or dst}: {exc.strerror}") from None
     for f in faults:
         print(f"fault: {f.describe()}")
     print(stats.summary())

@@ -15,11 +15,12 @@ import math
 import sys
 import time
 from array import array
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
 
-from synthair_companion.cli import UsageError
+from synthair_companion.cli import UsageError, check_output, output_file, unusable_log
 from synthair_companion.evaluation.metrics import error_stats
 from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.runner import MonitoredPipeline
@@ -87,18 +88,24 @@ class _Progress:
 def run(args: argparse.Namespace) -> int:
     if not args.log.is_file():
         raise UsageError(f"{args.log}: no such file")
+    check_output(args.out, "--out", [args.log])
+    if args.events is not None:
+        check_output(args.events, "--events", [args.log, args.out])
     profile, configured_estimator, monitors_cfg = _load(args)
     try:
         estimator = profile.estimator_name(args.estimator or configured_estimator)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     monitors = MonitoredPipeline(profile, estimator, monitors_cfg)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    events_fh = args.events.open("w") if args.events else None
     progress = _Progress(not args.quiet)
     scores = Scores()
     wall0 = time.perf_counter()
-    with args.out.open("w") as fh:
+    # both outputs are written whole or not at all (a log without a step leaves neither)
+    with ExitStack() as outputs:
+        fh = outputs.enter_context(output_file(args.out, "--out", inputs=[args.log]))
+        events_fh = (outputs.enter_context(output_file(args.events, "--events",
+                                                       inputs=[args.log]))
+                     if args.events is not None else None)
         writer = CsvWriter(fh)
 
         def on_result(res):
@@ -111,12 +118,13 @@ def run(args: argparse.Namespace) -> int:
         # the summary's numbers are gathered as the steps go: a long log is not kept
         run_ = process_tlog(args.log, profile, estimator, args.start, args.end, on_result,
                             keep_results=False, pipeline=monitors, on_reference=scores.add)
+        if not scores.t:
+            raise unusable_log(args.log, run_.tlog.records,
+                               args.start is not None or args.end is not None)
         writer.flush()
         for ev in monitors.pop_events():
             if events_fh is not None:
                 events_fh.write(ev.to_json() + "\n")
-    if events_fh is not None:
-        events_fh.close()
     wall = time.perf_counter() - wall0
     if not args.quiet:
         if sys.stderr.isatty():
@@ -160,11 +168,7 @@ def summary(run_, scores: Scores, profile, estimator, args, wall_s, monitors=Non
     st = run_.tlog
     lines.append(f"  log: {st.records} records, {st.bad_frames} bad frames skipped, "
                  f"{st.resyncs} resyncs")
-    n = len(scores.t)
-    if not n:
-        lines.append("  no filter step: the vehicle never took off, or the log lacks IMU, "
-                     "attitude or velocity messages")
-        return "\n".join(lines)
+    n = len(scores.t)  # at least one: run() refuses a log without a step
     t = np.frombuffer(scores.t, dtype=float) - run_.log_start_rx_s
     ours = np.frombuffer(scores.ours, dtype=float)
     pitot = np.frombuffer(scores.pitot, dtype=float)

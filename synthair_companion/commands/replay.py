@@ -1,13 +1,19 @@
 """``synthair replay LOG.tlog --to URL [--speed X] [--loop] [--start S] [--end S]``
 
-Replays the raw frames of a tlog over a link (default ``udpout:127.0.0.1:14550``,
-where a GCS or ``synthair run --mavlink udpin:127.0.0.1:14550`` listens) with the
-original timing: each frame leaves at ``(t_record - t_first) / speed`` after the start,
-byte for byte as recorded (one frame per datagram on UDP). ``--start``/``--end`` select
-seconds from the log's first record (as for ``synthair process``); ``--loop`` starts
-over at the end (the autopilot's ``time_boot_ms`` then goes back, as after a reboot).
-Progress: a line updated in place on a terminal, a line every 10 s otherwise.
-Ctrl-C (SIGINT) or SIGTERM stops cleanly and prints what was sent.
+Replays the frames of a tlog over a link (default ``udpout:127.0.0.1:14550``, where a
+GCS or ``synthair run --mavlink udpin:127.0.0.1:14550`` listens) with the original
+timing, byte for byte as recorded (one frame per datagram on UDP), in file order. Every
+whole frame with a right checksum is sent; the rest (a bad checksum, a message id the
+dialect does not know, bytes that are no frame) is skipped and counted in the summary.
+Pacing (:func:`play_offsets`): the timeline follows the latest timestamp so far, so a
+frame leaves ``(t_record - t_latest) / speed`` after the one before it; a frame
+stamped earlier than the latest is sent without waiting, and one more than
+:data:`MAX_WAIT_S` away either way (a clock reset, a pause in the log) too, the
+timeline then following the new clock. ``--start``/``--end`` select seconds on that
+timeline from the log's first record (as for ``synthair process``);
+``--loop`` starts over at the end (the autopilot's ``time_boot_ms`` then goes back, as
+after a reboot). Progress: a line updated in place on a terminal, a line every 10 s
+otherwise. Ctrl-C (SIGINT) or SIGTERM stops cleanly and prints what was sent.
 
 The core is :func:`replay`, an importable coroutine (daemon integration tests run it
 in-process and cancel or ``stop`` it mid-flight).
@@ -19,15 +25,17 @@ import argparse
 import asyncio
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from synthair_companion.links import Link, LinkUrlError, open_link, parse_link_url
-from synthair_companion.mavlink.dialect import frame_length
-from synthair_companion.mavlink.tlog import TlogStats, iter_tlog
+from synthair_companion.mavlink.tlog import FrameScan, scan_frames
 
 DEFAULT_URL = "udpout:127.0.0.1:14550"
+#: The longest wait between two frames [log s]. A log paused for longer (a GCS that lost
+#: the link), or a clock set forward, plays on at once instead of going quiet for it.
+MAX_WAIT_S = 60.0
 #: Frames sent back to back before yielding to the loop when behind schedule (keeps the
 #: loop responsive at high speed factors).
 _BATCH = 64
@@ -56,62 +64,78 @@ class ReplayStats:
     wall_s: float = 0.0
     max_lag_s: float = 0.0  #: worst lateness of a frame against its schedule
     interrupted: bool = False  #: stopped by ``stop`` before the end
-    bad_records: int = 0  #: damaged tlog records skipped by the reader
+    #: records of the file skipped (tlog.FrameScan): a bad checksum, an unknown message
+    #: id; bytes that are no frame, and in how many places
+    skipped_bad_crc: int = 0
+    skipped_unknown_id: int = 0
+    skipped_bytes: int = 0
+    skipped_places: int = 0
+    #: frames of the window sent without waiting: stamped before the latest timestamp,
+    #: or more than MAX_WAIT_S from it (play_offsets)
+    time_jumps: int = 0
+
+    def skipped(self) -> str:
+        """What was not sent and why, or "" when nothing was skipped."""
+        parts = []
+        if self.skipped_bad_crc:
+            parts.append(f"{self.skipped_bad_crc} frame(s) with a bad checksum")
+        if self.skipped_unknown_id:
+            parts.append(f"{self.skipped_unknown_id} frame(s) of a message id the dialect "
+                         "does not know")
+        if self.skipped_bytes:
+            parts.append(f"{self.skipped_bytes} undecodable byte(s) in "
+                         f"{self.skipped_places} place(s)")
+        return ", ".join(parts)
 
 
-#: A record timestamp further than this from the previous one means the record
-#: structure is damaged (same bound as the tlog reader) [us].
-_MAX_TS_JUMP_US = 3_600 * 1_000_000
-
-
-def _walk_records(buf: bytes) -> list[tuple[float, bytes]] | None:
-    """Fast path: every record in order, frames untouched (no decode, no CRC check),
-    or None as soon as the record structure does not line up."""
-    out: list[tuple[float, bytes]] = []
-    pos, n = 0, len(buf)
-    last_us: int | None = None
-    while pos + 8 < n:
-        us = int.from_bytes(buf[pos : pos + 8], "big")
-        if last_us is not None and abs(us - last_us) > _MAX_TS_JUMP_US:
-            return None
-        flen = frame_length(buf, pos + 8)
-        if flen is None:
-            return None
-        out.append((us * 1e-6, buf[pos + 8 : pos + 8 + flen]))
-        last_us = us
-        pos += 8 + flen
-    return out if pos == n else None
+def play_offsets(times: Sequence[float]) -> tuple[list[float], int]:
+    """Each record's offset [log s] on the replay's timeline from the first, and how
+    many records were placed without waiting. The timeline advances by how far a
+    timestamp passes the latest one so far; a timestamp before the latest adds nothing
+    (a record out of order waits for nobody, and the ones after it wait only once
+    their stamps pass the latest again), and one more than :data:`MAX_WAIT_S` from the
+    latest either way adds nothing and becomes the latest (a clock set back or forward
+    by a lot, or a paused log, neither stalls nor bursts the rest)."""
+    out: list[float] = []
+    jumps = 0
+    pos = 0.0
+    latest: float | None = None
+    for t in times:
+        if latest is None:
+            latest = t
+        dt = t - latest
+        if abs(dt) > MAX_WAIT_S:
+            latest = t
+            jumps += 1
+        elif dt > 0:
+            pos += dt
+            latest = t
+        elif dt < 0:
+            jumps += 1
+        out.append(pos)
+    return out, jumps
 
 
 def load_frames(
     path: str | Path, start_s: float | None = None, end_s: float | None = None
-) -> tuple[list[tuple[float, bytes]], TlogStats]:
-    """``(rx_s, raw_frame)`` of the records in the window, in file order.
-
-    Records are replayed byte for byte, including a frame whose CRC is bad (the
-    receiver has to cope with it, as the original receiver did). Only when the file's
-    record structure is damaged does this fall back to the resynchronising tlog
-    reader, which drops the damaged records (counted in the returned stats)."""
-    stats = TlogStats()
+) -> tuple[list[tuple[float, bytes]], FrameScan]:
+    """``(rx_s, raw_frame)`` of the good records in the window, in file order, and the
+    scan of the whole file (what it skipped). The window is ``start_s``..``end_s`` on
+    the replay's timeline (:func:`play_offsets`) from the file's first good record."""
     buf = Path(path).read_bytes()
-    records = _walk_records(buf)
-    if records is None:
-        records = [(r.rx_s, bytes(r.raw)) for r in iter_tlog(buf, stats, keep_unknown=True)]
-    else:
-        stats.records = len(records)
-    if not records:
-        return [], stats
-    t_first = records[0][0]
-    lo = t_first + start_s if start_s is not None else float("-inf")
-    hi = t_first + end_s if end_s is not None else float("inf")
+    scan = scan_frames(buf)
+    times = [us * 1e-6 for us in scan.us]
+    offsets, _ = play_offsets(times)
+    lo = start_s if start_s is not None else float("-inf")
+    hi = end_s if end_s is not None else float("inf")
     out = []
-    for rec in records:
-        if rec[0] < lo:
+    for t, off, pos, flen in zip(times, offsets, scan.offsets, scan.lengths, strict=True):
+        if off < lo:
             continue
-        if rec[0] > hi:
+        if off > hi:
             break
-        out.append(rec)
-    return out, stats
+        out.append((t, buf[pos + 8 : pos + 8 + flen]))
+    return out, scan
 
 
 async def replay(
@@ -126,6 +150,7 @@ async def replay(
     *,
     link: Link | None = None,
     progress_interval_s: float = 0.25,
+    loaded: tuple[list[tuple[float, bytes]], FrameScan] | None = None,
 ) -> ReplayStats:
     """Replay ``path`` over ``url`` (or an already started ``link``) at ``speed``.
 
@@ -134,18 +159,23 @@ async def replay(
     Returns when the window has been sent (never with ``loop``), when ``stop`` is set
     (``interrupted``), or raises ``CancelledError`` if cancelled; the link it opened is
     closed in every case. The tlog is read in a worker thread, so a large log does not
-    stall the caller's event loop.
+    stall the caller's event loop; ``loaded``: what ``load_frames(path, start_s,
+    end_s)`` gave, when the caller has read it already.
     """
     if not speed > 0:
         raise ValueError(f"speed must be > 0: {speed}")
     if start_s is not None and end_s is not None and end_s <= start_s:
         raise ValueError("end must be after start")
-    frames, tstats = await asyncio.to_thread(load_frames, path, start_s, end_s)
-    stats = ReplayStats(bad_records=tstats.bad_frames)
+    if loaded is None:
+        loaded = await asyncio.to_thread(load_frames, path, start_s, end_s)
+    frames, scan = loaded
+    offsets, jumps = play_offsets([t for t, _ in frames])
+    stats = ReplayStats(skipped_bad_crc=scan.bad_crc, skipped_unknown_id=scan.unknown_id,
+                        skipped_bytes=scan.skipped_bytes, skipped_places=scan.resyncs,
+                        time_jumps=jumps)
     if not frames:
         return stats
-    t0 = frames[0][0]
-    stats.log_span_s = frames[-1][0] - t0
+    stats.log_span_s = offsets[-1]
     aio = asyncio.get_running_loop()
     own_link = link is None
     if link is None:
@@ -185,7 +215,7 @@ async def replay(
                 if stop_waiter is not None and stop_waiter.done():
                     stats.interrupted = True
                     return stats
-                target = wall0 + (frames[i][0] - t0) / speed
+                target = wall0 + offsets[i] / speed
                 now = aio.time()
                 if target > now:
                     if stop_waiter is not None:
@@ -195,11 +225,11 @@ async def replay(
                     now = aio.time()
                 sent = 0
                 while i < n and sent < _BATCH:
-                    t_rec, raw = frames[i]
-                    target = wall0 + (t_rec - t0) / speed
+                    raw = frames[i][1]
+                    target = wall0 + offsets[i] / speed
                     if target > now:
                         break
-                    position = t_rec - t0
+                    position = offsets[i]
                     lag = now - target
                     if lag > stats.max_lag_s:
                         stats.max_lag_s = lag
@@ -231,7 +261,17 @@ async def replay(
 # --- command line -------------------------------------------------------------------
 
 
+EPILOG = f"""Every whole frame with a right checksum is sent, in file order; the summary
+counts what was skipped (a bad checksum, an unknown message id, undecodable bytes).
+Pacing: a frame leaves when its timestamp passes the latest one so far (scaled by
+--speed). A frame stamped earlier than the latest is sent without waiting; so is one
+more than {MAX_WAIT_S:g} s away from it either way (a clock reset, a pause in the log), the
+timeline then following the new clock. --start and --end count seconds on that
+timeline."""
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = EPILOG
     parser.add_argument("log", metavar="LOG.tlog", help="telemetry log to replay")
     parser.add_argument(
         "--to", dest="url", default=DEFAULT_URL, metavar="URL",
@@ -242,9 +282,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="time scale: 2 plays twice as fast (default 1)")
     parser.add_argument("--loop", action="store_true", help="start over at the end")
     parser.add_argument("--start", type=float, default=None, metavar="S",
-                        help="start S seconds after the log's first record")
+                        help="start S seconds after the log's first record (on the "
+                        "timeline below)")
     parser.add_argument("--end", type=float, default=None, metavar="S",
-                        help="stop S seconds after the log's first record")
+                        help="stop S seconds after the log's first record (on the "
+                        "timeline below)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -279,7 +321,7 @@ class _ProgressPrinter:
 
 
 def run(args: argparse.Namespace) -> int:
-    from synthair_companion.cli import UsageError
+    from synthair_companion.cli import UsageError, unusable_log
     from synthair_companion.service.signals import on_stop_signals
 
     path = Path(args.log)
@@ -297,14 +339,21 @@ def run(args: argparse.Namespace) -> int:
         parse_link_url(args.url)
     except LinkUrlError as exc:
         raise UsageError(f"--to: {exc}") from None
+    loaded = load_frames(path, args.start, args.end)
+    frames, scan = loaded
+    if not scan.records:
+        raise unusable_log(path, 0)
+    if not frames:
+        span = play_offsets([us * 1e-6 for us in scan.us])[0][-1]
+        raise UsageError(f"{path}: no frame between --start and --end (the log spans "
+                         f"{span:.1f} s)")
     printer = None if args.quiet else _ProgressPrinter()
 
     async def main() -> ReplayStats:
         stop = asyncio.Event()
         with on_stop_signals(stop.set):
-            return await replay(
-                path, args.url, args.speed, args.loop, args.start, args.end, stop, printer
-            )
+            return await replay(path, args.url, args.speed, args.loop, args.start,
+                                args.end, stop, printer, loaded=loaded)
 
     t = time.monotonic()
     try:
@@ -313,10 +362,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"synthair replay: error: {args.url}: {exc}", file=sys.stderr)
         return 1
     how = "stopped" if stats.interrupted else "done"
+    skipped = stats.skipped()
     print(
         f"replay {how}: {stats.frames} frames ({stats.bytes} bytes) in "
         f"{time.monotonic() - t:.1f} s, {stats.loops} full pass(es)"
-        + (f", {stats.dropped} dropped" if stats.dropped else ""),
+        + (f", {stats.dropped} dropped by the link" if stats.dropped else "")
+        + (f"; skipped {skipped}" if skipped else "")
+        + (f"; {stats.time_jumps} frame(s) sent without waiting (stamped before the "
+           f"latest timestamp, or over {MAX_WAIT_S:g} s from it)" if stats.time_jumps else ""),
         file=sys.stderr,
     )
     return 0

@@ -6,7 +6,7 @@
                  [--duration S] [--log-level LEVEL]
 
 The flags override the config file, so the service starts with no file at all
-(link ``udpin:0.0.0.0:14550``, profile ``kinematic``; Zenoh on loopback if the
+(link ``udpin:127.0.0.1:14550``, profile ``kinematic``; Zenoh on loopback if the
 ``zenoh`` package is installed). ``--mavlink`` given once or more replaces the file's
 ``[mavlink] links``. Logs go to stderr with a syslog ``<N>`` level prefix (journald).
 SIGTERM/SIGINT stop cleanly (``STOPPING=1`` to systemd). Exit 2 on a bad config or
@@ -21,10 +21,10 @@ import logging
 import sys
 from pathlib import Path
 
-from synthair_companion.cli import UsageError
+from synthair_companion.cli import UsageError, check_output
 from synthair_companion.service.signals import on_stop_signals
 from synthair_companion.settings.profile import ESTIMATORS, format_validation_error, load_profile
-from synthair_companion.settings.service import ServiceConfig, load_service
+from synthair_companion.settings.service import ServiceConfig, check_run_files, load_service
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -32,7 +32,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mavlink", action="append", metavar="URL",
                    help="link URL (udpin:HOST:PORT, udpout:, tcp:, tcpin:, serial:DEV:BAUD); "
                    "repeat for several (the first is the autopilot's); default "
-                   "udpin:0.0.0.0:14550")
+                   "udpin:127.0.0.1:14550 (a wildcard address such as 0.0.0.0 is logged "
+                   "as a warning: any host may then speak for the autopilot)")
     p.add_argument("--profile", help="shipped profile name or TOML path (default kinematic)")
     p.add_argument("--estimator", choices=ESTIMATORS, help="estimator variant")
     p.add_argument("--vehicle-id", help="vehicle id for Zenoh keys")
@@ -82,17 +83,11 @@ def build_config(args: argparse.Namespace) -> tuple:
             base = args.config.parent if (from_file and not args.profile) else None
             profile = cfg.load_profile(base) if base else load_profile(cfg.profile)
         profile.estimator_name(args.estimator or cfg.estimator)
+        check_run_files(cfg)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be > 0 s, got {args.duration}")
-    if cfg.mavlink.signing_key_file is not None:
-        from synthair_companion.mavlink.signing import load_signing_key
-
-        try:
-            load_signing_key(cfg.mavlink.signing_key_file)
-        except ValueError as exc:
-            raise UsageError(f"mavlink.signing_key_file: {exc}") from exc
     return profile, cfg
 
 
@@ -112,15 +107,17 @@ def setup_logging(level: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     profile, cfg = build_config(args)
+    # the outputs are written as the daemon runs (not whole at the end): checked now
+    if args.record is not None:
+        check_output(args.record, "--record")
+    if args.events is not None:
+        check_output(args.events, "--events", [args.record] if args.record else [])
     setup_logging(args.log_level)
-    from synthair_companion.service.daemon import Daemon, open_record
+    from synthair_companion.service.daemon import Daemon, open_events, open_record
 
     async def main() -> int:
         record = open_record(args.record)
-        events = None
-        if args.events is not None:
-            args.events.parent.mkdir(parents=True, exist_ok=True)
-            events = args.events.open("w")
+        events = open_events(args.events)
         stop = asyncio.Event()
         # installed before anything starts: a SIGTERM during start-up is clean too
         with on_stop_signals(stop.set):

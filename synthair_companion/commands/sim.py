@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from synthair_companion.cli import UsageError
+from synthair_companion.cli import UsageError, check_output
 from synthair_companion.sim.atmosphere import TURBULENCE_W20_MPS
 from synthair_companion.sim.config import SimConfig
 from synthair_companion.sim.engine import Simulation
@@ -97,9 +97,10 @@ def _config(args) -> SimConfig:
             faults.append(parse_fault(f))
         except ValueError as exc:
             raise UsageError(str(exc)) from None
-    for path in (args.out, args.truth):
-        if path is not None and not path.resolve().parent.is_dir():
-            raise UsageError(f"{path}: directory does not exist")
+    if args.out is not None:
+        check_output(args.out, "--out")
+    if args.truth is not None:
+        check_output(args.truth, "--truth", [args.out] if args.out is not None else [])
     return SimConfig(args.scenario, seed=args.seed, duration_s=args.duration, faults=faults,
                      perturbation=args.perturbation, perturb_by=args.perturb_by,
                      wind_mps=args.wind,

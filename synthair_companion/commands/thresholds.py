@@ -17,7 +17,7 @@ import argparse
 import math
 from pathlib import Path
 
-from synthair_companion.cli import UsageError
+from synthair_companion.cli import UsageError, check_output, output_file, unusable_log
 from synthair_companion.monitors.calibration import (
     SignalSeries,
     flight_hours,
@@ -44,6 +44,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _collect(log: Path, profile, service: ServiceConfig):
     mp = MonitoredPipeline(profile, service.estimator, service.monitors)
+    steps = 0
     pm = mp.pitot
     res, der, gn, lift = SignalSeries(), SignalSeries(), SignalSeries(), SignalSeries()
     orig = pm.sample
@@ -65,13 +66,17 @@ def _collect(log: Path, profile, service: ServiceConfig):
     pm.sample = sample
 
     def on_result(r):
+        nonlocal steps
+        steps += 1
         g = [r.innovations[k][0] for k in ("gnss_n", "gnss_e", "gnss_d") if k in r.innovations]
         if g and not mp.state["gnss_fault"]:
             gn.t.append(r.t_s)
             gn.x.append(mp.gnss.innov.sig.value)
 
-    process_tlog(log, profile, service.estimator, pipeline=mp, on_result=on_result,
-                 keep_results=False)
+    run = process_tlog(log, profile, service.estimator, pipeline=mp, on_result=on_result,
+                       keep_results=False)
+    if not steps:
+        raise unusable_log(log, run.tlog.records)
     detections = [e for e in mp.events if e.state == "detected"]
     return res, der, gn, lift, detections
 
@@ -82,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"{log}: no such file")
     if not 0 < args.false_alarm_per_hour < 1:
         raise UsageError("--false-alarm-per-hour must be between 0 and 1")
+    check_output(args.out, "--out", args.logs)
     try:
         if args.config:
             profile, service = load_config(args.config)
@@ -99,8 +105,8 @@ def run(args: argparse.Namespace) -> int:
         det += [(log.name, x) for x in e]
     hours = flight_hours(res)
     if hours <= 0 or sum(len(s.x) for s in res) < 100:
-        raise UsageError("not enough judged pitot data in these flights (in the air, "
-                         "converged, above the minimum airspeed)")
+        raise UsageError(f"{', '.join(map(str, args.logs))}: not enough judged pitot data "
+                         "(in the air, converged, above the minimum airspeed)")
     pc = service.monitors.pitot
     gc = service.monitors.gnss
     target = args.false_alarm_per_hour
@@ -156,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
               "hour.\nPass it with --config (a service config may include these tables).")
     if not all(math.isfinite(p.threshold) for p in props):
         raise UsageError("could not compute thresholds from this data")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(dumps(snippet, header=header))
+    with output_file(args.out, "--out", inputs=args.logs) as fh:
+        fh.write(dumps(snippet, header=header))
     print(f"  wrote {args.out}")
     return 0

@@ -13,8 +13,11 @@ PHASES = ("hover", "transition", "forward")
 def read_truth(path: str | Path) -> dict[str, np.ndarray]:
     """Columns as arrays; ``phase`` stays text. Wind columns are accepted with or without
     the ``_mps`` suffix (the simulator writes ``wind_n_mps``, the SITL files ``wind_n``)."""
-    with Path(path).open() as fh:
-        rows = list(csv.DictReader(fh))
+    try:
+        with Path(path).open() as fh:
+            rows = list(csv.DictReader(fh))
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise ValueError(f"{path}: not a truth CSV ({exc})") from exc
     if not rows or "t_s" not in rows[0] or "tas_true_mps" not in rows[0]:
         raise ValueError(f"{path}: not a truth CSV (needs t_s and tas_true_mps columns)")
     out: dict[str, np.ndarray] = {}

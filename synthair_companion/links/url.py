@@ -102,7 +102,8 @@ def parse_link_url(url: str) -> LinkUrl:
     if sep and rest.startswith("//"):
         rest = rest[2:]
     if scheme in ("udpin", "udp", "tcpin"):
-        host, port = _host_port(rest, text, "0.0.0.0", bind=True)
+        # an omitted host binds loopback: a wildcard is an explicit choice (issue 18)
+        host, port = _host_port(rest, text, "127.0.0.1", bind=True)
         return LinkUrl("tcpin" if scheme == "tcpin" else "udpin", host, port, text=text)
     if scheme in ("udpout", "tcp"):
         host, port = _host_port(rest, text, "127.0.0.1", bind=False)

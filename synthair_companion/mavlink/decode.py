@@ -221,20 +221,28 @@ class Decoder:
 
     # ------------------------------------------------------------------ handlers
     def _heartbeat(self, m, rx_s, hdr):
-        if (
-            self.system_id is None
-            and m.autopilot != _AUTOPILOT_INVALID
-            and m.type != _MAV_TYPE_GCS
-        ):
+        if m.autopilot == _AUTOPILOT_INVALID or m.type == _MAV_TYPE_GCS:
+            return []
+        if self.system_id is None:
             self.system_id = hdr.srcSystem
+        if hdr.srcSystem == self.system_id:
+            self._time.clock.heartbeat()
         return []
 
     def _system_time(self, m, rx_s):
-        self._time.stamp_message(m, "SYSTEM_TIME", rx_s)
+        if self._time.stamp_message(m, "SYSTEM_TIME", rx_s) is None:
+            return self._held_out()
+        return []
+
+    def _held_out(self) -> list[S.Sample]:
+        """A timed message off the autopilot's clock (timebase.BootClock): no samples."""
+        self.stats.reject("time jump")
         return []
 
     def _attitude(self, m, rx_s):
         t = self._time.stamp_message(m, "ATTITUDE", rx_s)
+        if t is None:
+            return self._held_out()
         if not self._use("attitude", self.inputs.attitude, "ATTITUDE", t):
             return []
         roll, pitch, yaw = m.roll, m.pitch, m.yaw
@@ -245,6 +253,8 @@ class Decoder:
 
     def _attitude_q(self, m, rx_s):
         t = self._time.stamp_message(m, "ATTITUDE_QUATERNION", rx_s)
+        if t is None:
+            return self._held_out()
         if not self._use("attitude", self.inputs.attitude, "ATTITUDE_QUATERNION", t):
             return []
         qw, qx, qy, qz = m.q1, m.q2, m.q3, m.q4
@@ -276,6 +286,8 @@ class Decoder:
 
     def _highres_imu(self, m, rx_s):
         t = self._time.stamp_message(m, "HIGHRES_IMU", rx_s)
+        if t is None:
+            return self._held_out()
         out = self._imu(
             "HIGHRES_IMU", t, rx_s, (m.xacc, m.yacc, m.zacc), (m.xgyro, m.ygyro, m.zgyro)
         )
@@ -284,6 +296,8 @@ class Decoder:
 
     def _scaled_imu(self, m, rx_s):
         t = self._time.stamp_message(m, m.get_type(), rx_s)
+        if t is None:
+            return self._held_out()
         return self._imu(
             m.get_type(), t, rx_s,
             (m.xacc * MG_TO_MPS2, m.yacc * MG_TO_MPS2, m.zacc * MG_TO_MPS2),
@@ -293,6 +307,8 @@ class Decoder:
     def _raw_imu(self, m, rx_s):
         # ArduPilot scales RAW_IMU like SCALED_IMU (mG, mrad/s) -- integration_notes.md.
         t = self._time.stamp_message(m, "RAW_IMU", rx_s)
+        if t is None:
+            return self._held_out()
         return self._imu(
             "RAW_IMU", t, rx_s,
             (m.xacc * MG_TO_MPS2, m.yacc * MG_TO_MPS2, m.zacc * MG_TO_MPS2),
@@ -311,6 +327,8 @@ class Decoder:
 
     def _global_pos(self, m, rx_s):
         t = self._time.stamp_message(m, "GLOBAL_POSITION_INT", rx_s)
+        if t is None:
+            return self._held_out()
         out: list[S.Sample] = [S.AltitudeSample(t, rx_s, m.alt * 1e-3, m.relative_alt * 1e-3,
                                                 "GLOBAL_POSITION_INT")]
         return out + self._velocity(
@@ -319,6 +337,8 @@ class Decoder:
 
     def _local_pos(self, m, rx_s):
         t = self._time.stamp_message(m, "LOCAL_POSITION_NED", rx_s)
+        if t is None:
+            return self._held_out()
         return self._velocity("LOCAL_POSITION_NED", t, rx_s, (m.vx, m.vy, m.vz))
 
     def _gps_raw(self, m, rx_s):

@@ -304,15 +304,18 @@ class OutputEncoder:
         pitot_failed: bool,
         *,
         temperature_c: float | None = None,
+        degraded: bool = False,
     ) -> list[mavlink.MAVLink_message]:
         """The set sent at the airspeed rate: AIRSPEED, then NAMED_VALUE_FLOAT
         ``SYN_ASPD`` (NaN while not valid, so a consumer cannot mistake it),
-        ``SYN_ASIG``, ``PITOT_RES`` and ``PITOT_FLT`` (1.0/0.0)."""
+        ``SYN_ASIG``, ``PITOT_RES`` and ``PITOT_FLT`` (1.0/0.0). ``degraded``: the
+        estimate is valid but coasts (GNSS lost): AIRSPEED is flagged UNHEALTHY,
+        SYN_ASPD still carries it."""
         aspd = airspeed_mps if (valid and airspeed_mps is not None) else None
         return [
             self.airspeed(
                 float("nan") if airspeed_mps is None else airspeed_mps,
-                valid and airspeed_mps is not None,
+                valid and airspeed_mps is not None and not degraded,
                 temperature_c=temperature_c,
             ),
             self.named_value_float(NVF_SYN_ASPD, aspd, t_s),

@@ -88,6 +88,9 @@ class PitotDecoder:
     def scaled_pressure(self, m, rx_s):
         mtype = m.get_type()
         t = self._time.stamp_message(m, mtype, rx_s)
+        if t is None:  # off the autopilot's clock (timebase.BootClock)
+            self._reject("time jump")
+            return []
         out: list[S.Sample] = []
         if isfinite(m.press_abs) and m.press_abs > 10.0:
             self._static_pa = m.press_abs * 100.0

@@ -15,21 +15,41 @@ a test drives it with plain numbers and messages. One state machine, one module 
 
 Rules, each with its source:
 
-- *The autopilot* is the first component whose HEARTBEAT has ``autopilot`` other than
+- *The autopilot* is a component whose HEARTBEAT has ``autopilot`` other than
   MAV_AUTOPILOT_INVALID and ``type`` other than MAV_TYPE_GCS (heartbeat protocol,
   https://mavlink.io/en/services/heartbeat.html: "MAV_AUTOPILOT_INVALID for components
-  that are not flight controllers"), of ``system_id`` when one is configured. Once
-  followed, only HEARTBEATs of that system *and* component keep it alive: another
-  system, or another component of the same system, neither replaces it nor hides its
-  loss.
+  that are not flight controllers"), of ``system_id`` when one is configured, and
+  whose HEARTBEAT is *confirmed*: :data:`CONFIRM_FRAMES` frames of its system from
+  the same source (link and peer address) within :data:`CONFIRM_WINDOW_S`. Each
+  source's run is counted on its own (at most :data:`MAX_CANDIDATES` at once), so one
+  spoofed HEARTBEAT, or a few frames claiming the real system from elsewhere, neither
+  captures the session nor delays the real autopilot. The candidate's frames are held
+  and handed on with the confirmation (:class:`Deliver`), so nothing the autopilot
+  sent is lost to the wait. Once followed, only HEARTBEATs of that system *and*
+  component from that source keep it alive; frames of its system from another source
+  are dropped and counted (``counters["foreign_source"]``). A lost autopilot may come
+  back from a new source (a restarted router's new port) through a new confirmation.
+- The caller decodes exactly the frames of :class:`Deliver` actions: those of the
+  followed system from its source, in order.
+- A message type of the autopilot coming above :data:`FLOOD_FACTOR` times its
+  requested rate (or :data:`FLOOD_MIN_HZ` when not requested) over one second of the
+  autopilot's own clock (a timed message's reading, else the latest reading; before
+  any, the arrival time) is a flood: while it lasts, no frame of that type is
+  delivered (the filter coasts on the others and the monitors see stale inputs, rather
+  than a hostile or broken stream), and each spell is counted and noticed once
+  (``counters["flood_spells"]``). On the autopilot's clock, a log replayed ten times
+  faster than it was flown is no flood; frames crowded between two of its readings
+  are.
 - It is *lost* when no HEARTBEAT of it came for ``heartbeat_timeout_s`` (the protocol
   leaves the number of missed heartbeats to the channel; 3 s is MAVSDK's
   ``_HEARTBEAT_TIMEOUT_S``, three missed 1 Hz heartbeats). A HEARTBEAT after a loss
   brings it back, and the streams are requested again (it may have restarted).
 - It *rebooted* when its boot clock (``time_boot_ms``, or ``time_usec`` of the IMU
-  messages) goes back by more than
-  :data:`~synthair_companion.mavlink.timebase.REBOOT_STEP_S`: the rates we set are
-  gone with the reboot, so they are requested again. The rule and the messages the
+  messages) went back and stayed back, on evidence one frame cannot forge: a run of
+  :data:`~synthair_companion.mavlink.timebase.REBOOT_FRAMES` frames on the new clock
+  over half a second, with a HEARTBEAT or a SYSTEM_TIME among them
+  (timebase.BootClock). The rates we set
+  are gone with the reboot, so they are requested again. The rule and the messages the
   boot clock is read from are the decoder's (:mod:`synthair_companion.mavlink.timebase`),
   so the two agree on when a reboot happened.
 - Streams are requested with MAV_CMD_SET_MESSAGE_INTERVAL, one COMMAND_LONG per
@@ -59,7 +79,7 @@ from synthair_companion.mavlink.encode import (
     MAV_STATE_STANDBY,
     OutputEncoder,
 )
-from synthair_companion.mavlink.timebase import BOOT_CLOCK_FIELDS, is_reboot
+from synthair_companion.mavlink.timebase import BOOT_CLOCK_FIELDS, REBOOT, BootClock
 
 # --- defaults, each with its source ------------------------------------------------
 
@@ -101,6 +121,33 @@ DATA_STREAM_OF: dict[str, int] = {
     "ESC_TELEMETRY_5_TO_8": 12, "EXTENDED_SYS_STATE": 12,
 }
 
+#: A HEARTBEAT is confirmed by this many frames of its system from its source (itself
+#: included) ...: an autopilot streams tens of messages per second, and one spoofed
+#: HEARTBEAT, or a replayed burst, does not (our choice; MAVSDK follows the first).
+CONFIRM_FRAMES = 10
+#: ... within this long [s] of that HEARTBEAT: the heartbeat timeout, within which a
+#: live autopilot has sent its next HEARTBEAT and far more.
+CONFIRM_WINDOW_S = HEARTBEAT_TIMEOUT_S
+#: HEARTBEATs being confirmed at once, from one source and from all: a new one evicts
+#: the least confirmed (fewest frames, then oldest) of its source, or of all when all
+#: are full, so a flood of HEARTBEATs of many systems from one address cannot evict
+#: another address's run (a router forwards a few systems from one address).
+MAX_CANDIDATES_PER_SOURCE = 4
+MAX_CANDIDATES = 16
+#: Before the first autopilot is followed, the latest frames of component 1 of each
+#: system and source are kept (of at most MAX_CANDIDATES sources) and delivered
+#: before its HEARTBEAT when it is confirmed: the offline decoder trusts component 1
+#: before the first HEARTBEAT (decode.py), and a daemon fed the same log must decode
+#: the same frames. About 1 s of telemetry, the time to the next HEARTBEAT.
+EARLY_FRAMES = 256
+
+#: A message type coming above this many times its requested rate ... (a stream set
+#: faster on the autopilot (SRn_) than we ask is a few times)
+FLOOD_FACTOR = 10.0
+#: ... or, when not requested, above this rate [Hz] (ArduPilot's fastest stream rate
+#: is 50 Hz), over one second, is a flood.
+FLOOD_MIN_HZ = 100.0
+
 #: Log level of recoveries, between INFO and WARNING (journald NOTICE).
 NOTICE = 25
 
@@ -140,6 +187,8 @@ class AutopilotInfo:
     lost: bool = False
     losses: int = 0
     reboots: int = 0
+    #: the peer address it speaks from (link-specific: (host, port), a device path)
+    peer: Any = None
 
 
 @dataclass
@@ -170,6 +219,14 @@ class SendMessage:
 
     msg: Any
     kind: str
+
+
+@dataclass(frozen=True)
+class Deliver:
+    """Decode these frames, in order: the autopilot's (held until its confirmation,
+    then each as it arrives), each with its arrival time [s]."""
+
+    frames: tuple[tuple[Any, float], ...]
 
 
 @dataclass(frozen=True)
@@ -241,8 +298,21 @@ class StreamSlow:
     requested_hz: float
 
 
-Action = (SendMessage | Notice | LogLine | AutopilotFound | AutopilotLost | AutopilotBack
-          | AutopilotRebooted | StreamsRequested | StreamsFallback | StreamSlow)
+Action = (SendMessage | Deliver | Notice | LogLine | AutopilotFound | AutopilotLost
+          | AutopilotBack | AutopilotRebooted | StreamsRequested | StreamsFallback
+          | StreamSlow)
+
+
+@dataclass
+class _Candidate:
+    """A HEARTBEAT being confirmed: its source, when it came, the frames held (with
+    their arrival times)."""
+
+    heartbeat: Any
+    link: str
+    peer: Any
+    since: float
+    held: list = field(default_factory=list)
 
 
 class Session:
@@ -259,30 +329,93 @@ class Session:
         self._acked: set[int] = set()
         self._fallback_sent = False
         self._next_heartbeat = 0.0
-        self._last_boot_s: float | None = None
+        self._clock = BootClock()
+        #: (link, peer, system, component) -> the HEARTBEAT being confirmed
+        self._candidates: dict[tuple, _Candidate] = {}
+        #: (link, peer, system) -> its component 1's latest frames before any HEARTBEAT
+        #: was followed (the offline decoder reads those too: :data:`EARLY_FRAMES`)
+        self._early: dict[tuple, deque] = {}
+        #: frames not delivered: ``other_system`` (not the followed system's, once one
+        #: is followed), ``foreign_source`` (the followed system's from another
+        #: source), ``unconfirmed`` (held for a HEARTBEAT never confirmed), ``flooded``
+        #: (of a type in a flood spell); and ``flood_spells``
+        self.counters = {"other_system": 0, "foreign_source": 0, "unconfirmed": 0,
+                         "flooded": 0, "flood_spells": 0}
+        #: message type -> its latest arrival times (as many as its flood rate) and
+        #: whether it is in a flood spell
+        self._gates: dict[str, tuple[deque, list[bool]]] = {}
 
     # ------------------------------------------------------------------ input
-    def receive(self, msg: Any, now: float, link: str = "") -> list[Action]:
+    def receive(self, msg: Any, now: float, link: str = "", peer: Any = None) -> list[Action]:
         """One received message (a pymavlink message), arrived at ``now`` on the link
-        named ``link``; returns the actions it calls for (often none)."""
+        named ``link`` from ``peer``; returns the actions it calls for (often none),
+        :class:`Deliver` among them for the frames to decode."""
         out: list[Action] = []
         mtype = msg.get_type()
         hdr = msg.get_header()
-        if mtype == "HEARTBEAT":
-            self._heartbeat(msg, hdr, now, link, out)
         ap = self.autopilot
-        if ap is None or hdr.srcSystem != ap.system_id or hdr.srcComponent != ap.component_id:
+        if ap is not None and hdr.srcSystem != ap.system_id:
+            self.counters["other_system"] += 1
+            if not ap.lost:
+                return out
+        if ap is None or link != ap.link or peer != ap.peer:
+            if ap is None or ap.lost:
+                self._identify(msg, mtype, hdr, now, link, peer, out)
+            elif hdr.srcSystem == ap.system_id:
+                self.counters["foreign_source"] += 1
             return out
-        ap.last_rx = now
-        if mtype == "COMMAND_ACK":
-            self._command_ack(msg, out)
+        if hdr.srcSystem != ap.system_id:
+            return out
+        if self._flooded(msg, mtype, now, out):
+            return out
+        if hdr.srcComponent == ap.component_id:
+            ap.last_rx = now
+            if mtype == "HEARTBEAT":
+                self._heartbeat(now, out)
+            elif mtype == "COMMAND_ACK":
+                self._command_ack(msg, out)
+            self._timed(msg, mtype, now, out)
+        out.append(Deliver(((msg, now),)))
+        return out
+
+    def _flooded(self, msg: Any, mtype: str, now: float, out: list[Action]) -> bool:
+        """Whether a frame of ``mtype`` arriving at ``now`` is part of a flood spell
+        (more than the type's flood rate within one second of the autopilot's clock)."""
+        clock = BOOT_CLOCK_FIELDS.get(mtype)
+        if clock is not None:
+            t = getattr(msg, clock[0]) * clock[1]
+        else:
+            t = self._clock.last_s if self._clock.last_s is not None else now
+        gate = self._gates.get(mtype)
+        if gate is None:
+            hz = self.config.rates_hz.get(mtype)
+            limit = FLOOD_MIN_HZ if hz is None else max(FLOOD_FACTOR * hz, FLOOD_MIN_HZ)
+            gate = self._gates[mtype] = (deque(maxlen=int(limit) + 1), [False])
+        times, spell = gate
+        times.append(t)
+        flood = len(times) == times.maxlen and abs(t - times[0]) < 1.0
+        if flood != spell[0]:
+            spell[0] = flood
+            if flood:
+                self.counters["flood_spells"] += 1
+                out.append(Notice(logging.WARNING, f"{mtype} flood: over {times.maxlen - 1} "
+                                  "per second from the autopilot's address; not used while "
+                                  "it lasts"))
+            else:
+                out.append(Notice(NOTICE, f"{mtype} flood over"))
+        if flood:
+            self.counters["flooded"] += 1
+        return flood
+
+    def _timed(self, msg: Any, mtype: str, now: float, out: list[Action]) -> None:
+        """A message of the autopilot's component: the stream count and its clock."""
         st = self.streams.get(mtype)
         if st is not None:
             st.arrivals.append(now)
         clock = BOOT_CLOCK_FIELDS.get(mtype)
         if clock is not None:
-            self._boot_clock(getattr(msg, clock[0]) * clock[1], now, out)
-        return out
+            self._boot_clock(getattr(msg, clock[0]) * clock[1], now, mtype == "SYSTEM_TIME",
+                             out)
 
     def tick(self, now: float, system_status: int = MAV_STATE_STANDBY) -> list[Action]:
         """Time passed to ``now``: our HEARTBEAT when due (``system_status``: its
@@ -315,25 +448,81 @@ class Session:
                 for n, st in self.streams.items()}
 
     # ------------------------------------------------------------------ rules
-    def _heartbeat(self, m: Any, hdr: Any, now: float, link: str, out: list[Action]) -> None:
-        if m.autopilot == _MAV_AUTOPILOT_INVALID or m.type == _MAV_TYPE_GCS:
-            return
-        ap = self.autopilot
-        if ap is None:
-            want = self.config.system_id
-            if want is not None and hdr.srcSystem != want:
-                return
-            self.autopilot = ap = AutopilotInfo(hdr.srcSystem, hdr.srcComponent, m.autopilot,
-                                                m.type, link, now, now)
-            self._last_boot_s = None
+    def _identify(self, m: Any, mtype: str, hdr: Any, now: float, link: str, peer: Any,
+                  out: list[Action]) -> None:
+        """A frame from elsewhere than the followed source, with no autopilot followed
+        or the followed one lost: candidates from autopilot HEARTBEATs, confirmed by a
+        run of frames from their source."""
+        cands = self._candidates
+        if self.autopilot is None and hdr.srcComponent == 1 and mtype != "HEARTBEAT":
+            src = (link, peer, hdr.srcSystem)
+            early = self._early.get(src)
+            if early is None:
+                if len(self._early) >= MAX_CANDIDATES:
+                    self._early.pop(next(iter(self._early)))
+                early = self._early[src] = deque(maxlen=EARLY_FRAMES)
+            if not any(k[:3] == src for k in cands):
+                early.append((m, now))
+        for key in [k for k, c in cands.items() if now - c.since > CONFIRM_WINDOW_S]:
+            self.counters["unconfirmed"] += len(cands.pop(key).held)
+        want = self.config.system_id
+        if (mtype == "HEARTBEAT" and m.autopilot != _MAV_AUTOPILOT_INVALID
+                and m.type != _MAV_TYPE_GCS and (want is None or hdr.srcSystem == want)):
+            key = (link, peer, hdr.srcSystem, hdr.srcComponent)
+            if key not in cands:
+                mine = [k for k in cands if k[:2] == key[:2]]
+                for full, among in ((MAX_CANDIDATES_PER_SOURCE, mine),
+                                    (MAX_CANDIDATES, list(cands))):
+                    if len(among) >= full:  # evict the least confirmed, oldest
+                        least = min(among, key=lambda k: (len(cands[k].held), cands[k].since))
+                        self.counters["unconfirmed"] += len(cands.pop(least).held)
+                        break
+                cands[key] = _Candidate(m, link, peer, now)
+        for key, c in cands.items():
+            if key[0] == link and key[1] == peer and key[2] == hdr.srcSystem:
+                c.held.append((m, now))
+                if len(c.held) >= CONFIRM_FRAMES:
+                    self._follow(c, key, now, out)
+                    return
+
+    def _follow(self, c: _Candidate, key: tuple, now: float, out: list[Action]) -> None:
+        """A confirmed candidate: follow it (or the lost autopilot, back from a new
+        source), and deliver what it held."""
+        for k, other in self._candidates.items():
+            if k != key:
+                self.counters["unconfirmed"] += len(other.held)
+        self._candidates = {}
+        hb, ap = c.heartbeat, self.autopilot
+        sysid, compid = key[2], key[3]
+        if ap is not None and (ap.system_id, ap.component_id) == (sysid, compid):
+            ap.link, ap.peer = c.link, c.peer  # back from a new source
+            out.append(Notice(NOTICE, f"autopilot {sysid} speaks from {c.peer} on {c.link}"))
+        else:
+            self.autopilot = ap = AutopilotInfo(sysid, compid, hb.autopilot, hb.type, c.link,
+                                                now, now, peer=c.peer)
+            self._clock = BootClock()
             out.append(Notice(NOTICE, f"autopilot found: system {ap.system_id} component "
                               f"{ap.component_id} autopilot {ap.autopilot} type "
-                              f"{ap.vehicle_type} on {link}"))
+                              f"{ap.vehicle_type} on {c.link}"))
             out.append(AutopilotFound(ap))
             self._request_streams(now, out)
-            return
-        if hdr.srcSystem != ap.system_id or hdr.srcComponent != ap.component_id:
-            return
+        for m, t in c.held:  # its frames count as they would have, in order
+            if m.get_header().srcComponent != compid:
+                continue
+            mtype = m.get_type()
+            if mtype == "HEARTBEAT":
+                self._heartbeat(t, out)
+            self._timed(m, mtype, t, out)
+        ap.last_rx = now
+        early = self._early.pop(key[:3], ())
+        self._early = {}
+        out.append(Deliver((*early, *c.held)))
+
+    def _heartbeat(self, now: float, out: list[Action]) -> None:
+        """A HEARTBEAT of the followed component."""
+        ap = self.autopilot
+        assert ap is not None
+        self._clock.heartbeat()
         ap.last_heartbeat = now
         if ap.lost:
             ap.lost = False
@@ -342,16 +531,15 @@ class Session:
             out.append(AutopilotBack(ap))
             self._request_streams(now, out)
 
-    def _boot_clock(self, boot_s: float, now: float, out: list[Action]) -> None:
-        last = self._last_boot_s
-        self._last_boot_s = boot_s
-        if not is_reboot(last, boot_s):
+    def _boot_clock(self, boot_s: float, now: float, system_time: bool,
+                    out: list[Action]) -> None:
+        if self._clock.read(boot_s, now, system_time) != REBOOT:
             return
         ap = self.autopilot
         assert ap is not None
         ap.reboots += 1
-        out.append(Notice(logging.WARNING, "autopilot reboot (its clock went back): "
-                          "requesting the streams again"))
+        out.append(Notice(logging.WARNING, "autopilot reboot (its clock went back and "
+                          "stayed back): requesting the streams again"))
         out.append(AutopilotRebooted(ap))
         self._request_streams(now, out)
 
@@ -439,9 +627,15 @@ class Session:
 
 __all__ = [
     "ACK_TIMEOUT_S",
+    "CONFIRM_FRAMES",
+    "CONFIRM_WINDOW_S",
     "DATA_STREAM_OF",
+    "FLOOD_FACTOR",
+    "FLOOD_MIN_HZ",
     "HEARTBEAT_HZ",
     "HEARTBEAT_TIMEOUT_S",
+    "MAX_CANDIDATES",
+    "MAX_CANDIDATES_PER_SOURCE",
     "MIN_FRACTION",
     "NOTICE",
     "SETTLE_S",
@@ -452,6 +646,7 @@ __all__ = [
     "AutopilotInfo",
     "AutopilotLost",
     "AutopilotRebooted",
+    "Deliver",
     "LogLine",
     "Notice",
     "SendMessage",

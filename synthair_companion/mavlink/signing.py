@@ -111,8 +111,8 @@ class SigningConfig:
     - ``link_id``: our link id in outgoing signatures (distinguishes our links' streams
       at the receiver; default 0).
     - ``sign_outgoing``: sign what we send (default True).
-    - ``reject_unsigned``: drop incoming frames without a signature (default False:
-      unsigned frames are accepted, as by an autopilot with signing not enforced).
+    - ``reject_unsigned``: drop incoming frames without a signature (default True;
+      False accepts them, as an autopilot with signing not enforced does).
       Frames with a *wrong* signature, or a replayed/old timestamp, are always
       dropped. Message ids in ``unsigned_allowed`` pass unsigned anyway.
     - ``clock``: wall clock for signing timestamps (default ``time.time``). Incoming
@@ -123,7 +123,7 @@ class SigningConfig:
     key: bytes
     link_id: int = 0
     sign_outgoing: bool = True
-    reject_unsigned: bool = False
+    reject_unsigned: bool = True
     unsigned_allowed: frozenset[int] = DEFAULT_UNSIGNED_ALLOWED
     clock: Callable[[], float] = field(default=time.time, compare=False)
 

@@ -21,6 +21,7 @@ import numpy as np
 from synthair_companion.mavlink import tlog_kernel
 from synthair_companion.mavlink.dialect import mavlink, new_parser
 from synthair_companion.mavlink.fastdecode import BatchDecoder
+from synthair_companion.mavlink.frame import frame_len, msg_id
 
 _TS = struct.Struct(">Q")
 #: A record timestamp further than this from the previous good one is not believed
@@ -264,6 +265,96 @@ def _batch_decoder(wanted_ids: frozenset[int]) -> BatchDecoder:
     if dec is None:
         dec = _BATCH_DECODERS[wanted_ids] = BatchDecoder(wanted_ids)
     return dec
+
+
+@dataclass
+class FrameScan:
+    """The whole, checksum-verified records of a tlog in file order (:func:`scan_frames`),
+    and what was skipped."""
+
+    #: record offsets, record timestamps [us] and frame lengths, in file order
+    offsets: list[int] = field(default_factory=list)
+    us: list[int] = field(default_factory=list)
+    lengths: list[int] = field(default_factory=list)
+    #: whole frames of a known message id whose checksum is wrong
+    bad_crc: int = 0
+    #: whole frames of a message id the dialect does not know (no checksum to verify)
+    unknown_id: int = 0
+    #: bytes in no record (not a frame), and in how many places
+    skipped_bytes: int = 0
+    resyncs: int = 0
+
+    @property
+    def records(self) -> int:
+        return len(self.offsets)
+
+
+def scan_frames(source: str | Path | bytes) -> FrameScan:
+    """Every record of a tlog whose frame is whole and has a right checksum, in file order
+    and whatever its timestamp: a clock that jumps back, or forward by years, does not
+    lose the records after it (the record loop's resynchronisation believes timestamps
+    near the last good one only, so a region it skipped is scanned again from its own
+    first good frame, until no region yields one). No message is decoded."""
+    buf = _buffer(source)
+    size = tlog_kernel.ID_TABLE
+    wanted = np.ones(size, dtype=np.bool_)
+    crc_extra = np.full(size, tlog_kernel.BAD, dtype=np.int16)
+    for mid, mcls in mavlink.mavlink_map.items():
+        if mid < size:
+            crc_extra[mid] = mcls.crc_extra
+    view = memoryview(buf)
+    found: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    todo = [(0, len(buf))]
+    out = FrameScan()
+    while todo:
+        a, b = todo.pop()
+        scanner = tlog_kernel.Scanner(view[a:b], wanted, crc_extra, beyond_wanted=True,
+                                      beyond_extra=tlog_kernel.BAD,
+                                      max_jump_us=_MAX_TS_JUMP_US)
+        parts = []
+        while not scanner.done:
+            us, fp, flen, _, _ = scanner.next(1 << 16)
+            if len(us):
+                parts.append((us, fp - 8 + a, flen))
+        if not parts:
+            _count_unframed(buf, a, b, out)
+            continue
+        found.extend(parts)
+        # the regions between the records found are scanned again on their own
+        prev = a
+        for pos, flen in zip(np.concatenate([p[1] for p in parts]).tolist(),
+                             np.concatenate([p[2] for p in parts]).tolist(), strict=True):
+            if pos > prev:
+                todo.append((prev, pos))
+            prev = pos + 8 + flen
+        if prev < b:
+            todo.append((prev, b))
+    if found:
+        us = np.concatenate([f[0] for f in found])
+        pos = np.concatenate([f[1] for f in found])
+        flen = np.concatenate([f[2] for f in found])
+        order = np.argsort(pos, kind="stable")
+        out.us, out.offsets, out.lengths = (us[order].tolist(), pos[order].tolist(),
+                                            flen[order].tolist())
+    return out
+
+
+def _count_unframed(buf: bytes | bytearray, a: int, b: int, out: FrameScan) -> None:
+    """Count ``buf[a:b]``, which holds no good frame: the whole frames it starts with
+    (each after an 8-byte timestamp) as bad checksums or unknown ids, the rest as
+    skipped bytes."""
+    while a + 8 < b:
+        flen = frame_len(buf, a + 8, b)
+        if flen < 0:
+            break
+        if msg_id(buf, a + 8) in mavlink.mavlink_map:
+            out.bad_crc += 1
+        else:
+            out.unknown_id += 1
+        a += 8 + flen
+    if a < b:
+        out.skipped_bytes += b - a
+        out.resyncs += 1
 
 
 def _buffer(source: str | Path | bytes) -> bytes | bytearray:

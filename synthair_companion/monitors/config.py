@@ -279,6 +279,9 @@ class GnssSection(_Strict):
     #: A moving vehicle's velocity never repeats exactly: this long identical = frozen.
     frozen_time_s: Pos = 0.5
     min_speed_for_frozen_mps: NonNeg = 3.0
+    #: No fix for this long [s] of filter steps (IMU still arriving) = GNSS lost: the
+    #: estimate coasts on the IMU (issue 18: "GNSS loss longer than 1 s is an event").
+    loss_s: Pos = 1.0
     recovery_s: Pos = 5.0
     #: Table 4 isolation (gnss_isolation.GnssIsolation.model_not_gnss): an innovation
     #: alarm is withheld when a fused model axis's innovation exceeded model_jolt_sigma

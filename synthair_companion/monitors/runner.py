@@ -72,6 +72,9 @@ class MonitoredPipeline:
         self._axis_fault_kind: dict[int, str] = {}
         self._rx_shift: float | None = None
         self._last_fix_t: float | None = None
+        #: the latest fix the steps have seen, and the step time since [s] (GNSS loss)
+        self._fix_seen_t: float | None = None
+        self._no_fix_s = 0.0
         #: pitot, estimate and held-wind reference: pitot or model input
         self.vote = ModelVote(self.cfg.model_vote)
         #: the RPM input that failed ("pusher_rpm") and its recovery
@@ -335,6 +338,20 @@ class MonitoredPipeline:
         elif self.state["gnss_fault"] and ok:
             self._gnss_clear(s.t_s, s)
 
+    def _gnss_loss(self, res: StepResult) -> None:
+        """GNSS lost: no new fix over ``loss_s`` of steps. The time counts steps (each
+        at most 0.2 s), so a gap of the whole telemetry is not a GNSS loss."""
+        vel = self.pipeline.sync.last_velocity
+        if vel is None:
+            return
+        if vel.t_s != self._fix_seen_t:
+            self._fix_seen_t, self._no_fix_s = vel.t_s, 0.0
+            return
+        self._no_fix_s += min(res.dt_s, 0.2)
+        if self._no_fix_s >= self.cfg.gnss.loss_s and not self.state["gnss_fault"]:
+            self._gnss_detect(res.t_s, "lost", {"no_fix_for_s": round(self._no_fix_s, 2),
+                                                "last_fix_t_s": vel.t_s})
+
     def _gnss_detect(self, t_s: float, criterion: str, detail: dict) -> None:
         self.pipeline.exclude.add("gnss")
         self._gnss_consistent.reset()  # re-admission needs a fresh healthy period
@@ -364,6 +381,7 @@ class MonitoredPipeline:
             iso.imu_step(self.pipeline.rotation(inp), inp.accel, res.dt_s)
         inn = res.innovations
         g = [inn[k] for k in _GNSS if k in inn]
+        self._gnss_loss(res)
         if res.gnss_gated:
             # An outlier fix was kept out of the state; let the estimate prove itself
             # before the pitot is judged against it.

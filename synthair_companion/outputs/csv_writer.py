@@ -106,9 +106,10 @@ class CsvWriter:
     row instead of one a field: docs/performance.md). ``flush`` writes what is pending;
     the daemon uses ``block_rows=1`` (each row is written at its step)."""
 
-    def __init__(self, fh: IO[str], block_rows: int = 512):
+    def __init__(self, fh: IO[str], block_rows: int = 512, header: bool = True):
         self._fh = fh
-        csv.writer(fh, lineterminator="\n").writerow(COLUMNS)
+        if header:  # (not when appending to a file that has it)
+            csv.writer(fh, lineterminator="\n").writerow(COLUMNS)
         self.rows = 0
         self.block_rows = max(1, block_rows)
         self._values: list[tuple[float, ...]] = []

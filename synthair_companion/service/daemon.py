@@ -44,7 +44,7 @@ import json
 import logging
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import IO, Any
 
@@ -59,6 +59,7 @@ from synthair_companion.mavlink.session import (
     Action,
     AutopilotFound,
     AutopilotInfo,
+    Deliver,
     LogLine,
     Notice,
     SendMessage,
@@ -90,6 +91,10 @@ log = logging.getLogger("synthair.daemon")
 
 
 #: How many handler exceptions are logged with a traceback (all are counted).
+WILDCARD_HOSTS = frozenset(("0.0.0.0", "::", ""))  # bind addresses of every interface
+#: Frames refused by the signing policy are logged at most once per this [s]; heard
+#: nothing else for this long, the daemon says so.
+REJECTED_LOG_S = 10.0
 _LOGGED_ERRORS = 10
 
 
@@ -142,6 +147,9 @@ class Daemon:
         self._next_health = 0.0
         self._next_watchdog = 0.0
         self._next_zenoh_health = 0.0
+        #: at the last look at the refused frames: time, bad signatures, unsigned
+        #: refused, accepted frames, and whether "only rejected frames" was said
+        self._rejected_seen: list = [clock(), 0, 0, 0, False]
         self._links: list[Link] = []
         self.router = Router(on_message=self._on_message)
         #: where each event and step goes (STATUSTEXT, AIRSPEED..., files, Zenoh, hooks)
@@ -209,6 +217,12 @@ class Daemon:
         gc.collect()
         gc.freeze()
         self._tasks.append(asyncio.create_task(self._housekeeping(), name="synthair-house"))
+        for lk in self._links:
+            url = lk.url
+            if url.kind in ("udpin", "tcpin") and url.host in WILDCARD_HOSTS:
+                self._notice(logging.WARNING, f"link {lk.name} listens on every interface "
+                             f"({url.host or '*'}): any host on the network may send it "
+                             "frames; bind 127.0.0.1 or the autopilot's interface")
         self._notice(logging.INFO, "started: links " + ", ".join(
             f"{lk.name} ({lk.state})" for lk in self._links)
             + f"; profile {self.profile.vehicle.name!r}, estimator {self.estimator!r}")
@@ -284,17 +298,23 @@ class Daemon:
                               rx.msg.get_type(), rx.link.name)
 
     def _handle(self, rx: Received, t_in: int) -> None:
-        msg = rx.msg
         self.counters["messages"] += 1
-        actions = self.session.receive(msg, rx.rx_time_s, rx.link.name)
-        if actions:
-            self._carry_out(actions)
-        samples = self.decoder.decode(msg, rx.rx_time_s)
-        for s in samples:
+        actions = self.session.receive(rx.msg, rx.rx_time_s, rx.link.name, rx.peer)
+        for a in actions:
+            if isinstance(a, Deliver):  # the autopilot's frames: decode them
+                for msg, rx_s in a.frames:
+                    self._decode(msg, rx_s, rx, t_in)
+            else:
+                self._carry_out((a,))
+
+    def _decode(self, msg, rx_s: float, rx: Received, t_in: int) -> None:
+        """One frame of the autopilot, arrived at ``rx_s`` (``rx``: the datagram being
+        handled now, which may have confirmed earlier frames)."""
+        for s in self.decoder.decode(msg, rx_s):
             if isinstance(s, S.ReferenceWindSample):
                 continue  # as offline: ArduPilot's own wind is a reference, not an input
-            note_arrival(self.inputs, s, rx.rx_time_s)
-            self.last_sample_wall = rx.rx_time_s
+            note_arrival(self.inputs, s, rx_s)
+            self.last_sample_wall = rx_s
             res = self.monitor.feed(s)
             events = self.monitor.pop_events()
             if events:
@@ -302,7 +322,7 @@ class Daemon:
                     self.fanout.event(ev, res or self.monitor.last_result, rx)
             if res is not None:
                 self.counters["steps"] += 1
-                self.last_step_wall = rx.rx_time_s
+                self.last_step_wall = rx_s
                 self.last_result = res
                 self.fanout.step(res, rx, t_in)
 
@@ -312,7 +332,7 @@ class Daemon:
         """The autopilot we follow (None until its HEARTBEAT)."""
         return self.session.autopilot
 
-    def _carry_out(self, actions: list[Action]) -> None:
+    def _carry_out(self, actions: Iterable[Action]) -> None:
         """Execute the session's actions, in order."""
         for a in actions:
             if isinstance(a, SendMessage):
@@ -372,6 +392,31 @@ class Daemon:
             self._next_watchdog = now + self.watchdog_s / 2
             if self.advancing(now):
                 self.notifier.watchdog()
+        if now >= self._rejected_seen[0] + REJECTED_LOG_S:
+            self._rejections(now)
+
+    def _rejections(self, now: float) -> None:
+        """Every REJECTED_LOG_S: the frames the signing policy refused since the last
+        look (logged), and whether nothing else was heard (a wrong key, or an autopilot
+        that does not sign: said once until a frame is accepted)."""
+        bad = sum(lk.stats.bad_signature for lk in self._links)
+        unsigned = sum(lk.stats.unsigned_rejected for lk in self._links)
+        accepted = sum(lk.stats.rx_frames for lk in self._links)
+        t0, bad0, unsigned0, accepted0, said = self._rejected_seen
+        self._rejected_seen = [now, bad, unsigned, accepted, said]
+        if bad == bad0 and unsigned == unsigned0:
+            return
+        text = (f"{bad - bad0} frames with a bad signature and {unsigned - unsigned0} "
+                f"unsigned frames refused in {now - t0:.0f} s")
+        if accepted == accepted0 and not said:
+            self._rejected_seen[4] = True
+            self._notice(logging.WARNING, f"only rejected frames for {now - t0:.0f} s: "
+                         f"{text}; check the signing key, and that the autopilot signs "
+                         "(mavlink.reject_unsigned = false accepts unsigned frames)")
+        else:
+            if accepted != accepted0:
+                self._rejected_seen[4] = False
+            log.warning("%s", text)
 
     def advancing(self, now: float) -> bool:
         """Whether the service deserves a WATCHDOG=1 ping (``health.is_advancing``)."""
@@ -391,8 +436,26 @@ class Daemon:
 
 
 def open_record(path: Path | None) -> IO[str] | None:
-    """A CSV file for ``--record`` (same columns as ``synthair process --out``)."""
+    """The ``--record`` CSV (the columns of ``synthair process --out``), appended to: a
+    restarted service goes on where the last run stopped. A file with other columns
+    (another version's) is renamed ``NAME.N`` first, and a new one begun."""
     if path is None:
         return None
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return path.open("w")
+    from synthair_companion.outputs.csv_writer import COLUMNS
+
+    if path.exists() and path.stat().st_size > 0:
+        with path.open() as fh:
+            first = fh.readline().rstrip("\n")
+        if first != ",".join(COLUMNS):
+            n = 1
+            while path.with_name(f"{path.name}.{n}").exists():
+                n += 1
+            path.rename(path.with_name(f"{path.name}.{n}"))
+            log.warning("%s has other columns: kept as %s.%d, a new file begun", path,
+                        path.name, n)
+    return path.open("a")
+
+
+def open_events(path: Path | None) -> IO[str] | None:
+    """The ``--events`` JSONL, appended to (each event is flushed as it is written)."""
+    return None if path is None else path.open("a")

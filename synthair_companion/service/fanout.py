@@ -67,7 +67,9 @@ class Fanout:
         self.limiter = StatusRateLimiter()
         #: the MSP output link (the daemon opens and closes it), when configured
         self.msp: Link | None = None
-        self.csv = CsvWriter(record, block_rows=1) if record is not None else None
+        # appended to a file that has the header already (a restarted service)
+        self.csv = (CsvWriter(record, block_rows=1, header=record.tell() == 0)
+                    if record is not None else None)
         self.events_out = events_out
         #: the Zenoh publisher (``outputs.zenoh_pub.ZenohPublisher``) once started; the
         #: daemon publishes health and closes it
@@ -171,8 +173,12 @@ class Fanout:
         right after AIRSPEED was handed to the kernel (0 when not tracing)."""
         pitot_failed = bool(self.monitor.state.get("pitot_fault"))
         resid = (res.pitot_tas_mps - res.airspeed_mps) if res.pitot_tas_mps is not None else None
+        # GNSS lost or excluded: the estimate coasts on the IMU, AIRSPEED flagged
+        # UNHEALTHY until the GNSS is re-admitted (runner._gnss_clear: healthy for
+        # gnss.recovery_s); SYN_ASPD still carries it for the script
         msgs = self.encoder.airdata(res.t_s, res.airspeed_mps, res.airspeed_sigma_mps,
-                                    res.valid, resid, pitot_failed)
+                                    res.valid, resid, pitot_failed,
+                                    degraded=bool(self.monitor.state.get("gnss_fault")))
         if not self.cfg.lua_fault_flag:
             msgs = [m for m in msgs if getattr(m, "name", b"") not in (
                 NVF_PITOT_FLT.encode(), NVF_PITOT_FLT)]

@@ -101,13 +101,22 @@ def health_report(d: Daemon, now: float) -> dict[str, Any]:
             "system_id": ap.system_id, "component_id": ap.component_id,
             "autopilot": ap.autopilot, "type": ap.vehicle_type,
             "heartbeat_age_s": now - ap.last_heartbeat, "lost": ap.lost,
-            "losses": ap.losses, "reboots": ap.reboots},
+            "losses": ap.losses, "reboots": ap.reboots,
+            "link": ap.link, "peer": None if ap.peer is None else str(ap.peer)},
         "inputs": inputs,
         "streams": d.session.stream_rates(now),
         "links": links,
         "counters": {**d.counters, "bad_frames": bad,
                      "rejected_samples": sum(stats.rejected.values()),
                      "foreign_system": stats.foreign_system,
+                     # refused by the signing policy (mavlink/framing.py)
+                     "bad_signature": sum(lk.stats.bad_signature
+                                          for lk in d.router.links.values()),
+                     "unsigned_rejected": sum(lk.stats.unsigned_rejected
+                                              for lk in d.router.links.values()),
+                     # frames of the autopilot's system from another source, and those
+                     # of HEARTBEATs never confirmed (mavlink/session.py)
+                     **{f"session_{k}": v for k, v in d.session.counters.items()},
                      "statustext_suppressed": d.fanout.limiter.suppressed},
         "rejected": dict(stats.rejected),
         "estimator": {

@@ -14,6 +14,8 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from synthair_companion.settings.limits import MAX_FILTER_HZ, MAX_PREFILTER_HZ
+
 Positive = Annotated[float, Field(gt=0)]
 Var3 = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=3, max_length=3)]
 NonNegative3 = Annotated[list[Annotated[float, Field(ge=0)]], Field(min_length=3, max_length=3)]
@@ -197,14 +199,14 @@ class NoiseSection(_Strict):
     gust_min_speed_mps: Positive = 1.0
     #: The rate at which the per-step variances above were identified. The paper ran
     #: at 25 Hz; at another rate the process variances scale with dt / (1/25 s).
-    reference_rate_hz: Positive = 25.0
+    reference_rate_hz: Annotated[float, Field(gt=0, le=MAX_FILTER_HZ)] = 25.0
 
 
 class FilterSection(_Strict):
-    rate_hz: Annotated[float, Field(gt=0, le=200)] = 25.0
+    rate_hz: Annotated[float, Field(gt=0, le=MAX_FILTER_HZ)] = 25.0
     #: 2nd-order Butterworth prefilter cutoff (paper Section V: 5 Hz). Capped at
     #: 0.4 x the step rate, where the inputs are slower than the filter wants.
-    prefilter_hz: Annotated[float, Field(gt=0)] | None = 5.0
+    prefilter_hz: Annotated[float, Field(gt=0, le=MAX_PREFILTER_HZ)] | None = 5.0
     #: An input older than this [s] is stale: held values are no longer used.
     staleness_s: Positive = 0.6
     #: A gap between IMU samples longer than this [s] restarts the step clock.
@@ -347,12 +349,23 @@ def load_profile(name_or_path: str | Path) -> Profile:
     if not p.is_file():
         shipped = ", ".join(shipped_profiles())
         raise ValueError(f"profile {name_or_path!r} not found (shipped: {shipped})")
-    with p.open("rb") as fh:
-        try:
-            data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{p}: invalid TOML: {exc}") from exc
-    return profile_from_dict(data, source=str(p))
+    return profile_from_dict(read_toml(p), source=str(p))
+
+
+def read_toml(path: Path) -> dict:
+    """The tables of a TOML file; ValueError naming the file and the reason (missing,
+    unreadable, not UTF-8 text, not TOML)."""
+    try:
+        with Path(path).open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError as exc:
+        raise ValueError(f"{path}: no such file") from exc
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: invalid TOML: not UTF-8 text (byte {exc.start})") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: invalid TOML: {exc}") from exc
 
 
 def profile_from_dict(data: dict, source: str = "<dict>") -> Profile:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import functools
 import json
 import os
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,17 +20,26 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from synthair_companion.mavlink import session
 from synthair_companion.monitors.config import MonitorsSection
+from synthair_companion.settings.limits import (
+    MAX_BAUD,
+    MAX_HEARTBEAT_HZ,
+    MAX_OUTPUT_HZ,
+    MAX_STREAM_HZ,
+)
 from synthair_companion.settings.profile import (
     ESTIMATORS,
     Profile,
     format_validation_error,
     load_profile,
     profile_from_dict,
+    read_toml,
 )
 from synthair_companion.settings.zenoh import ZenohSection
 
 _Pos = Annotated[float, Field(gt=0)]
 _NonNeg = Annotated[float, Field(ge=0)]
+#: the rates' upper bounds, each justified in settings/limits.py
+_OutputHz = Annotated[float, Field(ge=0, le=MAX_OUTPUT_HZ)]
 
 #: Default stream requests [Hz]: what ArduPilot sends and the estimator reads (IMU and
 #: attitude at the filter rate, velocity and pitot at 10 Hz, VFR_HUD for throttle).
@@ -54,7 +62,7 @@ class MavlinkSection(_Section):
     #: Link URLs (``udpin:HOST:PORT``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
     #: ``tcpin:HOST:PORT``, ``serial:DEVICE:BAUD``). The first one is the autopilot's;
     #: the others are mirrors (a GCS) that also receive everything we send.
-    links: list[str] = Field(default_factory=lambda: ["udpin:0.0.0.0:14550"], min_length=1)
+    links: list[str] = Field(default_factory=lambda: ["udpin:127.0.0.1:14550"], min_length=1)
     #: Autopilot system id to follow; None: the first system that sends an autopilot
     #: HEARTBEAT (autopilot != INVALID, type != GCS). Other systems are ignored.
     system_id: int | None = Field(default=None, ge=1, le=255)
@@ -64,8 +72,10 @@ class MavlinkSection(_Section):
     #: MAVLink2 signing key file (32 raw bytes, 64 hex digits or base64; see
     #: mavlink/signing.py). Set: every frame we send is signed.
     signing_key_file: Path | None = None
-    #: With a signing key: drop unsigned incoming frames (RADIO_STATUS excepted).
-    reject_unsigned: bool = False
+    #: With a signing key: drop unsigned incoming frames (RADIO_STATUS excepted). A key
+    #: that admits unsigned frames stops no spoofer, so this is on unless turned off
+    #: (an autopilot that does not sign yet: MAVLink's "signing not enforced").
+    reject_unsigned: bool = True
     #: Our link id in outgoing signatures (0-255).
     signing_link_id: int = Field(default=0, ge=0, le=255)
     #: No autopilot HEARTBEAT for this long [s, wall clock]: the autopilot is lost
@@ -92,12 +102,12 @@ class OutputsSection(_Section):
 
     #: AIRSPEED + NAMED_VALUE_FLOAT SYN_ASPD/SYN_ASIG/PITOT_RES(/PITOT_FLT) rate [Hz,
     #: on the log/step time base]; 0 disables.
-    airspeed_hz: _NonNeg = 10.0
+    airspeed_hz: _OutputHz = 10.0
     #: WIND_COV rate [Hz, step time base]; 0 disables.
-    wind_hz: _NonNeg = 2.0
+    wind_hz: _OutputHz = 2.0
     #: Our HEARTBEAT rate [Hz, wall clock: sent even while the estimator is not
     #: stepping, e.g. on the ground]; 0 disables.
-    heartbeat_hz: _NonNeg = session.HEARTBEAT_HZ
+    heartbeat_hz: Annotated[float, Field(ge=0, le=MAX_HEARTBEAT_HZ)] = session.HEARTBEAT_HZ
     #: Send NAMED_VALUE_FLOAT PITOT_FLT (1.0 while the pitot is failed) for the Lua
     #: airspeed script (tools/ardupilot/).
     lua_fault_flag: bool = True
@@ -110,7 +120,7 @@ class OutputsSection(_Section):
     #: SITL ``--serial2 tcp:5772``; None: no MSP output. Sent at ``airspeed_hz`` while the
     #: estimate is valid.
     msp_port: str | None = None
-    msp_baud: int = Field(default=115200, gt=0)
+    msp_baud: int = Field(default=115200, gt=0, le=MAX_BAUD)
     #: Pitot ratio used to turn our airspeed into the differential pressure MSP
     #: carries; None: the autopilot's (AIRSPEED_AUTOCAL / ARSPD_RATIO seen in the
     #: stream, else the profile's ``inputs.pitot_ratio``).
@@ -124,7 +134,8 @@ class StreamsSection(_Section):
     #: REQUEST_DATA_STREAM when the autopilot refuses it or does not answer).
     request: bool = True
     #: Message name -> requested rate [Hz].
-    rates: dict[str, _Pos] = Field(default_factory=lambda: dict(DEFAULT_STREAM_RATES_HZ))
+    rates: dict[str, Annotated[float, Field(gt=0, le=MAX_STREAM_HZ)]] = Field(
+        default_factory=lambda: dict(DEFAULT_STREAM_RATES_HZ))
     #: Wait this long [s, wall] for a COMMAND_ACK before falling back.
     ack_timeout_s: _Pos = session.ACK_TIMEOUT_S
     #: A stream received below ``min_fraction`` x its requested rate ...
@@ -181,16 +192,6 @@ class ServiceConfig(BaseModel):
         if base_dir is not None and p.suffix and not p.is_absolute():
             p = base_dir / p
         return load_profile(p if p.suffix else self.profile)
-
-
-def read_toml(path: Path) -> dict:
-    try:
-        with Path(path).open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise ValueError(f"{path}: no such file") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: invalid TOML: {exc}") from exc
 
 
 #: Environment overrides: SYNTHAIR_<FIELD>, nested with "__", e.g.
@@ -348,6 +349,19 @@ def load_service(path: Path | None = None,
         else:
             sources[key] = "default"
     return LoadedConfig(profile, cfg, sources, path)
+
+
+def check_run_files(cfg: ServiceConfig) -> None:
+    """What ``synthair run`` reads at start besides the configuration, checked the way
+    the daemon reads it: the signing key file (mavlink/signing.py's formats), relative
+    to the working directory. ValueError naming the setting and the reason."""
+    if cfg.mavlink.signing_key_file is not None:
+        from synthair_companion.mavlink.signing import load_signing_key
+
+        try:
+            load_signing_key(cfg.mavlink.signing_key_file)
+        except ValueError as exc:
+            raise ValueError(f"mavlink.signing_key_file: {exc}") from exc
 
 
 def load_config(path: Path) -> tuple[Profile, ServiceConfig]:

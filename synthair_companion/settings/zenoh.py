@@ -20,6 +20,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from synthair_companion.settings.limits import MAX_HEALTH_HZ, MAX_OUTPUT_HZ
+
 #: Link protocols zenoh 1.x understands in an endpoint ``<proto>/<address>``.
 PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream", "unixpipe", "serial", "vsock")
 #: Protocols whose address is ``host:port``.
@@ -97,9 +99,9 @@ class ZenohSection(BaseModel):
     #: Key prefix; default ``synthair/<vehicle_id>``.
     prefix: str | None = None
     #: Airdata publication rate [Hz] on the log time base; None = every output step.
-    airdata_hz: float | None = Field(default=None, gt=0)
+    airdata_hz: float | None = Field(default=None, gt=0, le=MAX_OUTPUT_HZ)
     #: Health publication rate [Hz] (the daemon's, or :class:`HealthTicker`'s).
-    health_hz: float = Field(default=1.0, gt=0)
+    health_hz: float = Field(default=1.0, gt=0, le=MAX_HEALTH_HZ)
     #: Bound of each topic's send queue; when full the oldest sample is dropped (counted).
     queue_size: int = Field(default=64, ge=1, le=100_000)
     #: TLS (``tls/...`` endpoints): PEM files passed to ``transport.link.tls``.

@@ -69,3 +69,27 @@ def test_a_failing_gnss_is_still_caught_during_a_jolt_and_in_cruise(flight, tmp_
     assert gnss, events
     assert gnss[0][0] - onset <= 1.0, gnss
     assert [e for e in events if e[1] == "pitot_fault"] == []
+
+
+def test_gnss_lost_for_5_s_is_an_event_until_it_is_back_and_healthy(flight, tmp_path):
+    """No velocity message for 5 s in cruise (the IMU still arriving): a gnss_fault
+    ``lost`` after loss_s of steps, cleared once the fixes have been consistent for
+    recovery_s after they return; the pitot is not judged meanwhile, nor blamed."""
+    from synthair_companion.faults import parse_fault, rewrite_tlog
+
+    lost = tmp_path / "lost.tlog"
+    rewrite_tlog(flight, lost, [parse_fault(f"gnss-loss@{CRUISE_S}:5")])
+    prof = load_profile("vsqp")
+    mp = MonitoredPipeline(prof)
+    run = process_tlog(lost, prof, pipeline=mp, parallel=False)
+    gnss = [(e.t_s - run.log_start_rx_s, e.state, e.criterion)
+            for e in mp.events if e.kind == "gnss_fault"]
+    cfg = MonitorsSection().gnss
+    [(t_lost, _, _), (t_back, state, why)] = gnss
+    assert CRUISE_S + cfg.loss_s - 0.05 <= t_lost <= CRUISE_S + cfg.loss_s + 0.3, gnss
+    assert (state, why) == ("cleared", "recovered")
+    assert CRUISE_S + 5.0 + cfg.recovery_s <= t_back <= CRUISE_S + 5.0 + cfg.recovery_s + 1.0
+    assert not [e for e in mp.events if e.kind == "pitot_fault"]
+    # the healthy flight has no such event
+    mp0, events0 = _run(flight)
+    assert not [e for e in events0 if e[2] == "lost"]

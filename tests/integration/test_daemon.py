@@ -33,9 +33,10 @@ from conftest import ALFA
 from synthair_companion.commands.replay import load_frames, replay
 from synthair_companion.faults import rewrite_tlog
 from synthair_companion.links import open_link
+from synthair_companion.mavlink.session import CONFIRM_FRAMES
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
-from synthair_companion.service.daemon import Daemon
+from synthair_companion.service.daemon import REJECTED_LOG_S, Daemon
 from synthair_companion.settings.profile import load_profile
 from synthair_companion.settings.service import ServiceConfig
 
@@ -483,7 +484,8 @@ def test_signing_key_file_signs_outputs_and_rejects_unsigned_input(faulty_log, t
     kf.chmod(0o600)
 
     # 1. signing on, unsigned accepted: our frames are signed with the key
-    d = Daemon(load_profile("kinematic"), _config(mavlink={"signing_key_file": str(kf)}))
+    d = Daemon(load_profile("kinematic"),
+               _config(mavlink={"signing_key_file": str(kf), "reject_unsigned": False}))
 
     async def signed_run():
         await d.start()
@@ -507,13 +509,18 @@ def test_signing_key_file_signs_outputs_and_rejects_unsigned_input(faulty_log, t
     assert raws and all(r[0] == 0xFD and r[2] & 0x01 for r in raws)  # MAVLink2, signed
     assert src.link.stats.bad_signature == 0 and src.link.stats.unsigned_rejected == 0
 
-    # 2. reject_unsigned: the unsigned replayed autopilot is not listened to
-    d2 = Daemon(load_profile("kinematic"),
-                _config(mavlink={"signing_key_file": str(kf), "reject_unsigned": True}))
+    # 2. a key and nothing else (reject_unsigned is the default): the unsigned replayed
+    # autopilot is not listened to, and the daemon says so
+    assert ServiceConfig().mavlink.reject_unsigned
+    d2 = Daemon(load_profile("kinematic"), _config(mavlink={"signing_key_file": str(kf)}))
     asyncio.run(asyncio.wait_for(_serve(d2, faulty_log, 2.0), 20))
     st = d2._links[0].stats
     assert st.unsigned_rejected > 100 and st.rx_frames == 0
     assert d2.autopilot is None and d2.counters["steps"] == 0
+    d2._rejections(d2.clock() + REJECTED_LOG_S)  # the housekeeping's look, 10 s on
+    [said] = [t for _, t in d2.notices if "only rejected frames" in t]
+    assert "unsigned" in said and "signing" in said
+    assert d2.health()["counters"]["unsigned_rejected"] == st.unsigned_rejected
 
 
 def test_msp_output_on_a_serial_port(faulty_log):
@@ -674,8 +681,53 @@ def test_other_systems_are_ignored_unless_configured():
     d._on_message(rx(1, gcs))
     assert d.autopilot is None and "attitude" not in d.inputs
     d._on_message(rx(1, hb))
+    for _ in range(CONFIRM_FRAMES - 2):  # the run that confirms its HEARTBEAT
+        d._on_message(rx(1, gcs))
+    assert d.autopilot is None
+    d._on_message(rx(7, att))  # another system's frame is not part of the run
+    assert d.autopilot is None
+    d._on_message(rx(1, gcs))
     assert d.autopilot is not None and d.autopilot.system_id == 1
     d._on_message(rx(7, att))
-    assert "attitude" not in d.inputs and d.decoder.stats.foreign_system == 2
+    assert "attitude" not in d.inputs and d.session.counters["other_system"] == 1
     d._on_message(rx(1, att))
     assert "attitude" in d.inputs and d.counters["handler_errors"] == 0
+
+
+def test_a_wildcard_bind_is_warned_at_start_and_loopback_is_the_default():
+    assert ServiceConfig().mavlink.links == ["udpin:127.0.0.1:14550"]
+
+    async def main(links):
+        d = Daemon(load_profile("kinematic"), _config(mavlink={"links": links}))
+        await d.start()
+        await d.close()
+        return [t for _, t in d.notices if "every interface" in t]
+
+    [warned] = asyncio.run(asyncio.wait_for(main(["udpin:0.0.0.0:0"]), 20))
+    assert "0.0.0.0" in warned and "any host on the network" in warned
+    assert asyncio.run(asyncio.wait_for(main(["udpin:127.0.0.1:0"]), 20)) == []
+
+
+def test_record_and_events_append_across_restarts(tmp_path, faulty_log):
+    from synthair_companion.outputs.csv_writer import COLUMNS
+    from synthair_companion.service.daemon import open_events, open_record
+
+    rec, evp = tmp_path / "r.csv", tmp_path / "e.jsonl"
+    evp.write_text('{"earlier": "run"}\n')
+    rows = []
+    for _ in range(2):  # the service, then the service restarted
+        record, events = open_record(rec), open_events(evp)
+        d = Daemon(load_profile("kinematic"), _config(), record=record, events_out=events)
+        asyncio.run(asyncio.wait_for(_serve(d, faulty_log, 3.0), 20))
+        record.close()
+        events.close()
+        rows.append(d.counters["steps"])
+    lines = rec.read_text().splitlines()
+    assert rows[0] > 0 and rows[1] > 0
+    assert lines[0] == ",".join(COLUMNS) and lines.count(lines[0]) == 1  # one header
+    assert len(lines) == 1 + sum(rows)  # every step of both runs
+    assert evp.read_text().startswith('{"earlier": "run"}\n')
+    # a record of other columns (another version's) is kept aside, not appended to
+    rec.write_text("a,b\n1,2\n")
+    open_record(rec).close()
+    assert (tmp_path / "r.csv.1").read_text() == "a,b\n1,2\n" and rec.read_text() == ""

@@ -68,7 +68,7 @@ def test_parse_link_urls():
     assert (u.kind, u.host, u.port) == ("udpin", "127.0.0.1", 14550)
     assert parse_link_url("udpin://0.0.0.0:14550").host == "0.0.0.0"
     assert parse_link_url("udp::14550").kind == "udpin"
-    assert parse_link_url("udpin::14550").host == "0.0.0.0"
+    assert parse_link_url("udpin::14550").host == "127.0.0.1"  # loopback unless said
     assert parse_link_url("udpout:10.0.0.2:14550").kind == "udpout"
     assert parse_link_url("tcp:localhost:5760").address == ("localhost", 5760)
     assert parse_link_url("tcpin:[::1]:5760").host == "::1"
@@ -501,7 +501,8 @@ def test_signed_links_accept_the_key_and_reject_the_rest():
         strict = open_link(
             "udpin:127.0.0.1:0", name="strict", signing=SigningConfig(KEY, reject_unsigned=True)
         )
-        lenient = open_link("udpin:127.0.0.1:0", name="lenient", signing=SigningConfig(KEY))
+        lenient = open_link("udpin:127.0.0.1:0", name="lenient",
+                            signing=SigningConfig(KEY, reject_unsigned=False))
         got_strict, got_lenient = [], []
         strict.add_listener(got_strict.append)
         lenient.add_listener(got_lenient.append)

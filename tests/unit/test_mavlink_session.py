@@ -16,11 +16,13 @@ from synthair_companion.mavlink import session as session_mod
 from synthair_companion.mavlink.dialect import mavlink
 from synthair_companion.mavlink.encode import MAV_STATE_ACTIVE, MAV_STATE_STANDBY
 from synthair_companion.mavlink.session import (
+    CONFIRM_FRAMES,
     NOTICE,
     AutopilotBack,
     AutopilotFound,
     AutopilotLost,
     AutopilotRebooted,
+    Deliver,
     LogLine,
     Notice,
     SendMessage,
@@ -29,6 +31,12 @@ from synthair_companion.mavlink.session import (
     StreamsFallback,
     StreamSlow,
     StreamsRequested,
+)
+from synthair_companion.mavlink.timebase import (
+    JUMP,
+    ON_CLOCK,
+    REBOOT_FRAMES,
+    BootClock,
 )
 
 RATES = {"RAW_IMU": 25.0, "ATTITUDE": 25.0, "GLOBAL_POSITION_INT": 10.0}
@@ -75,19 +83,49 @@ def of(actions, cls) -> list:
     return [a for a in actions if isinstance(a, cls)]
 
 
+def vfr_hud(sysid: int = 1, compid: int = 1):
+    """A message without a boot clock (it cannot move the session's)."""
+    return frame(sysid, compid, mavlink.MAVLink_vfr_hud_message(20.0, 20.0, 90, 50, 100.0,
+                                                                0.0))
+
+
+def acts(actions) -> list:
+    """The actions other than the frames to decode."""
+    return [a for a in actions if not isinstance(a, Deliver)]
+
+
+def delivered(actions) -> list:
+    return [m for a in actions if isinstance(a, Deliver) for m, _ in a.frames]
+
+
+def confirm(s: Session, t: float = T0, sysid: int = 1, compid: int = 1, link: str = "",
+            peer=None) -> list:
+    """An autopilot HEARTBEAT and the run of frames that confirms it, all from one
+    source 10 ms apart; the actions of them all."""
+    out = s.receive(heartbeat(sysid, compid), t, link, peer)
+    for k in range(1, CONFIRM_FRAMES):
+        out += s.receive(vfr_hud(sysid, compid), t + 0.01 * k, link, peer)
+    return out
+
+
 def found(cfg: SessionConfig = CFG, t: float = T0) -> Session:
+    """A session following system 1 component 1, confirmed at ``t`` (its HEARTBEAT
+    came at ``t - CONFIRMED_AFTER``)."""
     s = Session(cfg)
-    assert of(s.receive(heartbeat(), t, "link0"), AutopilotFound)
+    assert of(confirm(s, t - CONFIRMED_AFTER), AutopilotFound)
     return s
+
+
+CONFIRMED_AFTER = 0.01 * (CONFIRM_FRAMES - 1)
 
 
 # --------------------------------------------------------------------- identification
 def test_the_first_autopilot_heartbeat_is_followed_and_its_streams_requested():
     s = Session(CFG)
-    assert s.receive(heartbeat(mav_type=mavlink.MAV_TYPE_GCS), T0) == []
-    assert s.receive(heartbeat(autopilot=mavlink.MAV_AUTOPILOT_INVALID), T0) == []
-    assert s.receive(attitude(5000), T0) == [] and s.autopilot is None
-    out = s.receive(heartbeat(), T0 + 0.1, "link0:udpin")
+    assert acts(s.receive(heartbeat(mav_type=mavlink.MAV_TYPE_GCS), T0)) == []
+    assert acts(s.receive(heartbeat(autopilot=mavlink.MAV_AUTOPILOT_INVALID), T0)) == []
+    assert acts(s.receive(attitude(5000), T0)) == [] and s.autopilot is None
+    out = confirm(s, T0 + 0.1, link="link0:udpin")
     # notice, the event, then the requests in the configured order
     assert isinstance(out[0], Notice) and out[0].level == NOTICE
     assert out[0].text == ("autopilot found: system 1 component 1 autopilot 3 type 1 "
@@ -107,23 +145,24 @@ def test_the_first_autopilot_heartbeat_is_followed_and_its_streams_requested():
 
 def test_a_configured_system_id_ignores_other_systems():
     s = Session(SessionConfig(system_id=2, rates_hz=RATES))
-    assert s.receive(heartbeat(sysid=1), T0) == [] and s.autopilot is None
-    assert of(s.receive(heartbeat(sysid=2), T0), AutopilotFound)
+    assert acts(confirm(s, T0, sysid=1)) == [] and s.autopilot is None
+    assert of(confirm(s, T0 + 1.0, sysid=2), AutopilotFound)
     assert s.autopilot.system_id == 2
 
 
 def test_spoofed_heartbeats_of_another_system_or_component_do_not_capture_it():
     s = found()
     for spoof in (heartbeat(sysid=7), heartbeat(sysid=1, compid=42)):
-        assert s.receive(spoof, T0 + 2.0) == []
+        assert acts(s.receive(spoof, T0 + 2.0)) == []
     assert (s.autopilot.system_id, s.autopilot.component_id) == (1, 1)
-    assert s.autopilot.last_heartbeat == T0  # the spoofs did not keep it alive
+    # the spoofs did not keep it alive
+    assert s.autopilot.last_heartbeat == T0 - CONFIRMED_AFTER
     s.receive(attitude(1000), T0 + 3.05)  # ... its telemetry does not either
     out = s.tick(T0 + 3.1)
-    assert [a.silent_s for a in of(out, AutopilotLost)] == [pytest.approx(3.1)]
+    assert [a.silent_s for a in of(out, AutopilotLost)] == [pytest.approx(3.1 + CONFIRMED_AFTER)]
     # lost: a spoof does not bring it back (no re-request), its own HEARTBEAT does
-    assert s.receive(heartbeat(sysid=1, compid=42), T0 + 4.0) == []
-    assert s.receive(heartbeat(sysid=7), T0 + 4.0) == []
+    assert acts(s.receive(heartbeat(sysid=1, compid=42), T0 + 4.0)) == []
+    assert acts(s.receive(heartbeat(sysid=7), T0 + 4.0)) == []
     assert s.autopilot.lost
     back = s.receive(heartbeat(), T0 + 5.0)
     assert of(back, AutopilotBack) and not s.autopilot.lost
@@ -139,11 +178,99 @@ def test_messages_of_other_components_neither_ack_nor_count_as_streams():
     assert of(s.tick(T0 + 1.5), StreamsFallback)  # still no ACK of the autopilot's
 
 
+A, B = ("127.0.0.1", 5760), ("127.0.0.1", 40000)  # the autopilot's address, another
+
+
+def test_one_spoofed_heartbeat_before_the_autopilot_does_not_capture_it():
+    s = Session(CFG)
+    assert acts(s.receive(heartbeat(sysid=42), T0, "udp", B)) == []
+    out = confirm(s, T0 + 0.5, link="udp", peer=A)
+    assert of(out, AutopilotFound) and s.autopilot.system_id == 1
+    assert (s.autopilot.link, s.autopilot.peer) == ("udp", A)
+    # the spoof's HEARTBEAT was held and dropped, never delivered
+    assert [m.get_header().srcSystem for m in delivered(out)] == [1] * CONFIRM_FRAMES
+    assert s.counters["unconfirmed"] == 1
+    # its later frames are another system's: ignored, even a run of them
+    assert delivered(confirm(s, T0 + 1.0, sysid=42, link="udp", peer=B)) == []
+    assert s.autopilot.system_id == 1
+
+
+def test_the_held_frames_are_delivered_in_order_with_the_confirmation():
+    s = Session(CFG)
+    sent_frames = [heartbeat()] + [attitude(1000 + 10 * k) for k in range(CONFIRM_FRAMES - 1)]
+    outs = [s.receive(m, T0 + 0.01 * k, "udp", A) for k, m in enumerate(sent_frames)]
+    assert all(delivered(o) == [] for o in outs[:-1])  # held until the run is complete
+    assert delivered(outs[-1]) == sent_frames
+    assert delivered(s.receive(attitude(1100), T0 + 0.2, "udp", A))[0].time_boot_ms == 1100
+
+
+def test_frames_claiming_the_autopilot_from_another_address_are_dropped_and_counted():
+    s = Session(CFG)
+    confirm(s, T0, link="udp", peer=A)
+    out = s.receive(attitude(5000), T0 + 0.5, "udp", B)
+    assert out == [] and s.counters["foreign_source"] == 1
+    # nor does its HEARTBEAT keep the autopilot alive, nor a run of them win it over
+    for k in range(2 * CONFIRM_FRAMES):
+        assert s.receive(heartbeat(), T0 + 0.5 + 0.1 * k, "udp", B) == []
+    assert s.counters["foreign_source"] == 1 + 2 * CONFIRM_FRAMES
+    assert of(s.tick(T0 + 3.1), AutopilotLost)
+    assert (s.autopilot.link, s.autopilot.peer) == ("udp", A)
+
+
+def test_a_lost_autopilot_comes_back_from_a_new_address_only_by_a_new_confirmation():
+    s = Session(CFG)
+    confirm(s, T0, link="udp", peer=A)
+    assert of(s.tick(T0 + 3.2), AutopilotLost)
+    assert delivered(s.receive(heartbeat(), T0 + 4.0, "udp", B)) == []  # held
+    out = confirm(s, T0 + 4.0, link="udp", peer=B)
+    assert of(out, AutopilotBack) and not s.autopilot.lost
+    assert (s.autopilot.link, s.autopilot.peer) == ("udp", B)
+    assert len(delivered(out)) == CONFIRM_FRAMES + 1  # the HEARTBEAT before it too
+    assert s.receive(vfr_hud(), T0 + 4.5, "udp", A) == []  # the old address is foreign now
+
+
+def test_a_flood_of_single_heartbeats_does_not_keep_the_autopilot_unconfirmed():
+    s = Session(CFG)
+    s.receive(heartbeat(), T0, "udp", A)
+    for k in range(1, CONFIRM_FRAMES):
+        for spoof in range(50):  # 50 systems, one HEARTBEAT each, between its frames
+            s.receive(heartbeat(sysid=100 + spoof), T0 + 0.01 * k, "udp", B)
+        out = s.receive(vfr_hud(), T0 + 0.01 * k, "udp", A)
+    assert of(out, AutopilotFound) and s.autopilot.system_id == 1
+
+
+def test_a_flood_of_one_message_type_is_not_delivered_while_it_lasts_and_counted():
+    s = found()  # ATTITUDE requested at 25 Hz: a flood is over 250 per second
+    t = T0
+    for k in range(50):  # 2 s at the requested rate: delivered
+        t = T0 + 0.04 * k
+        assert delivered(s.receive(attitude(10_000 + 40 * k), t))
+    # 10 kHz, on the autopilot's clock too (0.1 ms apart)
+    outs = [s.receive(frame(1, 1, mavlink.MAVLink_attitude_message(
+        12_000 + k // 10, 0, 0, 0, 0, 0, 0)), t + 1e-4 * k) for k in range(1, 2001)]
+    # delivered until 250 came within one second (25 of them before the flood)
+    n = sum(bool(delivered(o)) for o in outs)
+    assert 220 <= n <= 230 and all(delivered(o) for o in outs[:n])
+    assert s.counters["flood_spells"] == 1 and s.counters["flooded"] == 2000 - n
+    [n] = [a for o in outs for a in of(o, Notice)]
+    assert n.level == logging.WARNING and n.text.startswith("ATTITUDE flood")
+    # other types still flow; after the flood, ATTITUDE does again
+    assert delivered(s.receive(vfr_hud(), t + 0.3))
+    out = s.receive(attitude(13_500), t + 1.5)
+    assert delivered(out) and [a.text for a in of(out, Notice)] == ["ATTITUDE flood over"]
+    assert s.counters["flood_spells"] == 1
+    # the same stream replayed 20 times faster than flown is no flood
+    s = found()
+    assert all(delivered(s.receive(attitude(20_000 + 40 * k), T0 + 0.002 * k))
+               for k in range(1000))
+    assert s.counters["flood_spells"] == 0
+
+
 # --------------------------------------------------------------------- COMMAND_ACK
 def test_accepted_acks_for_every_request_mean_no_fallback():
     s = found()
     for _ in RATES:
-        assert s.receive(ack(mavlink.MAV_RESULT_ACCEPTED), T0 + 0.2) == []
+        assert acts(s.receive(ack(mavlink.MAV_RESULT_ACCEPTED), T0 + 0.2)) == []
     s.receive(attitude(2000), T0 + 1.9)
     assert not of(s.tick(T0 + 2.0), StreamsFallback)
 
@@ -161,7 +288,7 @@ def test_a_refused_request_falls_back_to_request_data_stream_once():
     assert of(out, LogLine)[0].text == ("SET_MESSAGE_INTERVAL refused (result 2): "
                                         "REQUEST_DATA_STREAM for groups 1 at 25 Hz, "
                                         "10 at 25 Hz, 6 at 10 Hz")
-    assert s.receive(ack(mavlink.MAV_RESULT_DENIED), T0 + 0.3) == []
+    assert acts(s.receive(ack(mavlink.MAV_RESULT_DENIED), T0 + 0.3)) == []
     s.receive(attitude(2000), T0 + 1.9)
     assert not of(s.tick(T0 + 2.0), StreamsFallback)  # and no second one on timeout
 
@@ -184,13 +311,13 @@ def test_only_acks_addressed_to_us_count():
     # (system 255, or our system with another component) neither accept nor refuse
     s = found()
     for target in ((255, 190), (1, 190), (255, 191)):
-        assert s.receive(ack(mavlink.MAV_RESULT_ACCEPTED, target=target), T0 + 0.1) == []
-        assert s.receive(ack(mavlink.MAV_RESULT_DENIED, target=target), T0 + 0.1) == []
+        assert acts(s.receive(ack(mavlink.MAV_RESULT_ACCEPTED, target=target), T0 + 0.1)) == []
+        assert acts(s.receive(ack(mavlink.MAV_RESULT_DENIED, target=target), T0 + 0.1)) == []
     s.receive(attitude(1000), T0 + 1.4)
     assert of(s.tick(T0 + 1.5), StreamsFallback)  # no ACK of ours: the timeout's
     s = found()
     for target in ((1, 191), (0, 191), (1, 0)):
-        assert s.receive(ack(mavlink.MAV_RESULT_ACCEPTED, target=target), T0 + 0.2) == []
+        assert acts(s.receive(ack(mavlink.MAV_RESULT_ACCEPTED, target=target), T0 + 0.2)) == []
     s.receive(attitude(2000), T0 + 1.9)
     assert not of(s.tick(T0 + 2.0), StreamsFallback)
     s = found()
@@ -200,7 +327,7 @@ def test_only_acks_addressed_to_us_count():
 
 def test_no_requests_when_disabled():
     s = Session(SessionConfig(request_streams=False, rates_hz=RATES))
-    out = s.receive(heartbeat(), T0)
+    out = confirm(s, T0)
     assert of(out, AutopilotFound) and not sent(out) and not of(out, StreamsRequested)
     s.receive(attitude(1000), T0 + 5.0)
     assert not of(s.tick(T0 + 5.0), StreamsFallback)
@@ -210,7 +337,7 @@ def test_no_requests_when_disabled():
 def test_our_heartbeat_at_1_hz_once_an_autopilot_is_followed():
     s = Session(CFG)
     assert s.tick(T0) == []  # nobody to talk to yet
-    s.receive(heartbeat(), T0)
+    confirm(s, T0 - 0.1)
     beats = []
     for i in range(31):
         t = T0 + 0.1 * i
@@ -241,23 +368,77 @@ def test_heartbeat_loss_once_then_back_with_a_new_request():
     assert not s.autopilot.lost
 
 
-def test_the_boot_clock_going_back_is_a_reboot_and_the_streams_are_requested_again():
+def system_time(boot_ms: int):
+    return frame(1, 1, mavlink.MAVLink_system_time_message(0, boot_ms))
+
+
+def test_one_old_frame_is_no_reboot_and_a_run_on_the_new_clock_with_a_heartbeat_is():
     s = found()
-    assert s.receive(attitude(100_000), T0 + 0.1) == []
-    assert s.receive(attitude(99_200), T0 + 0.2) == []  # out of order by 0.8 s: no reboot
-    assert s.receive(raw_imu(100_100_000), T0 + 0.3) == []  # time_usec, same clock
-    out = s.receive(attitude(2_000), T0 + 0.4)
+    assert acts(s.receive(attitude(100_000), T0 + 0.1)) == []
+    assert acts(s.receive(attitude(99_200), T0 + 0.2)) == []  # out of order by 0.8 s
+    assert acts(s.receive(raw_imu(100_100_000), T0 + 0.3)) == []  # time_usec, same clock
+    # one replayed old frame, then the clock goes on: nothing happens
+    assert acts(s.receive(attitude(2_000), T0 + 0.4)) == []
+    assert acts(s.receive(attitude(100_400), T0 + 0.5)) == []
+    # the new clock for 0.5 s, but no HEARTBEAT nor SYSTEM_TIME: not yet
+    for k in range(13):
+        assert acts(s.receive(attitude(2_000 + 40 * k), T0 + 0.6 + 0.04 * k)) == []
+    assert s.autopilot.reboots == 0
+    s.receive(heartbeat(), T0 + 1.1)  # its HEARTBEAT during the run
+    out = s.receive(attitude(2_520), T0 + 1.12)
     assert [type(a) for a in out[:2]] == [Notice, AutopilotRebooted]
-    assert out[0].text == "autopilot reboot (its clock went back): requesting the streams again"
+    assert out[0].text == ("autopilot reboot (its clock went back and stayed back): "
+                           "requesting the streams again")
     assert len(sent(out, "set_message_interval")) == 3 and of(out, StreamsRequested)
     assert s.autopilot.reboots == 1
-    assert s.receive(attitude(3_000), T0 + 1.4) == []  # the new clock runs on
+    assert acts(s.receive(attitude(3_400), T0 + 2.04)) == []  # the new clock runs on
     # a reboot restarts the ACK wait: no fallback 1.5 s after the first request ...
     assert not of(s.tick(T0 + 1.5), StreamsFallback)
-    s.receive(attitude(4_000), T0 + 1.85)
-    assert of(s.tick(T0 + 1.9), StreamsFallback)  # ... but 1.5 s after the new one
+    s.receive(attitude(4_000), T0 + 2.6)
+    assert not of(s.tick(T0 + 2.6), StreamsFallback)
+    assert of(s.tick(T0 + 2.65), StreamsFallback)  # ... but 1.5 s after the new one
     # another component's clock is not the autopilot's
-    assert s.receive(attitude(10, compid=42), T0 + 2.0) == []
+    assert acts(s.receive(attitude(10, compid=42), T0 + 2.6)) == []
+
+
+def test_a_system_time_on_the_new_clock_is_evidence_too():
+    s = found()
+    s.receive(attitude(100_000), T0 + 0.1)
+    outs = [s.receive(system_time(1_000), T0 + 0.2)]
+    outs += [s.receive(attitude(1_000 + 100 * k), T0 + 0.2 + 0.1 * k) for k in range(1, 6)]
+    assert [len(of(o, AutopilotRebooted)) for o in outs] == [0, 0, 0, 0, 0, 1]
+
+
+def test_old_frames_interleaved_with_the_live_clock_never_make_a_reboot():
+    # a flood of replayed frames, HEARTBEATs among them, between the autopilot's own
+    s = found()
+    for k in range(200):
+        t = T0 + 0.02 * k
+        s.receive(attitude(100_000 + 20 * k), t)
+        for j in range(REBOOT_FRAMES + 2):
+            s.receive(heartbeat() if j == 2 else attitude(5_000 + 20 * k + j), t + 0.001)
+    assert s.autopilot.reboots == 0 and not s.autopilot.lost
+
+
+def test_the_boot_clock_rule():
+    c = BootClock()
+    assert c.read(100.0, 1000.0) == ON_CLOCK
+    assert c.read(99.5, 1000.1) == ON_CLOCK  # out of order within REBOOT_STEP_S
+    assert c.read(100.2, 1000.2) == ON_CLOCK
+    # 2 h ahead: held out, and the clock stays
+    assert c.read(100.2 + 7200, 1000.3) == JUMP and c.last_s == 100.2
+    assert c.read(100.4, 1000.4) == ON_CLOCK
+    # ahead by the arrival time passed (a link outage) is the clock
+    assert c.read(130.4, 1030.4) == ON_CLOCK
+    # the clock ahead for good (frames lost while replayed fast): a run with evidence
+    verdicts = [c.read(200.0 + 0.1 * k, 1030.5 + 0.1 * k) for k in range(REBOOT_FRAMES)]
+    assert verdicts == [JUMP] * REBOOT_FRAMES  # no HEARTBEAT yet
+    c.heartbeat()
+    assert c.read(200.5, 1031.0) == ON_CLOCK and c.resyncs == 1 and c.last_s == 200.5
+    assert c.jumps == 1 + REBOOT_FRAMES
+    # a fast run with evidence, but over less than REBOOT_SPAN_S: still held out
+    c.heartbeat()
+    assert [c.read(10.0 + 0.01 * k, 1031.01 + 0.01 * k) for k in range(20)] == [JUMP] * 20
 
 
 # --------------------------------------------------------------------- stream rates

@@ -1,5 +1,5 @@
 """The autopilot's boot clock (mavlink/timebase.py): one table of the messages that
-carry it, read by the decoder, and one reboot rule."""
+carry it, read by the decoder, and one rule for reboots and jumps."""
 
 from __future__ import annotations
 
@@ -7,7 +7,12 @@ import pytest
 
 from synthair_companion.mavlink.decode import Decoder
 from synthair_companion.mavlink.dialect import mavlink
-from synthair_companion.mavlink.timebase import BOOT_CLOCK_FIELDS, REBOOT_STEP_S, TimeBase
+from synthair_companion.mavlink.timebase import (
+    BOOT_CLOCK_FIELDS,
+    REBOOT_FRAMES,
+    REBOOT_STEP_S,
+    TimeBase,
+)
 from synthair_companion.settings.profile import load_profile
 
 
@@ -32,14 +37,31 @@ def test_each_message_of_the_table_sets_the_decoders_time_base(mtype):
     assert dec.time_offset_s == pytest.approx(900.0)
 
 
-def test_the_clock_going_back_restarts_the_time_base():
+def test_the_clock_going_back_and_staying_back_restarts_the_time_base():
     tb = TimeBase()
     assert tb.stamp(100.0, 1000.0) == 1000.0
     assert tb.stamp(101.0, 1001.3) == 1001.0  # arrival jitter does not move the base
     assert tb.stamp(101.0 - 0.9 * REBOOT_STEP_S, 1001.4) == pytest.approx(1000.1)
     assert tb.reboots == 0  # out of order, not a reboot
-    assert tb.stamp(2.0, 1002.0) == 1002.0  # rebooted: the base is taken again
-    assert tb.reboots == 1
+    assert tb.stamp(2.0, 1002.0) is None  # one frame behind: held out
+    assert tb.stamp(101.2, 1002.1) == pytest.approx(1001.2)  # the clock goes on
+    # rebooted: REBOOT_FRAMES frames on the new clock over REBOOT_SPAN_S with its
+    # HEARTBEAT among them, then the base is taken again from the frame that confirms
+    tb.clock.heartbeat()  # (no run yet: not evidence)
+    got = [tb.stamp(2.0 + 0.1 * k, 1003.0 + 0.1 * k) for k in range(REBOOT_FRAMES)]
+    assert got == [None] * REBOOT_FRAMES and tb.reboots == 0
+    tb.clock.heartbeat()
+    assert tb.stamp(2.5, 1003.5) == 1003.5 and tb.reboots == 1
+    assert tb.stamp(2.6, 1003.6) == pytest.approx(1003.6)
+
+
+def test_a_frame_far_ahead_of_the_clock_is_held_out_and_nothing_moves():
+    dec = Decoder(load_profile("vsqp").inputs)
+    assert dec.decode(_message("ATTITUDE", 100.0), 1000.0)
+    assert dec.decode(_message("ATTITUDE", 100.0 + 7200.0), 1000.1) == []  # 2 h ahead
+    assert dec.stats.rejected["time jump"] == 1
+    [s] = dec.decode(_message("ATTITUDE", 100.2), 1000.2)
+    assert s.t_s == pytest.approx(1000.2) and dec.time_offset_s == pytest.approx(900.0)
 
 
 def test_a_source_is_seen_per_input():
