@@ -19,6 +19,8 @@ BENCHES = [
     ("pitot events on the ground, every scenario, seeds 1-12", ["bench_ground_verdicts.py"]),
     ("model-input faults isolated, not blamed on the pitot, seeds 1-24",
      ["bench_isolation.py"]),
+    ("hostile input: the real flight at 4x under attack, against issue 18's budget",
+     ["../tools/hostile.py"]),
 ]
 
 

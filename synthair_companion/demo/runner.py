@@ -281,6 +281,7 @@ async def run_demo(setup: DemoSetup, stop: asyncio.Event, status: StatusLine) ->
     loop = asyncio.get_running_loop()
     gcs_transport, gcs = await loop.create_datagram_endpoint(
         lambda: GcsListener(on_text), sock=setup.gcs_sock)
+    (out / "estimate.csv").unlink(missing_ok=True)  # this run's record, not appended to
     record_fh = open_record(out / "estimate.csv")
     events_fh = (out / "events.jsonl").open("w")
     daemon = Daemon(setup.profile, setup.service, record=record_fh, events_out=events_fh)

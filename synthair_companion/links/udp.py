@@ -13,9 +13,11 @@ splits frames over datagrams cannot corrupt another peer's stream.
 from __future__ import annotations
 
 import asyncio
+import os
 import socket
 from collections.abc import Hashable
 from dataclasses import dataclass
+from typing import Any
 
 from synthair_companion.links.base import Link, LinkState
 from synthair_companion.mavlink.framing import FrameParser
@@ -47,6 +49,27 @@ def _tune(transport: asyncio.DatagramTransport) -> None:
             sock.setsockopt(socket.SOL_SOCKET, opt, SOCKET_BUFFER)
         except OSError:
             pass
+
+
+def kernel_drops(sock: socket.socket) -> int | None:
+    """Datagrams the kernel dropped for ``sock`` because its receive buffer was full:
+    the ``drops`` column (the 13th) of ``/proc/net/udp`` or ``udp6`` on the line of the
+    socket's inode (Linux; SO_RXQ_OVFL gives the same count per datagram, which
+    asyncio's datagram protocol cannot read). None where that file is not."""
+    try:
+        inode = str(os.fstat(sock.fileno()).st_ino)
+    except OSError:
+        return None
+    for name in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            with open(name) as fh:
+                for line in fh:
+                    f = line.split()
+                    if len(f) >= 13 and f[9] == inode:
+                        return int(f[12])
+        except (OSError, ValueError):
+            continue
+    return None
 
 
 @dataclass
@@ -94,6 +117,14 @@ class _UdpLink(Link):
     def _buffer_full(self) -> bool:
         assert self._transport is not None
         return self._transport.get_write_buffer_size() > self.max_write_buffer
+
+    def kernel_drops(self) -> int | None:
+        """Datagrams the kernel dropped before we read them (:func:`kernel_drops`)."""
+        sock = self._transport.get_extra_info("socket") if self._transport else None
+        return None if sock is None else kernel_drops(sock)
+
+    def health(self) -> dict[str, Any]:
+        return {**super().health(), "kernel_drops": self.kernel_drops()}
 
 
 class UdpInLink(_UdpLink):

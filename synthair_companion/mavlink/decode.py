@@ -329,11 +329,12 @@ class Decoder:
         t = self._time.stamp_message(m, "GLOBAL_POSITION_INT", rx_s)
         if t is None:
             return self._held_out()
-        out: list[S.Sample] = [S.AltitudeSample(t, rx_s, m.alt * 1e-3, m.relative_alt * 1e-3,
-                                                "GLOBAL_POSITION_INT")]
-        return out + self._velocity(
-            "GLOBAL_POSITION_INT", t, rx_s, (m.vx * 1e-2, m.vy * 1e-2, m.vz * 1e-2)
-        )
+        vel = self._velocity("GLOBAL_POSITION_INT", t, rx_s,
+                             (m.vx * 1e-2, m.vy * 1e-2, m.vz * 1e-2))
+        if not vel and self._use("velocity", self.inputs.velocity, "GLOBAL_POSITION_INT", t):
+            return []  # a frame with an impossible velocity: its altitude is not trusted
+        return [S.AltitudeSample(t, rx_s, m.alt * 1e-3, m.relative_alt * 1e-3,
+                                 "GLOBAL_POSITION_INT"), *vel]
 
     def _local_pos(self, m, rx_s):
         t = self._time.stamp_message(m, "LOCAL_POSITION_NED", rx_s)

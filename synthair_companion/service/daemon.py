@@ -71,6 +71,7 @@ from synthair_companion.monitors.events import Event
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.service.connections import open_mavlink_links, open_msp_link
 from synthair_companion.service.fanout import Fanout
+from synthair_companion.service.files import AppendFile
 from synthair_companion.service.health import (
     COUNTER_OF,
     COUNTERS,
@@ -150,6 +151,8 @@ class Daemon:
         #: at the last look at the refused frames: time, bad signatures, unsigned
         #: refused, accepted frames, and whether "only rejected frames" was said
         self._rejected_seen: list = [clock(), 0, 0, 0, False]
+        #: the --record and --events files (their write errors are in health)
+        self.record, self.events_out = record, events_out
         self._links: list[Link] = []
         self.router = Router(on_message=self._on_message)
         #: where each event and step goes (STATUSTEXT, AIRSPEED..., files, Zenoh, hooks)
@@ -435,10 +438,19 @@ class Daemon:
         return counters_summary(self.counters)
 
 
-def open_record(path: Path | None) -> IO[str] | None:
+def _file_error(text: str) -> None:
+    log.error("%s", text)
+
+
+def _file_recovered(text: str) -> None:
+    log.log(NOTICE, "%s", text)
+
+
+def open_record(path: Path | None) -> AppendFile | None:
     """The ``--record`` CSV (the columns of ``synthair process --out``), appended to: a
     restarted service goes on where the last run stopped. A file with other columns
-    (another version's) is renamed ``NAME.N`` first, and a new one begun."""
+    (another version's) is renamed ``NAME.N`` first, and a new one begun. A full disk
+    is survived (service/files.py)."""
     if path is None:
         return None
     from synthair_companion.outputs.csv_writer import COLUMNS
@@ -453,9 +465,10 @@ def open_record(path: Path | None) -> IO[str] | None:
             path.rename(path.with_name(f"{path.name}.{n}"))
             log.warning("%s has other columns: kept as %s.%d, a new file begun", path,
                         path.name, n)
-    return path.open("a")
+    return AppendFile(path, _file_error, _file_recovered)
 
 
-def open_events(path: Path | None) -> IO[str] | None:
-    """The ``--events`` JSONL, appended to (each event is flushed as it is written)."""
-    return None if path is None else path.open("a")
+def open_events(path: Path | None) -> AppendFile | None:
+    """The ``--events`` JSONL, appended to, each event written as it happens (a full
+    disk survived: service/files.py)."""
+    return None if path is None else AppendFile(path, _file_error, _file_recovered)

@@ -92,6 +92,8 @@ def health_report(d: Daemon, now: float) -> dict[str, Any]:
     res = d.last_result
     ap = d.autopilot
     stats = d.decoder.stats
+    files = {name: fh.health() for name, fh in (("record", d.record), ("events", d.events_out))
+             if hasattr(fh, "health")}
     return {
         "t_s": now,
         "vehicle_id": d.vehicle_id,
@@ -114,11 +116,16 @@ def health_report(d: Daemon, now: float) -> dict[str, Any]:
                                           for lk in d.router.links.values()),
                      "unsigned_rejected": sum(lk.stats.unsigned_rejected
                                               for lk in d.router.links.values()),
+                     # datagrams the kernel dropped, its receive buffer full (udp.py)
+                     "kernel_drops": sum(v["counters"].get("kernel_drops", 0) or 0
+                                         for v in links.values()),
                      # frames of the autopilot's system from another source, and those
                      # of HEARTBEATs never confirmed (mavlink/session.py)
                      **{f"session_{k}": v for k, v in d.session.counters.items()},
                      "statustext_suppressed": d.fanout.limiter.suppressed},
         "rejected": dict(stats.rejected),
+        # --record and --events: a write error (a full disk), what waits to be retried
+        "files": files,
         "estimator": {
             "running": bool(d.monitor.pipeline.running),
             "converged": bool(res is not None and res.valid and not res.converging),
@@ -144,7 +151,8 @@ def compact_health(h: dict[str, Any]) -> dict[str, Any]:
         "est": {k: h["estimator"][k] for k in ("running", "converged", "steps")},
         "faults": [k for k, v in h["estimator"]["faults"].items() if v],
         "counters": {k: c[k] for k in ("messages", "bad_frames", "rejected_samples",
-                                      "handler_errors", "statustext_sent")},
+                                      "handler_errors", "statustext_sent",
+                                      "kernel_drops")},
     }
 
 

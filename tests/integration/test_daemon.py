@@ -384,6 +384,24 @@ def test_cli_help_bad_config_and_sigterm(tmp_path):
         if p.poll() is None:
             p.kill()
     assert p.returncode == 0 and "stopped:" in err
+    # the same with --record on a full disk: reported, and a clean stop
+    if os.path.exists("/dev/full"):
+        p = subprocess.Popen([sys.executable, "-m", "synthair_companion", "run", "--mavlink",
+                              "udpin:127.0.0.1:0", "--no-zenoh", "--record", "/dev/full",
+                              "--events", str(tmp_path / "e.jsonl")], cwd=ROOT,
+                             stderr=subprocess.PIPE, text=True, env={**os.environ})
+        try:
+            deadline = time.monotonic() + 10
+            line = ""
+            while time.monotonic() < deadline and "started" not in line:
+                line = p.stderr.readline()
+            p.send_signal(signal.SIGTERM)
+            err = p.communicate(timeout=10)[1]
+        finally:
+            if p.poll() is None:
+                p.kill()
+        assert p.returncode == 0 and "stopped:" in err and "Traceback" not in err
+        assert "No space left on device" in err
 
 
 @pytest.mark.concurrent
@@ -731,3 +749,22 @@ def test_record_and_events_append_across_restarts(tmp_path, faulty_log):
     rec.write_text("a,b\n1,2\n")
     open_record(rec).close()
     assert (tmp_path / "r.csv.1").read_text() == "a,b\n1,2\n" and rec.read_text() == ""
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full")
+def test_a_full_disk_is_reported_once_and_the_service_keeps_flying(faulty_log, caplog):
+    from synthair_companion.service.daemon import open_events, open_record
+
+    record, events = open_record(Path("/dev/full")), open_events(Path("/dev/full"))
+    d = Daemon(load_profile("kinematic"), _config(), record=record, events_out=events)
+    with caplog.at_level("ERROR", logger="synthair_companion"):
+        src = asyncio.run(asyncio.wait_for(_serve(d, faulty_log, 4.0), 20))
+    record.close()
+    events.close()
+    assert d.counters["steps"] > 0 and d.counters["handler_errors"] == 0
+    assert len(src.of_type("AIRSPEED")) > 10  # flying on
+    full = [r for r in caplog.records if "No space left on device" in r.getMessage()]
+    assert 1 <= len(full) <= 4  # once per file, and once more each if closed unwritten
+    h = d.health()["files"]
+    assert h["record"]["error"] == "No space left on device"
+    assert h["record"]["write_errors"] > 1

@@ -642,3 +642,26 @@ def test_messages_iterator_and_close_ends_it():
         await client.close()
 
     run(main())
+
+
+def test_kernel_udp_drops_are_read_and_shown_in_health():
+    """A flood the event loop cannot read in time: the datagrams the kernel dropped
+    (its receive buffer full) are counted from /proc/net/udp."""
+    import os as _os
+
+    if not _os.path.exists("/proc/net/udp"):
+        pytest.skip("no /proc/net/udp here")
+
+    async def main():
+        link = open_link("udpin:127.0.0.1:0")
+        await link.start()
+        assert link.kernel_drops() == 0 and link.health()["kernel_drops"] == 0
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            payload = bytes(1200)
+            for _ in range(20_000):  # 24 MB while the loop is not reading
+                tx.sendto(payload, link.local_address)
+        drops = link.kernel_drops()
+        await link.close()
+        return drops
+
+    assert asyncio.run(main()) > 0

@@ -84,3 +84,15 @@ def test_a_source_is_seen_per_input():
     assert sum(isinstance(s, ImuSample) for _, s in got) == 40
     pitot = [rx for rx, s in got if isinstance(s, PitotSample) and s.source == "VFR_HUD"]
     assert pitot and pitot[0] - 1000.0 <= inputs.failover_s + 0.15
+
+
+def test_a_position_with_an_impossible_velocity_is_not_trusted_at_all():
+    """GLOBAL_POSITION_INT at 300 m/s: neither its velocity nor its altitude is used."""
+    dec = Decoder(load_profile("kinematic").inputs)
+    m = _message("GLOBAL_POSITION_INT", 100.0)
+    m.vx, m.alt, m.relative_alt = 30000, 0, 0
+    assert dec.decode(m, 1000.0) == []
+    assert dec.stats.rejected["GLOBAL_POSITION_INT: invalid velocity"] == 1
+    m.vx, m.alt = 1500, 120_000
+    kinds = {type(s).__name__ for s in dec.decode(m, 1000.1)}
+    assert kinds == {"AltitudeSample", "VelocitySample"}
