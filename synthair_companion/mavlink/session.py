@@ -28,7 +28,8 @@ Rules, each with its source:
   sent is lost to the wait. Once followed, only HEARTBEATs of that system *and*
   component from that source keep it alive; frames of its system from another source
   are dropped and counted (``counters["foreign_source"]``). A lost autopilot may come
-  back from a new source (a restarted router's new port) through a new confirmation.
+  back from a new source (a restarted router's new port) through a new confirmation;
+  another system never replaces it.
 - The caller decodes exactly the frames of :class:`Deliver` actions: those of the
   followed system from its source, in order.
 - A message type of the autopilot coming above :data:`FLOOD_FACTOR` times its
@@ -341,8 +342,8 @@ class Session:
         #: (of a type in a flood spell); and ``flood_spells``
         self.counters = {"other_system": 0, "foreign_source": 0, "unconfirmed": 0,
                          "flooded": 0, "flood_spells": 0}
-        #: message type -> its latest arrival times (as many as its flood rate) and
-        #: whether it is in a flood spell
+        #: message type -> its latest times on the autopilot's clock (as many as its
+        #: flood rate) and whether it is in a flood spell
         self._gates: dict[str, tuple[deque, list[bool]]] = {}
 
     # ------------------------------------------------------------------ input
@@ -466,8 +467,11 @@ class Session:
         for key in [k for k, c in cands.items() if now - c.since > CONFIRM_WINDOW_S]:
             self.counters["unconfirmed"] += len(cands.pop(key).held)
         want = self.config.system_id
+        ap = self.autopilot  # lost: only it may come back (from a new source)
         if (mtype == "HEARTBEAT" and m.autopilot != _MAV_AUTOPILOT_INVALID
-                and m.type != _MAV_TYPE_GCS and (want is None or hdr.srcSystem == want)):
+                and m.type != _MAV_TYPE_GCS and (want is None or hdr.srcSystem == want)
+                and (ap is None or (hdr.srcSystem, hdr.srcComponent)
+                     == (ap.system_id, ap.component_id))):
             key = (link, peer, hdr.srcSystem, hdr.srcComponent)
             if key not in cands:
                 mine = [k for k in cands if k[:2] == key[:2]]

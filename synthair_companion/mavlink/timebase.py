@@ -11,8 +11,8 @@ nothing reset. Only evidence one frame cannot forge moves the clock
 (:class:`BootClock`): :data:`REBOOT_FRAMES` consecutive timed frames on one other clock
 (each within REBOOT_STEP_S, plus the arrival time passed, of the one before) over at
 least :data:`REBOOT_SPAN_S`, with a HEARTBEAT among them or a SYSTEM_TIME on the new
-clock. Behind, that is a reboot;
-ahead, the clock really moved on while frames were lost.
+clock. Behind, that is a reboot; ahead, the clock really moved on while frames were
+lost.
 
 Time base: samples are stamped with the autopilot's own clock (time_boot_ms /
 time_usec) shifted onto the epoch by the offset of the first timed message, and kept

@@ -229,6 +229,15 @@ def test_a_lost_autopilot_comes_back_from_a_new_address_only_by_a_new_confirmati
     assert s.receive(vfr_hud(), T0 + 4.5, "udp", A) == []  # the old address is foreign now
 
 
+def test_a_lost_autopilot_is_never_replaced_by_another_system():
+    s = Session(CFG)
+    confirm(s, T0, link="udp", peer=A)
+    assert of(s.tick(T0 + 3.2), AutopilotLost)
+    out = confirm(s, T0 + 4.0, sysid=7, link="udp", peer=B)  # a whole confirming run
+    assert not of(out, AutopilotFound) and delivered(out) == []
+    assert s.autopilot.system_id == 1 and s.autopilot.lost
+
+
 def test_a_flood_of_single_heartbeats_does_not_keep_the_autopilot_unconfirmed():
     s = Session(CFG)
     s.receive(heartbeat(), T0, "udp", A)
