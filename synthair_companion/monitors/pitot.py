@@ -89,6 +89,10 @@ class SyntheticView(NamedTuple):
     course_span_deg: float = 0.0
     #: the vehicle on or near the ground (core/takeoff.py ``near_ground``): no verdict
     near_ground: bool = False
+    #: the sigma the failed stage's criteria read [m/s]: ``sigma_mps`` with what the
+    #: estimate leaves unmodelled considered (runner: the kinematic estimator's gusts);
+    #: None: ``sigma_mps``
+    failed_sigma_mps: float | None = None
 
 
 class PitotMonitor:
@@ -133,10 +137,12 @@ class PitotMonitor:
         kernel = PS.sample if self.plain else PS.sample_kernel
         if syn is None:
             args = (t_s, pitot_tas, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                    0.0, 0.0)
+                    0.0, 0.0, 0.0)
         else:
             fz, hover = syn.fz_mps2, syn.hover_rpm
-            args = (t_s, pitot_tas, 1.0, syn.airspeed_mps, syn.sigma_mps, syn.alpha_deg,
+            sigma_f = syn.sigma_mps if syn.failed_sigma_mps is None else syn.failed_sigma_mps
+            args = (t_s, pitot_tas, 1.0, syn.airspeed_mps, syn.sigma_mps, sigma_f,
+                    syn.alpha_deg,
                     syn.beta_deg, 1.0 if syn.converging else 0.0,
                     1.0 if syn.judgeable else 0.0, 0.0 if fz is None else fz,
                     0.0 if fz is None else 1.0, 0.0 if hover is None else hover,
@@ -193,11 +199,14 @@ class PitotMonitor:
     def _detail(rf: float, drf: float, z_der: float, pitot_tas: float,
                 syn: SyntheticView) -> dict:
         """What every pitot event reports (built only when an event is made)."""
-        return {
+        d = {
             "residual_mps": rf, "residual_rate_mps2": drf, "rate_threshold_mps2": z_der,
             "pitot_mps": pitot_tas,
             "synthetic_mps": syn.airspeed_mps, "synthetic_sigma_mps": syn.sigma_mps,
         }
+        if syn.failed_sigma_mps is not None:
+            d["failed_sigma_mps"] = syn.failed_sigma_mps
+        return d
 
     def check_timeout(self, t_s: float, flying: bool) -> list[Event]:
         """Called every filter step: a pitot that stopped reporting is a fault."""

@@ -166,9 +166,9 @@ def suspension(c, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable, near_g
     return NO_REASON
 
 
-def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_deg,
-           beta_deg, converging, judgeable, fz, have_fz, hover, have_hover, course_deg,
-           near_ground):
+def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
+           alpha_deg, beta_deg, converging, judgeable, fz, have_fz, hover, have_hover,
+           course_deg, near_ground):
     """One pitot sample (the flags 0.0/1.0): ``(event << EVENT_SHIFT) | stage |
     reason`` (stage: FAILED_BIT or 0, a suspect), or NEED_ROOM. The order:
 
@@ -206,8 +206,12 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
                         near_ground != 0.0)
     faulty = latched(vs)
     judged = reason == NO_REASON
+    # the failed stage's criteria (magnitudes, GLR) read sigma_f: the estimate's sigma
+    # with what it leaves unmodelled considered (runner.MonitoredPipeline._reference_sigma);
+    # the suspension and the suspect stage's CUSUM read the estimate's own
     s_total = sigma_total(rs, rc, sigma)
-    glr_update(gs, gc, buf, t_s, rf, s_total, not judged or faulty or glr_elevated(gs, gc))
+    glr_update(gs, gc, buf, t_s, rf, sigma_total(rs, rc, sigma_f),
+               not judged or faulty or glr_elevated(gs, gc))
     stat = cusum_update(cs, cc, t_s, r, s_total, judged and not faulty)
     dt = t_s - ms[S_PREV_T] if ms[S_HAVE_PREV_T] != 0.0 else 0.0
     ms[S_PREV_T], ms[S_HAVE_PREV_T] = t_s, 1.0
@@ -222,7 +226,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
             residual_learn(rs, rc, dt)
         return reason
     rms, known = dev_rms(rs, rc), noise_known(rs, rc)
-    z_high, z_low = magnitude_thresholds(ks, kc, sigma, rms)
+    z_high, z_low = magnitude_thresholds(ks, kc, sigma_f, rms)
     hit_high = high_step(ks, kc, t_s, rf, z_high)
     hit_der, z_der = derivative_step(ks, kc, t_s, drf, rate_rms(rs), rate_known(rs, rc),
                                      pitot, airspeed)
@@ -261,7 +265,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, alpha_de
 
 _JIT = jit_together(globals(), ("suspension", "sample"), entries={
     "sample": "UniTuple(float64[::1], 8), UniTuple(float64[::1], 8), float64[:, ::1]"
-              + ", float64" * 15})
+              + ", float64" * 16})
 #: :func:`sample` as Python calls it: compiled, or the plain function
 sample_kernel = _JIT.get("sample", sample)
 

@@ -31,6 +31,10 @@ from synthair_companion.monitors.sensors import AxisMonitor, GnssMonitor
 from synthair_companion.settings.profile import Profile
 
 _AXES = ("accel_x", "accel_y", "accel_z")
+#: Time constant of the sideslip innovation's mean square [s] (_reference_sigma):
+#: a minute holds several gust lengths (L / V about 10 s) and follows the turbulence
+#: of a flight as it changes.
+GUST_TAU_S = 60.0
 _GNSS = ("gnss_n", "gnss_e", "gnss_d")
 #: an RPM that fell below idle this long before the last agreement of pitot and
 #: estimate still counts as fallen since [s]
@@ -75,6 +79,10 @@ class MonitoredPipeline:
         #: the latest fix the steps have seen, and the step time since [s] (GNSS loss)
         self._fix_seen_t: float | None = None
         self._no_fix_s = 0.0
+        #: the mean square of the sideslip innovation [m^2/s^2] and the time it has
+        #: learnt [s] (_reference_sigma)
+        self._gust_ms = 0.0
+        self._gust_n = 0.0
         #: pitot, estimate and held-wind reference: pitot or model input
         self.vote = ModelVote(self.cfg.model_vote)
         #: the RPM input that failed ("pusher_rpm") and its recovery
@@ -212,7 +220,8 @@ class MonitoredPipeline:
                                 res.beta_deg, res.converging, judgeable,
                                 inp.accel[2] if inp is not None else None,
                                 inp.hover_rpm if inp is not None else None,
-                                res.course_change_deg, near_ground)
+                                res.course_change_deg, near_ground,
+                                self._reference_sigma(res))
         for ev in self.pitot.sample(s.t_s, s.tas_mps, syn, s.rx_s):
             self._emit(ev)
 
@@ -338,6 +347,33 @@ class MonitoredPipeline:
         elif self.state["gnss_fault"] and ok:
             self._gnss_clear(s.t_s, s)
 
+    def _gust_learn(self, res: StepResult) -> None:
+        """The running mean square of the zero-sideslip innovation, time constant
+        GUST_TAU_S (a running mean over its first GUST_TAU_S)."""
+        inn = res.innovations.get("sideslip")
+        if inn is None or not 0.0 < res.dt_s < 1.0:
+            return
+        self._gust_n += res.dt_s
+        self._gust_ms += res.dt_s / min(self._gust_n, GUST_TAU_S) * (
+            inn[0] * inn[0] - self._gust_ms)
+
+    def _reference_sigma(self, res: StepResult) -> float | None:
+        """The sigma the pitot's failed stage reads, or None (the estimate's own).
+
+        Without a force model nothing in the filter sees the along-track gust: GNSS and
+        the accelerometer agree whatever the air does, and the pitot sees it at once.
+        The filter's sigma (0.1-0.2 m/s once the wind is learnt) leaves it out, and in
+        moderate turbulence the estimate is 2-5 m/s off a healthy pitot for tens of
+        seconds (docs/fault-detection.md). The lateral gust is seen, in the
+        zero-sideslip innovation, and Dryden turbulence at low altitude has the same
+        sigma along and across the flow (MIL-F-8785C: sigma_u = sigma_v): its running
+        RMS is considered as the along-track error the estimate cannot know,
+        sigma_f^2 = sigma^2 + E[nu_beta^2]. A consider term: the state and the outputs
+        are untouched."""
+        if self.pipeline.model is not None or self._gust_n <= 0.0:
+            return None
+        return math.sqrt(res.airspeed_sigma_mps ** 2 + self._gust_ms)
+
     def _gnss_loss(self, res: StepResult) -> None:
         """GNSS lost: no new fix over ``loss_s`` of steps. The time counts steps (each
         at most 0.2 s), so a gap of the whole telemetry is not a GNSS loss."""
@@ -382,6 +418,7 @@ class MonitoredPipeline:
         inn = res.innovations
         g = [inn[k] for k in _GNSS if k in inn]
         self._gnss_loss(res)
+        self._gust_learn(res)
         if res.gnss_gated:
             # An outlier fix was kept out of the state; let the estimate prove itself
             # before the pitot is judged against it.

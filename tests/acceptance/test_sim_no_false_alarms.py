@@ -28,13 +28,12 @@ learnt only while the GLR statistic (normalised by that RMS) was low, which left
 the largest healthy excursions: the noise is now at least the residual's long-run
 (autocorrelation-inflated) sigma, learnt while the CUSUM is low (monitors/pitot.py,
 ``_lr_sigma``; quadplane-mission seeds 1/2 alarmed cusum 165.2/161.6 s, fixedwing-loiter
-seed 2 low 114.0 s, glr 152.3 s, cusum 247.0 s). What remains:
-
-* fixedwing-loiter seed 1: the kinematic estimate loses the wind at 105-120 s, the
-  synthetic airspeed falls from 20 to 9 m/s while the truth and the pitot stay near
-  18 m/s, with a sigma of 0.14 m/s: a 6 m/s residual above its 2.7 m/s baseline for
-  more than 7 s, which ``low`` must call a fault (before the long-run sigma it also
-  raised glr at 162.2 s and cusum at 251.9 s; now that alarm is its only one).
+seed 2 low 114.0 s, glr 152.3 s, cusum 247.0 s); the kinematic estimate lost the
+wind at 105-120 s of fixedwing-loiter seed 1 (the synthetic airspeed 20 -> 9 m/s while
+the truth and the pitot stayed near 18 m/s, sigma 0.14 m/s), and ``low`` called the
+healthy pitot at 116.6 s: the failed stage now considers the gusts the kinematic
+filter cannot see (monitors/runner.py ``_reference_sigma``). What remains is that
+flight's accuracy (KNOWN_INACCURATE).
 
 The VSQP transition flight, seed 1, raised a GNSS alarm at 76.4 s: the nominal force
 model steps the estimate as the wing reaches 90 deg and the hover rotors stop (the
@@ -83,12 +82,7 @@ _GUSTS = (
     "kinematic estimator in moderate Dryden turbulence: the along-flow gust stays in "
     "the pitot residual, and the estimate loses the wind for tens of seconds")
 #: (scenario, seed) -> why it raises alarms today (measured, see the module docstring).
-KNOWN_ALARMS = {
-    ("fixedwing-loiter", 1): (
-        "kinematic estimator: the synthetic airspeed falls from 20 to 9 m/s at 105-120 s "
-        "while the truth and the pitot read 18 m/s, its sigma 0.14 m/s; low 116.6 s "
-        "(before the long-run sigma: high 112.5 s, glr 162.2 s, cusum 251.9 s)"),
-}
+KNOWN_ALARMS: dict[tuple[str, int], str] = {}
 KNOWN_INACCURATE = {
     ("fixedwing-loiter", 1): f"{_GUSTS}: forward RMS 3.3 m/s",
 }
