@@ -119,8 +119,9 @@ def health_report(d: Daemon, now: float) -> dict[str, Any]:
                      # datagrams the kernel dropped, its receive buffer full (udp.py)
                      "kernel_drops": sum(v["counters"].get("kernel_drops", 0) or 0
                                          for v in links.values()),
-                     # frames of the autopilot's system from another source, and those
-                     # of HEARTBEATs never confirmed (mavlink/session.py)
+                     # the session's (mavlink/session.py): frames not delivered (of
+                     # other systems, of the autopilot's from another source, held for
+                     # a HEARTBEAT never confirmed, in a flood) and the flood spells
                      **{f"session_{k}": v for k, v in d.session.counters.items()},
                      "statustext_suppressed": d.fanout.limiter.suppressed},
         "rejected": dict(stats.rejected),
