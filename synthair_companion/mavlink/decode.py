@@ -315,13 +315,19 @@ class Decoder:
             (m.xgyro * 1e-3, m.ygyro * 1e-3, m.zgyro * 1e-3),
         )
 
-    def _velocity(self, mtype, t, rx_s, vel, acc=None):
-        if not self._use("velocity", self.inputs.velocity, mtype, t):
-            return []
+    def _velocity_ok(self, mtype, vel) -> bool:
+        """A finite velocity within _MAX_VEL on every axis (else counted rejected)."""
         v0, v1, v2 = vel
         if not (isfinite(v0) and isfinite(v1) and isfinite(v2)) or (
                 abs(v0) > _MAX_VEL or abs(v1) > _MAX_VEL or abs(v2) > _MAX_VEL):
             self.stats.reject(f"{mtype}: invalid velocity")
+            return False
+        return True
+
+    def _velocity(self, mtype, t, rx_s, vel, acc=None):
+        if not self._use("velocity", self.inputs.velocity, mtype, t):
+            return []
+        if not self._velocity_ok(mtype, vel):
             return []
         return [S.VelocitySample(t, rx_s, vel, mtype, acc)]
 
@@ -329,12 +335,14 @@ class Decoder:
         t = self._time.stamp_message(m, "GLOBAL_POSITION_INT", rx_s)
         if t is None:
             return self._held_out()
-        vel = self._velocity("GLOBAL_POSITION_INT", t, rx_s,
-                             (m.vx * 1e-2, m.vy * 1e-2, m.vz * 1e-2))
-        if not vel and self._use("velocity", self.inputs.velocity, "GLOBAL_POSITION_INT", t):
+        vel = (m.vx * 1e-2, m.vy * 1e-2, m.vz * 1e-2)
+        if not self._velocity_ok("GLOBAL_POSITION_INT", vel):
             return []  # a frame with an impossible velocity: its altitude is not trusted
-        return [S.AltitudeSample(t, rx_s, m.alt * 1e-3, m.relative_alt * 1e-3,
-                                 "GLOBAL_POSITION_INT"), *vel]
+        out: list[S.Sample] = [S.AltitudeSample(t, rx_s, m.alt * 1e-3, m.relative_alt * 1e-3,
+                                                "GLOBAL_POSITION_INT")]
+        if self._use("velocity", self.inputs.velocity, "GLOBAL_POSITION_INT", t):
+            out.append(S.VelocitySample(t, rx_s, vel, "GLOBAL_POSITION_INT"))
+        return out
 
     def _local_pos(self, m, rx_s):
         t = self._time.stamp_message(m, "LOCAL_POSITION_NED", rx_s)

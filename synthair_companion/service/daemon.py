@@ -69,6 +69,7 @@ from synthair_companion.mavlink.session import (
 from synthair_companion.mavlink.signing import SigningConfig, key_file_warning
 from synthair_companion.monitors.events import Event
 from synthair_companion.monitors.runner import MonitoredPipeline
+from synthair_companion.outputs.csv_writer import COLUMNS
 from synthair_companion.service.connections import open_mavlink_links, open_msp_link
 from synthair_companion.service.fanout import Fanout
 from synthair_companion.service.files import AppendFile
@@ -453,8 +454,6 @@ def open_record(path: Path | None) -> AppendFile | None:
     is survived (service/files.py)."""
     if path is None:
         return None
-    from synthair_companion.outputs.csv_writer import COLUMNS
-
     if path.exists() and path.stat().st_size > 0:
         with path.open() as fh:
             first = fh.readline().rstrip("\n")

@@ -11,17 +11,17 @@ traceback" holds there too), plus one real process per kind of failure."""
 
 from __future__ import annotations
 
-import socket
+import asyncio
 import struct
 import subprocess
 import sys
-import threading
 import time
 import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
+from udp_receiver import Receiver
 
 from synthair_companion.cli import main
 from synthair_companion.mavlink.dialect import mavlink
@@ -187,36 +187,6 @@ def test_a_real_process_prints_one_line_and_no_traceback(bad_logs, tmp_path):
 
 
 # ------------------------------------------------------------------------ replay
-class _Receiver:
-    """A UDP socket read by a thread: the datagrams, in arrival order."""
-
-    def __init__(self) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.05)
-        self.port = self.sock.getsockname()[1]
-        self.got: list[bytes] = []
-        self._stop = threading.Event()
-        self._t = threading.Thread(target=self._run, daemon=True)
-        self._t.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.got.append(self.sock.recv(65536))
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-
-    def close(self) -> None:
-        time.sleep(0.1)
-        self._stop.set()
-        self._t.join(2)
-        self.sock.close()
-
-
 def test_replay_sends_every_good_frame_of_a_log_whose_clock_jumps(tmp_path, capsys):
     """The clock goes forward by 2 h, back by 10 years, one record is stamped 0 and a
     block steps 5 s back; one frame has a bad checksum, one an id the dialect does not
@@ -246,17 +216,18 @@ def test_replay_sends_every_good_frame_of_a_log_whose_clock_jumps(tmp_path, caps
     log.write_bytes(data[:cut] + b"\x00\x01garbage\xfe\xfe" + data[cut:])
     expected = good[:100] + good[101:]
 
-    rx = _Receiver()
+    rx = Receiver()
     t = time.monotonic()
     try:
         rc = main(["replay", str(log), "--to", f"udpout:127.0.0.1:{rx.port}",
                    "--speed", "50", "--quiet"])
+        asyncio.run(rx.settled())
     finally:
         rx.close()
     wall = time.monotonic() - t
     err = capsys.readouterr().err
     assert rc == 0, err
-    assert rx.got == expected  # every good frame, in file order
+    assert [d for _, d in rx.got] == expected  # every good frame, in file order
     assert f"replay done: {len(expected)} frames" in err
     assert ("skipped 1 frame(s) with a bad checksum, 1 frame(s) of a message id the "
             "dialect does not know, 11 undecodable byte(s) in 1 place(s)") in err

@@ -369,39 +369,34 @@ def test_cli_help_bad_config_and_sigterm(tmp_path):
     r = _synthair("run", "--mavlink", "nope", "--no-zenoh")
     assert r.returncode == 2 and "mavlink.links" in r.stderr
     # starts with no file at all, stops cleanly on SIGTERM
+    line, rc, err = _run_then_sigterm()
+    assert "started" in line and line.startswith("<6>")
+    assert rc == 0 and "stopped:" in err
+    # the same with --record on a full disk: reported, and a clean stop
+    if os.path.exists("/dev/full"):
+        line, rc, err = _run_then_sigterm("--record", "/dev/full",
+                                          "--events", str(tmp_path / "e.jsonl"))
+        assert rc == 0 and "stopped:" in err and "Traceback" not in err
+        assert "No space left on device" in err
+
+
+def _run_then_sigterm(*args: str) -> tuple[str, int, str]:
+    """``synthair run`` on a loopback link without Zenoh (and ``args``), SIGTERM once it
+    logged "started": that line, the exit code and the rest of stderr."""
     p = subprocess.Popen([sys.executable, "-m", "synthair_companion", "run", "--mavlink",
-                          "udpin:127.0.0.1:0", "--no-zenoh"], cwd=ROOT,
+                          "udpin:127.0.0.1:0", "--no-zenoh", *args], cwd=ROOT,
                          stderr=subprocess.PIPE, text=True, env={**os.environ})
     try:
         deadline = time.monotonic() + 10
         line = ""
         while time.monotonic() < deadline and "started" not in line:
             line = p.stderr.readline()
-        assert "started" in line and line.startswith("<6>")
         p.send_signal(signal.SIGTERM)
         err = p.communicate(timeout=10)[1]
     finally:
         if p.poll() is None:
             p.kill()
-    assert p.returncode == 0 and "stopped:" in err
-    # the same with --record on a full disk: reported, and a clean stop
-    if os.path.exists("/dev/full"):
-        p = subprocess.Popen([sys.executable, "-m", "synthair_companion", "run", "--mavlink",
-                              "udpin:127.0.0.1:0", "--no-zenoh", "--record", "/dev/full",
-                              "--events", str(tmp_path / "e.jsonl")], cwd=ROOT,
-                             stderr=subprocess.PIPE, text=True, env={**os.environ})
-        try:
-            deadline = time.monotonic() + 10
-            line = ""
-            while time.monotonic() < deadline and "started" not in line:
-                line = p.stderr.readline()
-            p.send_signal(signal.SIGTERM)
-            err = p.communicate(timeout=10)[1]
-        finally:
-            if p.poll() is None:
-                p.kill()
-        assert p.returncode == 0 and "stopped:" in err and "Traceback" not in err
-        assert "No space left on device" in err
+    return line, p.returncode, err
 
 
 @pytest.mark.concurrent
