@@ -5,7 +5,8 @@ processed by the monitored pipeline with the ``vsqp`` profile.
 
     .venv/bin/python benchmarks/bench_isolation.py [--seeds 1 2 ...] [--jobs 2]
         [--faults rpm-zero@120/10 skew-stuck@60]   (also: rpm-frozen@120/10,
-        rpm-scaled@120:0.5/10; docs/fault-detection.md has their numbers)
+        rpm-scaled@120:0.5/10; docs/fault-detection.md has their numbers;
+        hover-rpm-zero@T/10, accel-x-bias@120:2/10, accel-z-stuck@120/10, ...)
 
 Per flight: the first event the fault raised (its kind, criterion and time), the pitot
 detections from the onset on, and the RMS of the synthetic airspeed against the truth
@@ -35,7 +36,8 @@ from synthair_companion.settings.profile import load_profile
 from synthair_companion.sim import SimConfig, simulate_to_files
 
 SCENARIO = "vsqp-transition"
-EXPECTED = {"rpm": "rpm_fault", "skew": "skew_fault"}
+EXPECTED = {"rpm": "rpm_fault", "hover_rpm": "rpm_fault", "skew": "skew_fault",
+            "accel": "accel_fault"}
 
 
 def wing_borne_from(results, onset: float, prof) -> float | None:

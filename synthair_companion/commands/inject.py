@@ -1,8 +1,10 @@
-"""``synthair inject LOG.tlog --out OUT.tlog --fault KIND@T[:PARAM][/DUR] [--fault ...]``
+"""``synthair inject LOG.tlog --out OUT.tlog --fault KIND@T[:PARAM][/DUR] [--fault ...]
+[--profile NAME]``
 
 Rewrites a recorded tlog with injected sensor faults (valid CRCs, unchanged bytes
 outside the fault windows) and prints what it changed. Fault kinds and laws:
-:mod:`synthair_companion.faults`.
+:mod:`synthair_companion.faults`. ``--profile`` says which channels carry the pusher
+and the hover-rotor RPM (the hover-rpm kinds need it).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from synthair_companion.cli import UsageError, check_output, output_file, unusab
 from synthair_companion.faults import KINDS, parse_fault
 from synthair_companion.faults.tlog_rewrite import rewrite_tlog
 from synthair_companion.mavlink.tlog import scan_frames
+from synthair_companion.settings.profile import load_profile
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -31,6 +34,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "ARSPD_RATIO, else 1.9936)")
     parser.add_argument("--skew-name", default="SKEW",
                         help="NAMED_VALUE_FLOAT name of the skew sensor (default SKEW)")
+    parser.add_argument("--profile", default=None,
+                        help="shipped profile name or TOML path whose [inputs] say which "
+                        "channels carry the pusher and the hover-rotor RPM: rpm-* then act "
+                        "on the pusher's only (without: on every ESC/RPM channel); needed "
+                        "by hover-rpm-*")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,6 +53,15 @@ def run(args: argparse.Namespace) -> int:
         faults = [parse_fault(f) for f in args.fault]
     except ValueError as exc:
         raise UsageError(f"--fault: {exc}") from None
+    inputs = None
+    if args.profile is not None:
+        try:
+            inputs = load_profile(args.profile).inputs
+        except ValueError as exc:
+            raise UsageError(f"--profile: {exc}") from None
+    if inputs is None and any(f.target == "hover_rpm" for f in faults):
+        raise UsageError("--fault: the hover-rpm kinds need --profile (which channels carry "
+                         "the hover rotors' RPM)")
     buf = src.read_bytes()
     scan = scan_frames(buf)
     if not scan.records:
@@ -56,9 +73,12 @@ def run(args: argparse.Namespace) -> int:
         if f.t_start_s >= span_s:
             raise UsageError(f"--fault {text}: onset {f.t_start_s:g} s is past the end of "
                              f"{src} ({span_s:.1f} s from its first record)")
-    with output_file(dst, "--out", "wb", inputs=[src]) as fh:
-        stats = rewrite_tlog(buf, fh, faults, seed=args.seed, ratio=args.ratio,
-                             skew_name=args.skew_name)
+    try:
+        with output_file(dst, "--out", "wb", inputs=[src]) as fh:
+            stats = rewrite_tlog(buf, fh, faults, seed=args.seed, ratio=args.ratio,
+                                 skew_name=args.skew_name, inputs=inputs)
+    except ValueError as exc:
+        raise UsageError(f"--fault: {exc}") from None
     for f in faults:
         print(f"fault: {f.describe()}")
     print(stats.summary())

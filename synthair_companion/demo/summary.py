@@ -22,7 +22,7 @@ from synthair_companion.sim.config import TRUTH_COLUMNS
 LOSS_WARN_FRACTION = 0.95
 #: Fault target of the simulator -> event kind of the monitors.
 EVENT_KIND = {"pitot": "pitot_fault", "gnss": "gnss_fault", "rpm": "rpm_fault",
-              "skew": "skew_fault"}
+              "hover_rpm": "rpm_fault", "skew": "skew_fault", "accel": "accel_fault"}
 
 
 def truth_arrays(rows: list[tuple]) -> dict[str, np.ndarray]:

@@ -5,8 +5,9 @@ simulator (``synthair sim --fault``).
   (kinds and their parameters in :data:`KINDS`).
 * A :class:`FaultSpec` exposes pure per-sample transforms --
   ``active(t)``, ``apply_airspeed(t, v, state)``, ``apply_velocity(t, vel_ned, state)``
-  (None = sample dropped) and ``apply_scalar(t, value, state, channel)`` -- with the
-  mutable part in a :class:`FaultState` (``spec.new_state(seed, index, stream)``).
+  (None = sample dropped), ``apply_scalar(t, value, state, channel)`` (pusher RPM,
+  hover-rotor RPM, skew) and ``apply_accel(t, acc, state)`` -- with the mutable part
+  in a :class:`FaultState` (``spec.new_state(seed, index, stream)``).
   :class:`FaultInjector` applies a list of faults to named streams and keeps the
   states. The laws are documented in :mod:`synthair_companion.faults.transforms`.
 * :func:`rewrite_tlog` applies faults to a recorded tlog (valid CRCs, byte-identical
@@ -16,9 +17,10 @@ Example (a simulator loop)::
 
     from synthair_companion.faults import FaultInjector, parse_fault
     inj = FaultInjector([parse_fault("pitot-ramp@60:-2.5/20")], seed=0)
-    for t, tas, vel in samples:
+    for t, tas, vel, acc in samples:
         pitot = inj.airspeed(t, tas)          # every sample, in time order
         gnss = inj.velocity(t, vel)           # None: no GNSS velocity this sample
+        acc = inj.accel(t, acc)               # body specific force, m/s^2
 """
 
 from synthair_companion.faults.spec import KINDS, FaultSpec, KindInfo, parse_fault, parse_faults

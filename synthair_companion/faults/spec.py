@@ -15,6 +15,13 @@ recovery); without it the fault lasts to the end. Examples::
     gnss-loss@60:5            no velocity messages for 5 s (same as gnss-loss@60/5)
     gnss-frozen@60/5  gnss-zero@60/5  rpm-zero@60  skew-stuck@60
     rpm-frozen@60     rpm-scaled@60:0.5   RPM held / read at half the truth
+    hover-rpm-zero@60  hover-rpm-frozen@60  hover-rpm-scaled@60:0.5   the same, hover rotors
+    accel-x-bias@60:2/10      body x specific force reads 2 m/s^2 more, for 10 s
+    accel-z-stuck@60          body z specific force holds its last value
+
+The ``rpm-*`` kinds act on the pusher (propeller) RPM, the ``hover-rpm-*`` kinds on the
+hover rotors' RPM; the ``accel-*`` kinds act on one body axis (x, y or z, FRD) of the
+specific force the autopilot reports.
 
 The laws and the per-stream state are in :mod:`synthair_companion.faults.transforms`.
 A :class:`FaultSpec` is immutable; what changes over time lives in a
@@ -34,6 +41,7 @@ from typing import Literal
 from synthair_companion.faults.transforms import (
     FaultState,
     Vec3,
+    accel_law,
     airspeed_law,
     make_rng,
     scalar_law,
@@ -42,7 +50,11 @@ from synthair_companion.faults.transforms import (
     velocity_law,
 )
 
-Target = Literal["pitot", "gnss", "rpm", "skew"]
+Target = Literal["pitot", "gnss", "rpm", "hover_rpm", "skew", "accel"]
+
+#: Largest |bias| [m/s^2] of an accel-*-bias kind: the decoder rejects a specific force
+#: beyond 16 g as corruption, so a larger bias would only remove the samples.
+MAX_ACCEL_BIAS_MPS2 = 16 * 9.80665
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,6 +66,8 @@ class KindInfo:
     default_param: float | None = None
     #: Duration [s] when none is given (None: to the end).
     default_duration_s: float | None = None
+    #: Body axis (0 x, 1 y, 2 z) of an accel kind; None for the other targets.
+    axis: int | None = None
 
 
 #: Every fault kind, what it acts on and what PARAM means.
@@ -71,12 +85,25 @@ KINDS: dict[str, KindInfo] = {
     "gnss-loss": KindInfo("gnss", "optional", "duration [s] (same as /DURATION)"),
     "gnss-frozen": KindInfo("gnss", "none", "velocity held"),
     "gnss-zero": KindInfo("gnss", "none", "velocity reads 0"),
-    "rpm-zero": KindInfo("rpm", "none", "RPM reads 0"),
-    "rpm-frozen": KindInfo("rpm", "none", "RPM holds the last value"),
-    "rpm-scaled": KindInfo("rpm", "required", "RPM reads this factor times the truth, "
+    "rpm-zero": KindInfo("rpm", "none", "pusher RPM reads 0"),
+    "rpm-frozen": KindInfo("rpm", "none", "pusher RPM holds the last value"),
+    "rpm-scaled": KindInfo("rpm", "required", "pusher RPM reads this factor times the truth, "
                            ">= 0 and not 1"),
+    "hover-rpm-zero": KindInfo("hover_rpm", "none", "hover-rotor RPM reads 0"),
+    "hover-rpm-frozen": KindInfo("hover_rpm", "none", "hover-rotor RPM holds the last value"),
+    "hover-rpm-scaled": KindInfo("hover_rpm", "required", "hover-rotor RPM reads this factor "
+                                 "times the truth, >= 0 and not 1"),
     "skew-stuck": KindInfo("skew", "none", "skew held"),
+    **{f"accel-{a}-bias": KindInfo("accel", "required", f"bias added to the body {a} "
+                                   "specific force [m/s^2], nonzero, |bias| <= 16 g", axis=i)
+       for i, a in enumerate("xyz")},
+    **{f"accel-{a}-stuck": KindInfo("accel", "none", f"body {a} specific force holds the "
+                                    "last value", axis=i)
+       for i, a in enumerate("xyz")},
 }
+
+_SCALED_KINDS = ("rpm-scaled", "hover-rpm-scaled")
+_BIAS_KINDS = tuple(k for k in KINDS if k.startswith("accel-") and k.endswith("-bias"))
 
 _SPEC_RE = re.compile(
     r"^(?P<kind>[A-Za-z][A-Za-z0-9_-]*)@(?P<t>[^:/]*)(?::(?P<param>[^/]*))?(?:/(?P<dur>.*))?$"
@@ -126,16 +153,27 @@ class FaultSpec:
                 raise ValueError(f"fault {self.kind}: airspeed must be >= 0 m/s, got {p}")
             if self.kind in ("pitot-ramp", "pitot-drift") and p == 0:
                 raise ValueError(f"fault {self.kind}: rate must be nonzero")
-            if self.kind == "rpm-scaled" and (p < 0 or p == 1):
+            if self.kind in _SCALED_KINDS and (p < 0 or p == 1):
                 raise ValueError(f"fault {self.kind}: factor must be >= 0 and not 1, got {p}")
+            if self.kind in _BIAS_KINDS and p == 0:
+                raise ValueError(f"fault {self.kind}: bias must be nonzero")
+            if self.kind in _BIAS_KINDS and abs(p) > MAX_ACCEL_BIAS_MPS2:
+                raise ValueError(f"fault {self.kind}: |bias| must be <= 16 g "
+                                 f"({MAX_ACCEL_BIAS_MPS2:.1f} m/s^2), got {p}")
             if self.kind in ("pitot-noise", "pitot-intermittent") and p <= 0:
                 raise ValueError(f"fault {self.kind}: parameter must be > 0, got {p}")
 
     # ------------------------------------------------------------------ describing
     @property
     def target(self) -> Target:
-        """Which sensor the fault acts on: "pitot", "gnss", "rpm" or "skew"."""
+        """Which sensor the fault acts on: "pitot", "gnss", "rpm" (pusher),
+        "hover_rpm", "skew" or "accel"."""
         return KINDS[self.kind].target
+
+    @property
+    def axis(self) -> int | None:
+        """Body axis (0 x, 1 y, 2 z) of an accel fault; None for the other targets."""
+        return KINDS[self.kind].axis
 
     @property
     def t_end_s(self) -> float:
@@ -190,9 +228,10 @@ class FaultSpec:
         return velocity_law(self.kind, vel_ned, state)
 
     def apply_scalar(self, t_rel_s: float, value: float, state: FaultState,
-                     channel: Literal["rpm", "skew"]) -> float:
-        """RPM or skew (any unit) after the fault; ``channel`` says which sensor
-        ``value`` comes from, a fault for another sensor returns it unchanged."""
+                     channel: Literal["rpm", "hover_rpm", "skew"]) -> float:
+        """Pusher RPM, hover-rotor RPM or skew (any unit) after the fault; ``channel``
+        says which sensor ``value`` comes from, a fault for another sensor returns it
+        unchanged."""
         if self.target != channel:
             return value
         act = self.active(t_rel_s)
@@ -201,6 +240,22 @@ class FaultSpec:
             return value
         state.changed += 1
         return scalar_law(self.kind, value, state, self.param)
+
+    def apply_accel(self, t_rel_s: float, acc: Vec3, state: FaultState) -> Vec3:
+        """The body specific force (FRD, m/s^2) after the fault: only the fault's axis
+        changes. Non-accel faults return it unchanged."""
+        axis = self.axis
+        if axis is None:
+            return acc
+        value = acc[axis]
+        act = self.active(t_rel_s)
+        track_scalar(act, value, state)
+        if not act:
+            return acc
+        state.changed += 1
+        out = list(acc)
+        out[axis] = accel_law(self.kind, value, state, self.param)
+        return (out[0], out[1], out[2])
 
 
 def parse_fault(text: str) -> FaultSpec:

@@ -16,10 +16,21 @@ alone):
 * GNSS faults -- ``GLOBAL_POSITION_INT.vx/vy/vz`` [cm/s], ``LOCAL_POSITION_NED.vx/vy/vz``
   [m/s], ``GPS_RAW_INT.vel`` [cm/s] (with ``cog`` for a frozen vector; an unknown
   65535 speed is left as is); gnss-loss drops these three messages.
-* ``rpm-zero``, ``rpm-frozen``, ``rpm-scaled`` --
-  ``ESC_TELEMETRY_1_TO_4/5_TO_8/9_TO_12.rpm[]``, ``RPM.rpm1/rpm2`` (negative = not
-  available, kept), ``RAW_RPM.frequency``.
+* RPM faults -- ``ESC_TELEMETRY_1_TO_4/5_TO_8/9_TO_12.rpm[]``, ``RPM.rpm1/rpm2``
+  (negative = not available, kept), ``RAW_RPM.frequency`` and, for a profile that
+  reads an RPM from a servo output, ``SERVO_OUTPUT_RAW.servoN_raw`` [us] (the law acts
+  on the RPM the source's linear map gives and is mapped back; 0 us = not driven, kept).
+  Which channels: with the profile's ``inputs``, ``rpm-*`` act on the channels its
+  ``pusher_rpm`` sources name and ``hover-rpm-*`` on those of ``hover_rpm`` (a fault
+  whose input has no such source is refused); without, ``rpm-*`` act on every ESC,
+  RPM and RAW_RPM channel and ``hover-rpm-*`` are refused (the log does not say which
+  channels are the hover rotors).
 * ``skew-stuck`` -- ``NAMED_VALUE_FLOAT`` named ``skew_name`` (default "SKEW").
+* ``accel-{x,y,z}-bias`` / ``-stuck`` -- ``xacc``/``yacc``/``zacc`` of every IMU message
+  the decoder reads the accelerometer from: ``HIGHRES_IMU`` [m/s^2] and ``SCALED_IMU``,
+  ``SCALED_IMU2``, ``SCALED_IMU3``, ``RAW_IMU`` [mG, int16, rounded and clamped]; the
+  units are :data:`synthair_companion.mavlink.decode.ACCEL_UNIT_MPS2`. A non-finite
+  sample is left alone.
 
 Each message type (and ESC / RPM channel) of each system is its own fault stream
 with its own state (see :mod:`synthair_companion.faults.transforms`); fault time is
@@ -42,14 +53,18 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO
+from typing import TYPE_CHECKING, BinaryIO
 
 from synthair_companion.core.airdata import pitot_eas
 from synthair_companion.faults.spec import FaultSpec, parse_fault
 from synthair_companion.faults.transforms import FaultInjector
+from synthair_companion.mavlink.decode import ACCEL_UNIT_MPS2
 from synthair_companion.mavlink.dialect import mavlink
 from synthair_companion.mavlink.encode import is_signed, repack
 from synthair_companion.mavlink.tlog import TlogStats, iter_tlog
+
+if TYPE_CHECKING:  # pragma: no cover
+    from synthair_companion.settings.profile import ChannelSource, InputsSection
 
 #: ArduPilot AP_Airspeed default ARSPD_RATIO.
 DEFAULT_RATIO = 1.9936
@@ -57,9 +72,17 @@ _RATIO_PARAMS = ("ARSPD_RATIO", "ARSPD1_RATIO")
 
 _PITOT_TYPES = ("SCALED_PRESSURE", "AIRSPEED", "VFR_HUD")
 _GNSS_TYPES = ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "GPS_RAW_INT")
-_RPM_TYPES = ("ESC_TELEMETRY_1_TO_4", "ESC_TELEMETRY_5_TO_8", "ESC_TELEMETRY_9_TO_12", "RPM",
-              "RAW_RPM")
+_ESC_TYPES = ("ESC_TELEMETRY_1_TO_4", "ESC_TELEMETRY_5_TO_8", "ESC_TELEMETRY_9_TO_12")
+_RPM_TYPES = (*_ESC_TYPES, "RPM", "RAW_RPM")
 _SKEW_TYPES = ("NAMED_VALUE_FLOAT",)
+_ACCEL_TYPES = tuple(ACCEL_UNIT_MPS2)
+#: First global ESC index of each ESC_TELEMETRY message (the profile's numbering).
+_ESC_BASE = {"ESC_TELEMETRY_1_TO_4": 0, "ESC_TELEMETRY_5_TO_8": 4, "ESC_TELEMETRY_9_TO_12": 8}
+#: RPM source kinds (ChannelSource.message) the rewriter can change, and their messages.
+_RPM_SOURCE_TYPES = {"ESC_TELEMETRY": _ESC_TYPES, "RPM": ("RPM",), "RAW_RPM": ("RAW_RPM",),
+                     "SERVO_OUTPUT_RAW": ("SERVO_OUTPUT_RAW",)}
+#: Fault target -> the profile input that carries it.
+_RPM_INPUTS = {"rpm": "pusher_rpm", "hover_rpm": "hover_rpm"}
 _RATIO_TYPES = ("AIRSPEED_AUTOCAL", "PARAM_VALUE")
 
 
@@ -132,9 +155,46 @@ def _initial_ratio(buf: bytes) -> tuple[float, str]:
     return DEFAULT_RATIO, "default"
 
 
+#: (source kind, index) -> the (fault target, source) pairs that channel carries.
+RpmChannels = dict[tuple[str, int], list[tuple[str, "ChannelSource"]]]
+
+
+def rpm_channels(inputs: InputsSection, targets: set[str]) -> RpmChannels:
+    """The channels of the profile's RPM inputs for the RPM fault ``targets``
+    ("rpm", "hover_rpm"); ValueError for a target whose input has no source the
+    rewriter can change."""
+    out: RpmChannels = {}
+    for target in sorted(targets & set(_RPM_INPUTS)):
+        name = _RPM_INPUTS[target]
+        srcs = [s for s in getattr(inputs, name) or () if s.message in _RPM_SOURCE_TYPES]
+        if not srcs:
+            raise ValueError(f"{target} faults: the profile's inputs.{name} has no ESC_TELEMETRY, "
+                             "RPM, RAW_RPM or SERVO_OUTPUT_RAW source to rewrite")
+        for src in srcs:
+            for i in src.indices:
+                out.setdefault((src.message, i), []).append((target, src))
+    return out
+
+
+def _servo_to_value(src: ChannelSource, raw: float) -> float:
+    """A servo output [us] as its source's value (the decoder's clamped linear map)."""
+    f = min(max((raw - src.raw_min) / (src.raw_max - src.raw_min), 0.0), 1.0)
+    return src.value_min + f * (src.value_max - src.value_min)
+
+
+def _value_to_servo(src: ChannelSource, value: float, raw: int) -> int:
+    """The servo output [us] that reads as ``value`` (clamped to the raw range);
+    ``raw`` when the source reads one value whatever the output."""
+    if src.value_max == src.value_min:
+        return raw
+    f = (value - src.value_min) / (src.value_max - src.value_min)
+    f = min(max(f, 0.0), 1.0)
+    return max(0, min(65535, int(round(src.raw_min + f * (src.raw_max - src.raw_min)))))
+
+
 class _Rewriter:
     def __init__(self, faults: list[FaultSpec], seed: int, ratio: float, fixed_ratio: bool,
-                 skew_name: str, stats: RewriteStats):
+                 skew_name: str, stats: RewriteStats, inputs: InputsSection | None = None):
         self.inj = FaultInjector(faults, seed)
         self.ratio = ratio
         self.fixed_ratio = fixed_ratio
@@ -147,11 +207,30 @@ class _Rewriter:
             self.types.update(_PITOT_TYPES)
         if "gnss" in targets:
             self.types.update(_GNSS_TYPES)
-        if "rpm" in targets:
+        #: None: every ESC / RPM / RAW_RPM channel is the pusher's (no profile given)
+        self.rpm_map: RpmChannels | None = None
+        if "hover_rpm" in targets and inputs is None:
+            raise ValueError("hover-rpm faults need the profile's inputs (which channels "
+                             "carry the hover rotors' RPM)")
+        if inputs is not None and targets & set(_RPM_INPUTS):
+            self.rpm_map = rpm_channels(inputs, targets)
+            for kind, _ in self.rpm_map:
+                self.types.update(_RPM_SOURCE_TYPES[kind])
+        elif "rpm" in targets:
             self.types.update(_RPM_TYPES)
         if "skew" in targets:
             self.types.update(_SKEW_TYPES)
+        if "accel" in targets:
+            self.types.update(_ACCEL_TYPES)
         self.wanted = _ids(sorted(self.types))
+
+    def _rpm(self, t: float, value: float, kind: str, index: int, stream: str) -> float:
+        """One RPM channel (source kind, index) after the RPM faults that act on it."""
+        if self.rpm_map is None:
+            return self.inj.rpm(t, value, stream)
+        for target, _ in self.rpm_map.get((kind, index), ()):
+            value = self.inj.scalar(t, value, target, stream)
+        return value
 
     # -- ratio -------------------------------------------------------------------
     def _ratio_msg(self, m) -> None:
@@ -228,7 +307,9 @@ class _Rewriter:
             return "changed"
         if mtype.startswith("ESC_TELEMETRY_"):
             rpm = list(m.rpm)
-            new = [int(round(inj.rpm(t, float(r), f"{key}[{i}]"))) for i, r in enumerate(rpm)]
+            base = _ESC_BASE[mtype]
+            new = [int(round(self._rpm(t, float(r), "ESC_TELEMETRY", base + i, f"{key}[{i}]")))
+                   for i, r in enumerate(rpm)]
             new = [max(0, min(65535, r)) for r in new]
             if new == rpm:
                 return "keep"
@@ -240,7 +321,7 @@ class _Rewriter:
                 v = getattr(m, name)
                 if not math.isfinite(v) or v < 0:
                     continue
-                nv = inj.rpm(t, float(v), f"{key}[{i}]")
+                nv = self._rpm(t, float(v), "RPM", i, f"{key}[{i}]")
                 if nv != v:
                     setattr(m, name, nv)
                     changed = True
@@ -249,11 +330,15 @@ class _Rewriter:
             v = m.frequency
             if not math.isfinite(v) or v < 0:
                 return "keep"
-            nv = inj.rpm(t, float(v), f"{key}[{m.index}]")
+            nv = self._rpm(t, float(v), "RAW_RPM", m.index, f"{key}[{m.index}]")
             if nv == v:
                 return "keep"
             m.frequency = nv
             return "changed"
+        if mtype == "SERVO_OUTPUT_RAW":
+            return self._servo(m, t, key)
+        if mtype in ACCEL_UNIT_MPS2:
+            return self._accel(m, t, key)
         if mtype == "NAMED_VALUE_FLOAT":
             name = m.name.decode(errors="replace") if isinstance(m.name, bytes) else m.name
             if name.rstrip("\x00") != self.skew_name:
@@ -265,6 +350,48 @@ class _Rewriter:
             return "changed"
         return "keep"
 
+    def _servo(self, m, t: float, key: str) -> str:
+        """The servo outputs an RPM input reads, through the RPM faults in its units."""
+        assert self.rpm_map is not None
+        base = 16 if m.port == 1 else 0
+        changed = False
+        for (kind, ch), pairs in self.rpm_map.items():
+            i = ch - base
+            if kind != "SERVO_OUTPUT_RAW" or not 1 <= i <= 16:
+                continue
+            name = f"servo{i}_raw"
+            raw = getattr(m, name, None)
+            if raw is None or raw <= 0:  # not driven (the decoder skips it too)
+                continue
+            for target, src in pairs:
+                v = _servo_to_value(src, float(raw))
+                nv = self.inj.scalar(t, v, target, f"{key}[{ch}]")
+                if nv != v:
+                    raw = _value_to_servo(src, nv, raw)
+            if raw != getattr(m, name):
+                setattr(m, name, raw)
+                changed = True
+        return "changed" if changed else "keep"
+
+    def _accel(self, m, t: float, key: str) -> str:
+        """An IMU message's specific force through the accel faults, in its own units."""
+        k = ACCEL_UNIT_MPS2[m.get_type()]
+        raw = (m.xacc, m.yacc, m.zacc)
+        if not all(math.isfinite(c) for c in raw):
+            return "keep"
+        acc = (raw[0] * k, raw[1] * k, raw[2] * k)
+        new = self.inj.accel(t, acc, key)
+        if new == acc:
+            return "keep"
+        if isinstance(raw[0], int):
+            out = tuple(max(-32768, min(32767, int(round(c / k)))) for c in new)
+        else:
+            out = tuple(c / k for c in new)
+        if out == raw:
+            return "keep"
+        m.xacc, m.yacc, m.zacc = out
+        return "changed"
+
 
 def rewrite_tlog(
     src: str | Path | bytes,
@@ -274,12 +401,15 @@ def rewrite_tlog(
     ratio: float | None = None,
     skew_name: str = "SKEW",
     autopilot_component: int | None = 1,
+    inputs: InputsSection | None = None,
 ) -> RewriteStats:
     """Write ``src`` to ``dst`` with ``faults`` applied (module docstring).
 
     ``faults`` may be :class:`FaultSpec` or spec strings; ``seed`` seeds the noise;
     ``ratio`` overrides the pitot ratio; ``autopilot_component`` None changes frames
-    from every component."""
+    from every component; ``inputs`` (a profile's ``[inputs]``) says which channels
+    carry the pusher and the hover-rotor RPM (needed by hover-rpm faults). Raises
+    ValueError for a fault the log cannot be rewritten for."""
     specs = [f if isinstance(f, FaultSpec) else parse_fault(f) for f in faults]
     buf = src if isinstance(src, bytes | bytearray) else Path(src).read_bytes()
     buf = bytes(buf)
@@ -292,7 +422,7 @@ def rewrite_tlog(
         stats.ratio, stats.ratio_source = _initial_ratio(buf)
     first = next(iter_tlog(buf, keep_unknown=True), None)
     stats.t0_rx_s = first.rx_s if first is not None else None
-    rw = _Rewriter(specs, seed, stats.ratio, ratio is not None, skew_name, stats)
+    rw = _Rewriter(specs, seed, stats.ratio, ratio is not None, skew_name, stats, inputs)
 
     chunks: list[bytes] = []
     pos = 0

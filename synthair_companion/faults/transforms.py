@@ -29,7 +29,13 @@ sensor's EAS or TAS (a constant or a rate then refers to that quantity):
 * ``rpm-zero``: 0
 * ``rpm-frozen``: the last healthy RPM before t0 (or the first during the fault)
 * ``rpm-scaled:K``: K v(t)
+* ``hover-rpm-zero``, ``hover-rpm-frozen``, ``hover-rpm-scaled:K``: the same laws on
+  the hover rotors' RPM
 * ``skew-stuck``: the last healthy skew before t0 (or the first during the fault)
+* ``accel-{x,y,z}-bias:B``: a(t) + B on that body axis of the specific force [m/s^2];
+  the other two axes pass through
+* ``accel-{x,y,z}-stuck``: that axis holds its last healthy value before t0 (or the
+  first during the fault)
 
 State: one :class:`FaultState` per (fault, stream). Call the law for *every* sample of
 the stream in time order, also while the fault is inactive, so the state knows the
@@ -141,16 +147,28 @@ def velocity_law(kind: str, vel: Vec3, state: FaultState) -> Vec3 | None:
 
 def scalar_law(kind: str, value: float, state: FaultState,
                param: float | None = None) -> float:
-    """The faulty RPM / skew of an active rpm-zero / rpm-frozen / rpm-scaled /
-    skew-stuck fault (``param``: rpm-scaled's factor)."""
-    if kind == "rpm-zero":
+    """The faulty RPM / skew of an active (hover-)rpm-zero / -frozen / -scaled or
+    skew-stuck fault (``param``: the scaled kinds' factor)."""
+    if kind in ("rpm-zero", "hover-rpm-zero"):
         return 0.0
-    if kind == "rpm-scaled":
+    if kind in ("rpm-scaled", "hover-rpm-scaled"):
         assert param is not None
         return param * value
-    if kind in ("skew-stuck", "rpm-frozen"):
+    if kind in ("skew-stuck", "rpm-frozen", "hover-rpm-frozen"):
         return state.held if state.held is not None else value
     raise ValueError(f"{kind} is not an RPM or skew fault")
+
+
+def accel_law(kind: str, value: float, state: FaultState,
+              param: float | None = None) -> float:
+    """The faulty value [m/s^2] of the faulted axis of an active accel-*-bias /
+    accel-*-stuck fault (``param``: the bias)."""
+    if kind.startswith("accel-") and kind.endswith("-bias"):
+        assert param is not None
+        return value + param
+    if kind.startswith("accel-") and kind.endswith("-stuck"):
+        return state.held if state.held is not None else value
+    raise ValueError(f"{kind} is not an accelerometer fault")
 
 
 def track_scalar(active: bool, value: float, state: FaultState) -> None:
@@ -189,6 +207,8 @@ class FaultInjector:
         self.faults = list(faults)
         self.seed = int(seed)
         self._states: dict[tuple[int, str], FaultState] = {}
+        #: the sensors some fault acts on (a stream of another passes through at once)
+        self.targets = frozenset(f.target for f in self.faults)
 
     def state(self, index: int, stream: str) -> FaultState:
         key = (index, stream)
@@ -221,7 +241,9 @@ class FaultInjector:
 
     def scalar(self, t_rel_s: float, value: float, channel: str, stream: str | None = None
                ) -> float:
-        """``channel`` is ``"rpm"`` or ``"skew"``."""
+        """``channel`` is ``"rpm"`` (pusher), ``"hover_rpm"`` or ``"skew"``."""
+        if channel not in self.targets:
+            return value
         v = value
         for i, f in enumerate(self.faults):
             if f.target == channel:
@@ -231,8 +253,21 @@ class FaultInjector:
     def rpm(self, t_rel_s: float, value: float, stream: str = "rpm") -> float:
         return self.scalar(t_rel_s, value, "rpm", stream)
 
+    def hover_rpm(self, t_rel_s: float, value: float, stream: str = "hover_rpm") -> float:
+        return self.scalar(t_rel_s, value, "hover_rpm", stream)
+
     def skew(self, t_rel_s: float, value: float, stream: str = "skew") -> float:
         return self.scalar(t_rel_s, value, "skew", stream)
+
+    def accel(self, t_rel_s: float, acc: Vec3, stream: str = "accel") -> Vec3:
+        """The body specific force (FRD, m/s^2) after the accel faults."""
+        if "accel" not in self.targets:
+            return acc
+        a = acc
+        for i, f in enumerate(self.faults):
+            if f.target == "accel":
+                a = f.apply_accel(t_rel_s, a, self.state(i, stream))
+        return a
 
     @property
     def states(self) -> dict[tuple[int, str], FaultState]:

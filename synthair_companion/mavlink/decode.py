@@ -28,6 +28,12 @@ from synthair_companion.settings.profile import InputsSection
 
 G0 = 9.80665
 MG_TO_MPS2 = G0 / 1000.0
+#: m/s^2 per unit of the ``xacc``/``yacc``/``zacc`` of each IMU message the decoder reads
+#: (RAW_IMU as ArduPilot scales it, like SCALED_IMU), for code that rewrites them.
+ACCEL_UNIT_MPS2: dict[str, float] = {
+    "HIGHRES_IMU": 1.0, "SCALED_IMU": MG_TO_MPS2, "SCALED_IMU2": MG_TO_MPS2,
+    "SCALED_IMU3": MG_TO_MPS2, "RAW_IMU": MG_TO_MPS2,
+}
 
 #: MAV_AUTOPILOT_INVALID: heartbeats from GCSs, companions and peripherals.
 _AUTOPILOT_INVALID = mavlink.MAV_AUTOPILOT_INVALID

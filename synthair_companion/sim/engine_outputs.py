@@ -50,7 +50,7 @@ class SimulationOutputs:
         s.t = t
         hm = sum(self.hover_rpm) * 0.25
         a_meas, g_meas = self.imu.sample(acc, gyro, hm, self.prop_rpm)
-        s.acc, s.gyr = a_meas, g_meas
+        s.acc, s.gyr = inj.accel(t, a_meas, "HIGHRES_IMU"), g_meas
         e = self.ahrs_err.step()
         s.att = (att[0] + e[0], att[1] + e[1], wrap_pi(att[2] + e[2]))
         # Navigation filter (GLOBAL_POSITION_INT): IMU propagation + delayed fixes.
@@ -98,7 +98,7 @@ class SimulationOutputs:
                 n = self._misc_n.next()
                 s.skew_deg = inj.skew(t, math.degrees(self.skew) + 0.2 * n[0], "SKEW")
             elif name == "SERVO_OUTPUT_RAW":
-                self._servos(hm)
+                self._servos(t)
             fr = self.telemetry.pack(name, s)
             if fr is not None:
                 out.append(fr)
@@ -126,20 +126,23 @@ class SimulationOutputs:
                     for i in range(4))
         prop = max(0.0, self.prop_rpm + 15.0 * n[4]) if self.prop_rpm > 100 else 0.0
         prop = self.injector.rpm(t, prop, "pusher")
+        hov = tuple(self.injector.hover_rpm(t, r, f"hover[{i}]") for i, r in enumerate(hov))
         s.esc_rpm = esc_rpm(self.esc_pusher, self.esc_hover, prop,
                             hov if self.spec.has_hover else ())
         self._esc_hold = (self.k,)
 
-    def _servos(self, hm: float) -> None:
+    def _servos(self, t: float) -> None:
         """ArduPlane-style outputs: 1 aileron, 2 elevator, 3 throttle, 4 rudder,
-        5-8 VTOL motors, 9 wing skew (VSQP)."""
+        5-8 VTOL motors, 9 wing skew (VSQP). The hover RPM faults act on the RPM the
+        motor outputs stand for: a profile may read the hover RPM from them (quadplane)."""
         spec = self.spec
         g = self.gyro
         ail = 1500 + 400 * clip(g[0] / 1.5, -1, 1)
         ele = 1500 + 400 * clip(g[1] / 1.5, -1, 1)
         rud = 1500 + 400 * clip(g[2] / 1.0, -1, 1)
         thr = 1000 + 1000 * self.prop_rpm / spec.prop_rpm_max
+        hov = [self.injector.hover_rpm(t, x, f"servo[{i}]") for i, x in enumerate(self.hover_rpm)]
         mot = tuple(1000 + 1000 * x / spec.hover_rpm_max if spec.has_hover else 0
-                    for x in self.hover_rpm)
+                    for x in hov)
         skew = 1000 + 1000 * self.skew / (math.pi / 2) if spec.has_skew_actuator else 0
         self.snap.servo = (ail, ele, thr, rud, *mot, skew)

@@ -32,7 +32,7 @@ class JsbsimOutputs:
         inj = self.injector
         s.t = t
         a_meas, g_meas = self.imu.sample(acc, self.rates, 0.0, self.rpm)
-        s.acc, s.gyr = a_meas, g_meas
+        s.acc, s.gyr = inj.accel(t, a_meas, "HIGHRES_IMU"), g_meas
         e = self.ahrs_err.step()
         s.att = (att[0] + e[0], att[1] + e[1], wrap_pi(att[2] + e[2]))
         # Navigation filter (GLOBAL_POSITION_INT): IMU propagation + delayed fixes.
