@@ -146,13 +146,20 @@ class DeadSection(_Strict):
 
     enabled: bool = True
     max_reading_mps: Pos = 4.0
+    #: ``jump``, the same two references for any reading: both put it at least this
+    #: many ``high`` thresholds away (6.9 m/s at the paper's 5.5), on the same side, on
+    #: one sample. A pitot that blocks above zero (the real flight's constant 8 m/s at
+    #: 16.6 m/s: an 8.2 m/s step, 7.1 below the lift-implied airspeed) is as clear as a
+    #: dead one, and ``derivative`` needs a second sample. 0: off.
+    jump_gain: NonNeg = 1.25
 
 
 class DriftSection(_Strict):
     """The ``drift`` criterion (drift.py): the residual's slow level against its level
     ``delay_s`` ago, in units of its healthy wander then, in either direction:
 
-        fire when |lowpass(r) - b(t - D)| >= max(k_sigma max(s(t - D), noise_floor_mps),
+        z = max(k_sigma max(s(t - D), noise_floor_mps), sigma_gain sigma_f)
+    fire when |lowpass(r) - b(t - D)| >= max(min(z, noise_ceiling min_error_mps),
         min_error_mps) for time_s
 
     Where the lift reference is quiet enough it must agree. What it catches and what
@@ -180,6 +187,15 @@ class DriftSection(_Strict):
     noise_floor_mps: Pos = 0.3
     #: [m/s]: never a smaller error (the smallest drift worth replacing the pitot for)
     min_error_mps: Pos = 1.5
+    #: ... and never smaller than this many of the failed stage's sigma of the estimate
+    #: (sigma_f: with the kinematic estimator's gusts considered, 1.0 m/s on the real
+    #: flight, 0.7 on the SITL plane, 2-2.5 in moderate turbulence): the wander is
+    #: learnt on the flight's first minutes, the turbulence may grow after them.
+    sigma_gain: NonNeg = 2.0
+    #: The wander and sigma_f raise the threshold to at most this many min_error_mps
+    #: (4.5 m/s): as ``low``'s ceiling (PitotSection.low_noise_ceiling), a slow
+    #: criterion sees the slow part of the estimate's error.
+    noise_ceiling: Annotated[float, Field(ge=1)] = 3.0
     time_s: NonNeg = 3.0
     #: No verdict before the filter's ground course has swept this much [deg]: the wind
     #: seen from every side (a healthy SITL circuit: 2.4 m/s of residual shift between
@@ -199,7 +215,9 @@ class DriftSection(_Strict):
 
 class PitotSection(_Strict):
     lowpass_hz: Pos = 5.0
-    #: Table 3: residual 5.5 m/s for 0.25 s.
+    #: Table 3: residual 5.5 m/s for 0.25 s. Both magnitudes blame the pitot only if
+    #: its reading moved at least as far as the estimate since the two last agreed
+    #: (limits.pitot_moved, Table 4's logic).
     high: Criterion = Criterion(threshold=5.5, time_s=0.25)
     #: vsqp_model.md: 3 m/s for 7 s, suspended during quick convergence.
     low: Criterion = Criterion(threshold=3.0, time_s=7.0)

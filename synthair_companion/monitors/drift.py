@@ -9,8 +9,13 @@ that level ``delay_s`` ago, in units of the residual's own healthy wander then:
     b   = running mean of r, then EMA over baseline_tau_s (the estimator's own bias)
     s^2 = mean of (y - b)^2 over noise_tau_s  (how far y wanders on this flight)
     e   = y(t) - b(t - D)                     D = delay_s
-    fire when |e| >= max(k_sigma max(s(t - D), noise_floor_mps), min_error_mps)
+    z   = max(k_sigma max(s(t - D), noise_floor_mps), sigma_gain sigma_f)
+    fire when |e| >= max(min(z, noise_ceiling min_error_mps), min_error_mps)
          for time_s
+
+sigma_f is the failed stage's sigma of the estimate (the kinematic estimator's gusts
+considered, runner.MonitoredPipeline._reference_sigma): the wander s is learnt on the
+flight's first minutes, which may be calmer than the turbulence now.
 
 Both b and s are read as they were D seconds ago. That is the point: the CUSUM and the
 ``low`` criterion learn their noise from the very samples they judge, so a drift that
@@ -93,7 +98,9 @@ C_MIN_COURSE = 10
 C_LIFT_MAX_RMS = 11
 C_LIFT_AGREEMENT = 12
 C_RECOVERY_FRACTION = 13
-N_CONFIG = 14
+C_SIGMA_GAIN = 14
+C_NOISE_CEILING = 15
+N_CONFIG = 16
 
 
 def drift_config(cfg: DriftSection) -> np.ndarray:
@@ -113,6 +120,8 @@ def drift_config(cfg: DriftSection) -> np.ndarray:
     c[C_LIFT_MAX_RMS] = cfg.lift_max_rms_mps
     c[C_LIFT_AGREEMENT] = cfg.lift_agreement
     c[C_RECOVERY_FRACTION] = cfg.recovery_fraction
+    c[C_SIGMA_GAIN] = cfg.sigma_gain
+    c[C_NOISE_CEILING] = cfg.noise_ceiling
     return c
 
 
@@ -126,13 +135,14 @@ def drift_state() -> np.ndarray:
     return s
 
 
-def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap):
+def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap, sigma_f):
     """One pitot sample: True when the criterion has held for ``time_s``.
 
     ``rf``: the filtered residual [m/s]; ``judged``: a verdict is possible (the monitor
     not suspended, the course swept; the caller checks both); ``learn``: no fault latched
     (the baseline and the wander learn only then); ``lift_ok``: the lift reference is
-    fitted and quiet enough, ``gap`` its V_lift - V_pitot [m/s]."""
+    fitted and quiet enough, ``gap`` its V_lift - V_pitot [m/s]; ``sigma_f``: the
+    failed stage's sigma of the estimate [m/s] (pitot_sample.sample)."""
     if c[C_ENABLED] == 0.0 or not judged:
         s[S_HAVE_PREV_T] = 0.0
         s[S_HAVE_SINCE] = 0.0
@@ -197,7 +207,8 @@ def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap):
         o = S_RING + best * RING_W
         noise = max(math.sqrt(s[o + R_MS]), c[C_FLOOR])
         e = s[S_Y] - s[o + R_B]
-        threshold = max(c[C_K] * noise, c[C_MIN_ERROR])
+        threshold = max(min(max(c[C_K] * noise, c[C_SIGMA_GAIN] * sigma_f),
+                            c[C_NOISE_CEILING] * c[C_MIN_ERROR]), c[C_MIN_ERROR])
         hit = abs(e) >= threshold
         gap_dev = math.nan
         if lift_ok and s[o + R_HAVE_GB] != 0.0:

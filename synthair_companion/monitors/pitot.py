@@ -17,6 +17,8 @@ Criteria, each with a persistence time (defaults from Table 3 / vsqp_model.md):
 * ``dead``: the raw reading near zero (<= 4 m/s) while the synthetic and the
   lift-implied airspeed both exceed it by the ``high`` threshold: one sample suffices
   (config.DeadSection)
+* ``jump``: any reading that both references put 1.25 high thresholds away on the
+  same side, on one sample (a pitot blocked above zero)
 * ``cusum``: CUSUM on r minus its long-term baseline (slow drift), a suspect only
 * ``drift``: r's slow level against its level 30 s before, in units of its healthy
   wander then (slow drift either way, where the CUSUM learns the drift as noise), drift.py
@@ -62,13 +64,15 @@ NOT_JUDGEABLE = "estimate not converged or degraded by a sensor fault"
 TOO_SLOW = "airspeed too low for a pitot verdict"
 FLOW_ANGLE = "flow angle outside the pitot's range"
 ON_GROUND = "on or near the ground"
+HOVER_BLIND = "hovering: the kinematic estimate cannot see the air"
 #: the kernel's reason codes (the sigma's is formatted: ``_sigma_reason``)
 _REASONS = {PS.NO_REASON: None, PS.NO_ESTIMATE: NO_ESTIMATE, PS.NOT_JUDGEABLE: NOT_JUDGEABLE,
-            PS.TOO_SLOW: TOO_SLOW, PS.FLOW_ANGLE: FLOW_ANGLE, PS.ON_GROUND: ON_GROUND}
+            PS.TOO_SLOW: TOO_SLOW, PS.FLOW_ANGLE: FLOW_ANGLE, PS.ON_GROUND: ON_GROUND,
+            PS.HOVER_BLIND: HOVER_BLIND}
 #: the kernel's event codes: the criterion that fired
-_CRITERIA = {PS.EV_DEAD: "dead", PS.EV_DERIVATIVE: "derivative", PS.EV_HIGH: "high",
-             PS.EV_LIFT: "lift", PS.EV_GLR: "glr", PS.EV_LOW: "low", PS.EV_CUSUM: "cusum",
-             PS.EV_STUCK: "stuck", PS.EV_DRIFT: "drift"}
+_CRITERIA = {PS.EV_DEAD: "dead", PS.EV_JUMP: "jump", PS.EV_DERIVATIVE: "derivative",
+             PS.EV_HIGH: "high", PS.EV_LIFT: "lift", PS.EV_GLR: "glr", PS.EV_LOW: "low",
+             PS.EV_CUSUM: "cusum", PS.EV_STUCK: "stuck", PS.EV_DRIFT: "drift"}
 
 class SyntheticView(NamedTuple):
     """What the pitot monitor needs from the latest estimate (a named tuple: one is made
@@ -89,6 +93,9 @@ class SyntheticView(NamedTuple):
     course_span_deg: float = 0.0
     #: the vehicle on or near the ground (core/takeoff.py ``near_ground``): no verdict
     near_ground: bool = False
+    #: the estimate cannot see the air here (runner: the kinematic estimator while the
+    #: hover rotors turn, so the wind it holds is the one learnt before): no verdict
+    hover_blind: bool = False
     #: the sigma the failed stage's criteria read [m/s]: ``sigma_mps`` with what the
     #: estimate leaves unmodelled considered (runner: the kinematic estimator's gusts);
     #: None: ``sigma_mps``
@@ -137,7 +144,7 @@ class PitotMonitor:
         kernel = PS.sample if self.plain else PS.sample_kernel
         if syn is None:
             args = (t_s, pitot_tas, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                    0.0, 0.0, 0.0)
+                    0.0, 0.0, 0.0, 0.0)
         else:
             fz, hover = syn.fz_mps2, syn.hover_rpm
             sigma_f = syn.sigma_mps if syn.failed_sigma_mps is None else syn.failed_sigma_mps
@@ -147,7 +154,7 @@ class PitotMonitor:
                     1.0 if syn.judgeable else 0.0, 0.0 if fz is None else fz,
                     0.0 if fz is None else 1.0, 0.0 if hover is None else hover,
                     0.0 if hover is None else 1.0, syn.course_span_deg,
-                    1.0 if syn.near_ground else 0.0)
+                    1.0 if syn.near_ground else 0.0, 1.0 if syn.hover_blind else 0.0)
             self.residual_mps = pitot_tas - syn.airspeed_mps
         # all float64: the kernel's one compiled signature (an int would compile another)
         args = tuple(float(a) for a in args)
@@ -173,6 +180,8 @@ class PitotMonitor:
         ks = self._limits
         if event == PS.EV_DEAD:
             detail.update(LIM.dead_detail(ks, self._lift[LIFT.S_VLIFT]))
+        elif event == PS.EV_JUMP:
+            detail.update(LIM.jump_detail(ks, self._configs[2], self._lift[LIFT.S_VLIFT]))
         elif event == PS.EV_DERIVATIVE:
             held = held_block(ks, LIM.P_DER)
         elif event == PS.EV_HIGH:

@@ -68,16 +68,19 @@ from synthair_companion.monitors.lift import (
     lift_vlift,
 )
 from synthair_companion.monitors.limits import (
+    blame_pitot,
     dead_hit,
     derivative_step,
     gust_ratio,
     healthy_rate,
     high_step,
+    jump_hit,
     limits_config,
     limits_interrupt,
     limits_state,
     low_step,
     magnitude_thresholds,
+    quiet_step,
     stuck_step,
     synthetic_step,
 )
@@ -105,14 +108,15 @@ from synthair_companion.monitors.residual import (
 
 # ---------------------------------------------------------------- results
 #: suspension reasons (``code & REASON_MASK``); SIGMA_HIGH is formatted with the sigma
-NO_REASON, NO_ESTIMATE, NOT_JUDGEABLE, SIGMA_HIGH, TOO_SLOW, FLOW_ANGLE, ON_GROUND = range(7)
+(NO_REASON, NO_ESTIMATE, NOT_JUDGEABLE, SIGMA_HIGH, TOO_SLOW, FLOW_ANGLE, ON_GROUND,
+ HOVER_BLIND) = range(8)
 REASON_MASK = 7
 #: ``code & FAILED_BIT``: the event is at the failed stage (else a suspect)
 FAILED_BIT = 8
 #: ``code >> EVENT_SHIFT``: the criterion that fired, or a latched fault cleared
 EVENT_SHIFT = 4
 (EV_NONE, EV_DERIVATIVE, EV_HIGH, EV_LIFT, EV_GLR, EV_LOW, EV_CUSUM, EV_STUCK,
- EV_CLEARED, EV_DEAD, EV_DRIFT) = range(11)
+ EV_CLEARED, EV_DEAD, EV_DRIFT, EV_JUMP) = range(12)
 #: result, the state untouched, when the GLR window array has no free column: the
 #: caller makes room (``glr.make_room``) and calls again
 NEED_ROOM = -2
@@ -147,14 +151,18 @@ def pitot_arrays(cfg: PitotSection) -> tuple[tuple, tuple]:
     return states, configs
 
 
-def suspension(c, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable, near_ground):
+def suspension(c, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable, near_ground,
+               blind):
     """Why no verdict is possible, as a reason code (NO_REASON: verdicts possible): the
     vehicle on or near the ground (the ground reaction is in the accelerometer, and the
-    pitot reads the wind over a vehicle at rest), the estimate not judgeable, its sigma
-    too high, too slow for a pitot, flow angles outside the pitot's range (+-25 deg:
-    paper Section VI.A)."""
+    pitot reads the wind over a vehicle at rest), hovering with an estimate blind to the
+    air there (``blind``: the kinematic estimator while the hover rotors turn), the
+    estimate not judgeable, its sigma too high, too slow for a pitot, flow angles
+    outside the pitot's range (+-25 deg: paper Section VI.A)."""
     if near_ground:
         return ON_GROUND
+    if blind:
+        return HOVER_BLIND
     if not judgeable:
         return NOT_JUDGEABLE
     if sigma > c[C_MAX_SIGMA]:
@@ -168,7 +176,7 @@ def suspension(c, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable, near_g
 
 def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
            alpha_deg, beta_deg, converging, judgeable, fz, have_fz, hover, have_hover,
-           course_deg, near_ground):
+           course_deg, near_ground, blind):
     """One pitot sample (the flags 0.0/1.0): ``(event << EVENT_SHIFT) | stage |
     reason`` (stage: FAILED_BIT or 0, a suspect), or NEED_ROOM. The order:
 
@@ -178,12 +186,12 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
        their baselines while suspended or latched).
     4. Suspended (and nothing latched): the lift reference runs without learning, the
        other criteria restart, the residual's noise learns; return the reason.
-    5. The criteria: high, derivative, low, glr, cusum, lift, dead (after lift: it
-       reads this sample's lift reference), drift.
+    5. The criteria: high, derivative, low, glr, cusum, lift, dead and jump (after
+       lift: they read this sample's lift reference), drift.
     6. Healthy (nothing latched, no abrupt criterion fired): the noise learns.
     7. Latched: the recovery test, EV_CLEARED once healthy for recovery_s.
     8. Nothing latched, or a suspect: the first criterion that fired wins, in the order
-       dead, derivative, high, lift (its failed level, or its suspect level with the
+       dead, jump, derivative, high, lift (its failed level, or its suspect level with the
        residual beyond the high threshold on the same sample), glr, drift, low, stuck (the
        failed stage, FAILED_BIT set: the fastest and most specific first); then, with
        nothing latched, lift (its suspect level) and cusum (the suspect stage: the
@@ -203,7 +211,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
     rf = residual_update(rs, rc, t_s, r)
     drf = residual_rate(rs)
     reason = suspension(mc, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable != 0.0,
-                        near_ground != 0.0)
+                        near_ground != 0.0, blind != 0.0)
     faulty = latched(vs)
     judged = reason == NO_REASON
     # the failed stage's criteria (magnitudes, GLR) read sigma_f: the estimate's sigma
@@ -221,32 +229,36 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
         limits_interrupt(ks, False)
         glr_reset(gs)
         cusum_reset(cs)
-        drift_step(ds, dc, t_s, rf, False, False, False, 0.0)
+        drift_step(ds, dc, t_s, rf, False, False, False, 0.0, sigma_f)
         if airspeed >= mc[C_MIN_AIRSPEED]:
             residual_learn(rs, rc, dt)
         return reason
     rms, known = dev_rms(rs, rc), noise_known(rs, rc)
     z_high, z_low = magnitude_thresholds(ks, kc, sigma_f, rms)
-    hit_high = high_step(ks, kc, t_s, rf, z_high)
+    quiet_step(ks, rf, z_high, airspeed)
+    hit_high = high_step(ks, kc, t_s, rf, z_high, airspeed)
     hit_der, z_der = derivative_step(ks, kc, t_s, drf, rate_rms(rs), rate_known(rs, rc),
                                      pitot, airspeed)
-    hit_low = low_step(ks, kc, t_s, rf, z_low, converging)
-    hit_glr = glr_hit(gs, gc, rf, gust_ratio(kc, z_der), converging, known)
+    hit_low = low_step(ks, kc, t_s, rf, z_low, converging, airspeed)
+    hit_glr = (glr_hit(gs, gc, rf, gust_ratio(kc, z_der), converging, known)
+               and blame_pitot(ks, rf, airspeed))
     hit_cusum = cusum_hit(cs, cc, stat, converging, known)
     hit_lift = lift_test(ls, lc, t_s, pitot, rf, faulty, known, converging, fz, have_fz,
                          hover, have_hover, alpha_deg)
     hit_dead = dead_hit(kc, pitot, airspeed, lift_offered(ls), lift_vlift(ls), z_high)
+    hit_jump = jump_hit(kc, pitot, airspeed, lift_offered(ls), lift_vlift(ls), z_high)
     lift_ok = lift_quiet(ls, lc, dc[DRIFT_LIFT_MAX_RMS])
     hit_drift = drift_step(ds, dc, t_s, rf, judged and course_deg >= dc[DRIFT_MIN_COURSE],
-                           not faulty, lift_ok, lift_gap(ls) if lift_ok else 0.0)
-    if not faulty and not hit_der and not hit_high and not hit_dead:
+                           not faulty, lift_ok, lift_gap(ls) if lift_ok else 0.0, sigma_f)
+    if not faulty and not hit_der and not hit_high and not hit_dead and not hit_jump:
         residual_learn(rs, rc, dt)
         if cusum_has_baseline(cs) and 0 < dt and dt < 1.0 and cusum_quiet(cc, stat):
             deviation_learn(rs, rc, cusum_deviation(cs, rf), dt)
     # the lift reference confirming a residual beyond the high threshold on the same
     # sample: two references rule out the gust that high's persistence waits out
     lift_high = lift_confirms(ls) and -rf >= z_high
-    fail = (EV_DEAD if hit_dead else EV_DERIVATIVE if hit_der else EV_HIGH if hit_high
+    fail = (EV_DEAD if hit_dead else EV_JUMP if hit_jump else EV_DERIVATIVE if hit_der
+            else EV_HIGH if hit_high
             else EV_LIFT if hit_lift == LIFT_FAILED or lift_high else EV_GLR if hit_glr
             else EV_DRIFT if hit_drift else EV_LOW if hit_low else EV_STUCK if stuck
             else EV_NONE)
@@ -265,7 +277,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
 
 _JIT = jit_together(globals(), ("suspension", "sample"), entries={
     "sample": "UniTuple(float64[::1], 8), UniTuple(float64[::1], 8), float64[:, ::1]"
-              + ", float64" * 16})
+              + ", float64" * 17})
 #: :func:`sample` as Python calls it: compiled, or the plain function
 sample_kernel = _JIT.get("sample", sample)
 

@@ -97,6 +97,8 @@ class MonitoredPipeline:
         #: model rows re-admitted: the axes are not judged until then (the state is
         #: the kinematic estimate's and the first innovations are its transient)
         self._axes_settle_until = -math.inf
+        #: the x axis was not judged (the filter's first seconds): its low-pass restarts
+        self._x_paused = False
         self._lateral_paused = True
         self._skew_bad = Persistence(0.5)
         self._skew_ok = Persistence(self.cfg.skew.recovery_s)
@@ -216,12 +218,18 @@ class MonitoredPipeline:
                     judgeable = False  # the model, not the pitot, looks wrong
                 if confirmed:
                     self._isolate_model(s, res, suspect)
+            hovering = self._hovering(inp)
             syn = SyntheticView(res.airspeed_mps, res.airspeed_sigma_mps, res.alpha_deg,
                                 res.beta_deg, res.converging, judgeable,
                                 inp.accel[2] if inp is not None else None,
                                 inp.hover_rpm if inp is not None else None,
-                                res.course_change_deg, near_ground,
-                                self._reference_sigma(res))
+                                # drift compares wing-borne levels only: hover and
+                                # transition move the residual's level by the model's
+                                # error there, not by the pitot's
+                                0.0 if hovering else res.course_change_deg,
+                                near_ground,
+                                hover_blind=hovering and self.pipeline.model is None,
+                                failed_sigma_mps=self._reference_sigma(res))
         for ev in self.pitot.sample(s.t_s, s.tas_mps, syn, s.rx_s):
             self._emit(ev)
 
@@ -471,8 +479,17 @@ class MonitoredPipeline:
         inp = res.inputs
         model = self.pipeline.model
         # y and z are judged wing-borne only (AccelSection.axes), and not while the
-        # filter converges (its air velocity, so the lift, is not right yet)
+        # filter converges (its air velocity, so the lift, is not right yet); x, like the
+        # GNSS, from min_filter_time_s after the start (the first innovations are the
+        # unconverged filter's, and the 0.1 Hz low-pass would hold them for seconds)
         lateral = self._wing_borne(inp, model) and not res.converging
+        running_for = res.t_s - (self.pipeline.started_t_s or res.t_s)
+        if running_for < self.cfg.min_filter_time_s:
+            self._x_paused = True
+            return
+        if self._x_paused:
+            self.axes[0].reset()
+            self._x_paused = False
         for i, name in enumerate(_AXES):
             if not cfg.axes[i] or name not in inn:
                 continue
@@ -519,6 +536,15 @@ class MonitoredPipeline:
                     self._degraded_until = res.t_s + self.cfg.pitot.settle_after_sensor_fault_s
                     self._emit(Event(res.t_s, kind, "cleared", "recovered",
                                      {"healthy_for_s": cfg.recovery_s}))
+
+    def _hovering(self, inp) -> bool:
+        """The hover rotors turn (at or above _HOVER_STOPPED_FRACTION of the idle the
+        profile's [model.hover] gives, whatever the estimator); False without hover
+        rotors in the profile or an RPM reading."""
+        m = self.pipeline.profile.model
+        hover = m.hover if m is not None else None
+        return (hover is not None and inp is not None and inp.hover_rpm is not None
+                and inp.hover_rpm >= _HOVER_STOPPED_FRACTION * hover.min_rpm)
 
     @staticmethod
     def _wing_borne(inp, model) -> bool:

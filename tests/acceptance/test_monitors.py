@@ -92,13 +92,30 @@ def test_without_the_dead_criterion_a_drop_waits_for_a_second_sample(tmp_path, o
     assert dt_on < dt_off - 0.1, (dt_on, dt_off)
 
 
-def test_a_reading_that_is_not_near_zero_is_not_dead(tmp_path):
-    """A pitot stuck at 8 m/s (above ``max_reading_mps``) is still caught, by the
-    two-sample criteria."""
-    for onset in (40.0, 75.0):
-        dt, ev = _first(_events(_inject(tmp_path, f"pitot-const@{onset}:8")), "pitot_fault",
-                        onset)
-        assert dt is not None and dt <= 0.3 and ev.criterion != "dead", (onset, dt, ev)
+def _jump(gain: float):
+    from synthair_companion.monitors.config import MonitorsSection
+
+    d = MonitorsSection().model_dump()
+    d["pitot"]["dead"]["jump_gain"] = gain
+    return MonitorsSection(**d)
+
+
+@pytest.mark.parametrize("onset", [40.0, 75.0])
+def test_a_pitot_blocked_above_zero_jumps_on_its_first_sample(tmp_path, onset):
+    """A pitot stuck at 8 m/s (above ``max_reading_mps``: not ``dead``) from 16-22 m/s:
+    both references put it more than 1.25 high thresholds above the reading on the first
+    faulty sample, ``jump``. Without it (``jump_gain`` 0) the two-sample criteria take
+    0.11-0.24 s (0.24 at 40 s: over the issue's 0.2 s for abrupt faults)."""
+    log = _inject(tmp_path, f"pitot-const@{onset}:8")
+    dt, ev = _first(_events(log), "pitot_fault", onset)
+    assert ev.criterion == "jump" and abs(dt - _first_faulty_sample(onset)) < 1e-3, (dt, ev)
+    d = ev.detail
+    assert dt <= 0.2 and d["pitot_mps"] == pytest.approx(8.0, abs=0.5), ev
+    assert d["jump_margin_mps"] >= 1.25 * 5.5, ev
+    assert min(d["lift_airspeed_mps"], d["synthetic_mps"]) - d["pitot_mps"] >= (
+        d["jump_margin_mps"]), ev
+    dt_off, ev_off = _first(_events(log, cfg=_jump(0.0)), "pitot_fault", onset)
+    assert ev_off.criterion not in ("dead", "jump") and dt < dt_off <= 0.3, (dt_off, ev_off)
 
 
 def test_dead_needs_the_lift_reference(tmp_path):

@@ -28,7 +28,7 @@ def _residual(seed: int, n: int, sigma: float = 0.8, tau_s: float = 1.0) -> np.n
 DEFAULT = DriftSection()
 
 
-def _run(rf, cfg=DEFAULT, step=D.drift_step, lift=None, judged=None):
+def _run(rf, cfg=DEFAULT, step=D.drift_step, lift=None, judged=None, sigma_f=0.0):
     """Feed ``rf`` at RATE_HZ; the index of the first firing sample (None) and state."""
     s, c = D.drift_state(), D.drift_config(cfg)
     fired = None
@@ -36,7 +36,8 @@ def _run(rf, cfg=DEFAULT, step=D.drift_step, lift=None, judged=None):
         ok = lift is not None
         gap = float(lift[i]) if ok else 0.0
         j = True if judged is None else bool(judged[i])
-        if step(s, c, i / RATE_HZ, float(r), j, fired is None, ok, gap) and fired is None:
+        if (step(s, c, i / RATE_HZ, float(r), j, fired is None, ok, gap, sigma_f)
+                and fired is None):
             fired = i
     return fired, s
 
@@ -65,6 +66,21 @@ def test_drift_either_way_is_caught_before_4_mps(seed, rate):
     assert np.sign(s[D.S_E]) == np.sign(rate)
     # judged against the wander before the drift, not one the drift taught
     assert s[D.S_NOISE] < 0.6
+
+
+def test_the_estimates_sigma_raises_the_threshold_up_to_its_ceiling():
+    """sigma_f (the failed stage's sigma of the estimate) raises the threshold to
+    sigma_gain sigma_f: a 0.13 m/s^2 drift (3.9 m/s over the 30 s delay) is then caught
+    at 2 x 1.5 m/s, and no later than the ceiling (3 x min_error_mps, 4.5 m/s) however
+    large sigma_f is."""
+    n0, n = int(150 * RATE_HZ), int(250 * RATE_HZ)
+    rf = _residual(1, n) + _ramp(n0, n, -0.2)
+    f0, s0 = _run(rf)
+    f1, s1 = _run(rf, sigma_f=1.5)
+    f2, s2 = _run(rf, sigma_f=50.0)
+    assert f0 < f1 < f2
+    assert s1[D.S_THRESHOLD] >= 3.0
+    assert s2[D.S_THRESHOLD] == pytest.approx(4.5)
 
 
 def test_a_drift_is_not_learnt_as_noise():
@@ -113,7 +129,7 @@ def test_a_latched_drift_settles_only_when_the_residual_is_back():
     settled_while_wrong = settled_after = False
     latched = False
     for i, r in enumerate(rf):
-        if D.drift_step(s, c, i / RATE_HZ, float(r), True, not latched, False, 0.0):
+        if D.drift_step(s, c, i / RATE_HZ, float(r), True, not latched, False, 0.0, 0.0):
             latched = True
             s[D.S_LATCHED] = 1.0
         if latched:
@@ -142,8 +158,8 @@ def test_a_repeated_time_stamp_neither_restarts_nor_moves_the_judge():
     s2 = D.drift_state()
     for i, r in enumerate(rf):
         t = i / RATE_HZ
-        D.drift_step(s1, c, t, float(r), True, True, False, 0.0)
-        D.drift_step(s2, c, t, float(r), True, True, False, 0.0)
+        D.drift_step(s1, c, t, float(r), True, True, False, 0.0, 0.0)
+        D.drift_step(s2, c, t, float(r), True, True, False, 0.0, 0.0)
         # the same time again, with an outlier: ignored
-        assert not D.drift_step(s2, c, t, float(r) + 8.0, True, True, False, 0.0)
+        assert not D.drift_step(s2, c, t, float(r) + 8.0, True, True, False, 0.0, 0.0)
     np.testing.assert_array_equal(s1, s2)
