@@ -538,13 +538,11 @@ class MonitoredPipeline:
                                      {"healthy_for_s": cfg.recovery_s}))
 
     def _hovering(self, inp) -> bool:
-        """The hover rotors turn (at or above _HOVER_STOPPED_FRACTION of the idle the
-        profile's [model.hover] gives, whatever the estimator); False without hover
-        rotors in the profile or an RPM reading."""
+        """The hover rotors turn (``_hover_stopped`` on the profile's [model.hover],
+        whatever the estimator); False without hover rotors in the profile or an RPM
+        reading."""
         m = self.pipeline.profile.model
-        hover = m.hover if m is not None else None
-        return (hover is not None and inp is not None and inp.hover_rpm is not None
-                and inp.hover_rpm >= _HOVER_STOPPED_FRACTION * hover.min_rpm)
+        return m is not None and inp is not None and not _hover_stopped(inp, m)
 
     @staticmethod
     def _wing_borne(inp, model) -> bool:
