@@ -4,9 +4,10 @@ simulated VSQP (``vsqp-transition``), each seed flown with a fault injected and
 processed by the monitored pipeline with the ``vsqp`` profile.
 
     .venv/bin/python benchmarks/bench_isolation.py [--seeds 1 2 ...] [--jobs 2]
-        [--faults rpm-zero@120/10 skew-stuck@60]   (also: rpm-frozen@120/10,
+        [--faults rpm-zero@120/10 skew-stuck@60 hover-rpm-zero@50/10
+        accel-x-bias@120:2/10]   (also: rpm-frozen@120/10,
         rpm-scaled@120:0.5/10; docs/fault-detection.md has their numbers;
-        hover-rpm-zero@T/10, accel-x-bias@120:2/10, accel-z-stuck@120/10, ...)
+        hover-rpm-zero@50/10, accel-x-bias@120:2/10, accel-z-stuck@120/10, ...)
 
 Per flight: the first event the fault raised (its kind, criterion and time), the pitot
 detections from the onset on, and the RMS of the synthetic airspeed against the truth
@@ -14,7 +15,8 @@ from that event to the end of the fault (forward-flight steps). The time of a st
 skew counts from when the wing carries the vehicle, the hover rotors stopped
 (``wing_borne_from``): while they carry it, a skew held at 0 is hardly wrong. Targets
 (issue 17): the right kind within 4 s, no pitot detection, the RMS within 1.5 m/s.
-Default seeds 1-24 (1-12 are the issue's, 13-24 held out). About 90 s on two cores.
+Default seeds 1-24 (1-12 are the issue's, 13-24 held out), four faults: about 3 min on
+two cores.
 """
 
 from __future__ import annotations
@@ -94,7 +96,9 @@ def fly(job: tuple[str, int, str]) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(1, 25)))
-    ap.add_argument("--faults", nargs="+", default=["rpm-zero@120/10", "skew-stuck@60"])
+    ap.add_argument("--faults", nargs="+", default=["rpm-zero@120/10", "skew-stuck@60",
+                                                    "hover-rpm-zero@50/10",
+                                                    "accel-x-bias@120:2/10"])
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
@@ -115,10 +119,13 @@ def main(argv: list[str] | None = None) -> int:
         right = [r for r in rows if r["kind"] == want]
         fast = [r for r in right if r["after_s"] is not None and r["after_s"] <= 4.0]
         rms = np.array([r["rms"] for r in right])
+        scored = rms[np.isfinite(rms)]
+        rms_text = (f"RMS median {np.median(scored):.2f} m/s, "
+                    f"{int(np.sum(scored <= 1.5))}/{len(scored)} within 1.5 m/s"
+                    if scored.size else "no forward flight while named (RMS not scored)")
         print(f" {want}: {len(right)}/{len(rows)} flights, {len(fast)} within 4 s; "
               f"flights with a pitot detection: {sum(bool(r['pitot']) for r in rows)}; "
-              f"RMS median {np.nanmedian(rms) if len(rms) else float('nan'):.2f} m/s, "
-              f"{int(np.sum(rms <= 1.5))}/{len(right)} within 1.5 m/s")
+              + rms_text)
     print(f"\n{len(out)} flights in {time.perf_counter() - t_start:.0f} s")
     return 0
 

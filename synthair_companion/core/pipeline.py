@@ -223,6 +223,9 @@ class Pipeline:
         self.counters = PipelineCounters()
         #: Measurement names a monitor has excluded (see MEAS_NAMES; "gnss" = all 3).
         self.exclude: set[str] = set()
+        #: Added to the specific force before the filter [m/s^2, FRD]: a monitor's
+        #: estimate of a failed accelerometer axis' error (monitors/imu_gnss.py).
+        self.accel_correction_mps2 = [0.0, 0.0, 0.0]
         self._started_t: float | None = None
         self._last_step_t: float | None = None
         self._course = CourseSpan()
@@ -327,7 +330,9 @@ class Pipeline:
         rpm_p = inp.pusher_rpm if inp.pusher_rpm is not None else 0.0
         rpm_h = inp.hover_rpm if inp.hover_rpm is not None else 0.0
         skew = inp.skew_rad if inp.skew_rad is not None else self.fixed_skew
-        raw = (*inp.accel, *inp.gyro, float(rpm_p), float(rpm_h), float(skew))
+        a, c = inp.accel, self.accel_correction_mps2
+        raw = (a[0] + c[0], a[1] + c[1], a[2] + c[2], *inp.gyro, float(rpm_p), float(rpm_h),
+               float(skew))
         converging = t - self._started_t < f.quick_convergence_s
         do_model = self.model is not None
         if do_model and _model_inputs_missing(self.model, inp, self.has_skew_input):

@@ -318,6 +318,36 @@ class GnssSection(_Strict):
     model_jolt_sigma: Pos = 4.0
 
 
+class ImuGnssSection(_Strict):
+    """An accelerometer axis the GNSS contradicts (monitors/imu_gnss.py): the body-frame
+    acceleration the IMU leaves unexplained between fixes, averaged over ``window_s``,
+    at or above max(floor, gain x its quiet RMS), at most ``ceiling``, for ``time_s``.
+    Healthy simulated flights: at most 0.3-0.8 m/s^2 on any axis (p99.9 0.2-0.3); the
+    shared real flight 0.86 (x, 1 s window); the ArduPilot SITL plane's z 2.3-2.6 with
+    an RMS of 0.4-0.5 (its GNSS vertical velocity), hence the noise term."""
+
+    enabled: bool = True
+    window_s: Pos = 2.0
+    floor_mps2: Pos = 1.5
+    gain: Pos = 6.0
+    ceiling_mps2: Pos = 4.0
+    #: the threshold is the ceiling until the axis has learnt its noise this long [s]
+    warmup_s: NonNeg = 10.0
+    time_s: NonNeg = 0.3
+    #: a longer interval between fixes gives no verdict (a choppy link) [s]
+    max_gap_s: Pos = 0.5
+    #: nor fewer accelerometer samples per second than this over the window [Hz]: a
+    #: sampled specific force integrated at a few Hz is not the velocity change (the
+    #: shared 4 Hz SITL VTOL log: 1.7 m/s^2 on z, healthy), and the same rate is
+    #: needed over a frozen run (its 1 mg telemetry repeats for up to 20 samples)
+    min_rate_hz: Pos = 8.0
+    recovery_s: Pos = 5.0
+    #: an axis that reads exactly the same value this long in the air is stuck [s]
+    #: (a flying vehicle's accelerometer never repeats: vibration and turbulence; PX4's
+    #: frozen-pitot check holds 2 s, the GNSS one here 0.5 s)
+    frozen_s: Pos = 1.0
+
+
 class AccelSection(_Strict):
     """Table 3: a_x model innovation 1.25 m/s^2 for 2 s, derivative 250 m/s^3 for 0.12 s,
     0.1 Hz low-pass (the innovation must be filtered hard: accelerometer noise)."""
@@ -341,6 +371,8 @@ class AccelSection(_Strict):
     #: that margin lets it hold for 1 s rather than the x axis' 2.
     high_z: Criterion = Criterion(threshold=4.0, time_s=1.0)
     recovery_s: Pos = 5.0
+    #: each axis against the GNSS, with or without a force model
+    gnss: ImuGnssSection = ImuGnssSection()
 
 
 class SkewSection(_Strict):

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 
 from synthair_companion.core import samples as S
+from synthair_companion.core.ekf import GRAVITY_MPS2
 from synthair_companion.core.frames import dcm_body_to_ned
 from synthair_companion.core.pipeline import Pipeline, StepResult, plausible
 from synthair_companion.core.synchroniser import StepInputs
@@ -25,6 +26,7 @@ from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.criteria import Persistence
 from synthair_companion.monitors.events import KINDS, SUSPECT, Event
 from synthair_companion.monitors.gnss_isolation import GnssIsolation
+from synthair_companion.monitors.imu_gnss import ImuGnssConsistency
 from synthair_companion.monitors.model_vote import ModelVote
 from synthair_companion.monitors.pitot import PitotMonitor, SyntheticView
 from synthair_companion.monitors.sensors import AxisMonitor, GnssMonitor
@@ -41,6 +43,10 @@ _GNSS = ("gnss_n", "gnss_e", "gnss_d")
 _RPM_FELL_S = 2.0
 #: hover rotors below this fraction of their idle are stopped
 _HOVER_STOPPED_FRACTION = 0.1
+#: hover rotors that read stopped while the vehicle hovers: the specific force still
+#: carries the weight (f_z at most -_HOVER_LIFT_G g, low speed) this long [s]
+_HOVER_LIFT_S = 0.5
+_HOVER_LIFT_G = 0.7
 #: a spinning pusher whose RPM reads the same value this long is frozen [s] (ESC
 #: telemetry of a turning motor changes every sample; PX4's frozen-sensor check on the
 #: pitot holds 2 s, PitotSection.stuck_time_s)
@@ -74,6 +80,15 @@ class MonitoredPipeline:
         #: the fixes against the IMU (re-admission, Table 4 isolation)
         self.gnss_isolation = GnssIsolation(self.cfg.gnss)
         self._axis_fault_kind: dict[int, str] = {}
+        #: each accelerometer axis against the GNSS, and the axes it named
+        self.imu_gnss = ImuGnssConsistency(self.cfg.accel.gnss)
+        self._imu_axes: set[int] = set()
+        #: each axis' last reading and since when it has read it [s]
+        self._accel_value = [math.nan] * 3
+        self._accel_same_since = [math.inf] * 3
+        self._accel_same_n = [0, 0, 0]
+        #: filter steps (accelerometer samples) since the last fix
+        self._imu_steps = 0
         self._rx_shift: float | None = None
         self._last_fix_t: float | None = None
         #: the latest fix the steps have seen, and the step time since [s] (GNSS loss)
@@ -89,8 +104,16 @@ class MonitoredPipeline:
         self._rpm_fault: str | None = None
         self._rpm_ok = Persistence(self.cfg.accel.recovery_s)
         self._skew_range_fault = False
-        #: the last step time the pusher RPM read at or above idle
+        #: the last step time the pusher RPM read at or above idle, and the hover RPM
+        #: above stopped
         self._pusher_on_t = -math.inf
+        self._hover_on_t = -math.inf
+        #: the hover RPM reads stopped while something still carries the weight
+        self._hover_lift = Persistence(_HOVER_LIFT_S)
+        #: the last pitot reading [m/s], and the front's near_ground with it (the front
+        #: may run in another process: offline/parallel.py)
+        self._pitot_mps: float | None = None
+        self._near_ground = False
         #: the pusher RPM's last value and since when it has read it [s]
         self._pusher_value: float | None = None
         self._pusher_same_since = math.inf
@@ -192,6 +215,7 @@ class MonitoredPipeline:
     # -- pitot -------------------------------------------------------------------
     def _pitot_sample(self, s: S.PitotSample, near_ground: bool) -> None:
         res = self.pipeline.last_result
+        self._pitot_mps, self._near_ground = s.tas_mps, near_ground
         syn = None
         if res is not None and self.pipeline.running:
             running_for = res.t_s - (self.pipeline.started_t_s or res.t_s)
@@ -260,12 +284,16 @@ class MonitoredPipeline:
 
     def _suspect_input(self, inp, model) -> str | None:
         """The model input the vote is asked about: "pusher_rpm" for a pusher RPM that
-        fell below idle since the last agreement (``_failed_pusher``), or "skew" for a
+        fell below idle since the last agreement (``_failed_pusher``), "hover_rpm" for
+        hover rotors that stopped since then with the pusher below idle
+        (``_failed_hover``), or "skew" for a
         skew in the hover position (below SkewSection.hover_max_deg) while wing-borne
         (``_wing_borne``): nothing would carry the vehicle."""
         if (self._failed_pusher(inp, model, pusher_since=self.vote.agreed_t - _RPM_FELL_S)
                 or self._frozen_pusher(inp, model)):
             return "pusher_rpm"
+        if self._failed_hover(inp, model, hover_since=self.vote.agreed_t - _RPM_FELL_S):
+            return "hover_rpm"
         if (model.wing is not None and self.pipeline.has_skew_input
                 and inp.skew_rad is not None and self._wing_borne(inp, model)
                 and math.degrees(inp.skew_rad) < self.cfg.skew.hover_max_deg):
@@ -282,6 +310,35 @@ class MonitoredPipeline:
                 and inp.pusher_rpm < prop.min_rpm and _hover_stopped(inp, model)
                 and self._pusher_on_t >= pusher_since)
 
+    def _failed_hover(self, inp, model, hover_since: float = -math.inf) -> bool:
+        """The hover RPM reads stopped with the pusher below idle (Table 4: it drives
+        a_y, a_z), and the hover rotors turned at or after ``hover_since``: nothing
+        reads as propelling the vehicle, which only a glide explains."""
+        prop = model.propeller
+        return (model.hover is not None and inp.hover_rpm is not None
+                and _hover_stopped(inp, model)
+                and (prop is None or inp.pusher_rpm is None or inp.pusher_rpm < prop.min_rpm)
+                and self._hover_on_t >= hover_since)
+
+    def _hover_carrying(self, res: StepResult) -> None:
+        """Hover rotors that read stopped while the vehicle hovers: a glide needs the
+        wing's airspeed, and stopped rotors at a low airspeed are a free fall (f_z near
+        0). The specific force still carrying the weight (f_z <= -0.7 g) at a pitot
+        airspeed below the wing-borne one (ModelVoteSection.min_airspeed_mps), held
+        _HOVER_LIFT_S, names the hover RPM: the rotors turn. (Faster, the vote decides.)"""
+        inp, model = res.inputs, self.pipeline.model
+        if (self._rpm_fault is not None or inp is None or model is None
+                or self._pitot_mps is None or not self.pipeline.running
+                or self._near_ground):  # the ground carries it
+            self._hover_lift.update(res.t_s, False)
+            return
+        carrying = (self._failed_hover(inp, model, hover_since=self.vote.agreed_t - _RPM_FELL_S)
+                    and inp.accel[2] <= -_HOVER_LIFT_G * GRAVITY_MPS2
+                    and self._pitot_mps < self.cfg.model_vote.min_airspeed_mps)
+        if self._hover_lift.update(res.t_s, carrying):
+            self._rpm_detect(res.t_s, "hover_rpm", "hover_lift", {
+                "specific_force_z_mps2": inp.accel[2], "pitot_mps": self._pitot_mps})
+
     def _frozen_pusher(self, inp, model) -> bool:
         """The pusher RPM, at or above idle with the hover rotors stopped, has read the
         same value for _RPM_FROZEN_S (the step updates ``_pusher_same_since``)."""
@@ -291,11 +348,11 @@ class MonitoredPipeline:
                 and inp.t_s - self._pusher_same_since >= _RPM_FROZEN_S)
 
     def _rpm_detect(self, t_s: float, name: str, criterion: str, detail: dict) -> None:
-        """A failed RPM input (``name``: "pusher_rpm"): every model row is excluded
-        (without the thrust the force balance is unknown, and the remaining rows do not
-        hold the along-track air speed against the gust states), the wind restarted
-        from the one held at the last agreement of pitot and estimate; the estimate is
-        kinematic until the RPM reads at or above idle again for the recovery period."""
+        """A failed RPM input (``name``: "pusher_rpm" or "hover_rpm"): every model row
+        is excluded (without the thrust the force balance is unknown, and the remaining
+        rows do not hold the along-track air speed against the gust states), the wind
+        restarted from the one held at the last agreement of pitot and estimate; the
+        estimate is kinematic until the input recovers (``_rpm_recovery``)."""
         inp = self.pipeline.last_result.inputs if self.pipeline.last_result else None
         self._rpm_fault = name
         self._rpm_ok.reset()
@@ -317,19 +374,29 @@ class MonitoredPipeline:
                                        dcm_body_to_ned(*res.inputs.attitude),
                                        self.pipeline.profile.filter.p0_velocity)
 
+    def _held_rows(self) -> set[str]:
+        """The model rows a still active innovation fault keeps out."""
+        return {nm for k, ax in self._axis_fault_kind.items() for nm in self._disturbed(ax, k)}
+
     def _rpm_recovery(self, res: StepResult) -> None:
         inp, model = res.inputs, self.pipeline.model
         if inp is None or model is None:
             return
         name = self._rpm_fault
         prop = model.propeller
-        ok = (prop is not None and inp.pusher_rpm is not None
-              and inp.pusher_rpm >= prop.min_rpm and not self._frozen_pusher(inp, model))
+        pusher_on = (prop is not None and inp.pusher_rpm is not None
+                     and inp.pusher_rpm >= prop.min_rpm)
+        if name == "hover_rpm":
+            # turning again, or stopped where the wing carries the vehicle (pusher on,
+            # a wing-borne pitot airspeed)
+            ok = not _hover_stopped(inp, model) or (
+                pusher_on and self._pitot_mps is not None
+                and self._pitot_mps >= self.cfg.model_vote.min_airspeed_mps)
+        else:
+            ok = pusher_on and not self._frozen_pusher(inp, model)
         if self._rpm_ok.update(res.t_s, ok):
             self._rpm_fault = None
-            held = {nm for k, ax in self._axis_fault_kind.items()
-                    for nm in self._disturbed(ax, k)}
-            self.pipeline.exclude.difference_update(set(_AXES) - held)
+            self.pipeline.exclude.difference_update(set(_AXES) - self._held_rows())
             for ax in self.axes:
                 ax.reset()
             self._degraded_until = res.t_s + self.cfg.pitot.settle_after_sensor_fault_s
@@ -349,11 +416,85 @@ class MonitoredPipeline:
             moving = True
         frozen = self.gnss.velocity_sample(s.t_s, s.vel_ned_mps, moving)
         consistent = iso.fix(s, frozen)
+        self._imu_gnss(s, prev)
         ok = self._gnss_consistent.update(s.t_s, consistent)
         if frozen and not self.state["gnss_fault"]:
             self._gnss_detect(s.t_s, "frozen", {"velocity_ned_mps": list(s.vel_ned_mps)})
         elif self.state["gnss_fault"] and ok:
             self._gnss_clear(s.t_s, s)
+
+    def _imu_gnss(self, s: S.VelocitySample, prev: S.VelocitySample | None) -> None:
+        """Each accelerometer axis against the GNSS (monitors/imu_gnss.py), in the air
+        with a trusted GNSS once the filter has run min_filter_time_s: an axis the
+        fixes contradict is named (``accel_fault``, criterion ``gnss_consistency``) and
+        the filter takes its reading plus the GNSS's d_b,i, refreshed at every fix, in
+        place of the raw one; its model row stays (without it the other rows let the
+        air speed wander: docs/fault-detection.md). Re-admitted when the raw reading
+        agrees with the GNSS again (and moves) for recovery_s."""
+        res = self.pipeline.last_result
+        mon = self.imu_gnss
+        hist = self.gnss_isolation.unexplained
+        start = self.pipeline.started_t_s
+        if (not self.cfg.accel.gnss.enabled or prev is None or res is None
+                or res.inputs is None or res.inputs.attitude is None or start is None
+                or res.t_s - start < self.cfg.min_filter_time_s
+                or self.state["gnss_fault"] or self._near_ground
+                or not hist or hist[-1][0] != s.t_s):
+            mon.reset()
+            self._imu_steps = 0
+            return
+        steps, self._imu_steps = self._imu_steps, 0
+        failed, healthy = mon.fix(s.t_s, s.t_s - prev.t_s, hist[-1][1:],
+                                  self.pipeline.rotation(res.inputs), steps)
+        d = mon.body_mps2
+        corr = self.pipeline.accel_correction_mps2
+        for i in range(3):
+            if i in self._imu_axes and d is not None:
+                # the failed axis reads d_b,i less than the GNSS says it should
+                corr[i] = d[i]
+            if failed[i] and i not in self._imu_axes and i not in self._axis_fault_kind:
+                self._imu_axes.add(i)
+                corr[i] = d[i] if d is not None else 0.0
+                self._emit(Event(s.t_s, "accel_fault", "detected", "gnss_consistency", {
+                    "input": _AXES[i], "unexplained_mps2": d[i] if d else None,
+                    "threshold_mps2": mon.threshold(i)}))
+            elif healthy[i] and i in self._imu_axes and not self._accel_frozen(i, s.t_s):
+                self._imu_axes.discard(i)
+                corr[i] = 0.0
+                if not self._imu_axes and "accel_fault" not in self._axis_fault_kind.values():
+                    self._degraded_until = s.t_s + self.cfg.pitot.settle_after_sensor_fault_s
+                    self._emit(Event(s.t_s, "accel_fault", "cleared", "recovered", {
+                        "input": _AXES[i], "healthy_for_s": self.cfg.accel.gnss.recovery_s}))
+
+    def _accel_frozen(self, i: int, t_s: float) -> bool:
+        """Axis ``i`` has read the same value for frozen_s, on at least min_rate_hz
+        samples a second (a coarse, slow telemetry stream repeats its readings)."""
+        c = self.cfg.accel.gnss
+        same_s = t_s - self._accel_same_since[i]
+        return same_s >= c.frozen_s and self._accel_same_n[i] >= c.min_rate_hz * same_s
+
+    def _accel_stuck(self, res: StepResult) -> None:
+        """An accelerometer axis that reads the same value for frozen_s in the air is
+        named (``accel_fault``, criterion ``frozen``) and corrected through the GNSS as
+        a contradicted one is (``_imu_gnss``); it is re-admitted only once it moves."""
+        inp = res.inputs
+        if inp is None or not self.cfg.accel.gnss.enabled:
+            return
+        for i in range(3):
+            x = inp.accel[i]
+            if x != self._accel_value[i]:
+                self._accel_value[i], self._accel_same_since[i] = x, inp.t_s
+                self._accel_same_n[i] = 0
+                continue
+            self._accel_same_n[i] += 1
+            if (self._accel_frozen(i, inp.t_s) and not self._near_ground
+                    and i not in self._imu_axes and i not in self._axis_fault_kind):
+                self._imu_axes.add(i)
+                d = self.imu_gnss.body_mps2
+                self.pipeline.accel_correction_mps2[i] = d[i] if d is not None else 0.0
+                self._emit(Event(res.t_s, "accel_fault", "detected", "frozen", {
+                    "input": _AXES[i], "reading_mps2": x,
+                    "same_for_s": round(inp.t_s - self._accel_same_since[i], 2)}))
 
     def _gust_learn(self, res: StepResult) -> None:
         """The running mean square of the zero-sideslip innovation, time constant
@@ -426,6 +567,8 @@ class MonitoredPipeline:
         inn = res.innovations
         g = [inn[k] for k in _GNSS if k in inn]
         self._gnss_loss(res)
+        self._imu_steps += 1
+        self._accel_stuck(res)
         self._gust_learn(res)
         if res.gnss_gated:
             # An outlier fix was kept out of the state; let the estimate prove itself
@@ -463,6 +606,10 @@ class MonitoredPipeline:
         if (inp is not None and inp.pusher_rpm is not None and model is not None
                 and model.propeller is not None and inp.pusher_rpm >= model.propeller.min_rpm):
             self._pusher_on_t = res.t_s
+        if inp is not None and model is not None and not _hover_stopped(inp, model):
+            self._hover_on_t = res.t_s
+        if model is not None and model.hover is not None:
+            self._hover_carrying(res)
         flying = res.airspeed_mps >= self.cfg.pitot.min_airspeed_mps
         for ev in self.pitot.check_timeout(res.t_s, flying):
             self._emit(ev)
@@ -529,10 +676,12 @@ class MonitoredPipeline:
                 del self._axis_fault_kind[i]
                 if kind not in self._axis_fault_kind.values():
                     # (an RPM fault still active keeps every model row out)
-                    back = set(self._disturbed(kind, i))
+                    back = set(self._disturbed(kind, i)) - self._held_rows()
                     if self._rpm_fault is not None:
                         back -= set(_AXES)
                     self.pipeline.exclude.difference_update(back)
+                    if kind == "accel_fault" and self._imu_axes:
+                        continue  # an axis the GNSS contradicts is still failed
                     self._degraded_until = res.t_s + self.cfg.pitot.settle_after_sensor_fault_s
                     self._emit(Event(res.t_s, kind, "cleared", "recovered",
                                      {"healthy_for_s": cfg.recovery_s}))

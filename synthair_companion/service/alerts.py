@@ -23,7 +23,9 @@ __all__ = ["NOTICE", "STATUSTEXT_MAX", "JournalFormatter", "event_text"]
 _SENSOR_OF = {"pitot_fault": "PITOT", "gnss_fault": "GNSS", "accel_fault": "ACCEL",
               "rpm_fault": "RPM", "skew_fault": "SKEW"}
 #: the model input an rpm or skew event names (``detail["input"]``)
-_INPUT_NAME = {"pusher_rpm": "PUSHER RPM", "skew": "SKEW"}
+_INPUT_NAME = {"pusher_rpm": "PUSHER RPM", "hover_rpm": "HOVER RPM", "skew": "SKEW"}
+#: the accelerometer axis an accel event names (``detail["input"]``)
+_AXIS_NAME = {"accel_x": "ACCEL X", "accel_y": "ACCEL Y", "accel_z": "ACCEL Z"}
 
 
 class JournalFormatter(logging.Formatter):
@@ -81,6 +83,9 @@ def event_text(ev: Event, res: StepResult | None,
         return int(Severity.CRITICAL), text[:STATUSTEXT_MAX]
     if d.get("input") in _INPUT_NAME:  # a model input names itself; the pitot is fine
         text = f"{_INPUT_NAME[d['input']]} FAULT {ev.criterion}, model excluded"
+        return int(Severity.WARNING), text[:STATUSTEXT_MAX]
+    if ev.kind == "accel_fault" and d.get("input") in _AXIS_NAME:
+        text = f"{_AXIS_NAME[d['input']]} FAULT {ev.criterion}, excluded"
         return int(Severity.WARNING), text[:STATUSTEXT_MAX]
     return int(Severity.WARNING), f"{name} FAULT {ev.criterion}: excluded, synth degraded"[
         :STATUSTEXT_MAX]

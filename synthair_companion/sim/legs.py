@@ -61,10 +61,16 @@ def alt_rate(h_ref: float, h: float, k: float = 0.4, vmax: float = 2.5) -> float
 
 def waypoint_ahead(leg, c: Ctx, accept_m: float) -> tuple[float, float]:
     """The waypoint a looping leg flies to (``leg.wps[leg.i]``): once within
-    ``accept_m`` of it, it becomes ``leg.prev`` (the start of the path) and the next
-    one, in a loop, is the target."""
+    ``accept_m`` of it, or past it along the path from ``leg.prev`` (a waypoint missed
+    wide, which the path follower would otherwise chase along the line forever), it
+    becomes ``leg.prev`` (the start of the path) and the next one, in a loop, is the
+    target."""
     b = leg.wps[leg.i]
-    if math.hypot(b[0] - c.p[0], b[1] - c.p[1]) < accept_m:
+    a = leg.prev
+    tn, te = b[0] - a[0], b[1] - a[1]
+    along = (c.p[0] - a[0]) * tn + (c.p[1] - a[1]) * te  # |b - a| x the distance along
+    if (math.hypot(b[0] - c.p[0], b[1] - c.p[1]) < accept_m
+            or along > tn * tn + te * te):
         leg.prev = b
         leg.i = (leg.i + 1) % len(leg.wps)
         b = leg.wps[leg.i]

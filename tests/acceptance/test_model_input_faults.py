@@ -1,8 +1,9 @@
 """A failed model input is named and excluded, and the pitot is not blamed (issue 17,
 paper Table 4): the simulated VSQP with its pusher RPM reading 0 for 10 s in forward
-flight, or frozen, and with its skew sensor stuck in the hover position through the
-transition.
-benchmarks/bench_isolation.py flies seeds 1-24 of both and prints every number."""
+flight, or frozen, with its skew sensor stuck in the hover position through the
+transition, with its hover RPM reading 0 in hover, and with an accelerometer axis
+biased or stuck in forward flight.
+benchmarks/bench_isolation.py flies seeds 1-24 of each and prints every number."""
 
 from __future__ import annotations
 
@@ -24,6 +25,8 @@ RPM_ONSET_S, RPM_FOR_S = 120.0, 10.0
 RPM_SEEDS = (3, 19)
 #: one of the five of 24 whose frozen RPM the vote names (bench_isolation.py)
 FROZEN_SEED = 12
+#: the takeoff hover of vsqp-transition
+HOVER_ONSET_S = 50.0
 
 
 def _fly(job):
@@ -48,7 +51,10 @@ def flights(tmp_path_factory):
     jobs = [(s, f"rpm-zero@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True) for s in RPM_SEEDS]
     jobs += [(3, f"rpm-zero@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, False),
              (3, "skew-stuck@60", tmp, True),
-             (FROZEN_SEED, f"rpm-frozen@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True)]
+             (FROZEN_SEED, f"rpm-frozen@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True),
+             (3, f"hover-rpm-zero@{HOVER_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True),
+             (3, f"accel-x-bias@{RPM_ONSET_S:g}:2/{RPM_FOR_S:g}", tmp, True),
+             (3, f"accel-z-stuck@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True)]
     with multiprocessing.get_context("fork").Pool(2) as pool:
         out = pool.map(_fly, jobs)
     return {(seed, fault.split("@")[0], vote): rest
@@ -133,3 +139,56 @@ def test_a_skew_stuck_in_hover_is_the_skew_once_the_wing_carries_the_vehicle(fli
     # the vote (a hover-position skew while wing-borne) or the a_z innovation test
     assert skew[0].criterion in ("model_vote", "accel_z_innovation_high")
     assert 0.0 <= skew[0].t_s - fwd <= 4.0, skew[0].t_s - fwd
+
+
+def test_a_hover_rpm_of_zero_in_hover_is_the_rpm_not_the_pitot(flights):
+    """The hover rotors read 0 for 10 s in the takeoff hover, the pusher idle: nothing
+    reads as carrying the vehicle, yet the specific force still holds 1 g at a pitot
+    airspeed no wing flies at. The hover RPM is named (seeds 1-24: all at 0.6 s, none
+    blamed on the pitot; before, the estimate rose to 9-14 m/s for the wing to carry
+    the weight and the pitot was blamed on 11 of 24) and cleared once it reads again."""
+    tr, est, events = flights[(3, "hover-rpm-zero", True)]
+    onset = tr["t_s"][0] + HOVER_ONSET_S
+    end = onset + RPM_FOR_S
+    assert [e for e in events if e.kind == "pitot_fault"] == []
+    rpm = [e for e in events if e.kind == "rpm_fault"]
+    assert [e.state for e in rpm] == ["detected", "cleared"], rpm
+    det, clr = rpm
+    assert det.criterion == "hover_lift" and det.detail["input"] == "hover_rpm"
+    assert 0.0 <= det.t_s - onset <= 1.0, det.t_s - onset
+    assert end + 5.0 <= clr.t_s <= end + 6.0
+
+
+def test_an_accelerometer_bias_is_named_by_the_gnss_and_corrected(flights):
+    """a_x reads 2 m/s^2 too much for 10 s in forward flight: the GNSS velocity changes
+    contradict it along body x, the axis is named within 2.5 s (seeds 1-24: 1.7-1.9 s)
+    and the filter takes the reading corrected by what the GNSS says, so the estimate
+    stays on the truth (seeds 1-24: median 0.89 m/s, 19 of 24 within 1.5; before, the
+    filter put the bias into the drag and blamed the pitot on 11 of 24)."""
+    tr, est, events = flights[(3, "accel-x-bias", True)]
+    onset = tr["t_s"][0] + RPM_ONSET_S
+    end = onset + RPM_FOR_S
+    assert [e for e in events if e.kind == "pitot_fault"] == []
+    acc = [e for e in events if e.kind == "accel_fault"]
+    assert [e.state for e in acc] == ["detected", "cleared"], acc
+    det, clr = acc
+    assert det.criterion == "gnss_consistency" and det.detail["input"] == "accel_x"
+    assert 0.0 <= det.t_s - onset <= 2.5, det.t_s - onset
+    assert det.detail["unexplained_mps2"] < -1.5  # the reading is too high
+    assert end <= clr.t_s <= end + 9.0  # the window (2 s), then recovery_s (5 s)
+    assert _rms(tr, est, det.t_s, end) <= 1.5
+
+
+def test_a_stuck_accelerometer_axis_is_named_and_readmitted_once_it_moves(flights):
+    """a_z holds its reading for 10 s: named ``frozen`` after frozen_s (1 s), the
+    reading corrected through the GNSS, and cleared only after it moves again."""
+    tr, est, events = flights[(3, "accel-z-stuck", True)]
+    onset = tr["t_s"][0] + RPM_ONSET_S
+    end = onset + RPM_FOR_S
+    assert [e for e in events if e.kind == "pitot_fault"] == []
+    acc = [e for e in events if e.kind == "accel_fault"]
+    assert [e.state for e in acc] == ["detected", "cleared"], acc
+    det, clr = acc
+    assert det.criterion == "frozen" and det.detail["input"] == "accel_z"
+    assert 1.0 <= det.t_s - onset <= 1.2, det.t_s - onset
+    assert end + 5.0 <= clr.t_s <= end + 9.0

@@ -108,6 +108,11 @@ def test_a_failed_model_input_names_itself_in_the_statustext():
             ("rpm_fault", "model_vote", "pusher_rpm",
              "PUSHER RPM FAULT model_vote, model excluded"),
             ("skew_fault", "accel_z_innovation_high", "skew",
-             "SKEW FAULT accel_z_innovation_high, model excluded")):
+             "SKEW FAULT accel_z_innovation_high, model excluded"),
+            ("rpm_fault", "hover_lift", "hover_rpm", "HOVER RPM FAULT hover_lift, model excluded"),
+            ("accel_fault", "gnss_consistency", "accel_x",
+             "ACCEL X FAULT gnss_consistency, excluded"),
+            ("accel_fault", "accel_z_innovation_high", "accel_z",
+             "ACCEL Z FAULT accel_z_innovation_high, excluded")):
         sev, got = event_text(Event(1.0, kind, "detected", crit, {"input": inp}), None)
         assert (sev, got) == (4, text) and len(got) <= STATUSTEXT_MAX
