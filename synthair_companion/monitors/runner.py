@@ -110,10 +110,13 @@ class MonitoredPipeline:
         self._hover_on_t = -math.inf
         #: the hover RPM reads stopped while something still carries the weight
         self._hover_lift = Persistence(_HOVER_LIFT_S)
-        #: the last pitot reading [m/s], and the front's near_ground with it (the front
-        #: may run in another process: offline/parallel.py)
+        #: the last pitot reading [m/s], and the front's near_ground with it; the last
+        #: plausible fix (the synchroniser's last_velocity). The monitors keep their own:
+        #: the front may run in another process (offline/parallel.py), where
+        #: ``pipeline.sync`` is never fed.
         self._pitot_mps: float | None = None
         self._near_ground = False
+        self._last_vel: S.VelocitySample | None = None
         #: the pusher RPM's last value and since when it has read it [s]
         self._pusher_value: float | None = None
         self._pusher_same_since = math.inf
@@ -227,7 +230,7 @@ class MonitoredPipeline:
             )
             inp = res.inputs
             if self.cfg.model_vote.enabled and self.pipeline.model is not None:
-                vel = self.pipeline.sync.last_velocity
+                vel = self._last_vel
                 w, g = res.wind_ned_mps, res.gust_ned_mps
                 if len(g) >= 2:
                     w = (w[0] + g[0], w[1] + g[1], w[2])
@@ -366,7 +369,7 @@ class MonitoredPipeline:
         """Restart the wind from the one the vote held while pitot and estimate last
         agreed, if it is fresh: the failed input had dragged it."""
         res = self.pipeline.last_result
-        vel = self.pipeline.sync.last_velocity
+        vel = self._last_vel
         if (res is None or vel is None or res.inputs is None or res.inputs.attitude is None
                 or not self.vote.fresh(res.t_s) or self.vote.wind_ned_mps is None):
             return
@@ -406,6 +409,7 @@ class MonitoredPipeline:
 
     # -- GNSS ------------------------------------------------------------------------
     def _velocity(self, s: S.VelocitySample) -> None:
+        self._last_vel = s
         # Moving: the last trusted fix said so (a hovering vehicle legitimately
         # repeats 0 cm/s).
         iso = self.gnss_isolation
@@ -526,7 +530,7 @@ class MonitoredPipeline:
     def _gnss_loss(self, res: StepResult) -> None:
         """GNSS lost: no new fix over ``loss_s`` of steps. The time counts steps (each
         at most 0.2 s), so a gap of the whole telemetry is not a GNSS loss."""
-        vel = self.pipeline.sync.last_velocity
+        vel = self._last_vel
         if vel is None:
             return
         if vel.t_s != self._fix_seen_t:

@@ -84,6 +84,22 @@ def test_a_simulated_flight_with_faults_gives_the_same_outputs(frozen_gnss_vsqp)
     assert len(out["events"]) >= 2 and len(out["results"]) > 3000
 
 
+def test_the_vote_and_a_gnss_loss_give_the_same_outputs(tmp_path):
+    """The monitors' own copy of the last fix (the vote's reference, the wind restored
+    on isolation, the GNSS loss): the parallel path's synchroniser runs in the worker,
+    and its main-side copy is never fed. Before, ``synthair process`` blamed the pitot
+    for this RPM fault (``glr`` at 121.4 s) where one process named the RPM."""
+    log = tmp_path / "vote.tlog"
+    simulate_to_files(SimConfig("vsqp-transition", seed=3,
+                                faults=["rpm-zero@120/10", "gnss-loss@160/3"]), log)
+    _assert_same(log, "vsqp")
+    prof = load_profile("vsqp")
+    mp = MonitoredPipeline(prof)
+    process_tlog(log, prof, pipeline=mp, parallel=True)
+    got = {(e.kind, e.criterion) for e in mp.events if e.state == "detected"}
+    assert got == {("rpm_fault", "model_vote"), ("gnss_fault", "lost")}, got
+
+
 def test_windows_and_disabled_monitors_give_the_same_outputs(frozen_gnss_vsqp):
     _assert_same(frozen_gnss_vsqp, "vsqp", start_s=30.0, end_s=100.0)
     _assert_same(SITL_PLANE, "kinematic", end_s=60.0)
