@@ -141,6 +141,17 @@ def test_a_skew_stuck_in_hover_is_the_skew_once_the_wing_carries_the_vehicle(fli
     assert 0.0 <= skew[0].t_s - fwd <= 4.0, skew[0].t_s - fwd
 
 
+def _named_once(events, kind, criterion, input_name):
+    """The pitot not blamed, ``kind`` detected by ``criterion`` naming ``input_name``
+    and cleared once: (the detected, the cleared event)."""
+    assert [e for e in events if e.kind == "pitot_fault"] == []
+    ev = [e for e in events if e.kind == kind]
+    assert [e.state for e in ev] == ["detected", "cleared"], ev
+    det, clr = ev
+    assert det.criterion == criterion and det.detail["input"] == input_name
+    return det, clr
+
+
 def test_a_hover_rpm_of_zero_in_hover_is_the_rpm_not_the_pitot(flights):
     """The hover rotors read 0 for 10 s in the takeoff hover, the pusher idle: nothing
     reads as carrying the vehicle, yet the specific force still holds 1 g at a pitot
@@ -150,11 +161,7 @@ def test_a_hover_rpm_of_zero_in_hover_is_the_rpm_not_the_pitot(flights):
     tr, est, events = flights[(3, "hover-rpm-zero", True)]
     onset = tr["t_s"][0] + HOVER_ONSET_S
     end = onset + RPM_FOR_S
-    assert [e for e in events if e.kind == "pitot_fault"] == []
-    rpm = [e for e in events if e.kind == "rpm_fault"]
-    assert [e.state for e in rpm] == ["detected", "cleared"], rpm
-    det, clr = rpm
-    assert det.criterion == "hover_lift" and det.detail["input"] == "hover_rpm"
+    det, clr = _named_once(events, "rpm_fault", "hover_lift", "hover_rpm")
     assert 0.0 <= det.t_s - onset <= 1.0, det.t_s - onset
     assert end + 5.0 <= clr.t_s <= end + 6.0
 
@@ -168,11 +175,7 @@ def test_an_accelerometer_bias_is_named_by_the_gnss_and_corrected(flights):
     tr, est, events = flights[(3, "accel-x-bias", True)]
     onset = tr["t_s"][0] + RPM_ONSET_S
     end = onset + RPM_FOR_S
-    assert [e for e in events if e.kind == "pitot_fault"] == []
-    acc = [e for e in events if e.kind == "accel_fault"]
-    assert [e.state for e in acc] == ["detected", "cleared"], acc
-    det, clr = acc
-    assert det.criterion == "gnss_consistency" and det.detail["input"] == "accel_x"
+    det, clr = _named_once(events, "accel_fault", "gnss_consistency", "accel_x")
     assert 0.0 <= det.t_s - onset <= 2.5, det.t_s - onset
     assert det.detail["unexplained_mps2"] < -1.5  # the reading is too high
     assert end <= clr.t_s <= end + 9.0  # the window (2 s), then recovery_s (5 s)
@@ -185,10 +188,6 @@ def test_a_stuck_accelerometer_axis_is_named_and_readmitted_once_it_moves(flight
     tr, est, events = flights[(3, "accel-z-stuck", True)]
     onset = tr["t_s"][0] + RPM_ONSET_S
     end = onset + RPM_FOR_S
-    assert [e for e in events if e.kind == "pitot_fault"] == []
-    acc = [e for e in events if e.kind == "accel_fault"]
-    assert [e.state for e in acc] == ["detected", "cleared"], acc
-    det, clr = acc
-    assert det.criterion == "frozen" and det.detail["input"] == "accel_z"
+    det, clr = _named_once(events, "accel_fault", "frozen", "accel_z")
     assert 1.0 <= det.t_s - onset <= 1.2, det.t_s - onset
     assert end + 5.0 <= clr.t_s <= end + 9.0
