@@ -331,8 +331,7 @@ class MonitoredPipeline:
         _HOVER_LIFT_S, names the hover RPM: the rotors turn. (Faster, the vote decides.)"""
         inp, model = res.inputs, self.pipeline.model
         if (self._rpm_fault is not None or inp is None or model is None
-                or self._pitot_mps is None or not self.pipeline.running
-                or self._near_ground):  # the ground carries it
+                or self._pitot_mps is None or self._near_ground):  # the ground carries it
             self._hover_lift.update(res.t_s, False)
             return
         carrying = (self._failed_hover(inp, model, hover_since=self.vote.agreed_t - _RPM_FELL_S)
@@ -456,12 +455,9 @@ class MonitoredPipeline:
             if i in self._imu_axes and d is not None:
                 # the failed axis reads d_b,i less than the GNSS says it should
                 corr[i] = d[i]
-            if failed[i] and i not in self._imu_axes and i not in self._axis_fault_kind:
-                self._imu_axes.add(i)
-                corr[i] = d[i] if d is not None else 0.0
-                self._emit(Event(s.t_s, "accel_fault", "detected", "gnss_consistency", {
-                    "input": _AXES[i], "unexplained_mps2": d[i] if d else None,
-                    "threshold_mps2": mon.threshold(i)}))
+            if failed[i]:
+                self._name_axis(i, s.t_s, "gnss_consistency", {
+                    "unexplained_mps2": d[i] if d else None, "threshold_mps2": mon.threshold(i)})
             elif healthy[i] and i in self._imu_axes and not self._accel_frozen(i, s.t_s):
                 self._imu_axes.discard(i)
                 corr[i] = 0.0
@@ -491,14 +487,21 @@ class MonitoredPipeline:
                 self._accel_same_n[i] = 0
                 continue
             self._accel_same_n[i] += 1
-            if (self._accel_frozen(i, inp.t_s) and not self._near_ground
-                    and i not in self._imu_axes and i not in self._axis_fault_kind):
-                self._imu_axes.add(i)
-                d = self.imu_gnss.body_mps2
-                self.pipeline.accel_correction_mps2[i] = d[i] if d is not None else 0.0
-                self._emit(Event(res.t_s, "accel_fault", "detected", "frozen", {
-                    "input": _AXES[i], "reading_mps2": x,
-                    "same_for_s": round(inp.t_s - self._accel_same_since[i], 2)}))
+            if self._accel_frozen(i, inp.t_s) and not self._near_ground:
+                self._name_axis(i, res.t_s, "frozen", {
+                    "reading_mps2": x,
+                    "same_for_s": round(inp.t_s - self._accel_same_since[i], 2)})
+
+    def _name_axis(self, i: int, t_s: float, criterion: str, detail: dict) -> None:
+        """Axis ``i`` failed (``_imu_gnss``, ``_accel_stuck``), unless already named: its
+        event, and the filter takes its reading corrected by the GNSS's d_b,i."""
+        if i in self._imu_axes or i in self._axis_fault_kind:
+            return
+        self._imu_axes.add(i)
+        d = self.imu_gnss.body_mps2
+        self.pipeline.accel_correction_mps2[i] = d[i] if d is not None else 0.0
+        self._emit(Event(t_s, "accel_fault", "detected", criterion,
+                         {"input": _AXES[i], **detail}))
 
     def _gust_learn(self, res: StepResult) -> None:
         """The running mean square of the zero-sideslip innovation, time constant
