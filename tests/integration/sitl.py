@@ -304,6 +304,11 @@ class Sitl:
                 continue
         raise TimeoutError(f"could not set {name}={value}")
 
+    def set_speedup(self, speedup: float) -> None:
+        """Run the simulation at ``speedup`` times real time from now (SIM_SPEEDUP)."""
+        self.set_param("SIM_SPEEDUP", speedup)
+        self.speedup = speedup
+
     def get_param(self, name: str) -> float:
         self.mav.mav.param_request_read_send(1, 1, name.encode(), -1)
         m = self.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name, 5,

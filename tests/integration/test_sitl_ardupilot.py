@@ -23,6 +23,12 @@ from sitl import HOME, Daemon, Sitl, circuit, isa_eas2tas, offset_ne
 pytestmark = pytest.mark.usefixtures("arduplane")
 
 SPEEDUP = 8
+#: The speed-up while the synthetic sensor replaces the pitot. ArduPilot's deadlines are
+#: real-time contracts (the scripting backend turns unhealthy 500 ms after its last
+#: reading): at 8x they give the daemon and the loopback 62 ms of wall time, which a
+#: shared two-core machine does not always keep (a CI run saw sensor 2 unhealthy once
+#: in a 70 s hold); at 2x 250 ms.
+REPLACEMENT_SPEEDUP = 2
 #: What the autopilot needs besides its defaults: the scripting airspeed backend as the
 #: second sensor, not in use until the script switches it in (tools/ardupilot/README.md).
 #: ARMING_CHECK stays at its default (all checks): the configuration must arm.
@@ -84,15 +90,22 @@ def _primary_series(s: Sitl, sim_s: float, every_s: float = 2.0) -> list[tuple[f
     return out
 
 
-def _using_synthetic(s: Sitl, t0: float, t1: float) -> bool:
-    """Every AIRSPEED of the autopilot's sensor 2 in [t0, t1] is healthy and in use."""
-    flags = [f for t, c, i, _v, f in s.rec.airspeed_msgs if c == 1 and i == 1 and t0 <= t <= t1]
-    return bool(flags) and all(f & USING and not f & UNHEALTHY for f in flags)
+def _not_using_synthetic(s: Sitl, t0: float, t1: float) -> list[tuple[float, int]]:
+    """The AIRSPEED messages of the autopilot's sensor 2 in [t0, t1] that are unhealthy
+    or not in use, as (time, flags); one (t0, -1) when there is none at all."""
+    msgs = [(t, f) for t, c, i, _v, f in s.rec.airspeed_msgs
+            if c == 1 and i == 1 and t0 <= t <= t1]
+    if not msgs:
+        return [(t0, -1)]
+    return [(t, f) for t, f in msgs if not f & USING or f & UNHEALTHY]
 
 
 def _blocked_pitot_replaced(s: Sitl, hold_s: float) -> dict[str, float]:
     """Block the pitot now (SIM_ARSPD_FAIL 2) for ``hold_s``, then restore it: the
-    checks of issue 15 on the replacement, with the numbers for the messages."""
+    checks of issue 15 on the replacement, with the numbers for the messages. Flown at
+    ``REPLACEMENT_SPEEDUP``, then at the speed-up before."""
+    speedup = s.speedup
+    s.set_speedup(REPLACEMENT_SPEEDUP)
     s.set_param("SIM_ARSPD_FAIL", 2)
     t_fail = s.boot_s  # the autopilot's echo: the blockage is in force from here
     s.run_for(3)
@@ -104,7 +117,9 @@ def _blocked_pitot_replaced(s: Sitl, hold_s: float) -> dict[str, float]:
     primary += _primary_series(s, hold_s - 3)
     t_restore = s.boot_s
     assert all(p == 1 for _, p in primary), primary  # not put back on the blocked pitot
-    assert _using_synthetic(s, t_switch + 1.0, t_restore)
+    bad = _not_using_synthetic(s, t_switch + 1.0, t_restore)
+    assert not bad, (f"sensor 2 not in use or unhealthy (t, flags): {bad[:20]}\n"
+                     + _texts_since(s, t_fail))
     err = _vfr_error_rms(s, t_switch + 0.5, t_restore)
     s.set_param("SIM_ARSPD_FAIL", 0)
     s.run_for(20)
@@ -113,6 +128,7 @@ def _blocked_pitot_replaced(s: Sitl, hold_s: float) -> dict[str, float]:
     assert t_clear is not None and t_back is not None, s.rec.texts[-10:]
     assert s.get_param("ARSPD_PRIMARY") == 0
     assert s.get_param("ARSPD2_USE") == 0  # the synthetic sensor switched out again
+    s.set_speedup(speedup)
     return dict(t_fail=t_fail, detect_s=t_det - t_fail, switch_s=t_switch - t_det,
                 vfr_rms=err, t_restore=t_restore, clear_s=t_clear - t_restore,
                 back_s=t_back - t_clear)
