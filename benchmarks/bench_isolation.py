@@ -11,11 +11,12 @@ processed by the monitored pipeline with the ``vsqp`` profile.
 
 Per flight: the first event the fault raised (its kind, criterion and time), the pitot
 detections from the onset on, and the RMS of the synthetic airspeed against the truth
-from that event to the end of the fault (forward-flight steps). The time of a stuck
-skew counts from when the wing carries the vehicle, the hover rotors stopped
-(``wing_borne_from``): while they carry it, a skew held at 0 is hardly wrong. Targets
+from that event to the end of the fault (forward-flight steps), beside the RMS of the
+same seed flown without the fault on the same steps (the filter's own error there). The
+time of a stuck skew counts from when the wing carries the vehicle, the hover rotors
+stopped (``wing_borne_from``): while they carry it, a skew held at 0 is hardly wrong. Targets
 (issue 17): the right kind within 4 s, no pitot detection, the RMS within 1.5 m/s.
-Default seeds 1-24 (1-12 are the issue's, 13-24 held out), four faults: about 3 min on
+Default seeds 1-24 (1-12 are the issue's, 13-24 held out), four faults: about 6 min on
 two cores.
 """
 
@@ -83,6 +84,16 @@ def fly(job: tuple[str, int, str]) -> dict:
     k = (rx >= start) & (rx <= end)
     k[k] = phase_at(tr, rx[k]) == "forward"
     err = np.array([r.airspeed_mps for r in run.results])[k] - at(tr, "tas_true_mps", rx[k])
+    # the same seed without the fault, on the same forward-flight steps: the filter's own
+    # error there, which no isolation can beat
+    tlog_h = Path(tmp) / f"{seed}-healthy-{spec.replace('/', '_')}.tlog"
+    simulate_to_files(SimConfig(SCENARIO, seed=seed), tlog_h, tlog_h.with_suffix(".csv"))
+    healthy = process_tlog(tlog_h, prof, pipeline=MonitoredPipeline(prof), parallel=False)
+    rx_h = np.array([r.rx_s for r in healthy.results])
+    kh = (rx_h >= start) & (rx_h <= end)
+    kh[kh] = phase_at(tr, rx_h[kh]) == "forward"
+    err_h = (np.array([r.airspeed_mps for r in healthy.results])[kh]
+             - at(tr, "tas_true_mps", rx_h[kh]))
     return {
         "spec": spec, "seed": seed, "target": fault.target,
         "kind": first.kind if first else None,
@@ -90,6 +101,7 @@ def fly(job: tuple[str, int, str]) -> dict:
         "after_s": round(first.t_s - ref, 2) if first else None,
         "pitot": pitot,
         "rms": float(np.sqrt(np.mean(np.square(err)))) if err.size else float("nan"),
+        "rms_healthy": float(np.sqrt(np.mean(np.square(err_h)))) if err_h.size else float("nan"),
     }
 
 
@@ -110,18 +122,22 @@ def main(argv: list[str] | None = None) -> int:
         rows = [r for r in out if r["spec"] == spec]
         want = EXPECTED.get(rows[0]["target"], "?")
         print(f"\n{spec} on {SCENARIO}, seeds {args.seeds[0]}-{args.seeds[-1]}")
-        print(" seed  first event                              after [s]  pitot  RMS [m/s]")
+        print(" seed  first event                              after [s]  pitot  RMS [m/s]"
+              "  healthy")
         for r in rows:
             ev = f"{r['kind']} ({r['criterion']})" if r["kind"] else "none"
             after = f"{r['after_s']:.2f}" if r["after_s"] is not None else "-"
             print(f" {r['seed']:>4}  {ev:<40} {after:>9}  {len(r['pitot']):>5}  "
-                  f"{r['rms']:9.2f}")
+                  f"{r['rms']:9.2f}  {r['rms_healthy']:7.2f}")
         right = [r for r in rows if r["kind"] == want]
         fast = [r for r in right if r["after_s"] is not None and r["after_s"] <= 4.0]
         rms = np.array([r["rms"] for r in right])
         scored = rms[np.isfinite(rms)]
+        healthy = np.array([r["rms_healthy"] for r in right])[np.isfinite(rms)]
         rms_text = (f"RMS median {np.median(scored):.2f} m/s, "
-                    f"{int(np.sum(scored <= 1.5))}/{len(scored)} within 1.5 m/s"
+                    f"{int(np.sum(scored <= 1.5))}/{len(scored)} within 1.5 m/s (the "
+                    f"fault-free flight on the same steps: median {np.median(healthy):.2f}, "
+                    f"{int(np.sum(healthy <= 1.5))}/{len(scored)} within 1.5)"
                     if scored.size else "no forward flight while named (RMS not scored)")
         print(f" {want}: {len(right)}/{len(rows)} flights, {len(fast)} within 4 s; "
               f"flights with a pitot detection: {sum(bool(r['pitot']) for r in rows)}; "

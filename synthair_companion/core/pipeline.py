@@ -35,6 +35,25 @@ DEFAULT_R_SIDESLIP = 1.0
 VERTICAL_WIND_P0_FRACTION = 0.01
 
 
+def _substituted(sub: dict[int, tuple[float, float]],
+                 commands: tuple[float | None, ...] | None, rpm_p: float, rpm_h: float,
+                 skew: float) -> tuple[float, float, float, bool]:
+    """The model inputs with each substituted one taken from its command (a + b x; an
+    RPM is 0 for a command at or below 0, the motor off, and never negative), and
+    whether a substituted input's command is missing."""
+    vals = [rpm_p, rpm_h, skew]
+    missing = False
+    for i, (a, b) in sub.items():
+        x = commands[i] if commands is not None else None
+        if x is None:
+            missing = True
+        elif i == 2:
+            vals[i] = a + b * x
+        else:
+            vals[i] = max(a + b * x, 0.0) if x > 0.0 else 0.0
+    return vals[0], vals[1], vals[2], missing
+
+
 def _model_inputs_missing(m, inp: StepInputs, has_skew_input: bool) -> bool:
     """A model component's input has no fresh value this step (no model rows then)."""
     return ((m.hover is not None and inp.hover_rpm is None)
@@ -226,6 +245,11 @@ class Pipeline:
         #: Added to the specific force before the filter [m/s^2, FRD]: a monitor's
         #: estimate of a failed accelerometer axis' error (monitors/imu_gnss.py).
         self.accel_correction_mps2 = [0.0, 0.0, 0.0]
+        #: A monitor's stand-in for a failed model input: input index (0 pusher RPM,
+        #: 1 hover RPM, 2 skew) -> (a, b), the input taken as a + b x from its command x
+        #: (StepInputs.commands; monitors/substitute.py). Without a fresh command the
+        #: step runs without the model.
+        self.substitute: dict[int, tuple[float, float]] = {}
         self._started_t: float | None = None
         self._last_step_t: float | None = None
         self._course = CourseSpan()
@@ -330,6 +354,10 @@ class Pipeline:
         rpm_p = inp.pusher_rpm if inp.pusher_rpm is not None else 0.0
         rpm_h = inp.hover_rpm if inp.hover_rpm is not None else 0.0
         skew = inp.skew_rad if inp.skew_rad is not None else self.fixed_skew
+        commanded_missing = False
+        if self.substitute:
+            rpm_p, rpm_h, skew, commanded_missing = _substituted(
+                self.substitute, inp.commands, rpm_p, rpm_h, skew)
         a, c = inp.accel, self.accel_correction_mps2
         raw = (a[0] + c[0], a[1] + c[1], a[2] + c[2], *inp.gyro, float(rpm_p), float(rpm_h),
                float(skew))
@@ -337,6 +365,10 @@ class Pipeline:
         do_model = self.model is not None
         if do_model and _model_inputs_missing(self.model, inp, self.has_skew_input):
             self._count_missing_inputs(inp)
+            do_model = False
+        if commanded_missing:
+            self.counters.model_inputs_missing["command"] = (
+                self.counters.model_inputs_missing.get("command", 0) + 1)
             do_model = False
         fix = None
         if vel is not None:

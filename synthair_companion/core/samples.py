@@ -94,7 +94,9 @@ class PitotSample:
 @_fast_init
 @dataclass(frozen=True, slots=True)
 class RpmSample:
-    """Motor speed [RPM] of one logical motor group: ``"pusher"`` or ``"hover"``."""
+    """Motor speed [RPM] of one logical motor group: ``"pusher"`` or ``"hover"``; or
+    what the autopilot commands an input to (``"pusher_cmd"``, ``"hover_cmd"`` [RPM],
+    ``"skew_cmd"`` [rad]; InputsSection.*_command)."""
 
     t_s: float
     rx_s: float

@@ -30,6 +30,9 @@ class StepInputs:
     hover_rpm: float | None
     skew_rad: float | None
     pitot: S.PitotSample | None
+    #: the commanded (pusher RPM, hover RPM, skew [rad]), each None unless configured
+    #: and fresh (InputsSection.*_command)
+    commands: tuple[float | None, float | None, float | None] | None = None
 
 
 @dataclass
@@ -60,6 +63,7 @@ class Synchroniser:
         self._vel_new: S.VelocitySample | None = None
         self._last_vel: S.VelocitySample | None = None
         self._rpm: dict[str, tuple[float, float]] = {}
+        self._has_commands = False
         self._skew: tuple[float, float] | None = None
         self._pitot: S.PitotSample | None = None
         self.gap_restarts = 0
@@ -78,6 +82,8 @@ class Synchroniser:
 
     def rpm_sample(self, s: S.RpmSample) -> None:
         self._rpm[s.group] = (s.t_s, s.rpm)
+        if s.group.endswith("_cmd"):
+            self._has_commands = True
 
     def skew_sample(self, s: S.SkewSample) -> None:
         self._skew = (s.t_s, s.skew_rad)
@@ -169,7 +175,15 @@ class Synchroniser:
         pitot = self._pitot
         if pitot is not None and not t - pitot.t_s <= staleness:
             pitot = None
-        return StepInputs(t, rx_s, dt, accel, gyro, att, vel, rpm_p, rpm_h, skew, pitot)
+        cmd = None
+        if self._has_commands:
+            cmd = (self._held_command("pusher_cmd", t), self._held_command("hover_cmd", t),
+                   self._held_command("skew_cmd", t))
+        return StepInputs(t, rx_s, dt, accel, gyro, att, vel, rpm_p, rpm_h, skew, pitot, cmd)
+
+    def _held_command(self, group: str, t: float) -> float | None:
+        v = self._rpm.get(group)
+        return v[1] if v is not None and self._fresh(v[0], t) else None
 
     def _held_rpm(self, group: str, t: float) -> float | None:
         v = self._rpm.get(group)

@@ -59,6 +59,9 @@ class ChannelDecoder:
                 ("pusher", self.inputs.pusher_rpm),
                 ("hover", self.inputs.hover_rpm),
                 ("skew", self.inputs.skew_deg),
+                ("pusher_cmd", self.inputs.pusher_command),
+                ("hover_cmd", self.inputs.hover_command),
+                ("skew_cmd", self.inputs.skew_command),
             ):
                 for i, src in enumerate(sources or ()):
                     if src.message == kind:
@@ -92,10 +95,7 @@ class ChannelDecoder:
                 continue
             if not self._use(group, prio, key, t):
                 continue
-            if group == "skew":
-                out.append(S.SkewSample(t, rx_s, math.radians(v), kind))
-            else:
-                out.append(S.RpmSample(t, rx_s, group, max(v, 0.0), kind))
+            out.append(_sample(t, rx_s, group, v, kind))
         return out
 
     # ------------------------------------------------------------------ messages
@@ -152,8 +152,15 @@ class ChannelDecoder:
                 continue
             if not self._use(group, prio, key, t):
                 continue
-            if group == "skew":
-                out.append(S.SkewSample(t, rx_s, math.radians(v), "NAMED_VALUE_FLOAT"))
-            else:
-                out.append(S.RpmSample(t, rx_s, group, max(v, 0.0), "NAMED_VALUE_FLOAT"))
+            out.append(_sample(t, rx_s, group, v, "NAMED_VALUE_FLOAT"))
         return out
+
+
+def _sample(t: float, rx_s: float, group: str, v: float, kind: str) -> S.Sample:
+    """The sample of one channel value: skew [deg -> rad], an RPM (>= 0), or a command
+    (an RpmSample of group ``*_cmd`` in the input's units, a skew command in rad)."""
+    if group == "skew":
+        return S.SkewSample(t, rx_s, math.radians(v), kind)
+    if group == "skew_cmd":
+        return S.RpmSample(t, rx_s, group, math.radians(v), kind)
+    return S.RpmSample(t, rx_s, group, max(v, 0.0), kind)

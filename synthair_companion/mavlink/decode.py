@@ -71,7 +71,8 @@ _ALL_TYPES = (
 def _used_types(inputs: InputsSection) -> set[str]:
     """Message types the profile names as a source of some input."""
     used = {*inputs.imu, *inputs.attitude, *inputs.velocity, *inputs.pitot}
-    for sources in (inputs.pusher_rpm, inputs.hover_rpm, inputs.skew_deg):
+    for sources in (inputs.pusher_rpm, inputs.hover_rpm, inputs.skew_deg,
+                    inputs.pusher_command, inputs.hover_command, inputs.skew_command):
         for src in sources or ():
             if src.message == "ESC_TELEMETRY":
                 used.update(("ESC_TELEMETRY_1_TO_4", "ESC_TELEMETRY_5_TO_8",

@@ -409,6 +409,37 @@ class ModelVoteSection(_Strict):
     time_s: NonNeg = 0.3
 
 
+class SubstituteSection(_Strict):
+    """A failed model input's stand-in, fitted on its command (monitors/substitute.py;
+    the profile's [inputs] *_command sources)."""
+
+    enabled: bool = True
+    #: the fit forgets over this time constant [s]: the RPM for a throttle drifts
+    #: with the battery's voltage over minutes
+    tau_s: Pos = 60.0
+    #: seconds of healthy samples before the fit may stand in
+    min_fit_s: Pos = 20.0
+    #: the slope prior (the profile's map) weighs as much as a command spread of this
+    #: fraction of the input's range
+    prior_spread_fraction: Pos = 0.02
+    #: the fit stands in only if its residual RMS is within this fraction of the range
+    max_residual_fraction: Pos = 0.05
+    #: the sensor reads the fitted value again: within max(agree_sigmas x residual
+    #: RMS, agree_fraction x range)
+    agree_sigmas: Pos = 4.0
+    agree_fraction: Pos = 0.03
+    #: an input that does not read its command (criterion ``command``) for this long is
+    #: named [s]: judged only on a command settled for settle_s (a motor or a servo
+    #: follows its command within tenths of a second) and within the commands the
+    #: fit has seen (its mean +- 3 sigma + extrapolate_fraction x range)
+    mismatch_s: Pos = 1.0
+    #: off its command this long, the input is a suspect for the vote [s]: longer than
+    #: one period of 10 Hz ESC telemetry, whose held reading lags a moving command
+    suspect_s: NonNeg = 0.12
+    settle_s: NonNeg = 0.5
+    extrapolate_fraction: NonNeg = 0.05
+
+
 class MonitorsSection(_Strict):
     enabled: bool = True
     #: A filter that has not run this long since takeoff gives no verdict [s].
@@ -418,3 +449,4 @@ class MonitorsSection(_Strict):
     accel: AccelSection = AccelSection()
     skew: SkewSection = SkewSection()
     model_vote: ModelVoteSection = ModelVoteSection()
+    substitute: SubstituteSection = SubstituteSection()

@@ -30,6 +30,7 @@ from synthair_companion.monitors.imu_gnss import ImuGnssConsistency
 from synthair_companion.monitors.model_vote import ModelVote
 from synthair_companion.monitors.pitot import PitotMonitor, SyntheticView
 from synthair_companion.monitors.sensors import AxisMonitor, GnssMonitor
+from synthair_companion.monitors.substitute import HOVER, PUSHER, SKEW, CommandFits
 from synthair_companion.settings.profile import Profile
 
 _AXES = ("accel_x", "accel_y", "accel_z")
@@ -100,6 +101,9 @@ class MonitoredPipeline:
         self._gust_n = 0.0
         #: pitot, estimate and held-wind reference: pitot or model input
         self.vote = ModelVote(self.cfg.model_vote)
+        #: each model input fitted on its command: a failed one's stand-in
+        self.fits = CommandFits(self.cfg.substitute, profile, self.cfg.accel.recovery_s,
+                                self.cfg.skew.recovery_s)
         #: the RPM input that failed ("pusher_rpm") and its recovery
         self._rpm_fault: str | None = None
         self._rpm_ok = Persistence(self.cfg.accel.recovery_s)
@@ -278,10 +282,13 @@ class MonitoredPipeline:
         if name == "skew":
             if self._axis_fault_kind.get(2) is None:
                 self._axis_fault_kind[2] = "skew_fault"
-                self.pipeline.exclude.update(_AXES)
+                stand_in = self._stand_in(SKEW)
+                if stand_in is None:
+                    self.pipeline.exclude.update(_AXES)
                 self._restore_wind()
                 self._emit(Event(res.t_s, "skew_fault", "detected", "model_vote", {
-                    "input": "skew", "skew_deg": math.degrees(inp.skew_rad), **detail}))
+                    "input": "skew", "skew_deg": math.degrees(inp.skew_rad),
+                    "stand_in": stand_in, **detail}))
         elif name is not None:
             self._rpm_detect(res.t_s, name, "model_vote", detail)
 
@@ -293,8 +300,12 @@ class MonitoredPipeline:
         skew in the hover position (below SkewSection.hover_max_deg) while wing-borne
         (``_wing_borne``): nothing would carry the vehicle."""
         if (self._failed_pusher(inp, model, pusher_since=self.vote.agreed_t - _RPM_FELL_S)
-                or self._frozen_pusher(inp, model)):
+                or self._frozen_pusher(inp, model) or self.fits.holding(PUSHER)):
             return "pusher_rpm"
+        if self.fits.holding(HOVER):
+            return "hover_rpm"
+        if self.fits.holding(SKEW):
+            return "skew"
         if self._failed_hover(inp, model, hover_since=self.vote.agreed_t - _RPM_FELL_S):
             return "hover_rpm"
         if (model.wing is not None and self.pipeline.has_skew_input
@@ -358,11 +369,25 @@ class MonitoredPipeline:
         inp = self.pipeline.last_result.inputs if self.pipeline.last_result else None
         self._rpm_fault = name
         self._rpm_ok.reset()
-        self.pipeline.exclude.update(_AXES)
+        stand_in = self._stand_in(PUSHER if name == "pusher_rpm" else HOVER)
+        if stand_in is None:
+            self.pipeline.exclude.update(_AXES)
         self._restore_wind()
         self._emit(Event(t_s, "rpm_fault", "detected", criterion, {
             "input": name, "pusher_rpm": inp.pusher_rpm if inp else None,
-            "hover_rpm": inp.hover_rpm if inp else None, **detail}))
+            "hover_rpm": inp.hover_rpm if inp else None, "stand_in": stand_in, **detail}))
+
+    def _stand_in(self, i: int) -> dict | None:
+        """Model input ``i`` taken from its command fit from now on (the pipeline's
+        ``substitute``), if the fit is usable: its coefficients for the event; None
+        (the input's model rows are to be excluded) otherwise."""
+        fit = self.fits.usable(i)
+        if fit is None:
+            return None
+        a, b = fit.coefficients
+        self.pipeline.substitute[i] = (a, b)
+        self.fits.ok[i].reset()
+        return {"from": "command", "a": a, "b": b, "residual_rms": fit.residual_rms}
 
     def _restore_wind(self) -> None:
         """Restart the wind from the one the vote held while pitot and estimate last
@@ -396,8 +421,13 @@ class MonitoredPipeline:
                 and self._pitot_mps >= self.cfg.model_vote.min_airspeed_mps)
         else:
             ok = pusher_on and not self._frozen_pusher(inp, model)
+        i = PUSHER if name == "pusher_rpm" else HOVER
+        if i in self.pipeline.substitute:
+            # standing in: healthy again when it reads what its command says
+            ok = self.fits.agrees(i, inp) and (i == HOVER or not self._frozen_pusher(inp, model))
         if self._rpm_ok.update(res.t_s, ok):
             self._rpm_fault = None
+            self.pipeline.substitute.pop(i, None)
             self.pipeline.exclude.difference_update(set(_AXES) - self._held_rows())
             for ax in self.axes:
                 ax.reset()
@@ -604,6 +634,7 @@ class MonitoredPipeline:
             if self.cfg.gnss.imu_isolation:
                 iso.model_step(res.t_s, inn, res.used, _AXES)
         self._skew(res)
+        self._command_fits(res)
         if inp is not None and inp.pusher_rpm != self._pusher_value:
             self._pusher_value = inp.pusher_rpm
             self._pusher_same_since = inp.t_s
@@ -670,6 +701,7 @@ class MonitoredPipeline:
                     continue
                 kind = self._isolate(i, inp, model)
                 self._axis_fault_kind[i] = kind
+                stand_in = self._stand_in(SKEW) if kind == "skew_fault" else None
                 for nm in self._disturbed(kind, i):
                     self.pipeline.exclude.add(nm)
                 if kind != "accel_fault":
@@ -678,7 +710,10 @@ class MonitoredPipeline:
                                  {"input": "skew" if kind == "skew_fault" else name,
                                   "innovation_mps2": self.axes[i].value,
                                   "pusher_rpm": inp.pusher_rpm if inp else None,
-                                  "hover_rpm": inp.hover_rpm if inp else None}))
+                                  "hover_rpm": inp.hover_rpm if inp else None,
+                                  "stand_in": stand_in}))
+            elif kind == "skew_fault" and SKEW in self.pipeline.substitute:
+                continue  # standing in: cleared when the skew reads its command (_step)
             elif kind is not None and healthy:
                 del self._axis_fault_kind[i]
                 if kind not in self._axis_fault_kind.values():
@@ -692,6 +727,44 @@ class MonitoredPipeline:
                     self._degraded_until = res.t_s + self.cfg.pitot.settle_after_sensor_fault_s
                     self._emit(Event(res.t_s, kind, "cleared", "recovered",
                                      {"healthy_for_s": cfg.recovery_s}))
+
+    def _command_fits(self, res: StepResult) -> None:
+        """Each model input's fit on its command, learnt while the input is not failed;
+        a skew standing in is healthy again when it reads its command for the skew's
+        recovery time."""
+        inp = res.inputs
+        if inp is None or inp.commands is None:
+            return
+        failed = (self._rpm_fault == "pusher_rpm", self._rpm_fault == "hover_rpm",
+                  self._axis_fault_kind.get(2) == "skew_fault" or self._skew_range_fault)
+        self.fits.update(res.t_s, inp, failed)
+        for i, name in ((PUSHER, "pusher_rpm"), (HOVER, "hover_rpm"), (SKEW, "skew")):
+            if failed[i] or (i != SKEW and self._rpm_fault is not None):
+                continue
+            if self.fits.mismatch(i, res.t_s, inp):
+                fit = self.fits.fits[i]
+                a, b = fit.coefficients
+                x, y = inp.commands[i], self.fits.reading(i, inp)
+                deg = math.degrees if i == SKEW else float
+                detail = {"command": deg(x), "expected": deg(a + b * x), "reading": deg(y)}
+                if i == SKEW:
+                    self._axis_fault_kind[2] = "skew_fault"
+                    stand_in = self._stand_in(SKEW)
+                    self._restore_wind()
+                    self._emit(Event(res.t_s, "skew_fault", "detected", "command", {
+                        "input": "skew", "skew_deg": deg(y), "stand_in": stand_in,
+                        **detail}))
+                else:
+                    self._rpm_detect(res.t_s, name, "command", detail)
+        if SKEW in self.pipeline.substitute and self.fits.ok[SKEW].update(
+                res.t_s, self.fits.agrees(SKEW, inp)):
+            del self.pipeline.substitute[SKEW]
+            self._axis_fault_kind.pop(2, None)
+            self.pipeline.exclude.difference_update(set(_AXES) - self._held_rows())
+            self.axes[2].reset()
+            self._degraded_until = res.t_s + self.cfg.pitot.settle_after_sensor_fault_s
+            self._emit(Event(res.t_s, "skew_fault", "cleared", "recovered",
+                             {"input": "skew", "healthy_for_s": self.cfg.skew.recovery_s}))
 
     def _hovering(self, inp) -> bool:
         """The hover rotors turn (``_hover_stopped`` on the profile's [model.hover],
@@ -743,10 +816,10 @@ class MonitoredPipeline:
             return "skew_fault"
         return "accel_fault"
 
-    @staticmethod
-    def _disturbed(kind: str, axis: int) -> tuple[str, ...]:
+    def _disturbed(self, kind: str, axis: int) -> tuple[str, ...]:
         if kind == "skew_fault":
-            return _AXES
+            # a skew taken from its command disturbs nothing
+            return () if SKEW in self.pipeline.substitute else _AXES
         return (_AXES[axis],)
 
     # -- reporting -------------------------------------------------------------------

@@ -82,7 +82,9 @@ def event_text(ev: Event, res: StepResult | None,
         text = f"PITOT FAIL {ev.criterion} {why}{_fmt(held)}s, synth {_fmt(syn)}"
         return int(Severity.CRITICAL), text[:STATUSTEXT_MAX]
     if d.get("input") in _INPUT_NAME:  # a model input names itself; the pitot is fine
-        text = f"{_INPUT_NAME[d['input']]} FAULT {ev.criterion}, model excluded"
+        # (the input taken from its command fit, or its model rows excluded)
+        how = "from command" if d.get("stand_in") else "model excluded"
+        text = f"{_INPUT_NAME[d['input']]} FAULT {ev.criterion}, {how}"
         return int(Severity.WARNING), text[:STATUSTEXT_MAX]
     if ev.kind == "accel_fault" and d.get("input") in _AXIS_NAME:
         text = f"{_AXIS_NAME[d['input']]} FAULT {ev.criterion}, excluded"

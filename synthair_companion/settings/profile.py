@@ -102,8 +102,17 @@ class InputsSection(_Strict):
     pusher_rpm: list[ChannelSource] | None = None
     hover_rpm: list[ChannelSource] | None = None
     skew_deg: list[ChannelSource] | None = None
+    #: What the autopilot commands each of those inputs to (its servo or throttle
+    #: output), mapped onto the input's units (RPM, deg) by the source's linear map.
+    #: When an input's sensor fails, the monitor substitutes a fit of the sensor on its
+    #: command, learnt in healthy flight (monitors/substitute.py), for the excluded
+    #: reading. None: a failed input's model rows are excluded instead.
+    pusher_command: list[ChannelSource] | None = None
+    hover_command: list[ChannelSource] | None = None
+    skew_command: list[ChannelSource] | None = None
 
-    @field_validator("pusher_rpm", "hover_rpm", "skew_deg", mode="before")
+    @field_validator("pusher_rpm", "hover_rpm", "skew_deg", "pusher_command", "hover_command",
+                     "skew_command", mode="before")
     @classmethod
     def _one_or_many(cls, v):
         if isinstance(v, dict | ChannelSource):

@@ -134,14 +134,18 @@ class SimulationOutputs:
     def _servos(self, t: float) -> None:
         """ArduPlane-style outputs: 1 aileron, 2 elevator, 3 throttle, 4 rudder,
         5-8 VTOL motors, 9 wing skew (VSQP). The hover RPM faults act on the RPM the
-        motor outputs stand for: a profile may read the hover RPM from them (quadplane)."""
+        motor outputs stand for (config/quadplane.toml reads the hover RPM from them),
+        unless the vehicle's profile names them the hover rotors' command
+        (``hover_command``, the VSQP): a command, which a sensor fault leaves alone."""
         spec = self.spec
         g = self.gyro
         ail = 1500 + 400 * clip(g[0] / 1.5, -1, 1)
         ele = 1500 + 400 * clip(g[1] / 1.5, -1, 1)
         rud = 1500 + 400 * clip(g[2] / 1.0, -1, 1)
         thr = 1000 + 1000 * self.prop_rpm / spec.prop_rpm_max
-        hov = [self.injector.hover_rpm(t, x, f"servo[{i}]") for i, x in enumerate(self.hover_rpm)]
+        hov = self.hover_rpm
+        if not spec.profile.inputs.hover_command:
+            hov = [self.injector.hover_rpm(t, x, f"servo[{i}]") for i, x in enumerate(hov)]
         mot = tuple(1000 + 1000 * x / spec.hover_rpm_max if spec.has_hover else 0
                     for x in hov)
         skew = 1000 + 1000 * self.skew / (math.pi / 2) if spec.has_skew_actuator else 0

@@ -25,17 +25,28 @@ RPM_ONSET_S, RPM_FOR_S = 120.0, 10.0
 RPM_SEEDS = (3, 19)
 #: one of the five of 24 whose frozen RPM the vote names (bench_isolation.py)
 FROZEN_SEED = 12
+#: one of the 23 of 24 whose halved pusher RPM is named, and by its command
+SCALED_SEED = 10
 #: the takeoff hover of vsqp-transition
 HOVER_ONSET_S = 50.0
+
+
+#: the monitors of each variant of a flight: as shipped, without the vote and the
+#: commands (what issue 17 found), without the command stand-in and criterion (a
+#: failed input's model rows excluded instead)
+VARIANTS = {True: {}, False: {"model_vote": {"enabled": False},
+                              "substitute": {"enabled": False}},
+            "excluded": {"substitute": {"enabled": False}}}
 
 
 def _fly(job):
     seed, fault, tmp, vote = job
     tlog = tmp / f"{seed}-{fault.replace('/', '_')}-{vote}.tlog"
     truth = tlog.with_suffix(".csv")
-    simulate_to_files(SimConfig("vsqp-transition", seed=seed, faults=[fault]), tlog, truth)
+    simulate_to_files(SimConfig("vsqp-transition", seed=seed,
+                                faults=[fault] if fault != "none" else []), tlog, truth)
     prof = load_profile("vsqp")
-    cfg = MonitorsSection.model_validate({"model_vote": {"enabled": vote}})
+    cfg = MonitorsSection.model_validate(VARIANTS[vote])
     mp = MonitoredPipeline(prof, cfg=cfg)
     run = process_tlog(tlog, prof, pipeline=mp, parallel=False)
     tr = read_truth(truth)
@@ -49,12 +60,16 @@ def _fly(job):
 def flights(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("isolation")
     jobs = [(s, f"rpm-zero@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True) for s in RPM_SEEDS]
+    jobs += [(s, "none", tmp, True) for s in RPM_SEEDS]
     jobs += [(3, f"rpm-zero@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, False),
+             (3, f"rpm-zero@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, "excluded"),
              (3, "skew-stuck@60", tmp, True),
              (FROZEN_SEED, f"rpm-frozen@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True),
              (3, f"hover-rpm-zero@{HOVER_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True),
              (3, f"accel-x-bias@{RPM_ONSET_S:g}:2/{RPM_FOR_S:g}", tmp, True),
-             (3, f"accel-z-stuck@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True)]
+             (3, f"accel-z-stuck@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True),
+             (SCALED_SEED, f"rpm-scaled@{RPM_ONSET_S:g}:0.5/{RPM_FOR_S:g}", tmp, True),
+             (3, f"hover-rpm-scaled@{HOVER_ONSET_S:g}:0.5/{RPM_FOR_S:g}", tmp, True)]
     with multiprocessing.get_context("fork").Pool(2) as pool:
         out = pool.map(_fly, jobs)
     return {(seed, fault.split("@")[0], vote): rest
@@ -86,9 +101,25 @@ def test_a_pusher_rpm_of_zero_is_the_rpm_not_the_pitot(flights, seed):
     after, det, clr = _pusher_rpm_named(events, onset)
     assert 0.0 <= after <= 4.0, after
     assert end <= clr.t_s <= end + 6.0  # the recovery period (5 s) after the RPM is back
-    # excluded: every model row, the estimate kinematic from the wind held at the last
-    # agreement; over seeds 1-24 0.9-4.0 m/s, median 1.5 (bench_isolation.py)
-    assert _rms(tr, est, det.t_s, end) <= 2.0
+    # the RPM taken from its fit on the throttle: the estimate about as good as the
+    # same flight's without the fault (seeds 1-24: median 1.04 m/s against 0.71 on
+    # the same steps fault-free; excluding every model row instead, 1.5)
+    assert det.detail["stand_in"]["from"] == "command"
+    _, healthy, _ = flights[(seed, "none", True)]
+    rms = _rms(tr, est, det.t_s, end)
+    assert rms <= 1.5 and rms <= _rms(tr, healthy, det.t_s, end) + 0.5
+
+
+def test_without_a_command_the_failed_rpm_rows_are_excluded(flights):
+    """The same flight with [monitors.substitute] off: every model row excluded, the
+    estimate kinematic from the wind held at the last agreement, and worse."""
+    tr, est, events = flights[(3, "rpm-zero", "excluded")]
+    _, stood_in, _ = flights[(3, "rpm-zero", True)]
+    onset = tr["t_s"][0] + RPM_ONSET_S
+    end = onset + RPM_FOR_S
+    after, det, _ = _pusher_rpm_named(events, onset)
+    assert det.detail["stand_in"] is None
+    assert _rms(tr, est, det.t_s, end) > _rms(tr, stood_in, det.t_s, end) + 0.3
 
 
 def test_a_frozen_pusher_rpm_is_the_rpm_not_the_pitot(flights):
@@ -105,7 +136,8 @@ def test_a_frozen_pusher_rpm_is_the_rpm_not_the_pitot(flights):
 
 
 def test_without_the_vote_the_pitot_is_blamed(flights):
-    """The same flight without [monitors.model_vote]: what issue 17 found."""
+    """The same flight without [monitors.model_vote] and [monitors.substitute]: what
+    issue 17 found."""
     tr, est, events = flights[(3, "rpm-zero", False)]
     onset = tr["t_s"][0] + RPM_ONSET_S
     assert [e for e in events if e.kind == "rpm_fault"] == []
@@ -129,16 +161,22 @@ def test_a_skew_stuck_in_hover_is_the_skew_once_the_wing_carries_the_vehicle(fli
     """The skew reads 0 (hover) through the transition and forward flight: once the
     hover rotors stop, nothing in the model carries the vehicle (an a_z innovation of
     about -9 m/s^2). Named within 4 s of that (seeds 1-24: 0.36-1.00 s), no pitot
-    detection, and not cleared: the sensor stays stuck to the end, and in the hover
-    back, where a 0 skew happens to be right, the z axis is not judged."""
+    detection. The skew is then taken from its fit on the skew servo's command, and the
+    estimate is the fault-free flight's (seeds 1-24: median 0.70 m/s both; excluding
+    every model row instead, 2.8). Cleared only in the hover back, where the command
+    comes back to the stuck 0 and the reading is right again."""
     tr, est, events = flights[(3, "skew-stuck", True)]
     fwd = _wing_borne_from(est, tr["t_s"][0] + 60.0)
     assert [e for e in events if e.kind == "pitot_fault"] == []
     skew = [e for e in events if e.kind == "skew_fault"]
-    assert [e.state for e in skew] == ["detected"], skew
+    assert [e.state for e in skew] == ["detected", "cleared"], skew
     # the vote (a hover-position skew while wing-borne) or the a_z innovation test
     assert skew[0].criterion in ("model_vote", "accel_z_innovation_high")
     assert 0.0 <= skew[0].t_s - fwd <= 4.0, skew[0].t_s - fwd
+    assert skew[0].detail["stand_in"]["from"] == "command"
+    last_forward = est[np.flatnonzero(phase_at(tr, est[:, 0]) == "forward")[-1], 0]
+    assert skew[1].t_s > last_forward + 5.0  # the hover back, its recovery time later
+    assert _rms(tr, est, skew[0].t_s, last_forward) <= 1.0
 
 
 def _named_once(events, kind, criterion, input_name):
@@ -191,3 +229,32 @@ def test_a_stuck_accelerometer_axis_is_named_and_readmitted_once_it_moves(flight
     det, clr = _named_once(events, "accel_fault", "frozen", "accel_z")
     assert 1.0 <= det.t_s - onset <= 1.2, det.t_s - onset
     assert end + 5.0 <= clr.t_s <= end + 9.0
+
+
+def test_an_rpm_that_reads_half_its_command_is_named_by_the_command(flights):
+    """The pusher RPM reads half for 10 s: nothing reads as stopped, so only its
+    command says it is wrong. Named ``command`` once the throttle has settled and the
+    reading stayed off its fit for 1 s (seeds 1-24: 23 named, 22 within 4 s, 5 with a
+    pitot detection; before, none named and 22 with a pitot detection), the RPM taken
+    from the fit, and cleared once it reads its command again."""
+    tr, est, events = flights[(SCALED_SEED, "rpm-scaled", True)]
+    onset = tr["t_s"][0] + RPM_ONSET_S
+    end = onset + RPM_FOR_S
+    det, clr = _named_once(events, "rpm_fault", "command", "pusher_rpm")
+    assert 0.0 <= det.t_s - onset <= 4.0, det.t_s - onset
+    assert det.detail["reading"] < 0.6 * det.detail["expected"]
+    assert det.detail["stand_in"]["from"] == "command"
+    assert end + 5.0 <= clr.t_s <= end + 6.0
+    assert _rms(tr, est, det.t_s, end) <= 2.0  # the fault-free flight: 1.86
+
+
+def test_a_hover_rpm_that_reads_half_in_hover_is_named_by_the_command(flights):
+    """The same for the hover rotors in the takeoff hover (seeds 1-24: all named
+    within 4 s, none blamed on the pitot; before, none named and 9 blamed)."""
+    tr, est, events = flights[(3, "hover-rpm-scaled", True)]
+    onset = tr["t_s"][0] + HOVER_ONSET_S
+    end = onset + RPM_FOR_S
+    det, clr = _named_once(events, "rpm_fault", "command", "hover_rpm")
+    assert 0.0 <= det.t_s - onset <= 2.0, det.t_s - onset
+    assert det.detail["stand_in"]["from"] == "command"
+    assert end + 5.0 <= clr.t_s <= end + 6.0
