@@ -102,7 +102,9 @@ class MonitoredPipeline:
         #: pitot, estimate and held-wind reference: pitot or model input
         self.vote = ModelVote(self.cfg.model_vote)
         #: each model input fitted on its command: a failed one's stand-in
-        self.fits = CommandFits(self.cfg.substitute, profile, self.cfg.accel.recovery_s,
+        self.fits = CommandFits(self.cfg.substitute, profile.inputs,
+                                profile.model if self.pipeline.model is not None else None,
+                                self.cfg.accel.recovery_s,
                                 self.cfg.skew.recovery_s)
         #: the RPM input that failed ("pusher_rpm") and its recovery
         self._rpm_fault: str | None = None
@@ -298,7 +300,8 @@ class MonitoredPipeline:
         hover rotors that stopped since then with the pusher below idle
         (``_failed_hover``), or "skew" for a
         skew in the hover position (below SkewSection.hover_max_deg) while wing-borne
-        (``_wing_borne``): nothing would carry the vehicle."""
+        (``_wing_borne``): nothing would carry the vehicle; or any of them reading off
+        its command for SubstituteSection.suspect_s (``CommandFits.holding``)."""
         if (self._failed_pusher(inp, model, pusher_since=self.vote.agreed_t - _RPM_FELL_S)
                 or self._frozen_pusher(inp, model) or self.fits.holding(PUSHER)):
             return "pusher_rpm"

@@ -36,9 +36,10 @@ from __future__ import annotations
 
 import math
 
+from synthair_companion.core.synchroniser import StepInputs
 from synthair_companion.monitors.config import SubstituteSection
 from synthair_companion.monitors.criteria import Persistence
-from synthair_companion.settings.profile import Profile
+from synthair_companion.settings.profile import InputsSection, ModelSection
 
 #: StepInputs.commands / Pipeline.substitute index of each input
 PUSHER, HOVER, SKEW = 0, 1, 2
@@ -120,13 +121,13 @@ class CommandFit:
 
 class CommandFits:
     """The fit of each model input the profile gives a command for (None where it
-    gives none, or the model has no such part), and the persistence of each one's
-    agreement with its command while it stands in (``ok``)."""
+    gives none, or the filter's ``model`` has no such part: the kinematic estimator
+    uses no input), and the persistence of each one's agreement with its command while
+    it stands in (``ok``)."""
 
-    def __init__(self, cfg: SubstituteSection, profile: Profile, rpm_recovery_s: float,
-                 skew_recovery_s: float):
+    def __init__(self, cfg: SubstituteSection, inputs: InputsSection, model: ModelSection | None,
+                 rpm_recovery_s: float, skew_recovery_s: float):
         self.cfg = cfg
-        inputs, model = profile.inputs, profile.model
         self.fits: list[CommandFit | None] = [None, None, None]
         #: the idle RPM below which a motor is off (not on the line)
         self.idle = [0.0, 0.0, -math.inf]
@@ -153,10 +154,10 @@ class CommandFits:
         self._settled = [(math.nan, -math.inf)] * 3
 
     @staticmethod
-    def reading(i: int, inp) -> float | None:
+    def reading(i: int, inp: StepInputs) -> float | None:
         return (inp.pusher_rpm, inp.hover_rpm, inp.skew_rad)[i]
 
-    def update(self, t_s: float, inp, failed: tuple[bool, bool, bool]) -> None:
+    def update(self, t_s: float, inp: StepInputs, failed: tuple[bool, bool, bool]) -> None:
         """Learn from a step's inputs: each input not ``failed``, with a fresh command,
         a running motor (RPM), and, once the fit is usable, a reading that agrees with
         it (a failing sensor not yet detected is not learnt; a relation that really
@@ -172,10 +173,11 @@ class CommandFits:
             fit.update(t_s, x, y)
 
     def usable(self, i: int) -> CommandFit | None:
+        """Input ``i``'s fit if it may stand in."""
         fit = self.fits[i]
         return fit if fit is not None and fit.usable() else None
 
-    def agrees(self, i: int, inp) -> bool:
+    def agrees(self, i: int, inp: StepInputs) -> bool:
         """Input ``i`` reads what its command says (a motor off reads below idle)."""
         fit = self.fits[i]
         if fit is None or inp.commands is None:
@@ -185,11 +187,12 @@ class CommandFits:
             return y < self.idle[i]
         return fit.agrees(x, y)
 
-    def mismatch(self, i: int, t_s: float, inp) -> bool:
+    def mismatch(self, i: int, t_s: float, inp: StepInputs) -> bool:
         """Input ``i`` has read off its settled command for mismatch_s: named."""
         fit = self.fits[i]
         x = inp.commands[i] if fit is not None and inp.commands is not None else None
         if x is None:
+            self._off_since[i] = None
             self.off[i].update(t_s, False)
             return False
         ref, since = self._settled[i]

@@ -16,6 +16,11 @@ CFG = SubstituteSection()
 RANGE = 10000.0  # the pusher command's map: 0-10000 RPM
 
 
+def _parts(name):
+    prof = load_profile(name)
+    return prof.inputs, prof.model
+
+
 def _feed(fit, t, x, y):
     for ti, xi, yi in zip(t, x, y, strict=True):
         fit.update(ti, xi, yi)
@@ -89,7 +94,7 @@ def _inputs(pusher_rpm, cmd):
 def test_a_failing_sensor_is_not_learnt_once_the_fit_stands():
     """Once usable, a reading that disagrees with the fit (an RPM halved before the
     monitor names it) leaves the fit as it was; the fit says it disagrees."""
-    fits = CommandFits(CFG, load_profile("vsqp"), 5.0, 5.0)
+    fits = CommandFits(CFG, *_parts("vsqp"), 5.0, 5.0)
     t = np.arange(0.0, 60.0, 0.04)
     for ti in t:
         c = 7000.0 + 300.0 * math.sin(ti / 3.0)
@@ -104,20 +109,22 @@ def test_a_failing_sensor_is_not_learnt_once_the_fit_stands():
 
 
 def test_a_motor_commanded_off_agrees_only_when_it_reads_below_idle():
-    fits = CommandFits(CFG, load_profile("vsqp"), 5.0, 5.0)
+    fits = CommandFits(CFG, *_parts("vsqp"), 5.0, 5.0)
     assert fits.agrees(PUSHER, _inputs(0.0, 0.0))
     assert not fits.agrees(PUSHER, _inputs(6000.0, 0.0))
 
 
-def test_no_fit_where_the_profile_gives_no_command():
-    fits = CommandFits(CFG, load_profile("fixedwing"), 5.0, 5.0)
+def test_no_fit_where_the_profile_gives_no_command_or_the_filter_no_model():
+    fits = CommandFits(CFG, *_parts("fixedwing"), 5.0, 5.0)
     assert fits.fits == [None, None, None]
     assert fits.usable(SKEW) is None
+    kinematic = CommandFits(CFG, load_profile("vsqp").inputs, None, 5.0, 5.0)
+    assert kinematic.fits == [None, None, None]
 
 
 def _learnt_fits():
     """Fits that learnt RPM = 1000 + command over 60 s of a throttle moving 300 RPM."""
-    fits = CommandFits(CFG, load_profile("vsqp"), 5.0, 5.0)
+    fits = CommandFits(CFG, *_parts("vsqp"), 5.0, 5.0)
     for ti in np.arange(0.0, 60.0, 0.04):
         c = 7000.0 + 300.0 * math.sin(ti / 3.0)
         fits.update(ti, _inputs(1000.0 + c, c), (False, False, False))
