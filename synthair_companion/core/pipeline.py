@@ -35,9 +35,9 @@ DEFAULT_R_SIDESLIP = 1.0
 VERTICAL_WIND_P0_FRACTION = 0.01
 
 
-def _substituted(sub: dict[int, tuple[float, float]],
-                 commands: tuple[float | None, ...] | None, rpm_p: float, rpm_h: float,
-                 skew: float) -> tuple[float, float, float, bool]:
+def substituted_inputs(sub: dict[int, tuple[float, float]],
+                       commands: tuple[float | None, ...] | None, rpm_p: float,
+                       rpm_h: float, skew: float) -> tuple[float, float, float, bool]:
     """The model inputs with each substituted one taken from its command (a + b x; an
     RPM is 0 for a command at or below 0, the motor off, and never negative), and
     whether a substituted input's command is missing."""
@@ -356,7 +356,7 @@ class Pipeline:
         skew = inp.skew_rad if inp.skew_rad is not None else self.fixed_skew
         commanded_missing = False
         if self.substitute:
-            rpm_p, rpm_h, skew, commanded_missing = _substituted(
+            rpm_p, rpm_h, skew, commanded_missing = substituted_inputs(
                 self.substitute, inp.commands, rpm_p, rpm_h, skew)
         a, c = inp.accel, self.accel_correction_mps2
         raw = (a[0] + c[0], a[1] + c[1], a[2] + c[2], *inp.gyro, float(rpm_p), float(rpm_h),

@@ -17,11 +17,14 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from synthair_companion.core import samples as S
 from synthair_companion.core.ekf import GRAVITY_MPS2
 from synthair_companion.core.frames import dcm_body_to_ned
-from synthair_companion.core.pipeline import Pipeline, StepResult, plausible
+from synthair_companion.core.pipeline import Pipeline, StepResult, plausible, substituted_inputs
 from synthair_companion.core.synchroniser import StepInputs
+from synthair_companion.models.force_model import ModelInputs
 from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.criteria import Persistence
 from synthair_companion.monitors.events import KINDS, SUSPECT, Event
@@ -34,6 +37,9 @@ from synthair_companion.monitors.substitute import HOVER, PUSHER, SKEW, CommandF
 from synthair_companion.settings.profile import Profile
 
 _AXES = ("accel_x", "accel_y", "accel_z")
+#: the specific-force axes each model input drives (paper Table 4): pusher RPM a_x,
+#: hover RPM a_y and a_z, skew all three
+_DRIVES = ((0,), (1, 2), (0, 1, 2))
 #: Time constant of the sideslip innovation's mean square [s] (_reference_sigma):
 #: a minute holds several gust lengths (L / V about 10 s) and follows the turbulence
 #: of a flight as it changes.
@@ -102,6 +108,9 @@ class MonitoredPipeline:
         #: pitot, estimate and held-wind reference: pitot or model input
         self.vote = ModelVote(self.cfg.model_vote)
         #: each model input fitted on its command: a failed one's stand-in
+        #: per input, the squared specific-force residuals with its reading and with
+        #: its command while it reads off its command (_explain)
+        self._explained = [[0.0, 0.0] for _ in range(3)]
         self.fits = CommandFits(self.cfg.substitute, profile.inputs,
                                 profile.model if self.pipeline.model is not None else None,
                                 self.cfg.accel.recovery_s,
@@ -744,7 +753,15 @@ class MonitoredPipeline:
         for i, name in ((PUSHER, "pusher_rpm"), (HOVER, "hover_rpm"), (SKEW, "skew")):
             if failed[i] or (i != SKEW and self._rpm_fault is not None):
                 continue
-            if self.fits.mismatch(i, res.t_s, inp):
+            named = self.fits.mismatch(i, res.t_s, inp)
+            ss = self._explained[i]
+            if not self.fits.off_now(i):
+                ss[0] = ss[1] = 0.0
+            else:
+                self._explain(i, res, ss)
+            # the vehicle accelerates as the reading says, not as the command: the
+            # actuator failed, not its sensor (the vote still judges the estimate)
+            if named and ss[1] < ss[0]:
                 fit = self.fits.fits[i]
                 a, b = fit.coefficients
                 x, y = inp.commands[i], self.fits.reading(i, inp)
@@ -768,6 +785,35 @@ class MonitoredPipeline:
             self._degraded_until = res.t_s + self.cfg.pitot.settle_after_sensor_fault_s
             self._emit(Event(res.t_s, "skew_fault", "cleared", "recovered",
                              {"input": "skew", "healthy_for_s": self.cfg.skew.recovery_s}))
+
+    def _explain(self, i: int, res: StepResult, ss: list[float]) -> None:
+        """Add to ``ss`` the squared specific-force residuals [m^2/s^4] of the axes
+        input ``i`` drives (Table 4), the force model fed the reading and fed the
+        command's fitted value, at the air velocity through the wind held at the
+        last agreement of pitot and estimate (the filter's own air velocity follows
+        the failed input within steps: model_vote.py); without a held wind (hover,
+        where the vote holds none and the rotors' thrust, not the air velocity, makes
+        the hover RPM's a_z), at the filter's."""
+        inp, model = res.inputs, self.pipeline.model
+        vel = self._last_vel
+        if model is None:
+            return
+        air_body = res.vel_body_mps
+        if inp.attitude is not None and vel is not None and self.vote.fresh(res.t_s):
+            w = self.vote.wind_ned_mps
+            air_ned = np.array([vel.vel_ned_mps[k] - w[k] for k in range(3)])
+            air_body = tuple(dcm_body_to_ned(*inp.attitude).T @ air_ned)
+        vals = [inp.pusher_rpm or 0.0, inp.hover_rpm or 0.0,
+                inp.skew_rad if inp.skew_rad is not None else self.pipeline.fixed_skew]
+        fitted = list(vals)
+        fitted[i] = substituted_inputs({i: self.pipeline.substitute.get(i)
+                                  or self.fits.fits[i].coefficients}, inp.commands,
+                                 *vals)[i]
+        f_read, _ = model.specific_force(air_body, ModelInputs(*vals))
+        f_cmd, _ = model.specific_force(air_body, ModelInputs(*fitted))
+        for k in _DRIVES[i]:
+            ss[0] += (inp.accel[k] - f_read[k]) ** 2
+            ss[1] += (inp.accel[k] - f_cmd[k]) ** 2
 
     def _hovering(self, inp) -> bool:
         """The hover rotors turn (``_hover_stopped`` on the profile's [model.hover],

@@ -209,6 +209,10 @@ class CommandFits:
         self._last_t = t_s
         return self.off[i].update(t_s, off)
 
+    def off_now(self, i: int) -> bool:
+        """Input ``i`` read off its settled command at the last ``mismatch``."""
+        return self._off_since[i] is not None
+
     def holding(self, i: int) -> bool:
         """Input ``i`` has read off its command for suspect_s: a suspect for the vote."""
         since = self._off_since[i]

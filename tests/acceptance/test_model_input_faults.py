@@ -234,8 +234,9 @@ def test_a_stuck_accelerometer_axis_is_named_and_readmitted_once_it_moves(flight
 def test_an_rpm_that_reads_half_its_command_is_named_by_the_command(flights):
     """The pusher RPM reads half for 10 s: nothing reads as stopped, so only its
     command says it is wrong. Named ``command`` once the throttle has settled and the
-    reading stayed off its fit for 1 s (seeds 1-24: 23 named, 22 within 4 s, 5 with a
-    pitot detection; before, none named and 22 with a pitot detection), the RPM taken
+    reading stayed off its fit for 1 s while the acceleration followed the command, not
+    the reading (seeds 1-24: 23 named, 21 within 4 s, 5 with a pitot detection; before,
+    none named and 22 with a pitot detection), the RPM taken
     from the fit, and cleared once it reads its command again."""
     tr, est, events = flights[(SCALED_SEED, "rpm-scaled", True)]
     onset = tr["t_s"][0] + RPM_ONSET_S

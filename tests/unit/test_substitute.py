@@ -162,3 +162,40 @@ def test_no_verdict_while_the_command_moves_or_outside_what_the_fit_has_seen():
                         lambda t: 5000.0 + 2000.0 * ((t - 60.0) % 2.0)) is None
     # full throttle, far above the 6700-7300 the fit learnt: no extrapolated verdict
     assert _named_after(_learnt_fits(), 60.0, lambda t, x: 0.5 * x, lambda t: 10000.0) is None
+
+
+def _explained(accel_from_rpm):
+    """``MonitoredPipeline._explain`` over one step of a VSQP at 20 m/s in still air,
+    its pusher command fitted as RPM = command, the command 8000 and the reading 0,
+    the accelerometer reading what the force model gives for ``accel_from_rpm``:
+    (squared residual with the reading, with the command)."""
+    from synthair_companion.core import samples as S
+    from synthair_companion.models.force_model import ModelInputs
+    from synthair_companion.monitors.runner import MonitoredPipeline
+
+    mp = MonitoredPipeline(load_profile("vsqp"))
+    for ti in np.arange(0.0, 30.0, 0.04):
+        c = 8000.0 + 300.0 * math.sin(ti)
+        mp.fits.fits[PUSHER].update(ti, c, c)
+    mp.vote.wind_ned_mps, mp.vote.agreed_t = (0.0, 0.0, 0.0), 30.0
+    mp._last_vel = S.VelocitySample(30.0, 30.0, (20.0, 0.0, 0.0))
+    f, _ = mp.pipeline.model.specific_force((20.0, 0.0, 0.0),
+                                            ModelInputs(accel_from_rpm, 0.0, math.pi / 2))
+    inp = SimpleNamespace(pusher_rpm=0.0, hover_rpm=0.0, skew_rad=math.pi / 2,
+                          commands=(8000.0, 0.0, math.pi / 2), attitude=(0.0, 0.0, 0.0),
+                          accel=tuple(f))
+    ss = [0.0, 0.0]
+    mp._explain(PUSHER, SimpleNamespace(t_s=30.0, inputs=inp, vel_body_mps=(5.0, 0.0, 0.0)),
+                ss)
+    return ss
+
+
+def test_the_acceleration_says_whether_the_sensor_or_the_motor_failed():
+    """An RPM of 0 under a throttle of 8000: if the vehicle accelerates as the thrust of
+    8000 RPM makes it, the sensor failed (the command explains it); if it decelerates
+    as with no thrust, the motor did, and the sensor is right (the air velocity is the
+    held wind's, not the filter's 5 m/s, which the failed input would have dragged)."""
+    sensor_failed = _explained(8000.0)
+    assert sensor_failed[1] < 1e-9 < sensor_failed[0]
+    motor_failed = _explained(0.0)
+    assert motor_failed[0] < 1e-9 < motor_failed[1]
