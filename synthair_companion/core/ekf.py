@@ -259,6 +259,12 @@ class AirDataEkf:
                                          np.full(len(self.gust_axes), gust_var))))
         self.fs[E.FS_PRIMED] = 0.0
 
+    def reprime_prefilter(self) -> None:
+        """An input changed source (a failed RPM or skew taken from its command): the
+        prefilter starts again at steady state on the next step's inputs, instead of
+        ramping from the failed readings over its time constant."""
+        self.fs[E.FS_PRIMED] = 0.0
+
     # -- one step ----------------------------------------------------------------------
     def step(self, dt: float, wind_q_gain: float, raw: tuple[float, ...], r_eb: Mat3,
              vel: tuple[float, float, float, float | None, float] | None, *,

@@ -398,6 +398,7 @@ class MonitoredPipeline:
             return None
         a, b = fit.coefficients
         self.pipeline.substitute[i] = (a, b)
+        self.pipeline.ekf.reprime_prefilter()
         self.fits.ok[i].reset()
         return {"from": "command", "a": a, "b": b, "residual_rms": fit.residual_rms}
 

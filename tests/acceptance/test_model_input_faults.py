@@ -102,12 +102,13 @@ def test_a_pusher_rpm_of_zero_is_the_rpm_not_the_pitot(flights, seed):
     assert 0.0 <= after <= 4.0, after
     assert end <= clr.t_s <= end + 6.0  # the recovery period (5 s) after the RPM is back
     # the RPM taken from its fit on the throttle: the estimate about as good as the
-    # same flight's without the fault (seeds 1-24: median 1.04 m/s against 0.71 on
-    # the same steps fault-free; excluding every model row instead, 1.5)
+    # same flight's without the fault (seeds 1-24: median 0.84 m/s against 0.71 on
+    # the same steps fault-free; excluding every model row instead, 1.5; seeds 3 and
+    # 19: 0.50 and 1.18 against 0.38 and 1.13)
     assert det.detail["stand_in"]["from"] == "command"
     _, healthy, _ = flights[(seed, "none", True)]
     rms = _rms(tr, est, det.t_s, end)
-    assert rms <= 1.5 and rms <= _rms(tr, healthy, det.t_s, end) + 0.5
+    assert rms <= 1.5 and rms <= _rms(tr, healthy, det.t_s, end) + 0.3
 
 
 def test_without_a_command_the_failed_rpm_rows_are_excluded(flights):
