@@ -16,7 +16,7 @@ same seed flown without the fault on the same steps (the filter's own error ther
 time of a stuck skew counts from when the wing carries the vehicle, the hover rotors
 stopped (``wing_borne_from``): while they carry it, a skew held at 0 is hardly wrong. Targets
 (issue 17): the right kind within 4 s, no pitot detection, the RMS within 1.5 m/s.
-Default seeds 1-24 (1-12 are the issue's, 13-24 held out), four faults: about 6 min on
+Default seeds 1-24 (1-12 are the issue's, 13-24 held out), four faults: about 4 min on
 two cores.
 """
 

@@ -177,21 +177,19 @@ class Synchroniser:
             pitot = None
         cmd = None
         if self._has_commands:
-            cmd = (self._held_command("pusher_cmd", t), self._held_command("hover_cmd", t),
-                   self._held_command("skew_cmd", t))
+            # (a stale command is not counted: it is no model input)
+            cmd = (self._held_rpm("pusher_cmd", t, False), self._held_rpm("hover_cmd", t, False),
+                   self._held_rpm("skew_cmd", t, False))
         return StepInputs(t, rx_s, dt, accel, gyro, att, vel, rpm_p, rpm_h, skew, pitot, cmd)
 
-    def _held_command(self, group: str, t: float) -> float | None:
-        v = self._rpm.get(group)
-        return v[1] if v is not None and self._fresh(v[0], t) else None
-
-    def _held_rpm(self, group: str, t: float) -> float | None:
+    def _held_rpm(self, group: str, t: float, count_stale: bool = True) -> float | None:
         v = self._rpm.get(group)
         if v is None:
             return None
         if self._fresh(v[0], t):
             return v[1]
-        self.counters.stale(f"{group}_rpm")
+        if count_stale:
+            self.counters.stale(f"{group}_rpm")
         return None
 
     def _reset_accumulator(self) -> None:

@@ -807,9 +807,8 @@ class MonitoredPipeline:
         vals = [inp.pusher_rpm or 0.0, inp.hover_rpm or 0.0,
                 inp.skew_rad if inp.skew_rad is not None else self.pipeline.fixed_skew]
         fitted = list(vals)
-        fitted[i] = substituted_inputs({i: self.pipeline.substitute.get(i)
-                                  or self.fits.fits[i].coefficients}, inp.commands,
-                                 *vals)[i]
+        fitted[i] = substituted_inputs({i: self.fits.fits[i].coefficients}, inp.commands,
+                                       *vals)[i]
         f_read, _ = model.specific_force(air_body, ModelInputs(*vals))
         f_cmd, _ = model.specific_force(air_body, ModelInputs(*fitted))
         for k in _DRIVES[i]:
