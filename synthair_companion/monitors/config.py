@@ -159,8 +159,10 @@ class DriftSection(_Strict):
     ``delay_s`` ago, in units of its healthy wander then, in either direction:
 
         z = max(k_sigma max(s(t - D), noise_floor_mps), sigma_gain sigma_f)
-    fire when |lowpass(r) - b(t - D)| >= max(min(z, noise_ceiling min_error_mps),
+    fire when |lowpass(r) - b(t - D)| >= max(min(g z, noise_ceiling min_error_mps),
         min_error_mps) for time_s
+
+    g is 1 for the suspect stage, ``failed_gain`` for the failed one.
 
     Where the lift reference is quiet enough it must agree. What it catches and what
     it leaves alone: docs/fault-detection.md.
@@ -192,6 +194,12 @@ class DriftSection(_Strict):
     #: flight, 0.7 on the SITL plane, 2-2.5 in moderate turbulence): the wander is
     #: learnt on the flight's first minutes, the turbulence may grow after them.
     sigma_gain: NonNeg = 2.0
+    #: The failed stage's threshold is this many times the suspect's (both its terms,
+    #: up to the same ceiling): on a straight leg the kinematic estimate cannot see an
+    #: along-track wind change, and in light Dryden turbulence it was 1.1-1.2 times the
+    #: suspect's threshold off a healthy pitot for 3 s and more (fixedwing-straight,
+    #: docs/fault-detection.md).
+    failed_gain: Annotated[float, Field(ge=1)] = 1.5
     #: The wander and sigma_f raise the threshold to at most this many min_error_mps
     #: (4.5 m/s): as ``low``'s ceiling (PitotSection.low_noise_ceiling), a slow
     #: criterion sees the slow part of the estimate's error.

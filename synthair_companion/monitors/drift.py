@@ -10,12 +10,17 @@ that level ``delay_s`` ago, in units of the residual's own healthy wander then:
     s^2 = mean of (y - b)^2 over noise_tau_s  (how far y wanders on this flight)
     e   = y(t) - b(t - D)                     D = delay_s
     z   = max(k_sigma max(s(t - D), noise_floor_mps), sigma_gain sigma_f)
-    fire when |e| >= max(min(z, noise_ceiling min_error_mps), min_error_mps)
+    fire when |e| >= max(min(g z, noise_ceiling min_error_mps), min_error_mps)
          for time_s
 
 sigma_f is the failed stage's sigma of the estimate (the kinematic estimator's gusts
 considered, runner.MonitoredPipeline._reference_sigma): the wander s is learnt on the
-flight's first minutes, which may be calmer than the turbulence now.
+flight's first minutes, which may be calmer than the turbulence now. Two stages, each
+with its own hold: ``suspect`` with g = 1, ``failed`` with g = ``failed_gain``. On a
+straight leg a kinematic estimate cannot see the wind change along the track (Borup et
+al. Section V), and in light Dryden turbulence it stays beyond z (both its terms) off a
+healthy pitot for seconds; a warning may say so, the action waits for a deviation the
+estimate's own error does not reach.
 
 Both b and s are read as they were D seconds ago. That is the point: the CUSUM and the
 ``low`` criterion learn their noise from the very samples they judge, so a drift that
@@ -76,8 +81,12 @@ S_GAP_DEV = 19  # the gap's low-pass minus its delayed baseline [m/s] (NaN: no l
 S_HELD = 20  # [s]
 S_LATCHED = 21  # the monitor's latched fault is this criterion's
 S_RUN = 22  # time the low-pass has run since it last restarted [s]
+# the failed stage: its own hold and threshold
+S_SINCE_F = 23
+S_HAVE_SINCE_F = 24
+S_THRESHOLD_F = 25
 # the ring of snapshots (RING_N slots of RING_W values), one every delay / (RING_N - 2)
-S_RING = 23
+S_RING = 26
 RING_N = 8
 RING_W = 6
 R_T, R_B, R_MS, R_GB, R_HAVE_GB, R_NN = range(RING_W)
@@ -100,7 +109,10 @@ C_LIFT_AGREEMENT = 12
 C_RECOVERY_FRACTION = 13
 C_SIGMA_GAIN = 14
 C_NOISE_CEILING = 15
-N_CONFIG = 16
+C_FAILED_GAIN = 16
+N_CONFIG = 17
+#: what ``drift_step`` returns
+DRIFT_NONE, DRIFT_SUSPECT, DRIFT_FAILED = 0, 1, 2
 
 
 def drift_config(cfg: DriftSection) -> np.ndarray:
@@ -122,6 +134,7 @@ def drift_config(cfg: DriftSection) -> np.ndarray:
     c[C_RECOVERY_FRACTION] = cfg.recovery_fraction
     c[C_SIGMA_GAIN] = cfg.sigma_gain
     c[C_NOISE_CEILING] = cfg.noise_ceiling
+    c[C_FAILED_GAIN] = cfg.failed_gain
     return c
 
 
@@ -135,8 +148,16 @@ def drift_state() -> np.ndarray:
     return s
 
 
+def drift_threshold(c, noise, sigma_f, gain):
+    """max(min(gain max(k_sigma noise, sigma_gain sigma_f), noise_ceiling min_error),
+    min_error) [m/s] (the module text)."""
+    return max(min(gain * max(c[C_K] * noise, c[C_SIGMA_GAIN] * sigma_f),
+                   c[C_NOISE_CEILING] * c[C_MIN_ERROR]), c[C_MIN_ERROR])
+
+
 def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap, sigma_f):
-    """One pitot sample: True when the criterion has held for ``time_s``.
+    """One pitot sample: DRIFT_FAILED when the failed stage's threshold has held for
+    ``time_s``, else DRIFT_SUSPECT when the suspect stage's has, else DRIFT_NONE.
 
     ``rf``: the filtered residual [m/s]; ``judged``: a verdict is possible (the monitor
     not suspended, the course swept; the caller checks both); ``learn``: no fault latched
@@ -146,12 +167,13 @@ def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap, sigma_f):
     if c[C_ENABLED] == 0.0 or not judged:
         s[S_HAVE_PREV_T] = 0.0
         s[S_HAVE_SINCE] = 0.0
-        return False
+        s[S_HAVE_SINCE_F] = 0.0
+        return DRIFT_NONE
     have_prev = s[S_HAVE_PREV_T] != 0.0
     dt = t_s - s[S_PREV_T] if have_prev else 0.0
     if have_prev and dt <= 0.0:
         # a repeated (or older) time stamp: nothing new to judge, and no restart
-        return False
+        return DRIFT_NONE
     s[S_PREV_T] = t_s
     s[S_HAVE_PREV_T] = 1.0
     if not lift_ok:
@@ -168,7 +190,8 @@ def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap, sigma_f):
             if s[S_NG] == 0.0:
                 s[S_GB] = gap
         s[S_HAVE_SINCE] = 0.0
-        return False
+        s[S_HAVE_SINCE_F] = 0.0
+        return DRIFT_NONE
     a = min(dt / c[C_TAU], 1.0)
     s[S_Y] += a * (rf - s[S_Y])  # first-order low-pass, time constant tau
     s[S_RUN] += dt
@@ -200,6 +223,7 @@ def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap, sigma_f):
             best = j
             t_best = tj
     hit = False
+    hit_f = False
     # judged once the low-pass has run one time constant since its restart (it starts
     # at one noisy sample) and the delayed snapshot had learnt for warmup_s
     if (best >= 0 and s[S_RUN] >= c[C_TAU]
@@ -207,29 +231,42 @@ def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap, sigma_f):
         o = S_RING + best * RING_W
         noise = max(math.sqrt(s[o + R_MS]), c[C_FLOOR])
         e = s[S_Y] - s[o + R_B]
-        threshold = max(min(max(c[C_K] * noise, c[C_SIGMA_GAIN] * sigma_f),
-                            c[C_NOISE_CEILING] * c[C_MIN_ERROR]), c[C_MIN_ERROR])
+        threshold = drift_threshold(c, noise, sigma_f, 1.0)
+        threshold_f = drift_threshold(c, noise, sigma_f, c[C_FAILED_GAIN])
         hit = abs(e) >= threshold
+        hit_f = abs(e) >= threshold_f
         gap_dev = math.nan
         if lift_ok and s[o + R_HAVE_GB] != 0.0:
             gap_dev = s[S_G] - s[o + R_GB]
             # the gap grows when the pitot reads low (e < 0): agreement is -sign(e) gap_dev
             if -math.copysign(1.0, e) * gap_dev < c[C_LIFT_AGREEMENT] * abs(e):
                 hit = False
+                hit_f = False
         s[S_E] = e
         s[S_THRESHOLD] = threshold
+        s[S_THRESHOLD_F] = threshold_f
         s[S_NOISE] = noise
         s[S_BASE] = s[o + R_B]
         s[S_GAP_DEV] = gap_dev
-    fired = False
+    fired = DRIFT_NONE
     if hit:
         if s[S_HAVE_SINCE] == 0.0:
             s[S_SINCE] = t_s
             s[S_HAVE_SINCE] = 1.0
         s[S_HELD] = t_s - s[S_SINCE]
-        fired = s[S_HELD] >= c[C_TIME]
+        if s[S_HELD] >= c[C_TIME]:
+            fired = DRIFT_SUSPECT
     else:
         s[S_HAVE_SINCE] = 0.0
+    if hit_f:
+        if s[S_HAVE_SINCE_F] == 0.0:
+            s[S_SINCE_F] = t_s
+            s[S_HAVE_SINCE_F] = 1.0
+        if t_s - s[S_SINCE_F] >= c[C_TIME]:
+            fired = DRIFT_FAILED
+            s[S_HELD] = t_s - s[S_SINCE_F]
+    else:
+        s[S_HAVE_SINCE_F] = 0.0
     if learn:
         s[S_NB] += dt
         s[S_B] += dt / min(s[S_NB], c[C_BASELINE_TAU]) * (rf - s[S_B])
@@ -248,10 +285,10 @@ def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap, sigma_f):
 
 def drift_settled(s, c):
     """For the monitor's recovery: False while a fault this criterion latched still
-    shows, |e| at least ``recovery_fraction`` of the threshold. The baseline stays where
-    it was before the fault (nothing is learnt while one is latched), so a drift that is
-    still growing is not re-admitted; the residual's other baselines (the CUSUM's, the
-    recovery test's) have followed it."""
+    shows, |e| at least ``recovery_fraction`` of the (suspect stage's) threshold. The
+    baseline stays where it was before the fault (nothing is learnt while one is
+    latched), so a drift that is still growing is not re-admitted; the residual's other
+    baselines (the CUSUM's, the recovery test's) have followed it."""
     return s[S_LATCHED] == 0.0 or abs(s[S_E]) < c[C_RECOVERY_FRACTION] * s[S_THRESHOLD]
 
 
@@ -259,11 +296,13 @@ def drift_detail(s: np.ndarray) -> dict:
     """What a ``drift`` event reports, from the state of the sample that fired."""
     gap_dev = float(s[S_GAP_DEV])
     return {"drift_error_mps": float(s[S_E]), "drift_threshold_mps": float(s[S_THRESHOLD]),
+            "drift_failed_threshold_mps": float(s[S_THRESHOLD_F]),
             "drift_noise_mps": float(s[S_NOISE]), "drift_baseline_mps": float(s[S_BASE]),
             "drift_lift_gap_change_mps": None if math.isnan(gap_dev) else gap_dev}
 
 
-_JIT = jit_together(globals(), ("drift_step", "drift_settled"))  # from pitot_sample
+# compiled with pitot_sample
+_JIT = jit_together(globals(), ("drift_threshold", "drift_step", "drift_settled"))
 
 
 def drift_latch(s: np.ndarray) -> float:
@@ -273,5 +312,5 @@ def drift_latch(s: np.ndarray) -> float:
 
 
 def drift_release(s: np.ndarray) -> None:
-    """A latched fault cleared: the criterion's hold restarts, nothing is latched."""
-    s[S_HAVE_SINCE] = s[S_LATCHED] = 0.0
+    """A latched fault cleared: the criterion's holds restart, nothing is latched."""
+    s[S_HAVE_SINCE] = s[S_HAVE_SINCE_F] = s[S_LATCHED] = 0.0

@@ -17,7 +17,15 @@ A residual correlated over T seconds has the variance per second 2 T s^2 (s its 
 the caller's sigma is at least that long-run sigma (residual.sigma_total).
 
 ``d`` is the residual minus a slow baseline (the estimator's bias), which is frozen
-while the statistic is elevated so a slow fault is not absorbed into it.
+while the statistic is elevated so a slow fault is not absorbed into it. The test
+assumes d has zero mean when healthy, so a wrong baseline is a ramp to it, and a frozen
+one cannot heal itself: the baseline (re)starts as the running mean of the residual
+since the (re)start (the estimator's bias may have moved during a suspension, a sensor
+fault's for one), is not frozen until it has learnt ``BASELINE_TAU_S`` (frozen on its
+first noisy sample, it once stayed 3.3 m/s wrong for 110 s), and a freeze by the
+statistic ends after ``FREEZE_MAX_WINDOWS`` windows: a ramp the window can see
+is judged within one, so a statistic elevated for longer says the baseline is what is
+wrong. (While the monitor holds it, a fault latched, it learns nothing.)
 
 The ``glr`` criterion of the pitot monitor (GlrSection) is this module's unit: its
 configuration and state arrays (``glr_config``, ``glr_state``), the window (a separate
@@ -100,24 +108,30 @@ BASELINE_TAU_S = 10.0
 EVAL_PERIOD_S = 0.1
 MIN_DURATION_S = 1.2
 WINDOW_COLUMNS = 256
+#: The longest a freeze of the baseline lasts, in windows (``window_s``).
+FREEZE_MAX_WINDOWS = 2.0
 
 # ---------------------------------------------------------------- state layout
 (S_I0, S_I1, S_LAST_T, S_HAVE_LAST_T, S_BASELINE, S_HAVE_BASELINE, S_STATISTIC, S_SLOPE,
- S_ERROR, S_ONSET, S_NEXT_EVAL, S_THRESHOLD) = range(12)
-N_STATE = 12  # S_I0, S_I1: the window's live columns; S_THRESHOLD: the last hit's
+ S_ERROR, S_ONSET, S_NEXT_EVAL, S_THRESHOLD, S_LEARNT, S_FROZEN) = range(14)
+# S_I0, S_I1: the window's live columns; S_THRESHOLD: the last hit's; S_LEARNT: how long
+# the baseline has learnt [s, at most BASELINE_TAU_S]; S_FROZEN: how long it has been
+# frozen without a break [s]
+N_STATE = 14
 STATE = {"i0": S_I0, "i1": S_I1, "last_t": S_LAST_T, "have_last_t": S_HAVE_LAST_T,
          "baseline": S_BASELINE, "have_baseline": S_HAVE_BASELINE,
          "statistic": S_STATISTIC, "slope": S_SLOPE, "error": S_ERROR, "onset": S_ONSET,
-         "next_eval": S_NEXT_EVAL, "threshold": S_THRESHOLD}
+         "next_eval": S_NEXT_EVAL, "threshold": S_THRESHOLD, "learnt": S_LEARNT,
+         "frozen": S_FROZEN}
 
 # ---------------------------------------------------------------- configuration layout
 (C_ENABLED, C_THRESHOLD, C_BOTH, C_MIN_RATE, C_MIN_ERROR, C_WINDOW, C_BASELINE_TAU,
- C_PERIOD, C_MIN_DURATION) = range(9)
-N_CONFIG = 9
+ C_PERIOD, C_MIN_DURATION, C_FREEZE_MAX) = range(10)
+N_CONFIG = 10
 CONFIG = {"enabled": C_ENABLED, "threshold": C_THRESHOLD, "both": C_BOTH,
           "min_rate": C_MIN_RATE, "min_error": C_MIN_ERROR, "window": C_WINDOW,
           "baseline_tau": C_BASELINE_TAU, "period": C_PERIOD,
-          "min_duration": C_MIN_DURATION}
+          "min_duration": C_MIN_DURATION, "freeze_max": C_FREEZE_MAX}
 
 
 def glr_config(cfg: GlrSection) -> np.ndarray:
@@ -133,6 +147,7 @@ def glr_config(cfg: GlrSection) -> np.ndarray:
     c[C_BASELINE_TAU] = BASELINE_TAU_S
     c[C_PERIOD] = EVAL_PERIOD_S
     c[C_MIN_DURATION] = MIN_DURATION_S
+    c[C_FREEZE_MAX] = FREEZE_MAX_WINDOWS * cfg.window_s
     return c
 
 
@@ -151,11 +166,14 @@ def glr_window_array(plain: bool):
 
 
 def glr_reset(s):
-    """The ramp GLR starts afresh: an empty window, no baseline."""
+    """The ramp GLR starts afresh: an empty window, the baseline learnt again from the
+    next sample on (a running mean, not frozen until it has learnt BASELINE_TAU_S)."""
     s[S_I0] = 0.0
     s[S_I1] = 0.0
     s[S_HAVE_LAST_T] = 0.0
     s[S_HAVE_BASELINE] = 0.0
+    s[S_LEARNT] = 0.0
+    s[S_FROZEN] = 0.0
     s[S_STATISTIC] = 0.0
     s[S_SLOPE] = 0.0
     s[S_ERROR] = 0.0
@@ -173,18 +191,21 @@ def glr_elevated(s, c):
     return s[S_STATISTIC] > c[C_THRESHOLD] / 3
 
 
-def glr_update(s, c, buf, t_s, residual, sigma, freeze):
+def glr_update(s, c, buf, t_s, residual, sigma, hold):
     """One sample: append d = r - baseline to the window, trim it to ``window_s``,
-    evaluate every ``eval_period_s`` (``glr_evaluate``), and follow the baseline (time
-    constant BASELINE_TAU_S) unless frozen: a slow fault is not absorbed. ``buf`` has
-    a free column (the caller checks ``glr_full``)."""
+    evaluate every ``eval_period_s`` (``glr_evaluate``), and follow the baseline: a
+    running mean over what it has learnt, up to BASELINE_TAU_S, then a low-pass of that
+    time constant. Not while ``hold`` (the caller's: a fault latched, no verdict), nor
+    while the statistic is elevated (``glr_elevated``: a slow fault is not absorbed),
+    but that freeze only once it has learnt BASELINE_TAU_S and for at most
+    ``C_FREEZE_MAX`` at a stretch (the module text). ``buf`` has a free column (the
+    caller checks ``glr_full``)."""
     if s[S_HAVE_BASELINE] == 0.0:
-        s[S_BASELINE], s[S_HAVE_BASELINE] = residual, 1.0
+        s[S_BASELINE], s[S_HAVE_BASELINE], s[S_LEARNT] = residual, 1.0, 0.0
     have_prev = s[S_HAVE_LAST_T] != 0.0
     dt = t_s - s[S_LAST_T] if have_prev else 0.0
     if have_prev and not (0.0 < dt and dt < 1.0):
         glr_reset(s)
-        s[S_BASELINE], s[S_HAVE_BASELINE] = residual, 1.0
         dt = 0.0
     bt, bd, bw = buf[0], buf[1], buf[2]
     i = int(s[S_I1])
@@ -204,8 +225,15 @@ def glr_update(s, c, buf, t_s, residual, sigma, freeze):
         lam, slope, err, onset = glr_evaluate(bt[i0:i1], bd[i0:i1], bw[i0:i1],
                                               c[C_MIN_DURATION], sigma)
         s[S_STATISTIC], s[S_SLOPE], s[S_ERROR], s[S_ONSET] = lam, slope, err, onset
-    if not freeze and dt > 0:
-        a = pmin(dt / c[C_BASELINE_TAU], 1.0)
+    if hold or not dt > 0:
+        return
+    if glr_elevated(s, c) and s[S_LEARNT] >= c[C_BASELINE_TAU]:
+        s[S_FROZEN] += dt
+    else:
+        s[S_FROZEN] = 0.0
+    if s[S_FROZEN] == 0.0 or s[S_FROZEN] > c[C_FREEZE_MAX]:
+        s[S_LEARNT] = pmin(s[S_LEARNT] + dt, c[C_BASELINE_TAU])
+        a = pmin(dt / s[S_LEARNT], 1.0)
         s[S_BASELINE] += a * (residual - s[S_BASELINE])
 
 

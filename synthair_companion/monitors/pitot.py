@@ -21,14 +21,15 @@ Criteria, each with a persistence time (defaults from Table 3 / vsqp_model.md):
   same side, on one sample (a pitot blocked above zero)
 * ``cusum``: CUSUM on r minus its long-term baseline (slow drift), a suspect only
 * ``drift``: r's slow level against its level 30 s before, in units of its healthy
-  wander then (slow drift either way, where the CUSUM learns the drift as noise), drift.py
+  wander then (slow drift either way, where the CUSUM learns the drift as noise), drift.py:
+  a suspect at its threshold, failed at ``failed_gain`` times it
 * ``stuck``: identical readings for 2 s (PX4's check), ``missing``: no data for 1 s
 
-Two stages (design.md ``stage``): a ``suspect`` (the lift test's lower level, the
-CUSUM: the tests whose healthy alarms come by the hour) warns and changes nothing;
-every other criterion, or the lift test's higher level, makes it ``failed``, the
-confirmed fault with its action. Both latch and clear alike; while a suspect is
-latched the failed criteria keep judging.
+Two stages (design.md ``stage``): a ``suspect`` (the lower levels of the lift test and
+of ``drift``, the CUSUM: the tests whose healthy alarms come by the hour) warns and
+changes nothing; every other criterion, or those two tests' higher levels, makes it
+``failed``, the confirmed fault with its action. Both latch and clear alike; while a
+suspect is latched the failed criteria keep judging.
 
 A verdict needs: the filter running long enough and converged (sigma below
 ``max_sigma_mps``), an airspeed where a pitot means something, flow angles inside

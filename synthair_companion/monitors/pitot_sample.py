@@ -38,6 +38,8 @@ from synthair_companion.monitors.cusum import (
 from synthair_companion.monitors.drift import C_LIFT_MAX_RMS as DRIFT_LIFT_MAX_RMS
 from synthair_companion.monitors.drift import C_MIN_COURSE as DRIFT_MIN_COURSE
 from synthair_companion.monitors.drift import (
+    DRIFT_FAILED,
+    DRIFT_SUSPECT,
     drift_config,
     drift_settled,
     drift_state,
@@ -45,7 +47,6 @@ from synthair_companion.monitors.drift import (
 )
 from synthair_companion.monitors.glr import (
     glr_config,
-    glr_elevated,
     glr_full,
     glr_hit,
     glr_reset,
@@ -192,10 +193,11 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
     7. Latched: the recovery test, EV_CLEARED once healthy for recovery_s.
     8. Nothing latched, or a suspect: the first criterion that fired wins, in the order
        dead, jump, derivative, high, lift (its failed level, or its suspect level with the
-       residual beyond the high threshold on the same sample), glr, drift, low, stuck (the
-       failed stage, FAILED_BIT set: the fastest and most specific first); then, with
-       nothing latched, lift (its suspect level) and cusum (the suspect stage: the
-       tests whose healthy alarms are counted in hours, docs/fault-detection.md).
+       residual beyond the high threshold on the same sample), glr, drift (its failed
+       level), low, stuck (the failed stage, FAILED_BIT set: the fastest and most
+       specific first); then, with nothing latched, lift and drift (their suspect
+       levels) and cusum (the suspect stage: the tests whose healthy alarms are counted
+       in hours, docs/fault-detection.md).
     """
     ms, rs, ks, gs, cs, ls, ds, vs = states
     mc, rc, kc, gc, cc, lc, dc, vc = configs
@@ -218,8 +220,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
     # with what it leaves unmodelled considered (runner.MonitoredPipeline._reference_sigma);
     # the suspension and the suspect stage's CUSUM read the estimate's own
     s_total = sigma_total(rs, rc, sigma)
-    glr_update(gs, gc, buf, t_s, rf, sigma_total(rs, rc, sigma_f),
-               not judged or faulty or glr_elevated(gs, gc))
+    glr_update(gs, gc, buf, t_s, rf, sigma_total(rs, rc, sigma_f), not judged or faulty)
     stat = cusum_update(cs, cc, t_s, r, s_total, judged and not faulty)
     dt = t_s - ms[S_PREV_T] if ms[S_HAVE_PREV_T] != 0.0 else 0.0
     ms[S_PREV_T], ms[S_HAVE_PREV_T] = t_s, 1.0
@@ -260,7 +261,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
     fail = (EV_DEAD if hit_dead else EV_JUMP if hit_jump else EV_DERIVATIVE if hit_der
             else EV_HIGH if hit_high
             else EV_LIFT if hit_lift == LIFT_FAILED or lift_high else EV_GLR if hit_glr
-            else EV_DRIFT if hit_drift else EV_LOW if hit_low else EV_STUCK if stuck
+            else EV_DRIFT if hit_drift == DRIFT_FAILED else EV_LOW if hit_low else EV_STUCK if stuck
             else EV_NONE)
     if faulty:
         if latched_suspect(vs) and fail != EV_NONE and judged:  # never while suspended
@@ -271,7 +272,8 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
         return (EV_CLEARED << EVENT_SHIFT) | reason if healthy else reason
     if fail != EV_NONE:
         return (fail << EVENT_SHIFT) | FAILED_BIT | reason
-    ev = (EV_LIFT if hit_lift == LIFT_SUSPECT else EV_CUSUM if hit_cusum else EV_NONE)
+    ev = (EV_LIFT if hit_lift == LIFT_SUSPECT else EV_DRIFT if hit_drift == DRIFT_SUSPECT
+          else EV_CUSUM if hit_cusum else EV_NONE)
     return (ev << EVENT_SHIFT) | reason
 
 

@@ -8,6 +8,11 @@ in one step, and the next GNSS fixes disagree with the estimate (2.7 m/s against
 sigma of 0.3-0.4 m/s). The GNSS is healthy: the IMU explains its velocity change. The
 monitors must not call that a GNSS fault, and must still catch a GNSS that fails at
 that very moment or anywhere else, within the issue's 1 s, without blaming the pitot.
+
+The jolt needs the calm vertical wind the profile had when it was found (q_wind_d
+1.25e-5, vsqp_model.md): with the shipped 1.0 the vertical wind takes what the GNSS
+fixes then say and no alarm is raised, isolated or not. The rule is tested where the
+jolt happens (``CALM``); the failing GNSS is caught with the shipped profile.
 """
 
 from __future__ import annotations
@@ -32,8 +37,17 @@ def flight(default_flight):
     return default_flight("vsqp-transition", 1)[0]
 
 
-def _run(log, cfg: MonitorsSection | None = None):
+def _calm(prof):
+    """The profile with the calm vertical wind of vsqp_model.md."""
+    q = list(prof.noise.q_wind)
+    return prof.model_copy(update={"noise": prof.noise.model_copy(
+        update={"q_wind": [q[0], q[1], 1.25e-5]})})
+
+
+def _run(log, cfg: MonitorsSection | None = None, calm: bool = False):
     prof = load_profile("vsqp")
+    if calm:
+        prof = _calm(prof)
     mp = MonitoredPipeline(prof, cfg=cfg)
     run = process_tlog(log, prof, pipeline=mp, parallel=False)
     events = [(e.t_s - run.log_start_rx_s, e.kind, e.criterion)
@@ -42,7 +56,7 @@ def _run(log, cfg: MonitorsSection | None = None):
 
 
 def test_a_model_jolt_is_not_blamed_on_the_gnss(flight):
-    mp, events = _run(flight)
+    mp, events = _run(flight, calm=True)
     assert [e for e in events if e[1] == "gnss_fault"] == []
     assert mp.gnss_alarms_withheld >= 1
     assert [e for e in events if e[1] == "pitot_fault"] == []
@@ -52,10 +66,18 @@ def test_without_the_isolation_the_jolt_raises_a_gnss_alarm(flight):
     """The flight above does exercise the rule: switched off, the alarm is back."""
     cfg = MonitorsSection()
     cfg = cfg.model_copy(update={"gnss": cfg.gnss.model_copy(update={"imu_isolation": False})})
-    mp, events = _run(flight, cfg)
+    mp, events = _run(flight, cfg, calm=True)
     gnss = [e for e in events if e[1] == "gnss_fault"]
     assert gnss and JOLT_S < gnss[0][0] < JOLT_S + 1.5, events
     assert mp.gnss_alarms_withheld == 0
+
+
+def test_with_the_shipped_vertical_wind_there_is_no_jolt_to_withhold(flight):
+    """The same flight with the shipped profile: no GNSS alarm even without the rule."""
+    cfg = MonitorsSection()
+    cfg = cfg.model_copy(update={"gnss": cfg.gnss.model_copy(update={"imu_isolation": False})})
+    _, events = _run(flight, cfg)
+    assert [e for e in events if e[1] in ("gnss_fault", "pitot_fault")] == []
 
 
 @pytest.mark.parametrize("kind", ["gnss-zero", "gnss-frozen"])

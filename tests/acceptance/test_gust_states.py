@@ -261,9 +261,10 @@ def test_covariance_with_gust_states_stays_symmetric_positive_definite():
 def test_gusts_stay_out_of_the_gnss_innovations(tmp_path):
     """The estimator's own model as the truth (no coefficient error, no unmodelled
     effects) in moderate Dryden turbulence: the 6-state filter's horizontal GNSS
-    innovations carry the gusts (about 1.4-2.3 m/s standard deviation against a
-    GNSS good to 5 cm/s), the gust model's stay near the calm-air 0.1 m/s, and the
-    forward-flight airspeed is closer to the truth."""
+    innovations carry the gusts (0.87 m/s standard deviation with the profile's
+    vertical wind, 1.4-2.3 with the calm one, against a GNSS good to 5 cm/s), the gust
+    model's stay near the calm-air 0.1 m/s, and the forward-flight airspeed is closer
+    to the truth."""
     from conftest import load_tool
 
     sa = load_tool("sim_accuracy")
@@ -282,6 +283,7 @@ def test_gusts_stay_out_of_the_gnss_innovations(tmp_path):
                                   for r in run.results])[fw]) for nm in ("gnss_n", "gnss_e")]
         # the same run scored against the truth (evaluate would process the log again)
         stats[label] = (max(sd), sa.evaluate(tlog, truth, prof, run=run).rms["forward"])
-    assert stats["six"][0] > 1.0, stats
+    assert stats["six"][0] > 0.5, stats
     assert stats["gust"][0] < 0.2, stats
+    assert stats["six"][0] > 5.0 * stats["gust"][0], stats
     assert stats["gust"][1] < 0.8 * stats["six"][1], stats

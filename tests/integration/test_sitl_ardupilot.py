@@ -181,8 +181,9 @@ def test_plane_slow_drift_is_caught_before_4_mps(tmp_path):
     The drift starts in cruise after two laps of the circuit: the ``drift`` criterion
     judges once the ground course has swept 360 deg and it has learnt the residual's
     wander for 30 s, read 30 s late (monitors/drift.py; here from about 200 s after
-    arming). Measured: caught 18.2-19.0 s after the onset, 2.7-2.8 m/s wrong; in recorded
-    flights with 6-10 m/s of wind, either direction, 2.8 m/s (docs/fault-detection.md)."""
+    arming); failed at ``failed_gain`` times the suspect's threshold. Measured: failed
+    22.1 s after the onset, 3.35 m/s wrong (the suspect's level alone: 18.2-19.0 s,
+    2.7-2.8 m/s; docs/fault-detection.md)."""
     s = _plane(tmp_path)
     ratio0 = 1.99
     with Daemon(tmp_path, s.daemon_port) as d, s:

@@ -83,6 +83,46 @@ def test_the_estimates_sigma_raises_the_threshold_up_to_its_ceiling():
     assert s2[D.S_THRESHOLD] == pytest.approx(4.5)
 
 
+def _stages(rf, sigma_f, cfg=DEFAULT):
+    """The first sample of each stage (suspect, failed; None: never) and the two
+    thresholds at the first event (the judge learns until one is latched)."""
+    s, c = D.drift_state(), D.drift_config(cfg)
+    first = {D.DRIFT_SUSPECT: None, D.DRIFT_FAILED: None}
+    at_first = None
+    for i, r in enumerate(rf):
+        got = D.drift_step(s, c, i / RATE_HZ, float(r), True, at_first is None, False,
+                           0.0, sigma_f)
+        if got != D.DRIFT_NONE and first[got] is None:
+            first[got] = i
+            if at_first is None:
+                at_first = (float(s[D.S_THRESHOLD]), float(s[D.S_THRESHOLD_F]))
+    return first[D.DRIFT_SUSPECT], first[D.DRIFT_FAILED], at_first
+
+
+def test_two_stages_a_warning_at_the_threshold_the_action_at_failed_gain_times_it():
+    """With sigma_f 1.2 m/s: a suspect once the drift passes 2 sigma_f (2.4 m/s), failed
+    once it passes failed_gain (1.5) times that (3.6 m/s), each held for time_s; a step
+    that stays between the two (a healthy kinematic estimate off on a straight leg) is
+    only a suspect. Where the wander sets the threshold the same factor applies."""
+    n0, n = int(150 * RATE_HZ), int(250 * RATE_HZ)
+    drift = _ramp(n0, n, -0.1)
+    sus, fail, thresholds = _stages(_residual(2, n) + drift, 1.2)
+    assert sus is not None and fail is not None and n0 < sus < fail
+    assert thresholds == pytest.approx((2.4, 3.6))
+    assert 2.4 <= abs(drift[sus]) < abs(drift[fail])
+    assert 3.6 <= abs(drift[fail]) < 4.5
+    step = np.where(np.arange(n) > n0, -3.0, 0.0)
+    sus, fail, _ = _stages(_residual(2, n) + step, 1.2)
+    assert sus is not None and fail is None
+    # the wander's term: sigma_f 0, the 0.3 m/s floor -> 1.5 / 2.25 m/s
+    sus, fail, thresholds = _stages(_residual(2, n) + drift, 0.0)
+    assert thresholds == pytest.approx((1.5, 2.25))
+    # failed_gain 1: the stages are one (failed)
+    sus, fail, thresholds = _stages(_residual(2, n) + drift, 1.2,
+                                    DriftSection(failed_gain=1.0))
+    assert sus is None and fail is not None and thresholds == pytest.approx((2.4, 2.4))
+
+
 def test_a_drift_is_not_learnt_as_noise():
     """Without the delay (0.1 s) the judge learns a slow drift as it grows."""
     n0, n = int(150 * RATE_HZ), int(300 * RATE_HZ)
