@@ -107,10 +107,10 @@ class MonitoredPipeline:
         self._gust_n = 0.0
         #: pitot, estimate and held-wind reference: pitot or model input
         self.vote = ModelVote(self.cfg.model_vote)
-        #: each model input fitted on its command: a failed one's stand-in
         #: per input, the squared specific-force residuals with its reading and with
         #: its command while it reads off its command (_explain)
         self._explained = [[0.0, 0.0] for _ in range(3)]
+        #: each model input fitted on its command: a failed one's stand-in
         self.fits = CommandFits(self.cfg.substitute, profile.inputs,
                                 profile.model if self.pipeline.model is not None else None,
                                 self.cfg.accel.recovery_s,
@@ -292,14 +292,7 @@ class MonitoredPipeline:
                   "reference_mps": self.vote.reference_mps}
         if name == "skew":
             if self._axis_fault_kind.get(2) is None:
-                self._axis_fault_kind[2] = "skew_fault"
-                stand_in = self._stand_in(SKEW)
-                if stand_in is None:
-                    self.pipeline.exclude.update(_AXES)
-                self._restore_wind()
-                self._emit(Event(res.t_s, "skew_fault", "detected", "model_vote", {
-                    "input": "skew", "skew_deg": math.degrees(inp.skew_rad),
-                    "stand_in": stand_in, **detail}))
+                self._skew_detect(res.t_s, "model_vote", math.degrees(inp.skew_rad), detail)
         elif name is not None:
             self._rpm_detect(res.t_s, name, "model_vote", detail)
 
@@ -373,11 +366,12 @@ class MonitoredPipeline:
                 and inp.t_s - self._pusher_same_since >= _RPM_FROZEN_S)
 
     def _rpm_detect(self, t_s: float, name: str, criterion: str, detail: dict) -> None:
-        """A failed RPM input (``name``: "pusher_rpm" or "hover_rpm"): every model row
-        is excluded (without the thrust the force balance is unknown, and the remaining
-        rows do not hold the along-track air speed against the gust states), the wind
-        restarted from the one held at the last agreement of pitot and estimate; the
-        estimate is kinematic until the input recovers (``_rpm_recovery``)."""
+        """A failed RPM input (``name``: "pusher_rpm" or "hover_rpm"): taken from its
+        command fit (``_stand_in``), or without a usable fit every model row excluded
+        (without the thrust the force balance is unknown, and the remaining rows do not
+        hold the along-track air speed against the gust states, so the estimate is
+        kinematic until the input recovers, ``_rpm_recovery``); the wind restarted from
+        the one held at the last agreement of pitot and estimate."""
         inp = self.pipeline.last_result.inputs if self.pipeline.last_result else None
         self._rpm_fault = name
         self._rpm_ok.reset()
@@ -388,6 +382,19 @@ class MonitoredPipeline:
         self._emit(Event(t_s, "rpm_fault", "detected", criterion, {
             "input": name, "pusher_rpm": inp.pusher_rpm if inp else None,
             "hover_rpm": inp.hover_rpm if inp else None, "stand_in": stand_in, **detail}))
+
+    def _skew_detect(self, t_s: float, criterion: str, skew_deg: float,
+                     detail: dict) -> None:
+        """A failed skew sensor (found by the vote or by its command): taken from its
+        command fit, or without a usable one every model row excluded; the wind
+        restarted as for an RPM (``_rpm_detect``)."""
+        self._axis_fault_kind[2] = "skew_fault"
+        stand_in = self._stand_in(SKEW)
+        if stand_in is None:
+            self.pipeline.exclude.update(_AXES)
+        self._restore_wind()
+        self._emit(Event(t_s, "skew_fault", "detected", criterion, {
+            "input": "skew", "skew_deg": skew_deg, "stand_in": stand_in, **detail}))
 
     def _stand_in(self, i: int) -> dict | None:
         """Model input ``i`` taken from its command fit from now on (the pipeline's
@@ -769,12 +776,7 @@ class MonitoredPipeline:
                 deg = math.degrees if i == SKEW else float
                 detail = {"command": deg(x), "expected": deg(a + b * x), "reading": deg(y)}
                 if i == SKEW:
-                    self._axis_fault_kind[2] = "skew_fault"
-                    stand_in = self._stand_in(SKEW)
-                    self._restore_wind()
-                    self._emit(Event(res.t_s, "skew_fault", "detected", "command", {
-                        "input": "skew", "skew_deg": deg(y), "stand_in": stand_in,
-                        **detail}))
+                    self._skew_detect(res.t_s, "command", deg(y), detail)
                 else:
                     self._rpm_detect(res.t_s, name, "command", detail)
         if SKEW in self.pipeline.substitute and self.fits.ok[SKEW].update(

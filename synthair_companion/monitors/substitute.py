@@ -43,7 +43,6 @@ from synthair_companion.settings.profile import InputsSection, ModelSection
 
 #: StepInputs.commands / Pipeline.substitute index of each input
 PUSHER, HOVER, SKEW = 0, 1, 2
-NAMES = ("pusher_rpm", "hover_rpm", "skew")
 
 
 class CommandFit:
