@@ -9,13 +9,16 @@ that level ``delay_s`` ago, in units of the residual's own healthy wander then:
     b   = running mean of r, then EMA over baseline_tau_s (the estimator's own bias)
     s^2 = mean of (y - b)^2 over noise_tau_s  (how far y wanders on this flight)
     e   = y(t) - b(t - D)                     D = delay_s
-    z   = max(k_sigma max(s(t - D), noise_floor_mps), sigma_gain sigma_f)
+    z   = max(k_sigma max(s(t - D), noise_floor_mps), sigma_gain low-pass_tau(sigma_f))
     fire when |e| >= max(min(g z, noise_ceiling min_error_mps), min_error_mps)
          for time_s
 
 sigma_f is the failed stage's sigma of the estimate (the kinematic estimator's gusts
-considered, runner.MonitoredPipeline._reference_sigma): the wander s is learnt on the
-flight's first minutes, which may be calmer than the turbulence now. Two stages, each
+considered, runner.MonitoredPipeline._reference_sigma), low-passed as y is: the wander
+s is learnt on the flight's first minutes, which may be calmer than the turbulence now,
+and y averages over tau what the estimate's sigma says of one sample (between two GNSS
+fixes on a SITL plane it rises from 0.7 to 1.4 m/s and falls back at the next: read
+sample by sample it broke the hold every few seconds). Two stages, each
 with its own hold: ``suspect`` with g = 1, ``failed`` with g = ``failed_gain``. On a
 straight leg a kinematic estimate cannot see the wind change along the track (Borup et
 al. Section V), and in light Dryden turbulence it stays beyond z (both its terms) off a
@@ -85,8 +88,9 @@ S_RUN = 22  # time the low-pass has run since it last restarted [s]
 S_SINCE_F = 23
 S_HAVE_SINCE_F = 24
 S_THRESHOLD_F = 25
+S_SIGMA_F = 26  # low-pass of sigma_f, as y's [m/s]
 # the ring of snapshots (RING_N slots of RING_W values), one every delay / (RING_N - 2)
-S_RING = 26
+S_RING = 27
 RING_N = 8
 RING_W = 6
 R_T, R_B, R_MS, R_GB, R_HAVE_GB, R_NN = range(RING_W)
@@ -163,11 +167,12 @@ def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap, sigma_f):
     not suspended, the course swept; the caller checks both); ``learn``: no fault latched
     (the baseline and the wander learn only then); ``lift_ok``: the lift reference is
     fitted and quiet enough, ``gap`` its V_lift - V_pitot [m/s]; ``sigma_f``: the
-    failed stage's sigma of the estimate [m/s] (pitot_sample.sample)."""
+    failed stage's sigma of the estimate [m/s] (pitot_sample.sample), low-passed here."""
     if c[C_ENABLED] == 0.0 or not judged:
-        s[S_HAVE_PREV_T] = 0.0
-        s[S_HAVE_SINCE] = 0.0
-        s[S_HAVE_SINCE_F] = 0.0
+        # skipped: a gap of a second or more restarts the low-passes and the holds
+        # (below), a shorter one is bridged (a SITL plane's kinematic sigma passes
+        # max_sigma_mps for one sample between two GNSS fixes: not a reason to restart
+        # a 5 s low-pass and a 3 s hold)
         return DRIFT_NONE
     have_prev = s[S_HAVE_PREV_T] != 0.0
     dt = t_s - s[S_PREV_T] if have_prev else 0.0
@@ -181,6 +186,7 @@ def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap, sigma_f):
     if dt >= 1.0 or not have_prev:
         # the first judged sample, or one after a gap: the low-passes restart here
         s[S_Y] = rf
+        s[S_SIGMA_F] = sigma_f
         s[S_RUN] = 0.0
         if s[S_NB] == 0.0:
             s[S_B] = rf
@@ -194,6 +200,7 @@ def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap, sigma_f):
         return DRIFT_NONE
     a = min(dt / c[C_TAU], 1.0)
     s[S_Y] += a * (rf - s[S_Y])  # first-order low-pass, time constant tau
+    s[S_SIGMA_F] += a * (sigma_f - s[S_SIGMA_F])
     s[S_RUN] += dt
     if lift_ok:
         if s[S_HAVE_G] != 0.0:
@@ -231,8 +238,8 @@ def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap, sigma_f):
         o = S_RING + best * RING_W
         noise = max(math.sqrt(s[o + R_MS]), c[C_FLOOR])
         e = s[S_Y] - s[o + R_B]
-        threshold = drift_threshold(c, noise, sigma_f, 1.0)
-        threshold_f = drift_threshold(c, noise, sigma_f, c[C_FAILED_GAIN])
+        threshold = drift_threshold(c, noise, s[S_SIGMA_F], 1.0)
+        threshold_f = drift_threshold(c, noise, s[S_SIGMA_F], c[C_FAILED_GAIN])
         hit = abs(e) >= threshold
         hit_f = abs(e) >= threshold_f
         gap_dev = math.nan

@@ -29,9 +29,17 @@ wrong. (While the monitor holds it, a fault latched, it learns nothing.)
 
 The ``glr`` criterion of the pitot monitor (GlrSection) is this module's unit: its
 configuration and state arrays (``glr_config``, ``glr_state``), the window (a separate
-3 x n array: rows t [s], d [m/s], dt [s]; a list of three lists where numba does not
-run, so that ``glr_evaluate`` reads Python floats), ``glr_update`` on every sample and
-``glr_hit``. Plain Python, compiled with the other pitot units.
+5 x n array: rows t [s], d [m/s], dt [s], the synthetic airspeed and the filtered pitot
+reading [m/s]; a list of five lists where numba does not run, so that ``glr_evaluate``
+reads Python floats), ``glr_update`` on every sample and ``glr_hit``. Plain Python,
+compiled with the other pitot units.
+
+Isolation (paper Table 4's logic: a failed sensor disturbs its own signal): the ramp is
+the pitot's only if, since the fitted ramp's onset, the filtered pitot reading has moved
+at least as far as the synthetic airspeed. A model input that fails (an accelerometer
+bias, a halved RPM) ramps the residual by moving the estimate; judged since the two
+last agreed within half the high threshold instead, the estimate had already moved
+most of its way there and the pitot's gusts outweighed the rest.
 """
 
 from __future__ import annotations
@@ -43,7 +51,7 @@ import numpy as np
 
 from synthair_companion.compiled import jit_together
 from synthair_companion.monitors.config import GlrSection
-from synthair_companion.monitors.criteria import pmax, pmin
+from synthair_companion.monitors.criteria import pmin
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,21 +116,25 @@ BASELINE_TAU_S = 10.0
 EVAL_PERIOD_S = 0.1
 MIN_DURATION_S = 1.2
 WINDOW_COLUMNS = 256
+#: the window's rows: t, d, dt, the synthetic airspeed, the filtered pitot reading
+WINDOW_ROWS = 5
 #: The longest a freeze of the baseline lasts, in windows (``window_s``).
 FREEZE_MAX_WINDOWS = 2.0
 
 # ---------------------------------------------------------------- state layout
 (S_I0, S_I1, S_LAST_T, S_HAVE_LAST_T, S_BASELINE, S_HAVE_BASELINE, S_STATISTIC, S_SLOPE,
- S_ERROR, S_ONSET, S_NEXT_EVAL, S_THRESHOLD, S_LEARNT, S_FROZEN) = range(14)
+ S_ERROR, S_ONSET, S_NEXT_EVAL, S_THRESHOLD, S_LEARNT, S_FROZEN, S_ONSET_SYN,
+ S_ONSET_PITOT) = range(16)
 # S_I0, S_I1: the window's live columns; S_THRESHOLD: the last hit's; S_LEARNT: how long
 # the baseline has learnt [s, at most BASELINE_TAU_S]; S_FROZEN: how long it has been
-# frozen without a break [s]
-N_STATE = 14
+# frozen without a break [s]; S_ONSET_SYN, S_ONSET_PITOT: the synthetic airspeed and the
+# filtered pitot reading at the fitted onset [m/s]
+N_STATE = 16
 STATE = {"i0": S_I0, "i1": S_I1, "last_t": S_LAST_T, "have_last_t": S_HAVE_LAST_T,
          "baseline": S_BASELINE, "have_baseline": S_HAVE_BASELINE,
          "statistic": S_STATISTIC, "slope": S_SLOPE, "error": S_ERROR, "onset": S_ONSET,
          "next_eval": S_NEXT_EVAL, "threshold": S_THRESHOLD, "learnt": S_LEARNT,
-         "frozen": S_FROZEN}
+         "frozen": S_FROZEN, "onset_syn": S_ONSET_SYN, "onset_pitot": S_ONSET_PITOT}
 
 # ---------------------------------------------------------------- configuration layout
 (C_ENABLED, C_THRESHOLD, C_BOTH, C_MIN_RATE, C_MIN_ERROR, C_WINDOW, C_BASELINE_TAU,
@@ -159,10 +171,10 @@ def glr_state() -> np.ndarray:
 
 
 def glr_window_array(plain: bool):
-    """A fresh window array: 3 x WINDOW_COLUMNS, lists where ``plain``."""
+    """A fresh window array: WINDOW_ROWS x WINDOW_COLUMNS, lists where ``plain``."""
     if plain:
-        return [[0.0] * WINDOW_COLUMNS for _ in range(3)]
-    return np.empty((3, WINDOW_COLUMNS))
+        return [[0.0] * WINDOW_COLUMNS for _ in range(WINDOW_ROWS)]
+    return np.empty((WINDOW_ROWS, WINDOW_COLUMNS))
 
 
 def glr_reset(s):
@@ -191,9 +203,11 @@ def glr_elevated(s, c):
     return s[S_STATISTIC] > c[C_THRESHOLD] / 3
 
 
-def glr_update(s, c, buf, t_s, residual, sigma, hold):
-    """One sample: append d = r - baseline to the window, trim it to ``window_s``,
-    evaluate every ``eval_period_s`` (``glr_evaluate``), and follow the baseline: a
+def glr_update(s, c, buf, t_s, residual, airspeed, sigma, hold):
+    """One sample: append d = r - baseline (and the synthetic ``airspeed`` and the
+    filtered pitot reading r + airspeed) to the window, trim it to ``window_s``,
+    evaluate every ``eval_period_s`` (``glr_evaluate``; the fitted onset's airspeed and
+    reading kept for ``glr_hit``), and follow the baseline: a
     running mean over what it has learnt, up to BASELINE_TAU_S, then a low-pass of that
     time constant. Not while ``hold`` (the caller's: a fault latched, no verdict), nor
     while the statistic is elevated (``glr_elevated``: a slow fault is not absorbed),
@@ -207,11 +221,13 @@ def glr_update(s, c, buf, t_s, residual, sigma, hold):
     if have_prev and not (0.0 < dt and dt < 1.0):
         glr_reset(s)
         dt = 0.0
-    bt, bd, bw = buf[0], buf[1], buf[2]
+    bt, bd, bw, ba, bp = buf[0], buf[1], buf[2], buf[3], buf[4]
     i = int(s[S_I1])
     bt[i] = t_s
     bd[i] = residual - s[S_BASELINE]
     bw[i] = dt
+    ba[i] = airspeed
+    bp[i] = residual + airspeed
     i1 = i + 1
     s[S_I1] = i1
     s[S_LAST_T], s[S_HAVE_LAST_T] = t_s, 1.0
@@ -225,6 +241,10 @@ def glr_update(s, c, buf, t_s, residual, sigma, hold):
         lam, slope, err, onset = glr_evaluate(bt[i0:i1], bd[i0:i1], bw[i0:i1],
                                               c[C_MIN_DURATION], sigma)
         s[S_STATISTIC], s[S_SLOPE], s[S_ERROR], s[S_ONSET] = lam, slope, err, onset
+        k = i0
+        while k < i and bt[k] < t_s + onset - 1e-9:
+            k += 1
+        s[S_ONSET_SYN], s[S_ONSET_PITOT] = ba[k], bp[k]
     if hold or not dt > 0:
         return
     if glr_elevated(s, c) and s[S_LEARNT] >= c[C_BASELINE_TAU]:
@@ -237,18 +257,21 @@ def glr_update(s, c, buf, t_s, residual, sigma, hold):
         s[S_BASELINE] += a * (residual - s[S_BASELINE])
 
 
-def glr_hit(s, c, rf, gust_ratio, converging, noise_known):
-    """The criterion fires: the statistic at least the threshold (times
-    ``gust_ratio``, the derivative threshold over its configured value, where gusts
-    raised it: they make ramps too), the fitted ramp fast and large enough, and
-    visible in the filtered residual now (same sign, large enough); a rising one only
-    with ``direction = "both"``. The threshold is kept for the event."""
-    h = c[C_THRESHOLD] * pmax(1.0, gust_ratio)
+def glr_hit(s, c, rf, airspeed, converging, noise_known):
+    """The criterion fires: the statistic at least the threshold, the fitted ramp fast
+    and large enough, and visible in the filtered residual now (same sign, large
+    enough), the pitot's (the module text: since the onset the filtered reading
+    rf + ``airspeed`` moved at least as far as the synthetic ``airspeed``); a rising one
+    only with ``direction = "both"``. The threshold is kept for the event. It does not
+    grow with the derivative threshold: that grows with the residual's broadband noise,
+    which sigma (sigma_total) already holds."""
+    h = c[C_THRESHOLD]
     slope = s[S_SLOPE]
     dev = rf - (s[S_BASELINE] if s[S_HAVE_BASELINE] != 0.0 else rf)
     hit = (c[C_ENABLED] != 0.0 and not converging and noise_known and s[S_STATISTIC] >= h
            and abs(slope) >= c[C_MIN_RATE] and abs(s[S_ERROR]) >= c[C_MIN_ERROR]
            and dev * slope > 0 and abs(dev) >= c[C_MIN_ERROR]
+           and abs(rf + airspeed - s[S_ONSET_PITOT]) >= abs(airspeed - s[S_ONSET_SYN])
            and (c[C_BOTH] != 0.0 or slope < 0))
     if hit:
         s[S_THRESHOLD] = h
@@ -268,7 +291,7 @@ def make_room(s, buf):
         size = 2 * n if i0 < n // 2 else n
         buf = [row[i0:i1] + [0.0] * (size - live) for row in buf]
     elif i0 < n // 2:
-        grown = np.empty((3, 2 * n))
+        grown = np.empty((WINDOW_ROWS, 2 * n))
         grown[:, :live] = buf[:, i0:i1]
         buf = grown
     else:
@@ -278,7 +301,8 @@ def make_room(s, buf):
 
 
 def window(s, buf) -> np.ndarray:
-    """The window: rows t [s], d [m/s], dt [s] of the last ``window_s``."""
+    """The window: rows t [s], d [m/s], dt [s], airspeed, pitot [m/s] of the last
+    ``window_s``."""
     return np.array([row[int(s[S_I0]):int(s[S_I1])] for row in buf])
 
 

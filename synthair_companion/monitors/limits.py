@@ -186,11 +186,6 @@ def derivative_step(s, c, t_s, drf, rate_rms, rate_known, pitot, airspeed):
     return hit, z_der
 
 
-def gust_ratio(c, z_der):
-    """z_der over the configured derivative threshold: how much gusts raised it."""
-    return z_der / c[C_DER_THRESHOLD]
-
-
 def low_step(s, c, t_s, rf, z_low, converging, airspeed):
     """The ``low`` criterion on this sample (not while the filter converges quickly),
     isolated (``pitot_moved``) where the two have agreed since the last suspension."""
@@ -230,7 +225,7 @@ def limits_interrupt(s, stuck_too):
 _JIT = jit_together(globals(), ("healthy_rate", "stuck_step", "synthetic_step",
                                 "quiet_step", "pitot_moved", "blame_pitot",
                                 "magnitude_thresholds", "high_step", "derivative_step",
-                                "gust_ratio", "low_step", "dead_hit", "jump_hit",
+                                "low_step", "dead_hit", "jump_hit",
                                 "limits_interrupt"))
 
 

@@ -72,7 +72,6 @@ from synthair_companion.monitors.limits import (
     blame_pitot,
     dead_hit,
     derivative_step,
-    gust_ratio,
     healthy_rate,
     high_step,
     jump_hit,
@@ -186,7 +185,8 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
     3. The GLR window and the CUSUM take r, normalised by sigma_total (both freeze
        their baselines while suspended or latched).
     4. Suspended (and nothing latched): the lift reference runs without learning, the
-       other criteria restart, the residual's noise learns; return the reason.
+       other criteria restart (``drift`` bridges a gap under a second), the residual's
+       noise learns; return the reason.
     5. The criteria: high, derivative, low, glr, cusum, lift, dead and jump (after
        lift: they read this sample's lift reference), drift.
     6. Healthy (nothing latched, no abrupt criterion fired): the noise learns.
@@ -220,7 +220,8 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
     # with what it leaves unmodelled considered (runner.MonitoredPipeline._reference_sigma);
     # the suspension and the suspect stage's CUSUM read the estimate's own
     s_total = sigma_total(rs, rc, sigma)
-    glr_update(gs, gc, buf, t_s, rf, sigma_total(rs, rc, sigma_f), not judged or faulty)
+    glr_update(gs, gc, buf, t_s, rf, airspeed, sigma_total(rs, rc, sigma_f),
+               not judged or faulty)
     stat = cusum_update(cs, cc, t_s, r, s_total, judged and not faulty)
     dt = t_s - ms[S_PREV_T] if ms[S_HAVE_PREV_T] != 0.0 else 0.0
     ms[S_PREV_T], ms[S_HAVE_PREV_T] = t_s, 1.0
@@ -241,7 +242,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
     hit_der, z_der = derivative_step(ks, kc, t_s, drf, rate_rms(rs), rate_known(rs, rc),
                                      pitot, airspeed)
     hit_low = low_step(ks, kc, t_s, rf, z_low, converging, airspeed)
-    hit_glr = (glr_hit(gs, gc, rf, gust_ratio(kc, z_der), converging, known)
+    hit_glr = (glr_hit(gs, gc, rf, airspeed, converging, known)
                and blame_pitot(ks, rf, airspeed))
     hit_cusum = cusum_hit(cs, cc, stat, converging, known)
     hit_lift = lift_test(ls, lc, t_s, pitot, rf, faulty, known, converging, fz, have_fz,

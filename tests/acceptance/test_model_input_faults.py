@@ -233,30 +233,32 @@ def test_a_stuck_accelerometer_axis_is_named_and_readmitted_once_it_moves(flight
     assert end + 5.0 <= clr.t_s <= end + 9.0
 
 
-def test_an_rpm_that_reads_half_its_command_is_named_by_the_command(flights):
+def test_an_rpm_that_reads_half_its_command_is_named_against_the_command(flights):
     """The pusher RPM reads half for 10 s: nothing reads as stopped, so only its
-    command says it is wrong. Named ``command`` once the throttle has settled and the
-    reading stayed off its fit for 1 s while the acceleration followed the command, not
-    the reading (seeds 1-24: 22 named, 20 within 4 s, 7 with a pitot detection; with the
-    calm vertical wind 23, 21 and 5; before the command, none named and 22 with a pitot
-    detection), the RPM taken from the fit, and cleared once it reads its command
-    again. The pitot is blamed first on this seed (the next test)."""
+    command says it is wrong: the reading off its command for 0.12 s makes it a suspect
+    input the vote may name, or ``command`` names it once the throttle has settled and
+    the reading stayed off its fit for 1 s while the acceleration followed the command
+    (seeds 1-24: 23 named, 19 by the vote, 4 by ``command``, 20 within 4 s; before the
+    command, none named). The RPM is taken from the fit, and the fault cleared once it
+    reads its command again. This seed: by the vote at 2.4 s; before the GLR's
+    isolation read the ramp's onset (the next test), by ``command``, after the pitot."""
     tr, est, events = flights[(SCALED_SEED, "rpm-scaled", True)]
     onset = tr["t_s"][0] + RPM_ONSET_S
     end = onset + RPM_FOR_S
-    det, clr = _named_once(events, "rpm_fault", "command", "pusher_rpm", pitot_ok=True)
+    det, clr = _named_once(events, "rpm_fault", "model_vote", "pusher_rpm")
     assert 0.0 <= det.t_s - onset <= 4.0, det.t_s - onset
-    assert det.detail["reading"] < 0.6 * det.detail["expected"]
     assert det.detail["stand_in"]["from"] == "command"
     assert end + 5.0 <= clr.t_s <= end + 6.0
     assert _rms(tr, est, det.t_s, end) <= 2.0  # the fault-free flight: 1.86
 
 
-@pytest.mark.xfail(strict=True, reason="issue 17: the pitot is blamed before the command "
-                   "names a halved RPM on every command-named seed of 1-24 since the "
-                   "vertical wind (here by the GLR, whose isolation reads the pitot's "
-                   "movement since |r| < z_high / 2, not since its ramp's onset)")
 def test_an_rpm_that_reads_half_its_command_is_not_blamed_on_the_pitot(flights):
+    """The estimate walks away from a steady pitot, and the residual ramps: the GLR
+    judged the pitot's movement since the two last agreed within half the high
+    threshold, by when the estimate had moved most of its way, and blamed the pitot.
+    Judged since the fitted ramp's onset, the estimate moved, not the pitot (seeds 1-24:
+    5 flights with a pitot detection, 7 before; seeds 2, 15, 18 and 22, named by
+    ``command``, still blame the pitot first)."""
     _, _, events = flights[(SCALED_SEED, "rpm-scaled", True)]
     assert [e for e in events if e.kind == "pitot_fault"] == []
 

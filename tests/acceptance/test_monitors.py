@@ -244,6 +244,39 @@ def test_a_growing_drift_is_not_recovered_while_it_grows(tmp_path):
     assert ev[0][0] < 70.0 and 75.0 <= ev[1][0] <= 78.0, ev
 
 
+def _first_by_stage(tmp_path, spec, onset, src=SITL_PLANE, profile="kinematic"):
+    """Seconds from the onset to the first detection of each stage (None: none)."""
+    t0 = next(iter_tlog(src)).rx_s
+    first: dict[str, float | None] = {"suspect": None, "failed": None}
+    for e in _events(_inject(tmp_path, spec, src), None, profile):
+        dt = e.t_s - t0 - onset
+        if e.kind == "pitot_fault" and e.state == "detected" and dt > 0:
+            first[e.stage] = dt if first[e.stage] is None else first[e.stage]
+    return first
+
+
+@pytest.mark.parametrize("onset", [200.0, 220.0, 270.0, 300.0])
+def test_a_ramp_on_the_sitl_planes_noisy_pitot_fails_within_3_s(tmp_path, onset):
+    """-2.5 m/s^2 on the SITL plane (pitot noise 1.4 m/s RMS, no lift test): 2.17-2.77 s
+    (the paper's 2.5 s at two of these four onsets). The GLR's threshold once grew with
+    the derivative threshold, i.e. with the same broadband noise its sigma already
+    holds: 2.17-3.37 s."""
+    first = _first_by_stage(tmp_path, f"pitot-ramp@{onset}:-2.5", onset)
+    assert first["failed"] is not None and first["failed"] <= 3.0, first
+
+
+@pytest.mark.parametrize(("onset", "stage", "within_s"), [(270.0, "failed", 45.0),
+                                                          (300.0, "suspect", 36.0)])
+def test_a_drift_on_the_sitl_plane_is_judged_through_its_sigma_spikes(tmp_path, onset,
+                                                                      stage, within_s):
+    """-0.1 m/s^2 once ``drift`` judges (from 310 s): between two GNSS fixes the
+    kinematic sigma spikes, and a one-sample suspension restarted the criterion while
+    each spike raised its threshold and broke its hold (270 s: failed 61.9 s after the
+    onset; 300 s: suspect at 41.7). Now 42.9 and 32.4 s (4.3 and 3.2 m/s wrong)."""
+    first = _first_by_stage(tmp_path, f"pitot-drift@{onset}:-0.1", onset)
+    assert first[stage] is not None and first[stage] <= within_s, first
+
+
 @pytest.mark.parametrize(("src", "spec", "profile"), [
     (SITL_PLANE, "pitot-const@80:8", "fixedwing"),
     (SITL_PLANE, "pitot-drift@80:-0.3", "fixedwing"),

@@ -36,7 +36,8 @@ def _run(rf, cfg=DEFAULT, step=D.drift_step, lift=None, judged=None, sigma_f=0.0
         ok = lift is not None
         gap = float(lift[i]) if ok else 0.0
         j = True if judged is None else bool(judged[i])
-        if (step(s, c, i / RATE_HZ, float(r), j, fired is None, ok, gap, sigma_f)
+        sf = float(sigma_f[i]) if np.ndim(sigma_f) else sigma_f
+        if (step(s, c, i / RATE_HZ, float(r), j, fired is None, ok, gap, sf)
                 and fired is None):
             fired = i
     return fired, s
@@ -133,6 +134,39 @@ def test_a_drift_is_not_learnt_as_noise():
     assert f_delay is not None
     assert f_none is None or f_none > f_delay
     assert s_none[D.S_NOISE] > 0.6
+
+
+def test_a_sigma_that_spikes_between_gnss_fixes_does_not_break_the_hold():
+    """The SITL plane's kinematic sigma_f: 0.7 m/s after a GNSS fix, 1.4 on one sample
+    in four before the next. Read sample by sample, each spike raised the threshold to
+    2.8 m/s and restarted the 3 s hold; the low-pass of sigma_f the judge reads (as it
+    reads the residual's) catches the drift as a steady sigma_f of their mean does."""
+    n0, n = int(150 * RATE_HZ), int(300 * RATE_HZ)
+    rf = _residual(9, n) + _ramp(n0, n, -0.1)
+    spiky = np.where(np.arange(n) % 4 == 3, 1.4, 0.7)
+    f_spiky, _ = _run(rf, sigma_f=spiky)
+    f_mean, _ = _run(rf, sigma_f=float(spiky.mean()))
+    assert f_mean is not None and f_spiky is not None
+    assert abs(f_spiky - f_mean) <= 0.5 * RATE_HZ
+
+
+def test_a_suspension_under_a_second_is_bridged():
+    """One sample without a verdict every 5 s (the monitor suspended on a sigma spike)
+    neither restarts the 5 s low-pass nor the hold: the drift is caught within a
+    second of where it is with every sample judged. A gap of a second or more still
+    restarts both."""
+    n0, n = int(150 * RATE_HZ), int(250 * RATE_HZ)
+    rf = _residual(10, n) + _ramp(n0, n, -0.13)
+    f_all, _ = _run(rf)
+    gaps = np.ones(n)
+    gaps[int(100 * RATE_HZ)::int(5 * RATE_HZ)] = 0.0
+    f_gaps, _ = _run(rf, judged=gaps)
+    assert f_all is not None and f_gaps is not None
+    assert abs(f_gaps - f_all) <= 1.0 * RATE_HZ
+    long_gaps = np.ones(n)
+    for k in range(int(100 * RATE_HZ), n, int(5 * RATE_HZ)):
+        long_gaps[k:k + int(1.5 * RATE_HZ)] = 0.0  # 1.5 s off every 5 s: never 5 s run
+    assert _run(rf, judged=long_gaps)[0] is None
 
 
 def test_the_lift_reference_vetoes_what_it_does_not_see():

@@ -20,7 +20,7 @@ def _feed(s, c, buf, t0, r, hold=False):
     for k, x in enumerate(r):
         if G.glr_full(s, buf):
             buf = G.make_room(s, buf)
-        G.glr_update(s, c, buf, t0 + k / RATE_HZ, float(x), SIGMA, hold)
+        G.glr_update(s, c, buf, t0 + k / RATE_HZ, float(x), 20.0, SIGMA, hold)
         stats.append(s[G.S_STATISTIC])
     return buf, np.array(stats)
 

@@ -21,7 +21,7 @@ def test_list_and_array_windows_agree_through_compaction_and_growth():
             r = float(rng.normal(0.0, 1.0)) - (0.01 * k if k > 2000 else 0.0)
             if G.glr_full(s, buf):
                 buf = G.make_room(s, buf)
-            G.glr_update(s, c, buf, t, r, 1.5, False)
+            G.glr_update(s, c, buf, t, r, 20.0, 1.5, False)
             out.append((s.tolist(), G.window(s, buf).tobytes()))
         runs.append((out, len(buf[0])))
         rng = np.random.default_rng(3)
