@@ -158,7 +158,7 @@ class DriftSection(_Strict):
     """The ``drift`` criterion (drift.py): the residual's slow level against its level
     ``delay_s`` ago, in units of its healthy wander then, in either direction:
 
-        z = max(k_sigma max(s(t - D), noise_floor_mps), sigma_gain sigma_f)
+        z = max(k_sigma max(s(t - D), noise_floor_mps), sigma_gain lowpass(sigma_f))
     fire when |lowpass(r) - b(t - D)| >= max(min(g z, noise_ceiling min_error_mps),
         min_error_mps) for time_s
 

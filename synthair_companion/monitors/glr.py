@@ -64,13 +64,14 @@ class GlrState:
 
 def glr_evaluate(t_abs, d, w, min_duration_s, sigma):
     """max over onsets of L(t0), with its slope, error and onset (see the module text):
-    (statistic, slope [m/s^2], error now [m/s], onset [s, <= 0]). ``t_abs`` [s], ``d``
+    (statistic, slope [m/s^2], error now [m/s], onset [s, <= 0], the onset's index in
+    ``t_abs``). ``t_abs`` [s], ``d``
     [m/s], ``w`` the sample intervals [s]; the onsets' suffix sums in one backward loop,
     times relative to the last sample (numerical conditioning); only onsets at least
     ``min_duration_s`` old are candidates (a ramp fitted to a few samples is noise)."""
     n = len(t_abs)
     if n < 3:
-        return 0.0, 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0
     t_last = t_abs[n - 1]
     a = b = c = e = f = 0.0
     any_ok = False
@@ -96,7 +97,7 @@ def glr_evaluate(t_abs, d, w, min_duration_s, sigma):
         lam_j[j] = (num * num / den) / (sigma * sigma) if ok else 0.0
         any_ok = any_ok or ok
     if not any_ok:
-        return 0.0, 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0
     best, best_j = lam_j[0], 0
     for j in range(1, n):
         if lam_j[j] > best:  # the first maximum, as np.argmax
@@ -105,7 +106,7 @@ def glr_evaluate(t_abs, d, w, min_duration_s, sigma):
     best_num, best_den = num_j[best_j], den_j[best_j]
     tj = t_abs[best_j] - t_last
     slope = best_num / best_den if best_ok else 0.0
-    return best, slope, slope * -tj, tj
+    return best, slope, slope * -tj, tj, best_j
 
 
 #: The ramp test's constants: the residual's slow baseline [s], how often the statistic
@@ -238,13 +239,10 @@ def glr_update(s, c, buf, t_s, residual, airspeed, sigma, hold):
     s[S_I0] = i0
     if t_s >= s[S_NEXT_EVAL] - 1e-9:
         s[S_NEXT_EVAL] = t_s + c[C_PERIOD]
-        lam, slope, err, onset = glr_evaluate(bt[i0:i1], bd[i0:i1], bw[i0:i1],
-                                              c[C_MIN_DURATION], sigma)
+        lam, slope, err, onset, j = glr_evaluate(bt[i0:i1], bd[i0:i1], bw[i0:i1],
+                                                 c[C_MIN_DURATION], sigma)
         s[S_STATISTIC], s[S_SLOPE], s[S_ERROR], s[S_ONSET] = lam, slope, err, onset
-        k = i0
-        while k < i and bt[k] < t_s + onset - 1e-9:
-            k += 1
-        s[S_ONSET_SYN], s[S_ONSET_PITOT] = ba[k], bp[k]
+        s[S_ONSET_SYN], s[S_ONSET_PITOT] = ba[i0 + j], bp[i0 + j]
     if hold or not dt > 0:
         return
     if glr_elevated(s, c) and s[S_LEARNT] >= c[C_BASELINE_TAU]:

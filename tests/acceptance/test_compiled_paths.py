@@ -168,8 +168,8 @@ def test_norm_threshold_shortcut_answers_as_numpy():
 def _glr_by_definition(t_abs, d, w, min_duration_s, sigma):
     """glr.py's definition, onset by onset: s_hat(t0) = sum(d tau dt) / sum(tau^2 dt),
     L(t0) = sum(d tau dt)^2 / (sigma^2 sum(tau^2 dt)), tau = t - t0 over t >= t0; the
-    first maximum over the onsets (L = 0 where an onset is not a candidate), zeros
-    where none is."""
+    first maximum over the onsets (L = 0 where an onset is not a candidate) and its
+    index, zeros where none is."""
     rows = []
     for j in range(len(t_abs)):
         tau = t_abs[j:] - t_abs[j]
@@ -177,11 +177,11 @@ def _glr_by_definition(t_abs, d, w, min_duration_s, sigma):
         den = float(np.sum(tau * tau * w[j:]))
         ok = den > 1e-9 and t_abs[-1] - t_abs[j] >= min_duration_s
         rows.append((num * num / den / sigma**2 if ok else 0.0, num / den if ok else 0.0,
-                     t_abs[j] - t_abs[-1], ok))
+                     t_abs[j] - t_abs[-1], ok, j))
     if not any(r[3] for r in rows):
-        return (0.0, 0.0, 0.0, 0.0)
-    lam, slope, onset, _ = max(rows, key=lambda r: r[0])  # the first of equal maxima
-    return (lam, slope, -slope * onset, onset)
+        return (0.0, 0.0, 0.0, 0.0, 0)
+    lam, slope, onset, _, j = max(rows, key=lambda r: r[0])  # the first of equal maxima
+    return (lam, slope, -slope * onset, onset, j)
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -205,7 +205,7 @@ def test_glr_evaluate_is_its_definition(seed):
         sigma = float(rng.uniform(0.3, 3.0))
         md = float(rng.choice([0.0, 1.2, 50.0]))
         got = glr_evaluate(t, d, w, md, sigma)
-        want = _glr_by_definition(t, d, w, md, sigma) if n >= 3 else (0.0, 0.0, 0.0, 0.0)
+        want = _glr_by_definition(t, d, w, md, sigma) if n >= 3 else (0.0, 0.0, 0.0, 0.0, 0)
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
         if compiled is not None:
             assert compiled(t, d, w, md, sigma) == got

@@ -250,8 +250,9 @@ def _first_by_stage(tmp_path, spec, onset, src=SITL_PLANE, profile="kinematic"):
     first: dict[str, float | None] = {"suspect": None, "failed": None}
     for e in _events(_inject(tmp_path, spec, src), None, profile):
         dt = e.t_s - t0 - onset
-        if e.kind == "pitot_fault" and e.state == "detected" and dt > 0:
-            first[e.stage] = dt if first[e.stage] is None else first[e.stage]
+        if (e.kind == "pitot_fault" and e.state == "detected" and dt > 0
+                and first[e.stage] is None):
+            first[e.stage] = dt
     return first
 
 
