@@ -64,7 +64,8 @@ class GlrSection(_Strict):
 class CusumSection(_Strict):
     """Two-sided CUSUM for slow drifts (leaks, creeping blockage, icing) on the
     residual minus its long-term baseline (the estimator's own bias, learnt while
-    healthy), normalised by sigma_total as in the GLR (its long-run sigma included):
+    healthy), normalised by sigma_total as in the GLR (its long-run sigma included),
+    the noise read as it was 30 s before where that was lower (residual.cusum_sigma):
 
         g+ <- max(0, g+ + (d / sigma - k) dt),  g- likewise with -d; fire at g >= h.
     """

@@ -5,10 +5,11 @@
     g- <- max(0, g- + (-d/sigma - k) dt)          fire when max(g+, g-) >= h
 
 (g- alone when only a pitot reading low is tested: r = pitot - synthetic < 0.)
-sigma = residual.sigma_total [m/s]; k [sigma]; h [sigma s]. Weighting by dt makes h
-independent of the sample rate. The baseline follows r with time constant
-``baseline_tau_s`` only while both sums are below h/4, so a drift is not learnt away;
-over its first tau seconds it is the running mean.
+sigma = residual.cusum_sigma [m/s] (the residual's noise as it was 30 s ago where
+that was lower: a drift does not teach its own sigma); k [sigma]; h [sigma s].
+Weighting by dt makes h independent of the sample rate. The baseline follows r with
+time constant ``baseline_tau_s`` only while both sums are below h/4, so a drift is
+not learnt away; over its first tau seconds it is the running mean.
 
 Plain Python on float arrays, compiled with the other pitot units.
 """

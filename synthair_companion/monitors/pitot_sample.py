@@ -93,9 +93,11 @@ from synthair_companion.monitors.recovery import (
 )
 from synthair_companion.monitors.residual import S_BAD_CUTOFF as RESIDUAL_BAD_CUTOFF
 from synthair_companion.monitors.residual import (
+    cusum_sigma,
     dev_rms,
     deviation_learn,
     noise_known,
+    noise_snapshot,
     rate_known,
     rate_rms,
     residual_config,
@@ -182,8 +184,8 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
 
     1. ``stuck`` on the raw reading; no synthetic estimate: NO_ESTIMATE.
     2. The residual r = pitot - synthetic filtered; the suspension reason.
-    3. The GLR window and the CUSUM take r, normalised by sigma_total (both freeze
-       their baselines while suspended or latched).
+    3. The GLR window and the CUSUM take r, normalised by sigma_total and cusum_sigma
+       (both freeze their baselines while suspended or latched).
     4. Suspended (and nothing latched): the lift reference runs without learning, the
        other criteria restart (``drift`` bridges a gap under a second), the residual's
        noise learns; return the reason.
@@ -219,7 +221,8 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
     # the failed stage's criteria (magnitudes, GLR) read sigma_f: the estimate's sigma
     # with what it leaves unmodelled considered (runner.MonitoredPipeline._reference_sigma);
     # the suspension and the suspect stage's CUSUM read the estimate's own
-    s_total = sigma_total(rs, rc, sigma)
+    noise_snapshot(rs, rc, t_s)
+    s_total = cusum_sigma(rs, rc, t_s, sigma)
     glr_update(gs, gc, buf, t_s, rf, airspeed, sigma_total(rs, rc, sigma_f),
                not judged or faulty)
     stat = cusum_update(cs, cc, t_s, r, s_total, judged and not faulty)

@@ -11,7 +11,11 @@ own noise: the unit every pitot criterion reads.
   spectral density at zero frequency, glr.py); a residual correlated over T seconds
   has 2 T s^2 there, not s^2, and its sums would grow like a drift;
 * ``sigma_total``: sqrt(sigma_synthetic^2 + noise^2), noise the largest of the
-  configured floor (GlrSection.noise_mps), dev_rms and lr_sigma.
+  configured floor (GlrSection.noise_mps), dev_rms and lr_sigma: the GLR's;
+* ``cusum_sigma``: sigma_total with dev_rms and lr_sigma as they were NOISE_DELAY_S
+  ago where that was lower (a ring of snapshots, ``noise_snapshot``): the CUSUM's. The
+  noise learns from the samples the CUSUM judges, and a drift that grows over tens of
+  seconds was learnt as noise that kept the CUSUM quiet.
 
 Plain Python on float arrays (the state and the configuration below), compiled with
 the other pitot units where numba runs (compiled.jit_together).
@@ -50,6 +54,10 @@ DEV_RMS_WARMUP_S = 10.0
 #: 1 s) and short enough to be learnt within the first 20 s of verdicts (how 5 s and
 #: 20 s did: ``git log -S LR_TAU_S``).
 LR_TAU_S = 10.0
+#: The CUSUM reads the noise as it was this long ago [s] where that was lower
+#: (``cusum_sigma``): as ``drift``'s delay, a drift is judged against a noise it has not
+#: yet had time to teach.
+NOISE_DELAY_S = 30.0
 
 # ---------------------------------------------------------------- state layout
 S_SIG = 0  # the filtered signal's block (criteria.SIG_*, SIG_SIZE slots)
@@ -60,20 +68,29 @@ S_LR_N = S_DEV_MS + 3  # time that EMA has run [s]
 S_LR_MS = S_DEV_MS + 4  # the EMA's mean square [m^2/s^2]
 S_LR_M = S_DEV_MS + 5  # time the mean square has learnt [s]
 S_BAD_CUTOFF = S_DEV_MS + 6  # the low-pass could not be designed (PitotMonitor raises)
-N_STATE = S_BAD_CUTOFF + 1
+S_NEXT_SNAP = S_DEV_MS + 7  # time of the next snapshot of the noise [s]
+S_SNAP_I = S_DEV_MS + 8  # the ring slot it goes to
+# the ring of snapshots (RING_N slots of RING_W values), one every
+# NOISE_DELAY_S / (RING_N - 2): time, dev_ms, dev_n, lr_ms, lr_m as they were then
+S_RING = S_DEV_MS + 9
+RING_N = 8
+RING_W = 5
+R_T, R_DEV_MS, R_DEV_N, R_LR_MS, R_LR_M = range(RING_W)
+N_STATE = S_RING + RING_N * RING_W
 #: name -> first slot, and the blocks' sizes
 STATE = {"sig": S_SIG, "dev_ms": S_DEV_MS, "dev_n": S_DEV_N, "lr_y": S_LR_Y,
-         "lr_n": S_LR_N, "lr_ms": S_LR_MS, "lr_m": S_LR_M, "bad_cutoff": S_BAD_CUTOFF}
-BLOCKS = {S_SIG: SIG_SIZE}
+         "lr_n": S_LR_N, "lr_ms": S_LR_MS, "lr_m": S_LR_M, "bad_cutoff": S_BAD_CUTOFF,
+         "next_snap": S_NEXT_SNAP, "snap_i": S_SNAP_I, "ring": S_RING}
+BLOCKS = {S_SIG: SIG_SIZE, S_RING: RING_N * RING_W}
 
 # ---------------------------------------------------------------- configuration layout
 (C_LOWPASS_HZ, C_MAX_FRACTION, C_RMS_TAU, C_WARMUP, C_NOISE_FLOOR, C_DEV_TAU,
- C_DEV_WARMUP, C_LR_TAU, C_TWO) = range(9)
-N_CONFIG = 9
+ C_DEV_WARMUP, C_LR_TAU, C_TWO, C_DELAY) = range(10)
+N_CONFIG = 10
 CONFIG = {"lowpass_hz": C_LOWPASS_HZ, "max_fraction": C_MAX_FRACTION,
           "rms_tau_s": C_RMS_TAU, "warmup_s": C_WARMUP, "noise_floor": C_NOISE_FLOOR,
           "dev_tau_s": C_DEV_TAU, "dev_warmup_s": C_DEV_WARMUP, "lr_tau_s": C_LR_TAU,
-          "two": C_TWO}
+          "two": C_TWO, "delay_s": C_DELAY}
 
 
 def residual_config(cfg: PitotSection) -> np.ndarray:
@@ -91,12 +108,17 @@ def residual_config(cfg: PitotSection) -> np.ndarray:
     c[C_DEV_WARMUP] = DEV_RMS_WARMUP_S
     c[C_LR_TAU] = LR_TAU_S
     c[C_TWO] = 2.0
+    c[C_DELAY] = NOISE_DELAY_S
     return c
 
 
 def residual_state() -> np.ndarray:
-    """A fresh state: nothing filtered or learnt."""
-    return np.zeros(N_STATE)
+    """A fresh state: nothing filtered or learnt, every snapshot slot empty (+inf)."""
+    s = np.zeros(N_STATE)
+    s[S_NEXT_SNAP] = -math.inf
+    for j in range(RING_N):
+        s[S_RING + j * RING_W + R_T] = math.inf
+    return s
 
 
 def residual_update(s, c, t_s, r):
@@ -146,10 +168,58 @@ def lr_sigma(s, c):
     return math.sqrt(2.0 * c[C_LR_TAU] * s[S_LR_MS])
 
 
+def noise_snapshot(s, c, t_s):
+    """Keep dev_rms's and lr_sigma's learning as it is now in the ring, one snapshot
+    every NOISE_DELAY_S / (RING_N - 2) (``delayed_snapshot`` finds the one
+    NOISE_DELAY_S old)."""
+    if t_s >= s[S_NEXT_SNAP]:
+        o = S_RING + int(s[S_SNAP_I]) * RING_W
+        s[o + R_T] = t_s
+        s[o + R_DEV_MS] = s[S_DEV_MS]
+        s[o + R_DEV_N] = s[S_DEV_N]
+        s[o + R_LR_MS] = s[S_LR_MS]
+        s[o + R_LR_M] = s[S_LR_M]
+        s[S_SNAP_I] = (s[S_SNAP_I] + 1.0) % RING_N
+        s[S_NEXT_SNAP] = t_s + c[C_DELAY] / (RING_N - 2)
+
+
 def sigma_total(s, c, sigma):
     """sqrt(sigma^2 + noise^2) [m/s], noise the floor, dev_rms or lr_sigma, whichever
-    is largest: what normalises the CUSUM and the GLR."""
+    is largest: what normalises the GLR."""
     noise = pmax(pmax(c[C_NOISE_FLOOR], dev_rms(s, c)), lr_sigma(s, c))
+    return math.sqrt(sigma ** c[C_TWO] + noise ** c[C_TWO])
+
+
+def delayed_snapshot(s, c, t_s):
+    """The ring slot of the newest snapshot at least NOISE_DELAY_S old, -1 if none."""
+    best = -1
+    t_best = -math.inf
+    for j in range(RING_N):
+        tj = s[S_RING + j * RING_W + R_T]
+        if tj <= t_s - c[C_DELAY] and tj > t_best:
+            best = j
+            t_best = tj
+    return best
+
+
+def cusum_sigma(s, c, t_s, sigma):
+    """``sigma_total`` for the CUSUM, with dev_rms and lr_sigma each the lower of now
+    and NOISE_DELAY_S ago (the newest snapshot at least that old, if it had learnt
+    DEV_RMS_TAU_S by then): both learn while the CUSUM's sum is low, and a drift that
+    grows over tens of seconds was learnt as noise that kept the sum low (the SITL
+    plane, -0.1 m/s^2: lr_sigma 0.70 -> 4.8 m/s in 40 s, the sum never above 3.5 of
+    its 15). A noise that falls counts at once; a younger one, learnt on a flight's
+    first minute, as it is now (read 30 s late it was too low for the turbulence that
+    followed: healthy suspects)."""
+    dev, lr = dev_rms(s, c), lr_sigma(s, c)
+    best = delayed_snapshot(s, c, t_s)
+    if best >= 0:
+        o = S_RING + best * RING_W
+        if s[o + R_DEV_N] >= c[C_DEV_TAU]:
+            dev = pmin(dev, math.sqrt(s[o + R_DEV_MS]))
+        if s[o + R_LR_M] >= c[C_DEV_TAU]:
+            lr = pmin(lr, math.sqrt(2.0 * c[C_LR_TAU] * s[o + R_LR_MS]))
+    noise = pmax(pmax(c[C_NOISE_FLOOR], dev), lr)
     return math.sqrt(sigma ** c[C_TWO] + noise ** c[C_TWO])
 
 
@@ -168,7 +238,8 @@ def deviation_learn(s, c, d, dt):
 
 _JIT = jit_together(globals(), (
     "residual_update", "residual_rate", "rate_rms", "rate_known", "residual_learn",
-    "noise_known", "dev_rms", "lr_sigma", "sigma_total", "deviation_learn"))
+    "noise_known", "dev_rms", "lr_sigma", "noise_snapshot", "sigma_total",
+    "delayed_snapshot", "cusum_sigma", "deviation_learn"))
 
 
 class ResidualView:

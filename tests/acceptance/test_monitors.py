@@ -278,6 +278,14 @@ def test_a_drift_on_the_sitl_plane_is_judged_through_its_sigma_spikes(tmp_path, 
     assert first[stage] is not None and first[stage] <= within_s, first
 
 
+def test_a_drift_on_the_sitl_plane_is_suspect_before_it_is_4_mps_wrong(tmp_path):
+    """-0.1 m/s^2 at 270 s, before ``drift`` judges (from 310 s): the CUSUM's suspect
+    (measured 34.9 s, 3.5 m/s wrong). Its sigma learnt the drift as noise (lr_sigma 0.70
+    -> 4.8 m/s in 40 s), which kept it quiet: no suspect, failed by `drift` at 42.9 s."""
+    first = _first_by_stage(tmp_path, "pitot-drift@270:-0.1", 270.0)
+    assert first["suspect"] is not None and 0.1 * first["suspect"] < 4.0, first
+
+
 @pytest.mark.parametrize(("src", "spec", "profile"), [
     (SITL_PLANE, "pitot-const@80:8", "fixedwing"),
     (SITL_PLANE, "pitot-drift@80:-0.3", "fixedwing"),
