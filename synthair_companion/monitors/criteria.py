@@ -167,8 +167,37 @@ def signal_learn(st, o, rms_tau_s, dt):
     st[o + SIG_VS] += a * (v * v - st[o + SIG_VS])
 
 
+def ring_slot(st, next_t, slot_i, ring, n, width, t_s, period):
+    """A ring of ``n`` snapshots of ``width`` slots each from ``st[ring]``, a snapshot's
+    first slot its time (+inf while empty), one taken every ``period`` seconds
+    (``st[next_t]``: when the next is due; ``st[slot_i]``: the slot it goes to, the
+    oldest): the offset of the snapshot to write now, its time written, or -1 when
+    none is due."""
+    if t_s < st[next_t]:
+        return -1
+    o = ring + int(st[slot_i]) * width
+    st[o] = t_s
+    st[slot_i] = (st[slot_i] + 1.0) % n
+    st[next_t] = t_s + period
+    return o
+
+
+def ring_newest(st, ring, n, width, t_max):
+    """The offset of the newest snapshot of ``ring_slot``'s ring taken at or before
+    ``t_max`` [s], -1 if there is none."""
+    best = -1
+    t_best = -math.inf
+    for j in range(n):
+        o = ring + j * width
+        if st[o] <= t_max and st[o] > t_best:
+            best = o
+            t_best = st[o]
+    return best
+
+
 jit_together(globals(), ("pmax", "pmin", "persist", "held", "persist_block", "held_block",
-                         "signal_update", "signal_reset", "signal_learn"))  # from kernels
+                         "signal_update", "signal_reset", "signal_learn", "ring_slot",
+                         "ring_newest"))  # from kernels
 
 
 def finite(x: float | None) -> bool:

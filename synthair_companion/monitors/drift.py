@@ -58,6 +58,7 @@ import numpy as np
 
 from synthair_companion.compiled import jit_together
 from synthair_companion.monitors.config import DriftSection
+from synthair_companion.monitors.criteria import ring_newest, ring_slot
 
 # ---------------------------------------------------------------- state layout
 S_Y = 0  # low-pass of the residual [m/s]
@@ -93,7 +94,7 @@ S_SIGMA_F = 26  # low-pass of sigma_f, as y's [m/s]
 S_RING = 27
 RING_N = 8
 RING_W = 6
-R_T, R_B, R_MS, R_GB, R_HAVE_GB, R_NN = range(RING_W)
+R_T, R_B, R_MS, R_GB, R_HAVE_GB, R_NN = range(RING_W)  # R_T first (criteria.ring_slot)
 N_STATE = S_RING + RING_N * RING_W
 
 # ---------------------------------------------------------------- configuration layout
@@ -211,31 +212,21 @@ def drift_step(s, c, t_s, rf, judged, learn, lift_ok, gap, sigma_f):
             if s[S_NG] == 0.0:
                 s[S_GB] = gap
     delay = c[C_DELAY]
-    if t_s >= s[S_NEXT_SNAP]:
-        o = S_RING + int(s[S_SNAP_I]) * RING_W
-        s[o + R_T] = t_s
+    o = ring_slot(s, S_NEXT_SNAP, S_SNAP_I, S_RING, RING_N, RING_W, t_s,
+                  delay / (RING_N - 2))
+    if o >= 0:
         s[o + R_B] = s[S_B]
         s[o + R_MS] = s[S_MS]
         s[o + R_GB] = s[S_GB]
         s[o + R_HAVE_GB] = 1.0 if s[S_NG] > 0.0 else 0.0
         s[o + R_NN] = s[S_NN]
-        s[S_SNAP_I] = (s[S_SNAP_I] + 1.0) % RING_N
-        s[S_NEXT_SNAP] = t_s + delay / (RING_N - 2)
     # the newest snapshot at least `delay` old
-    best = -1
-    t_best = -math.inf
-    for j in range(RING_N):
-        tj = s[S_RING + j * RING_W + R_T]
-        if tj <= t_s - delay and tj > t_best:
-            best = j
-            t_best = tj
+    o = ring_newest(s, S_RING, RING_N, RING_W, t_s - delay)
     hit = False
     hit_f = False
     # judged once the low-pass has run one time constant since its restart (it starts
     # at one noisy sample) and the delayed snapshot had learnt for warmup_s
-    if (best >= 0 and s[S_RUN] >= c[C_TAU]
-            and s[S_RING + best * RING_W + R_NN] >= c[C_WARMUP]):
-        o = S_RING + best * RING_W
+    if o >= 0 and s[S_RUN] >= c[C_TAU] and s[o + R_NN] >= c[C_WARMUP]:
         noise = max(math.sqrt(s[o + R_MS]), c[C_FLOOR])
         e = s[S_Y] - s[o + R_B]
         threshold = drift_threshold(c, noise, s[S_SIGMA_F], 1.0)

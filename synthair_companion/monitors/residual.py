@@ -41,6 +41,8 @@ from synthair_companion.monitors.criteria import (
     SIGNAL_WARMUP_S,
     pmax,
     pmin,
+    ring_newest,
+    ring_slot,
     signal_learn,
     signal_update,
 )
@@ -75,7 +77,7 @@ S_SNAP_I = S_DEV_MS + 8  # the ring slot it goes to
 S_RING = S_DEV_MS + 9
 RING_N = 8
 RING_W = 5
-R_T, R_DEV_MS, R_DEV_N, R_LR_MS, R_LR_M = range(RING_W)
+R_T, R_DEV_MS, R_DEV_N, R_LR_MS, R_LR_M = range(RING_W)  # R_T first (criteria.ring_slot)
 N_STATE = S_RING + RING_N * RING_W
 #: name -> first slot, and the blocks' sizes
 STATE = {"sig": S_SIG, "dev_ms": S_DEV_MS, "dev_n": S_DEV_N, "lr_y": S_LR_Y,
@@ -170,36 +172,27 @@ def lr_sigma(s, c):
 
 def noise_snapshot(s, c, t_s):
     """Keep dev_rms's and lr_sigma's learning as it is now in the ring, one snapshot
-    every NOISE_DELAY_S / (RING_N - 2) (``delayed_snapshot`` finds the one
-    NOISE_DELAY_S old)."""
-    if t_s >= s[S_NEXT_SNAP]:
-        o = S_RING + int(s[S_SNAP_I]) * RING_W
-        s[o + R_T] = t_s
+    every NOISE_DELAY_S / (RING_N - 2) (``cusum_sigma`` reads the one NOISE_DELAY_S
+    old)."""
+    o = ring_slot(s, S_NEXT_SNAP, S_SNAP_I, S_RING, RING_N, RING_W, t_s,
+                  c[C_DELAY] / (RING_N - 2))
+    if o >= 0:
         s[o + R_DEV_MS] = s[S_DEV_MS]
         s[o + R_DEV_N] = s[S_DEV_N]
         s[o + R_LR_MS] = s[S_LR_MS]
         s[o + R_LR_M] = s[S_LR_M]
-        s[S_SNAP_I] = (s[S_SNAP_I] + 1.0) % RING_N
-        s[S_NEXT_SNAP] = t_s + c[C_DELAY] / (RING_N - 2)
 
 
-def sigma_total(s, c, sigma):
-    """sqrt(sigma^2 + noise^2) [m/s], noise the floor, dev_rms or lr_sigma, whichever
-    is largest: what normalises the GLR."""
-    noise = pmax(pmax(c[C_NOISE_FLOOR], dev_rms(s, c)), lr_sigma(s, c))
+def total_sigma(c, sigma, dev, lr):
+    """sqrt(sigma^2 + noise^2) [m/s], noise the floor, ``dev`` or ``lr``, whichever is
+    largest."""
+    noise = pmax(pmax(c[C_NOISE_FLOOR], dev), lr)
     return math.sqrt(sigma ** c[C_TWO] + noise ** c[C_TWO])
 
 
-def delayed_snapshot(s, c, t_s):
-    """The ring slot of the newest snapshot at least NOISE_DELAY_S old, -1 if none."""
-    best = -1
-    t_best = -math.inf
-    for j in range(RING_N):
-        tj = s[S_RING + j * RING_W + R_T]
-        if tj <= t_s - c[C_DELAY] and tj > t_best:
-            best = j
-            t_best = tj
-    return best
+def sigma_total(s, c, sigma):
+    """``total_sigma`` of dev_rms and lr_sigma: what normalises the GLR."""
+    return total_sigma(c, sigma, dev_rms(s, c), lr_sigma(s, c))
 
 
 def cusum_sigma(s, c, t_s, sigma):
@@ -212,15 +205,13 @@ def cusum_sigma(s, c, t_s, sigma):
     first minute, as it is now (read 30 s late it was too low for the turbulence that
     followed: healthy suspects)."""
     dev, lr = dev_rms(s, c), lr_sigma(s, c)
-    best = delayed_snapshot(s, c, t_s)
-    if best >= 0:
-        o = S_RING + best * RING_W
+    o = ring_newest(s, S_RING, RING_N, RING_W, t_s - c[C_DELAY])
+    if o >= 0:
         if s[o + R_DEV_N] >= c[C_DEV_TAU]:
             dev = pmin(dev, math.sqrt(s[o + R_DEV_MS]))
         if s[o + R_LR_M] >= c[C_DEV_TAU]:
             lr = pmin(lr, math.sqrt(2.0 * c[C_LR_TAU] * s[o + R_LR_MS]))
-    noise = pmax(pmax(c[C_NOISE_FLOOR], dev), lr)
-    return math.sqrt(sigma ** c[C_TWO] + noise ** c[C_TWO])
+    return total_sigma(c, sigma, dev, lr)
 
 
 def deviation_learn(s, c, d, dt):
@@ -238,8 +229,8 @@ def deviation_learn(s, c, d, dt):
 
 _JIT = jit_together(globals(), (
     "residual_update", "residual_rate", "rate_rms", "rate_known", "residual_learn",
-    "noise_known", "dev_rms", "lr_sigma", "noise_snapshot", "sigma_total",
-    "delayed_snapshot", "cusum_sigma", "deviation_learn"))
+    "noise_known", "dev_rms", "lr_sigma", "noise_snapshot", "total_sigma", "sigma_total",
+    "cusum_sigma", "deviation_learn"))
 
 
 class ResidualView:

@@ -9,6 +9,7 @@ import numpy as np
 
 from synthair_companion.monitors import residual as R
 from synthair_companion.monitors.config import PitotSection
+from synthair_companion.monitors.criteria import ring_newest
 
 RATE_HZ = 10.0
 RC = R.residual_config(PitotSection())
@@ -69,6 +70,5 @@ def test_a_noise_that_falls_counts_at_once():
     t = _learn(s, _white(6, int(60 * RATE_HZ), 1.3), t)
     now = R.sigma_total(s, RC, 0.0)
     assert math.isclose(R.cusum_sigma(s, RC, t, 0.0), now)
-    snap = R.delayed_snapshot(s, RC, t)
-    o = R.S_RING + snap * R.RING_W
-    assert now < math.sqrt(s[o + R.R_DEV_MS])  # the snapshot had learnt more
+    o = ring_newest(s, R.S_RING, R.RING_N, R.RING_W, t - R.NOISE_DELAY_S)
+    assert o >= 0 and now < math.sqrt(s[o + R.R_DEV_MS])  # the snapshot had learnt more
