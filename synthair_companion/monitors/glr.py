@@ -20,15 +20,12 @@ the caller's sigma is at least that long-run sigma (residual.sigma_total).
 while the statistic is elevated so a slow fault is not absorbed into it. The test
 assumes d has zero mean when healthy, so a wrong baseline is a ramp to it, and a frozen
 one cannot heal itself: the baseline (re)starts as the running mean of the residual
-since the (re)start (the estimator's bias may have moved during a suspension of a
-second or more, a sensor fault's for one; the caller feeds judged samples only, and a
-shorter gap is bridged: restarted on the SITL plane's one-sample suspensions between
-two GNSS fixes, the window lost a ramp's first second), is not frozen until it has
-learnt ``BASELINE_TAU_S`` (frozen on its first noisy sample, it once stayed 3.3 m/s
-wrong for 110 s), and a freeze by the statistic ends after ``FREEZE_MAX_WINDOWS``
-windows: a ramp the window can see is judged within one, so a statistic elevated for
-longer says the baseline is what is wrong. (While the monitor holds it, a fault
-latched, it learns nothing.)
+since the (re)start (the estimator's bias may have moved during a suspension, a sensor
+fault's for one), is not frozen until it has learnt ``BASELINE_TAU_S`` (frozen on its
+first noisy sample, it once stayed 3.3 m/s wrong for 110 s), and a freeze by the
+statistic ends after ``FREEZE_MAX_WINDOWS`` windows: a ramp the window can see
+is judged within one, so a statistic elevated for longer says the baseline is what is
+wrong. (While the monitor holds it, a fault latched, it learns nothing.)
 
 The ``glr`` criterion of the pitot monitor (GlrSection) is this module's unit: its
 configuration and state arrays (``glr_config``, ``glr_state``), the window (a separate
@@ -213,7 +210,7 @@ def glr_update(s, c, buf, t_s, residual, airspeed, sigma, hold):
     evaluate every ``eval_period_s`` (``glr_evaluate``; the fitted onset's airspeed and
     reading kept for ``glr_hit``), and follow the baseline: a
     running mean over what it has learnt, up to BASELINE_TAU_S, then a low-pass of that
-    time constant. Not while ``hold`` (the caller's: a fault latched), nor
+    time constant. Not while ``hold`` (the caller's: a fault latched, no verdict), nor
     while the statistic is elevated (``glr_elevated``: a slow fault is not absorbed),
     but that freeze only once it has learnt BASELINE_TAU_S and for at most
     ``C_FREEZE_MAX`` at a stretch (the module text). ``buf`` has a free column (the

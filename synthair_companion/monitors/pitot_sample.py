@@ -33,7 +33,6 @@ from synthair_companion.monitors.cusum import (
     cusum_quiet,
     cusum_reset,
     cusum_state,
-    cusum_statistic,
     cusum_update,
 )
 from synthair_companion.monitors.drift import C_LIFT_MAX_RMS as DRIFT_LIFT_MAX_RMS
@@ -48,7 +47,6 @@ from synthair_companion.monitors.drift import (
 )
 from synthair_companion.monitors.glr import (
     glr_config,
-    glr_elevated,
     glr_full,
     glr_hit,
     glr_reset,
@@ -186,17 +184,14 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
 
     1. ``stuck`` on the raw reading; no synthetic estimate: NO_ESTIMATE.
     2. The residual r = pitot - synthetic filtered; the suspension reason.
-    3. The GLR window takes r normalised by sigma_total, the CUSUM r normalised by
-       cusum_sigma: the judged or latched samples only; both freeze their baselines
-       while latched.
+    3. The GLR window and the CUSUM take r, normalised by sigma_total and cusum_sigma
+       (both freeze their baselines while suspended or latched).
     4. Suspended (and nothing latched): the lift reference runs without learning, the
-       limits restart, and the GLR and the CUSUM unless the estimate's sigma alone is
-       too high (a gap under a second is then bridged, as ``drift`` bridges any), the
-       residual's noise learns; return the reason.
+       other criteria restart (``drift`` bridges a gap under a second), the residual's
+       noise learns; return the reason.
     5. The criteria: high, derivative, low, glr, cusum, lift, dead and jump (after
        lift: they read this sample's lift reference), drift.
-    6. Healthy (nothing latched, no abrupt criterion fired): the noise learns, its
-       deviation while the CUSUM and the GLR are quiet.
+    6. Healthy (nothing latched, no abrupt criterion fired): the noise learns.
     7. Latched: the recovery test, EV_CLEARED once healthy for recovery_s.
     8. Nothing latched, or a suspect: the first criterion that fired wins, in the order
        dead, jump, derivative, high, lift (its failed level, or its suspect level with the
@@ -228,23 +223,17 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
     # the suspension and the suspect stage's CUSUM read the estimate's own
     noise_snapshot(rs, rc, t_s)
     s_total = cusum_sigma(rs, rc, t_s, sigma)
-    if judged or faulty:
-        glr_update(gs, gc, buf, t_s, rf, airspeed, sigma_total(rs, rc, sigma_f), faulty)
-    stat = (cusum_update(cs, cc, t_s, r, s_total, judged and not faulty)
-            if judged or faulty else cusum_statistic(cs))
+    glr_update(gs, gc, buf, t_s, rf, airspeed, sigma_total(rs, rc, sigma_f),
+               not judged or faulty)
+    stat = cusum_update(cs, cc, t_s, r, s_total, judged and not faulty)
     dt = t_s - ms[S_PREV_T] if ms[S_HAVE_PREV_T] != 0.0 else 0.0
     ms[S_PREV_T], ms[S_HAVE_PREV_T] = t_s, 1.0
     if not judged and not faulty:
         lift_update(ls, lc, t_s, pitot, fz, have_fz, hover, have_hover, alpha_deg, False)
         lift_interrupt(ls)
         limits_interrupt(ks, False)
-        if reason != SIGMA_HIGH:
-            # the estimate or the pitot may have changed (an input suspected, the flow
-            # angle, the ground): restart. The estimate's sigma alone above max_sigma
-            # (the kinematic sigma's spike between two GNSS fixes) is a gap, bridged
-            # under a second (cusum_update, glr_update)
-            glr_reset(gs)
-            cusum_reset(cs)
+        glr_reset(gs)
+        cusum_reset(cs)
         drift_step(ds, dc, t_s, rf, False, False, False, 0.0, sigma_f)
         if airspeed >= mc[C_MIN_AIRSPEED]:
             residual_learn(rs, rc, dt)
@@ -268,9 +257,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
                            not faulty, lift_ok, lift_gap(ls) if lift_ok else 0.0, sigma_f)
     if not faulty and not hit_der and not hit_high and not hit_dead and not hit_jump:
         residual_learn(rs, rc, dt)
-        # a ramp the GLR sees is not noise (the GLR's baseline freezes alike)
-        if (cusum_has_baseline(cs) and 0 < dt and dt < 1.0 and cusum_quiet(cc, stat)
-                and not glr_elevated(gs, gc)):
+        if cusum_has_baseline(cs) and 0 < dt and dt < 1.0 and cusum_quiet(cc, stat):
             deviation_learn(rs, rc, cusum_deviation(cs, rf), dt)
     # the lift reference confirming a residual beyond the high threshold on the same
     # sample: two references rule out the gust that high's persistence waits out

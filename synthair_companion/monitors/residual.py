@@ -15,10 +15,7 @@ own noise: the unit every pitot criterion reads.
 * ``cusum_sigma``: sigma_total with dev_rms and lr_sigma as they were NOISE_DELAY_S
   ago where that was lower (a ring of snapshots, ``noise_snapshot``): the CUSUM's. The
   noise learns from the samples the CUSUM judges, and a drift that grows over tens of
-  seconds was learnt as noise that kept the CUSUM quiet;
-* what one sample teaches the noise is bounded (``deviation_learn``): a deviation
-  beyond DEV_CLIP_SIGMA dev_rms counts as that many, so a fault's first seconds raise
-  the thresholds that judge it by little.
+  seconds was learnt as noise that kept the CUSUM quiet.
 
 Plain Python on float arrays (the state and the configuration below), compiled with
 the other pitot units where numba runs (compiled.jit_together).
@@ -63,16 +60,6 @@ LR_TAU_S = 10.0
 #: (``cusum_sigma``): as ``drift``'s delay, a drift is judged against a noise it has not
 #: yet had time to teach.
 NOISE_DELAY_S = 30.0
-#: A snapshot counts once its noise had learnt this long [s]: half of DEV_RMS_TAU_S,
-#: tens of gust lengths (L / V about 1 s) and 3 of LR_TAU_S. Learnt for 10 s it was
-#: too low for the turbulence of a flight's next minutes (healthy suspects); learnt for
-#: 60 s it counted on the SITL plane only from 237 s.
-NOISE_MATURE_S = 30.0
-#: What one sample teaches dev_rms and lr_sigma is at most this many dev_rms (a
-#: winsorised mean square, as in Huber's M-estimators of scale): a -2.5 m/s^2 ramp on
-#: the SITL plane taught dev_rms 1.25 -> 1.43 m/s in 0.6 s, and `high` at 5 dev_rms
-#: waited. A Gaussian residual's variance is learnt 0.5 % low at 3 sigma.
-DEV_CLIP_SIGMA = 3.0
 
 # ---------------------------------------------------------------- state layout
 S_SIG = 0  # the filtered signal's block (criteria.SIG_*, SIG_SIZE slots)
@@ -100,12 +87,12 @@ BLOCKS = {S_SIG: SIG_SIZE, S_RING: RING_N * RING_W}
 
 # ---------------------------------------------------------------- configuration layout
 (C_LOWPASS_HZ, C_MAX_FRACTION, C_RMS_TAU, C_WARMUP, C_NOISE_FLOOR, C_DEV_TAU,
- C_DEV_WARMUP, C_LR_TAU, C_TWO, C_DELAY, C_MATURE, C_CLIP) = range(12)
-N_CONFIG = 12
+ C_DEV_WARMUP, C_LR_TAU, C_TWO, C_DELAY) = range(10)
+N_CONFIG = 10
 CONFIG = {"lowpass_hz": C_LOWPASS_HZ, "max_fraction": C_MAX_FRACTION,
           "rms_tau_s": C_RMS_TAU, "warmup_s": C_WARMUP, "noise_floor": C_NOISE_FLOOR,
           "dev_tau_s": C_DEV_TAU, "dev_warmup_s": C_DEV_WARMUP, "lr_tau_s": C_LR_TAU,
-          "two": C_TWO, "delay_s": C_DELAY, "mature_s": C_MATURE, "clip": C_CLIP}
+          "two": C_TWO, "delay_s": C_DELAY}
 
 
 def residual_config(cfg: PitotSection) -> np.ndarray:
@@ -124,8 +111,6 @@ def residual_config(cfg: PitotSection) -> np.ndarray:
     c[C_LR_TAU] = LR_TAU_S
     c[C_TWO] = 2.0
     c[C_DELAY] = NOISE_DELAY_S
-    c[C_MATURE] = NOISE_MATURE_S
-    c[C_CLIP] = DEV_CLIP_SIGMA
     return c
 
 
@@ -213,30 +198,25 @@ def sigma_total(s, c, sigma):
 def cusum_sigma(s, c, t_s, sigma):
     """``sigma_total`` for the CUSUM, with dev_rms and lr_sigma each the lower of now
     and NOISE_DELAY_S ago (the newest snapshot at least that old, if it had learnt
-    NOISE_MATURE_S by then): both learn while the CUSUM's sum is low, and a drift that
+    DEV_RMS_TAU_S by then): both learn while the CUSUM's sum is low, and a drift that
     grows over tens of seconds was learnt as noise that kept the sum low (the SITL
     plane, -0.1 m/s^2: lr_sigma 0.70 -> 4.8 m/s in 40 s, the sum never above 3.5 of
     its 15). A noise that falls counts at once; a younger one, learnt on a flight's
-    first half minute, as it is now (read 30 s late it was too low for the turbulence
-    that followed: healthy suspects)."""
+    first minute, as it is now (read 30 s late it was too low for the turbulence that
+    followed: healthy suspects)."""
     dev, lr = dev_rms(s, c), lr_sigma(s, c)
     o = ring_newest(s, S_RING, RING_N, RING_W, t_s - c[C_DELAY])
     if o >= 0:
-        if s[o + R_DEV_N] >= c[C_MATURE]:
+        if s[o + R_DEV_N] >= c[C_DEV_TAU]:
             dev = pmin(dev, math.sqrt(s[o + R_DEV_MS]))
-        if s[o + R_LR_M] >= c[C_MATURE]:
+        if s[o + R_LR_M] >= c[C_DEV_TAU]:
             lr = pmin(lr, math.sqrt(2.0 * c[C_LR_TAU] * s[o + R_LR_MS]))
     return total_sigma(c, sigma, dev, lr)
 
 
 def deviation_learn(s, c, d, dt):
     """Fold d = rf - baseline into dev_rms and lr_sigma (the caller gates: healthy, the
-    CUSUM's sum below a quarter of its threshold, as its baseline is learnt, and the
-    GLR's statistic not elevated), d bounded to DEV_CLIP_SIGMA dev_rms once that is
-    known."""
-    if s[S_DEV_N] >= c[C_DEV_WARMUP]:
-        lim = c[C_CLIP] * math.sqrt(s[S_DEV_MS])
-        d = pmax(-lim, pmin(lim, d))
+    CUSUM's sum below a quarter of its threshold, as its baseline is learnt)."""
     s[S_DEV_N] += dt
     s[S_DEV_MS] += dt / pmin(s[S_DEV_N], c[C_DEV_TAU]) * (d * d - s[S_DEV_MS])
     s[S_LR_N] += dt

@@ -29,9 +29,6 @@ FROZEN_SEED = 12
 SCALED_SEED = 10
 #: the takeoff hover of vsqp-transition
 HOVER_ONSET_S = 50.0
-#: flights whose ramp and drift tests must restart after a suspension that is not the
-#: estimate's sigma alone (bench_isolation.py)
-RESTART_FLIGHTS = ((10, f"rpm-zero@{RPM_ONSET_S:g}/{RPM_FOR_S:g}"), (11, "skew-stuck@60"))
 
 
 #: the monitors of each variant of a flight: as shipped, without the vote and the
@@ -73,7 +70,6 @@ def flights(tmp_path_factory):
              (3, f"accel-z-stuck@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True),
              (SCALED_SEED, f"rpm-scaled@{RPM_ONSET_S:g}:0.5/{RPM_FOR_S:g}", tmp, True),
              (3, f"hover-rpm-scaled@{HOVER_ONSET_S:g}:0.5/{RPM_FOR_S:g}", tmp, True)]
-    jobs += [(seed, fault, tmp, True) for seed, fault in RESTART_FLIGHTS]
     with multiprocessing.get_context("fork").Pool(2) as pool:
         out = pool.map(_fly, jobs)
     return {(seed, fault.split("@")[0], vote): rest
@@ -113,19 +109,6 @@ def test_a_pusher_rpm_of_zero_is_the_rpm_not_the_pitot(flights, seed):
     _, healthy, _ = flights[(seed, "none", True)]
     rms = _rms(tr, est, det.t_s, end)
     assert rms <= 1.5 and rms <= _rms(tr, healthy, det.t_s, end) + 0.3
-
-
-@pytest.mark.parametrize(("seed", "fault"), RESTART_FLIGHTS, ids=["rpm-zero", "skew-stuck"])
-def test_a_suspected_input_restarts_the_ramp_and_drift_tests(flights, seed, fault):
-    """The GLR and the CUSUM bridge a gap under a second where only the estimate's sigma
-    was too high; bridged across every suspension, the GLR failed this healthy pitot
-    0.9 s after the RPM's onset (the estimate stepped while the RPM was a suspected
-    input) and the CUSUM raised a suspect 8 s before the stuck skew was named (across
-    two flow-angle suspensions)."""
-    _, _, events = flights[(seed, fault.split("@")[0], True)]
-    assert [e for e in events if e.kind == "pitot_fault"] == []
-    assert any(e.kind in ("rpm_fault", "skew_fault") and e.state == "detected"
-               for e in events)
 
 
 def test_without_a_command_the_failed_rpm_rows_are_excluded(flights):

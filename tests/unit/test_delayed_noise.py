@@ -52,12 +52,12 @@ def test_the_cusum_reads_the_noise_as_it_was_before_a_drift():
     assert R.cusum_sigma(s, RC, t, 2.0) >= 2.0
 
 
-def test_a_noise_learnt_for_less_than_half_a_minute_is_read_as_it_is():
-    """20 s of healthy residual, then the drift: the snapshot 30 s old had learnt under
-    NOISE_MATURE_S (a flight's first verdicts, where the turbulence that follows may be
+def test_a_noise_learnt_for_less_than_a_minute_is_read_as_it_is():
+    """40 s of healthy residual, then the drift: the snapshot 30 s old had learnt under
+    DEV_RMS_TAU_S (a flight's first verdicts, where the turbulence that follows may be
     stronger than what was learnt), so the noise is read as it is now."""
     s = R.residual_state()
-    t = _learn(s, _white(3, int(20 * RATE_HZ), 1.5))
+    t = _learn(s, _white(3, int(40 * RATE_HZ), 1.5))
     n = int(30 * RATE_HZ)
     t = _learn(s, _white(4, n, 1.5) + _drift(n), t)
     assert R.cusum_sigma(s, RC, t, 0.0) == R.sigma_total(s, RC, 0.0)
@@ -72,19 +72,3 @@ def test_a_noise_that_falls_counts_at_once():
     assert math.isclose(R.cusum_sigma(s, RC, t, 0.0), now)
     o = ring_newest(s, R.S_RING, R.RING_N, R.RING_W, t - R.NOISE_DELAY_S)
     assert o >= 0 and now < math.sqrt(s[o + R.R_DEV_MS])  # the snapshot had learnt more
-
-
-def test_one_sample_teaches_the_noise_at_most_three_of_its_sigma():
-    """120 s of healthy residual (RMS 1.0 m/s), then 0.6 s at 10 m/s (a fault's first
-    samples): dev_rms rises as if they were 3 of it (4 %), not as 10 m/s would (44 %). A
-    Gaussian residual's RMS is learnt within 2 % of its own."""
-    s = R.residual_state()
-    t = _learn(s, _white(7, int(120 * RATE_HZ), 1.0))
-    before = R.dev_rms(s, RC)
-    _learn(s, np.full(6, 10.0), t)
-    # each sample: ms += dt / tau (min(d, 3 sqrt(ms))^2 - ms), at most (1 + 8 dt / tau) ms
-    bound = before * math.sqrt((1.0 + 8.0 * 0.1 / R.DEV_RMS_TAU_S) ** 6)
-    assert R.dev_rms(s, RC) <= bound * 1.0001
-    g = R.residual_state()
-    _learn(g, _white(8, int(600 * RATE_HZ), 1.5))
-    assert abs(R.dev_rms(g, RC) / 1.5 - 1.0) < 0.02
