@@ -31,10 +31,12 @@ class GlrSection(_Strict):
     """Generalized likelihood ratio test for a ramp of unknown onset in the pitot
     residual (paper Section VII.B.2 recommends GLR tests [24], Hansen & Blanke 2010).
 
-    The residual, normalised by sigma_total = sqrt(sigma_synthetic^2 + noise^2), noise
-    the largest of ``noise_mps``, the flight's healthy residual RMS and its long-run
-    sigma (autocorrelation-inflated: gusts correlated over tens of seconds), is tested
-    for a ramp starting at any time within ``window_s``; the test fires when the
+    The residual, normalised by sqrt(sigma_synthetic^2 + noise^2), noise its long-run
+    sigma (autocorrelation-inflated: gusts correlated over tens of seconds), or the
+    largest of that, ``noise_mps`` and the flight's healthy residual RMS before the
+    long-run sigma is known and on an estimate with transients it does not hold (a
+    force model; the hover rotors turned within ``window_s``: residual.glr_sigma), is
+    tested for a ramp starting at any time within ``window_s``; the test fires when the
     log-likelihood ratio exceeds ``threshold`` and the fitted ramp is both fast and
     large enough to matter (``min_rate_mps2``, ``min_error_mps``).
     """
@@ -47,15 +49,16 @@ class GlrSection(_Strict):
     direction: Literal["low", "both"] = "both"
     window_s: Pos = 6.0
     #: Healthy residual noise [m/s] beyond the estimate's own sigma: the pitot noise
-    #: and the estimator's slow errors. `synthair thresholds` measures it.
+    #: and the estimator's slow errors; a floor of the CUSUM's and the recovery test's
+    #: noise, and of the GLR's where its long-run sigma does not stand (above).
+    #: `synthair thresholds` measures it.
     noise_mps: Pos = 1.2
-    #: With the other gates (rate, error, the residual's own drop) passing, a healthy
-    #: flight has reached 11.9: the real flight after a 5 s zeroed-GNSS fault, once the
-    #: estimate had re-converged (the raw statistic reaches 14.8 on the real flight and
-    #: 14.5 on the SITL plane, whose pitot carries about 1.5 m/s of broadband noise, with
-    #: the gates closed). Fast ramps are the lift test's (LiftSection); 12 leaves the
-    #: drift detection times unchanged but for one onset (24 -> 32.6 s, still before a
-    #: 4 m/s error; the lift test now takes that onset at 24.0 s).
+    #: The healthy statistic, every other gate (rate, error, the residual's own drop)
+    #: aside, reaches 2.4 on the real flight (3.9 after a 5 s zeroed or frozen GNSS),
+    #: 4.5 and 3.2 on the SITL plane and quadplane, 3.6 in the simulated VSQP's back
+    #: transition (seed 121, tests/data). Fast ramps are the lift test's (LiftSection); 12
+    #: leaves the drift detection times unchanged but for one onset (24 -> 32.6 s, still
+    #: before a 4 m/s error; the lift test now takes that onset at 24.0 s).
     threshold: Pos = 12.0
     min_rate_mps2: Pos = 1.5
     min_error_mps: Pos = 2.5
@@ -64,8 +67,9 @@ class GlrSection(_Strict):
 class CusumSection(_Strict):
     """Two-sided CUSUM for slow drifts (leaks, creeping blockage, icing) on the
     residual minus its long-term baseline (the estimator's own bias, learnt while
-    healthy), normalised by sigma_total as in the GLR (its long-run sigma included),
-    the noise read as it was 30 s before where that was lower (residual.cusum_sigma):
+    healthy), normalised by sqrt(sigma_synthetic^2 + noise^2), noise the largest of
+    ``glr.noise_mps``, the healthy residual RMS and its long-run sigma, each read as it
+    was 30 s before where that was lower (residual.cusum_sigma):
 
         g+ <- max(0, g+ + (d / sigma - k) dt),  g- likewise with -d; fire at g >= h.
     """

@@ -14,7 +14,7 @@ The test statistic is max over t0 of L. All candidate onsets are evaluated at on
 suffix sums, O(window) per sample.
 
 A residual correlated over T seconds has the variance per second 2 T s^2 (s its RMS):
-the caller's sigma is at least that long-run sigma (residual.sigma_total).
+the caller's sigma is at least that long-run sigma (residual.glr_sigma).
 
 ``d`` is the residual minus a slow baseline (the estimator's bias), which is frozen
 while the statistic is elevated so a slow fault is not absorbed into it. The test
@@ -262,7 +262,7 @@ def glr_hit(s, c, rf, airspeed, converging, noise_known):
     rf + ``airspeed`` moved at least as far as the synthetic ``airspeed``); a rising one
     only with ``direction = "both"``. The threshold is kept for the event. It does not
     grow with the derivative threshold: that grows with the residual's broadband noise,
-    which sigma (sigma_total) already holds."""
+    which sigma (residual.glr_sigma) already holds."""
     h = c[C_THRESHOLD]
     slope = s[S_SLOPE]
     dev = rf - (s[S_BASELINE] if s[S_HAVE_BASELINE] != 0.0 else rf)

@@ -8,9 +8,10 @@ Criteria, each with a persistence time (defaults from Table 3 / vsqp_model.md):
 * ``low``: |r| >= max(3 m/s, k sigma, 3 rms) for 7 s, not during quick convergence
   (slow bias); rms: the flight's healthy residual RMS around its baseline (gusts)
 * ``glr``: ramp GLR on r normalised by sqrt(sigma^2 + noise^2) (incipient: blockage,
-  leak, icing), see glr.py; noise: the configured floor, the healthy residual RMS, or
-  its long-run (autocorrelation-inflated) sigma, whichever is largest
-  (residual.sigma_total)
+  leak, icing), see glr.py; noise: the residual's long-run (autocorrelation-inflated)
+  sigma; before that is known, and on an estimate with transients it does not hold (a
+  force model, a hover), the largest of it, the configured floor and the healthy
+  residual RMS (residual.glr_sigma)
 * ``lift``: the pitot low against both the synthetic and the lift-implied airspeed
   (lift.py): gusts move pitot and lift together, so a smaller drop is believed; a
   suspect at ``k_sigma``, failed at ``failed_k_sigma``
@@ -101,6 +102,9 @@ class SyntheticView(NamedTuple):
     #: estimate leaves unmodelled considered (runner: the kinematic estimator's gusts);
     #: None: ``sigma_mps``
     failed_sigma_mps: float | None = None
+    #: the GLR keeps its noise floor (residual.glr_sigma): the estimate has transients
+    #: that the residual's long-run sigma does not hold (runner)
+    glr_floor: bool = False
 
 
 class PitotMonitor:
@@ -145,7 +149,7 @@ class PitotMonitor:
         kernel = PS.sample if self.plain else PS.sample_kernel
         if syn is None:
             args = (t_s, pitot_tas, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                    0.0, 0.0, 0.0, 0.0)
+                    0.0, 0.0, 0.0, 0.0, 0.0)
         else:
             fz, hover = syn.fz_mps2, syn.hover_rpm
             sigma_f = syn.sigma_mps if syn.failed_sigma_mps is None else syn.failed_sigma_mps
@@ -155,7 +159,8 @@ class PitotMonitor:
                     1.0 if syn.judgeable else 0.0, 0.0 if fz is None else fz,
                     0.0 if fz is None else 1.0, 0.0 if hover is None else hover,
                     0.0 if hover is None else 1.0, syn.course_span_deg,
-                    1.0 if syn.near_ground else 0.0, 1.0 if syn.hover_blind else 0.0)
+                    1.0 if syn.near_ground else 0.0, 1.0 if syn.hover_blind else 0.0,
+                    1.0 if syn.glr_floor else 0.0)
             self.residual_mps = pitot_tas - syn.airspeed_mps
         # all float64: the kernel's one compiled signature (an int would compile another)
         args = tuple(float(a) for a in args)

@@ -3,7 +3,8 @@ which event wins. ``PitotMonitor.sample`` (pitot.py) calls it and builds the eve
 
 The units, each a module with its own configuration and state array:
 
-* residual.py -- the filtered residual, its rate, their healthy noise, sigma_total;
+* residual.py -- the filtered residual, its rate, their healthy noise, the GLR's and the
+  CUSUM's sigma;
 * limits.py -- ``high``, ``low``, ``derivative``, ``stuck`` and ``dead``;
 * glr.py -- the ramp GLR (window, evaluation, criterion);
 * cusum.py -- the CUSUM;
@@ -96,6 +97,7 @@ from synthair_companion.monitors.residual import (
     cusum_sigma,
     dev_rms,
     deviation_learn,
+    glr_sigma,
     noise_known,
     noise_snapshot,
     rate_known,
@@ -105,7 +107,6 @@ from synthair_companion.monitors.residual import (
     residual_rate,
     residual_state,
     residual_update,
-    sigma_total,
 )
 
 # ---------------------------------------------------------------- results
@@ -178,13 +179,13 @@ def suspension(c, pitot, airspeed, sigma, alpha_deg, beta_deg, judgeable, near_g
 
 def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
            alpha_deg, beta_deg, converging, judgeable, fz, have_fz, hover, have_hover,
-           course_deg, near_ground, blind):
+           course_deg, near_ground, blind, floor):
     """One pitot sample (the flags 0.0/1.0): ``(event << EVENT_SHIFT) | stage |
     reason`` (stage: FAILED_BIT or 0, a suspect), or NEED_ROOM. The order:
 
     1. ``stuck`` on the raw reading; no synthetic estimate: NO_ESTIMATE.
     2. The residual r = pitot - synthetic filtered; the suspension reason.
-    3. The GLR window and the CUSUM take r, normalised by sigma_total and cusum_sigma
+    3. The GLR window and the CUSUM take r, normalised by glr_sigma and cusum_sigma
        (both freeze their baselines while suspended or latched).
     4. Suspended (and nothing latched): the lift reference runs without learning, the
        other criteria restart (``drift`` bridges a gap under a second), the residual's
@@ -223,8 +224,8 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
     # the suspension and the suspect stage's CUSUM read the estimate's own
     noise_snapshot(rs, rc, t_s)
     s_total = cusum_sigma(rs, rc, t_s, sigma)
-    glr_update(gs, gc, buf, t_s, rf, airspeed, sigma_total(rs, rc, sigma_f),
-               not judged or faulty)
+    glr_update(gs, gc, buf, t_s, rf, airspeed,
+               glr_sigma(rs, rc, sigma_f, floor != 0.0), not judged or faulty)
     stat = cusum_update(cs, cc, t_s, r, s_total, judged and not faulty)
     dt = t_s - ms[S_PREV_T] if ms[S_HAVE_PREV_T] != 0.0 else 0.0
     ms[S_PREV_T], ms[S_HAVE_PREV_T] = t_s, 1.0
@@ -283,7 +284,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
 
 _JIT = jit_together(globals(), ("suspension", "sample"), entries={
     "sample": "UniTuple(float64[::1], 8), UniTuple(float64[::1], 8), float64[:, ::1]"
-              + ", float64" * 17})
+              + ", float64" * 18})
 #: :func:`sample` as Python calls it: compiled, or the plain function
 sample_kernel = _JIT.get("sample", sample)
 

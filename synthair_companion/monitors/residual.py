@@ -11,7 +11,9 @@ own noise: the unit every pitot criterion reads.
   spectral density at zero frequency, glr.py); a residual correlated over T seconds
   has 2 T s^2 there, not s^2, and its sums would grow like a drift;
 * ``sigma_total``: sqrt(sigma_synthetic^2 + noise^2), noise the largest of the
-  configured floor (GlrSection.noise_mps), dev_rms and lr_sigma: the GLR's;
+  configured floor (GlrSection.noise_mps), dev_rms and lr_sigma;
+* ``glr_sigma``: the GLR's: sqrt(sigma_synthetic^2 + lr_sigma^2) once lr_sigma is
+  known, ``sigma_total`` before and where the caller keeps the floor;
 * ``cusum_sigma``: sigma_total with dev_rms and lr_sigma as they were NOISE_DELAY_S
   ago where that was lower (a ring of snapshots, ``noise_snapshot``): the CUSUM's. The
   noise learns from the samples the CUSUM judges, and a drift that grows over tens of
@@ -191,8 +193,24 @@ def total_sigma(c, sigma, dev, lr):
 
 
 def sigma_total(s, c, sigma):
-    """``total_sigma`` of dev_rms and lr_sigma: what normalises the GLR."""
+    """``total_sigma`` of dev_rms and lr_sigma: the GLR's where lr_sigma cannot stand
+    alone (``glr_sigma``)."""
     return total_sigma(c, sigma, dev_rms(s, c), lr_sigma(s, c))
+
+
+def glr_sigma(s, c, sigma, floor):
+    """The GLR's sigma [m/s]. Its white-noise model reads sigma^2 as the variance per
+    second (glr.py), which lr_sigma measures; dev_rms is an RMS, and a broadband pitot
+    noise has a larger RMS than variance per second (the SITL plane's: 1.2 against
+    0.5-0.7 m/s), and read as one it held that log's -2.5 m/s^2 ramps back 0.2-0.8 s.
+    The floor and dev_rms (``sigma_total``) stand before lr_sigma is known, and where
+    the caller says ``floor``: the estimate's error has transients that no steady
+    flight's noise holds (runner: a force model, whose transition and failing inputs
+    move it before any monitor can name them; hover rotors turned within the window)."""
+    lr = lr_sigma(s, c)
+    if lr > 0.0 and not floor:
+        return math.sqrt(sigma ** c[C_TWO] + lr ** c[C_TWO])
+    return total_sigma(c, sigma, dev_rms(s, c), lr)
 
 
 def cusum_sigma(s, c, t_s, sigma):
@@ -230,7 +248,7 @@ def deviation_learn(s, c, d, dt):
 _JIT = jit_together(globals(), (
     "residual_update", "residual_rate", "rate_rms", "rate_known", "residual_learn",
     "noise_known", "dev_rms", "lr_sigma", "noise_snapshot", "total_sigma", "sigma_total",
-    "cusum_sigma", "deviation_learn"))
+    "glr_sigma", "cusum_sigma", "deviation_learn"))
 
 
 class ResidualView:

@@ -123,6 +123,8 @@ class MonitoredPipeline:
         #: above stopped
         self._pusher_on_t = -math.inf
         self._hover_on_t = -math.inf
+        #: the last pitot sample time the hover rotors turned (``_glr_floor``)
+        self._hovered_t = -math.inf
         #: the hover RPM reads stopped while something still carries the weight
         self._hover_lift = Persistence(_HOVER_LIFT_S)
         #: the last pitot reading [m/s], and the front's near_ground with it; the last
@@ -261,6 +263,8 @@ class MonitoredPipeline:
                 if confirmed:
                     self._isolate_model(s, res, suspect)
             hovering = self._hovering(inp)
+            if hovering:
+                self._hovered_t = s.t_s
             syn = SyntheticView(res.airspeed_mps, res.airspeed_sigma_mps, res.alpha_deg,
                                 res.beta_deg, res.converging, judgeable,
                                 inp.accel[2] if inp is not None else None,
@@ -271,9 +275,19 @@ class MonitoredPipeline:
                                 0.0 if hovering else res.course_change_deg,
                                 near_ground,
                                 hover_blind=hovering and self.pipeline.model is None,
-                                failed_sigma_mps=self._reference_sigma(res))
+                                failed_sigma_mps=self._reference_sigma(res),
+                                glr_floor=self._glr_floor(s.t_s))
         for ev in self.pitot.sample(s.t_s, s.tas_mps, syn, s.rx_s):
             self._emit(ev)
+
+    def _glr_floor(self, t_s: float) -> bool:
+        """The GLR keeps its noise floor (residual.glr_sigma): the force-model estimate's
+        transients are not in the residual's long-run sigma (the hover rotors spinning up
+        for the back transition step it 2-3 m/s off a healthy pitot within 0.7 s; a
+        2 m/s^2 accelerometer bias walks it for the 1.8 s before the axis is named), nor
+        are a hover's (the rotors turned within the GLR's window)."""
+        return (self.pipeline.model is not None
+                or t_s - self._hovered_t < self.cfg.pitot.glr.window_s)
 
     def _model_quiet(self) -> bool:
         """No judged model axis' filtered innovation is above half its threshold."""

@@ -29,6 +29,9 @@ FROZEN_SEED = 12
 SCALED_SEED = 10
 #: the takeoff hover of vsqp-transition
 HOVER_ONSET_S = 50.0
+#: one of the two of 24 whose accelerometer bias the GLR blamed on the pitot before the
+#: axis was named, had the GLR read the long-run sigma on the force model (0.98 s)
+ACCEL_GLR_SEED = 8
 
 
 #: the monitors of each variant of a flight: as shipped, without the vote and the
@@ -67,6 +70,7 @@ def flights(tmp_path_factory):
              (FROZEN_SEED, f"rpm-frozen@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True),
              (3, f"hover-rpm-zero@{HOVER_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True),
              (3, f"accel-x-bias@{RPM_ONSET_S:g}:2/{RPM_FOR_S:g}", tmp, True),
+             (ACCEL_GLR_SEED, f"accel-x-bias@{RPM_ONSET_S:g}:2/{RPM_FOR_S:g}", tmp, True),
              (3, f"accel-z-stuck@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True),
              (SCALED_SEED, f"rpm-scaled@{RPM_ONSET_S:g}:0.5/{RPM_FOR_S:g}", tmp, True),
              (3, f"hover-rpm-scaled@{HOVER_ONSET_S:g}:0.5/{RPM_FOR_S:g}", tmp, True)]
@@ -220,6 +224,17 @@ def test_an_accelerometer_bias_is_named_by_the_gnss_and_corrected(flights):
     assert det.detail["unexplained_mps2"] < -1.5  # the reading is too high
     assert end <= clr.t_s <= end + 9.0  # the window (2 s), then recovery_s (5 s)
     assert _rms(tr, est, det.t_s, end) <= 1.5
+
+
+def test_an_accelerometer_bias_is_not_a_pitot_ramp(flights):
+    """The bias walks the force-model estimate for the 1.8 s before the axis is named,
+    and the residual ramps. On the residual's long-run sigma (0.4 m/s) the GLR fired at
+    0.98 s (seeds 8 and 10 of 24), its isolation passing on the pitot's gusts; on the
+    force model it keeps its floor (runner._glr_floor) and the axis is named first."""
+    tr, est, events = flights[(ACCEL_GLR_SEED, "accel-x-bias", True)]
+    assert [e for e in events if e.kind == "pitot_fault"] == []
+    det, _ = _named_once(events, "accel_fault", "gnss_consistency", "accel_x")
+    assert 0.0 <= det.t_s - tr["t_s"][0] - RPM_ONSET_S <= 2.5
 
 
 def test_a_stuck_accelerometer_axis_is_named_and_readmitted_once_it_moves(flights):

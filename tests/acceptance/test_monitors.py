@@ -256,14 +256,20 @@ def _first_by_stage(tmp_path, spec, onset, src=SITL_PLANE, profile="kinematic"):
     return first
 
 
-@pytest.mark.parametrize("onset", [200.0, 220.0, 270.0, 300.0])
-def test_a_ramp_on_the_sitl_planes_noisy_pitot_fails_within_3_s(tmp_path, onset):
-    """-2.5 m/s^2 on the SITL plane (pitot noise 1.4 m/s RMS, no lift test): 2.17-2.77 s
-    (the paper's 2.5 s at two of these four onsets). The GLR's threshold once grew with
-    the derivative threshold, i.e. with the same broadband noise its sigma already
-    holds: 2.17-3.37 s."""
-    first = _first_by_stage(tmp_path, f"pitot-ramp@{onset}:-2.5", onset)
-    assert first["failed"] is not None and first["failed"] <= 3.0, first
+@pytest.mark.parametrize(("src", "profile", "onset"), [
+    (SITL_PLANE, "kinematic", 200.0), (SITL_PLANE, "kinematic", 220.0),
+    (SITL_PLANE, "kinematic", 270.0), (SITL_PLANE, "kinematic", 300.0),
+    (SITL_QUADPLANE, "quadplane", 200.0)], ids=["plane-200", "plane-220", "plane-270",
+                                                "plane-300", "quadplane-200"])
+def test_a_ramp_on_a_noisy_sitl_pitot_fails_within_the_papers_2_5_s(tmp_path, src,
+                                                                     profile, onset):
+    """-2.5 m/s^2 on the SITL logs (the plane's pitot noise 1.4 m/s RMS, no lift test):
+    measured 1.42-2.17 s. The GLR read the residual's RMS (1.22 m/s on the plane) as
+    its variance per second, which the long-run sigma measures (0.70): 2.17-2.77 s, and
+    2.51 s on the quadplane (residual.glr_sigma). Before that its threshold grew with
+    the derivative threshold, i.e. with the same broadband noise: 2.17-3.37 s."""
+    first = _first_by_stage(tmp_path, f"pitot-ramp@{onset}:-2.5", onset, src, profile)
+    assert first["failed"] is not None and first["failed"] <= 2.5, first
 
 
 @pytest.mark.parametrize(("onset", "stage", "within_s"), [(270.0, "failed", 45.0),
@@ -342,6 +348,33 @@ def test_a_force_model_step_is_not_blamed_on_the_pitot():
     pit = [r.pitot_tas_mps for r in near]
     assert max(syn) - min(syn) > 4.0 and max(pit) - min(pit) < 3.5, (syn, pit)
     assert [e for e in events if e.kind == "pitot_fault"] == []
+
+
+#: 3460-3560 s of one hour of the simulated VSQP in moderate turbulence, seed 121
+#: (benchmarks/bench_false_alarms.py): the back transition at 3502 s, where the hover
+#: rotors spin up, the estimate steps 15.2 -> 17.6 m/s and the pitot falls to 14.3.
+VSQP_121_TAIL = DATA / "vsqp_transition_moderate_seed121_3460-3560s.tlog"
+
+
+def test_the_glr_keeps_its_noise_floor_through_a_back_transition():
+    """The residual ramps 3 m/s in 0.7 s as the hover rotors spin up, with the residual's
+    long-run sigma at 0.43 m/s: on that sigma the GLR's statistic reached 27 and blamed
+    the healthy pitot at 3502.6 s; on a force-model estimate it keeps the floor and the
+    residual's RMS (residual.glr_sigma, runner._glr_floor): measured 3.6."""
+    prof = load_profile("vsqp")
+    mp = MonitoredPipeline(prof)
+    peak = [0.0]
+    sample = mp.pitot.sample
+
+    def watched(t_s, pitot_tas, syn, rx_s=None):
+        ev = sample(t_s, pitot_tas, syn, rx_s)
+        peak[0] = max(peak[0], mp.pitot.glr.last.statistic)
+        return ev
+
+    mp.pitot.sample = watched
+    process_tlog(VSQP_121_TAIL, prof, pipeline=mp, parallel=False, keep_results=False)
+    assert [e for e in mp.events if e.kind == "pitot_fault"] == []
+    assert peak[0] < 6.0, peak
 
 
 def test_a_pitot_drop_in_the_same_back_transition_is_still_caught(tmp_path):

@@ -38,7 +38,7 @@ def _drift(n):
 def test_the_cusum_reads_the_noise_as_it_was_before_a_drift():
     """120 s of healthy residual (RMS 1.5 m/s, above the 1.2 m/s floor), then 30 s of a
     -0.1 m/s^2 drift: dev_rms and lr_sigma now have learnt the drift; the CUSUM reads
-    them as they were 30 s ago, within the healthy values. The GLR's sigma_total reads
+    them as they were 30 s ago, within the healthy values. sigma_total reads
     them as they are."""
     s = R.residual_state()
     t = _learn(s, _white(1, int(120 * RATE_HZ), 1.5))
