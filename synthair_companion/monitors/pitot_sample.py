@@ -252,7 +252,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
     hit_lift = lift_test(ls, lc, t_s, pitot, rf, faulty, known, converging, fz, have_fz,
                          hover, have_hover, alpha_deg)
     hit_dead = dead_hit(kc, pitot, airspeed, lift_offered(ls), lift_vlift(ls), z_high)
-    hit_jump = jump_hit(kc, pitot, airspeed, lift_offered(ls), lift_vlift(ls), z_high)
+    hit_jump = jump_hit(ks, kc, pitot, airspeed, lift_offered(ls), lift_vlift(ls), z_high)
     lift_ok = lift_quiet(ls, lc, dc[DRIFT_LIFT_MAX_RMS])
     hit_drift = drift_step(ds, dc, t_s, rf, judged and course_deg >= dc[DRIFT_MIN_COURSE],
                            not faulty, lift_ok, lift_gap(ls) if lift_ok else 0.0, sigma_f)

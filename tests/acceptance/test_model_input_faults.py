@@ -27,6 +27,8 @@ RPM_SEEDS = (3, 19)
 FROZEN_SEED = 12
 #: one of the 23 of 24 whose halved pusher RPM is named, and by its command
 SCALED_SEED = 10
+#: one whose halved pusher RPM stepped the estimate into the ``jump`` criterion
+SCALED_JUMP_SEED = 15
 #: the takeoff hover of vsqp-transition
 HOVER_ONSET_S = 50.0
 #: one of the two of 24 whose accelerometer bias the GLR blamed on the pitot before the
@@ -73,6 +75,7 @@ def flights(tmp_path_factory):
              (ACCEL_GLR_SEED, f"accel-x-bias@{RPM_ONSET_S:g}:2/{RPM_FOR_S:g}", tmp, True),
              (3, f"accel-z-stuck@{RPM_ONSET_S:g}/{RPM_FOR_S:g}", tmp, True),
              (SCALED_SEED, f"rpm-scaled@{RPM_ONSET_S:g}:0.5/{RPM_FOR_S:g}", tmp, True),
+             (SCALED_JUMP_SEED, f"rpm-scaled@{RPM_ONSET_S:g}:0.5/{RPM_FOR_S:g}", tmp, True),
              (3, f"hover-rpm-scaled@{HOVER_ONSET_S:g}:0.5/{RPM_FOR_S:g}", tmp, True)]
     with multiprocessing.get_context("fork").Pool(2) as pool:
         out = pool.map(_fly, jobs)
@@ -253,7 +256,7 @@ def test_an_rpm_that_reads_half_its_command_is_named_against_the_command(flights
     command says it is wrong: the reading off its command for 0.12 s makes it a suspect
     input the vote may name, or ``command`` names it once the throttle has settled and
     the reading stayed off its fit for 1 s while the acceleration followed the command
-    (seeds 1-24: 23 named, 19 by the vote, 4 by ``command``, 20 within 4 s; before the
+    (seeds 1-24: 23 named, 21 by the vote, 2 by ``command``, 20 within 4 s; before the
     command, none named). The RPM is taken from the fit, and the fault cleared once it
     reads its command again. This seed: by the vote at 2.4 s; before the GLR's
     isolation read the ramp's onset (the next test), by ``command``, after the pitot."""
@@ -272,10 +275,20 @@ def test_an_rpm_that_reads_half_its_command_is_not_blamed_on_the_pitot(flights):
     judged the pitot's movement since the two last agreed within half the high
     threshold, by when the estimate had moved most of its way, and blamed the pitot.
     Judged since the fitted ramp's onset, the estimate moved, not the pitot (seeds 1-24:
-    5 flights with a pitot detection, 7 before; seeds 2, 15, 18 and 22, named by
-    ``command``, still blame the pitot first)."""
+    3 flights with a pitot detection, 7 before; seeds 2 and 22, named by ``command``,
+    and 12 still blame the pitot first)."""
     _, _, events = flights[(SCALED_SEED, "rpm-scaled", True)]
     assert [e for e in events if e.kind == "pitot_fault"] == []
+
+
+def test_an_rpm_that_steps_the_estimate_is_not_a_pitot_jump(flights):
+    """The halved reading steps the force-model estimate 7 m/s below a steady pitot in
+    0.4 s, and the lift reference, which reads the estimate's angle of attack, follows
+    it: both references put the pitot 1.25 high thresholds high, and ``jump`` blamed it
+    at 0.58 s. The raw reading did not move: the vote names the RPM (1.0 s)."""
+    tr, _, events = flights[(SCALED_JUMP_SEED, "rpm-scaled", True)]
+    det, _ = _named_once(events, "rpm_fault", "model_vote", "pusher_rpm")
+    assert 0.0 <= det.t_s - tr["t_s"][0] - RPM_ONSET_S <= 4.0
 
 
 def test_a_hover_rpm_that_reads_half_in_hover_is_named_by_the_command(flights):
