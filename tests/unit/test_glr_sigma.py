@@ -32,7 +32,7 @@ def test_a_white_residual_is_read_as_its_variance_per_second():
     want = math.sqrt(0.5 ** 2 + 1.5 ** 2 * DT)
     assert math.isclose(R.glr_sigma(s, RC, 0.5, False), want, rel_tol=0.15)
     assert R.sigma_total(s, RC, 0.5) > 1.5
-    # a transition keeps the floor and the RMS: the force model's transient
+    # where the caller keeps the floor (a force model, a hover): the floor and the RMS
     assert R.glr_sigma(s, RC, 0.5, True) == R.sigma_total(s, RC, 0.5)
 
 
