@@ -204,14 +204,13 @@ def dead_hit(c, pitot, airspeed, lift_offered, v_lift, z_high):
 def jump_hit(s, c, pitot, airspeed, lift_offered, v_lift, z_high):
     """The ``jump`` criterion on this sample: the lift reference offered (wing-borne
     flight only), both references jump_gain z_high or more from the reading, on the
-    same side, and the reading the one that moved (``pitot_moved``'s rule on the raw
-    reading, which is what jumps: the lift reference reads the estimate's angle of
-    attack, so a model input that steps the force-model estimate moves both references
-    away from a steady pitot)."""
+    same side, and the reading the one that moved (``blame_pitot`` on the raw reading,
+    which is what jumps: the lift reference reads the estimate's angle of attack, so a
+    model input that steps the force-model estimate moves both references away from a
+    steady pitot)."""
     z = c[C_JUMP_GAIN] * z_high
-    moved = (s[S_HAVE_QUIET] == 0.0
-             or abs(pitot - s[S_QUIET_P]) >= abs(airspeed - s[S_QUIET_S]))
-    return (c[C_DEAD_ENABLED] != 0.0 and c[C_JUMP_GAIN] > 0.0 and lift_offered and moved
+    return (c[C_DEAD_ENABLED] != 0.0 and c[C_JUMP_GAIN] > 0.0 and lift_offered
+            and blame_pitot(s, pitot - airspeed, airspeed)
             and ((airspeed - pitot >= z and v_lift - pitot >= z)
                  or (pitot - airspeed >= z and pitot - v_lift >= z)))
 

@@ -202,7 +202,7 @@ def glr_sigma(s, c, sigma, floor):
     """The GLR's sigma [m/s]. Its white-noise model reads sigma^2 as the variance per
     second (glr.py), which lr_sigma measures; dev_rms is an RMS, and a broadband pitot
     noise has a larger RMS than variance per second (the SITL plane's: 1.2 against
-    0.5-0.7 m/s), and read as one it held that log's -2.5 m/s^2 ramps back 0.2-0.8 s.
+    0.5-0.85 m/s), and read as one it held that log's -2.5 m/s^2 ramps back 0.2-0.8 s.
     The floor and dev_rms (``sigma_total``) stand before lr_sigma is known, and where
     the caller says ``floor``: the estimate's error has transients that no steady
     flight's noise holds (runner: a force model, whose transition and failing inputs

@@ -265,7 +265,7 @@ def test_a_ramp_on_a_noisy_sitl_pitot_fails_within_the_papers_2_5_s(tmp_path, sr
                                                                      profile, onset):
     """-2.5 m/s^2 on the SITL logs (the plane's pitot noise 1.4 m/s RMS, no lift test):
     measured 1.42-2.17 s. The GLR read the residual's RMS (1.22 m/s on the plane) as
-    its variance per second, which the long-run sigma measures (0.70): 2.17-2.77 s, and
+    its variance per second, which the long-run sigma measures (0.5-0.85): 2.17-2.77 s, and
     2.51 s on the quadplane (residual.glr_sigma). Before that its threshold grew with
     the derivative threshold, i.e. with the same broadband noise: 2.17-3.37 s."""
     first = _first_by_stage(tmp_path, f"pitot-ramp@{onset}:-2.5", onset, src, profile)
