@@ -36,6 +36,11 @@ HOW_TO_GET = (f"no ArduPilot SITL: set {ENV_VAR}=/path/to/arduplane (ArduPlane S
 HOME = (-35.363261, 149.165230, 584.0, 353.0)
 #: Simulated time runs this many times faster than the wall clock.
 SPEEDUP = 5
+#: parameters every flight starts with (a test's own override them). The vehicle is
+#: flown from the ground station alone: the defaults' flight-mode switch (channel 5 at
+#: 1500 on the quadplane, FBWA) would otherwise take the mode back whenever ArduPlane
+#: first reads it, which on a loaded machine can be after the test has set AUTO.
+BASE_PARAMS = {"FLTMODE_CH": 0}
 
 
 def sitl_binary() -> Path | None:
@@ -110,7 +115,7 @@ class Sitl:
         #: daemon); by default one per pytest-xdist worker, so two flights never share
         self.instance = worker_instance() if instance is None else instance
         self.speedup = speedup
-        self.params = dict(params)
+        self.params = {**BASE_PARAMS, **params}
         self.extra_serial = dict(extra_serial or {})
         self.script = script
         self.tlog = tlog
