@@ -9,7 +9,9 @@ sigma = residual.cusum_sigma [m/s] (the residual's noise as it was 30 s ago wher
 that was lower: a drift does not teach its own sigma); k [sigma]; h [sigma s].
 Weighting by dt makes h independent of the sample rate. The baseline follows r with
 time constant ``baseline_tau_s`` only while both sums are below h/4, so a drift is
-not learnt away; over its first tau seconds it is the running mean.
+not learnt away; over its first tau seconds it is the running mean. The caller feeds
+the samples with a verdict only: a gap under a second between two is bridged, a longer
+one restarts the test (``cusum_update``).
 
 Plain Python on float arrays, compiled with the other pitot units.
 """
@@ -51,16 +53,31 @@ def cusum_state() -> np.ndarray:
     return np.zeros(N_STATE)
 
 
+def cusum_reset(s):
+    """The CUSUM starts afresh: no baseline, both sums at zero."""
+    s[S_HAVE_BASELINE] = 0.0
+    s[S_G_POS] = 0.0
+    s[S_G_NEG] = 0.0
+    s[S_LEARNT] = 0.0
+
+
 def cusum_update(s, c, t_s, residual, sigma, learn):
     """One sample of the raw residual: the statistic max(g+, g-) [sigma s]; the
-    baseline learns while ``learn`` and both sums are below h/4."""
+    baseline learns while ``learn`` and both sums are below h/4. A gap under a second
+    since the previous sample is bridged (a one-sample suspension between two GNSS
+    fixes: a restart would relearn the baseline as a running mean from one sample on,
+    and a drift into it); a gap of a second or more restarts the test here."""
     if s[S_HAVE_BASELINE] == 0.0:
         s[S_BASELINE], s[S_HAVE_BASELINE], s[S_T] = residual, 1.0, t_s
         return 0.0
     dt = t_s - s[S_T]
-    s[S_T] = t_s
-    if not (0.0 < dt and dt < 1.0):
+    if not dt > 0.0:  # a repeated (or older) time stamp: nothing new
         return pmax(s[S_G_POS], s[S_G_NEG])
+    s[S_T] = t_s
+    if dt >= 1.0:
+        cusum_reset(s)
+        s[S_BASELINE], s[S_HAVE_BASELINE] = residual, 1.0
+        return 0.0
     z = (residual - s[S_BASELINE]) / sigma
     k = c[C_K]
     if c[C_TWO_SIDED] != 0.0:
@@ -72,12 +89,9 @@ def cusum_update(s, c, t_s, residual, sigma, learn):
     return pmax(s[S_G_POS], s[S_G_NEG])
 
 
-def cusum_reset(s):
-    """The CUSUM starts afresh: no baseline, both sums at zero."""
-    s[S_HAVE_BASELINE] = 0.0
-    s[S_G_POS] = 0.0
-    s[S_G_NEG] = 0.0
-    s[S_LEARNT] = 0.0
+def cusum_statistic(s):
+    """max(g+, g-) [sigma s] as it stands."""
+    return pmax(s[S_G_POS], s[S_G_NEG])
 
 
 def cusum_quiet(c, statistic):
@@ -110,7 +124,8 @@ def cusum_hit(s, c, statistic, converging, noise_known):
     return hit
 
 
-_JIT = jit_together(globals(), ("cusum_update", "cusum_reset", "cusum_quiet",
+_JIT = jit_together(globals(), ("cusum_reset", "cusum_update", "cusum_statistic",
+                                "cusum_quiet",
                                 "cusum_has_baseline", "cusum_deviation", "cusum_baseline",
                                 "cusum_hit"))
 

@@ -255,18 +255,20 @@ def glr_update(s, c, buf, t_s, residual, airspeed, sigma, hold):
         s[S_BASELINE] += a * (residual - s[S_BASELINE])
 
 
-def glr_hit(s, c, rf, airspeed, converging, noise_known):
+def glr_hit(s, c, rf, airspeed, converging):
     """The criterion fires: the statistic at least the threshold, the fitted ramp fast
     and large enough, and visible in the filtered residual now (same sign, large
     enough), the pitot's (the module text: since the onset the filtered reading
     rf + ``airspeed`` moved at least as far as the synthetic ``airspeed``); a rising one
     only with ``direction = "both"``. The threshold is kept for the event. It does not
     grow with the derivative threshold: that grows with the residual's broadband noise,
-    which sigma (residual.glr_sigma) already holds."""
+    which sigma (residual.glr_sigma) already holds. It judges from the first verdict:
+    until the residual's noise is known, sigma holds the configured floor, which is
+    what the floor is for (a ramp early in the verdicts is still a ramp)."""
     h = c[C_THRESHOLD]
     slope = s[S_SLOPE]
     dev = rf - (s[S_BASELINE] if s[S_HAVE_BASELINE] != 0.0 else rf)
-    hit = (c[C_ENABLED] != 0.0 and not converging and noise_known and s[S_STATISTIC] >= h
+    hit = (c[C_ENABLED] != 0.0 and not converging and s[S_STATISTIC] >= h
            and abs(slope) >= c[C_MIN_RATE] and abs(s[S_ERROR]) >= c[C_MIN_ERROR]
            and dev * slope > 0 and abs(dev) >= c[C_MIN_ERROR]
            and abs(rf + airspeed - s[S_ONSET_PITOT]) >= abs(airspeed - s[S_ONSET_SYN])

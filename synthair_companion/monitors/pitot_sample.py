@@ -34,6 +34,7 @@ from synthair_companion.monitors.cusum import (
     cusum_quiet,
     cusum_reset,
     cusum_state,
+    cusum_statistic,
     cusum_update,
 )
 from synthair_companion.monitors.drift import C_LIFT_MAX_RMS as DRIFT_LIFT_MAX_RMS
@@ -226,7 +227,8 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
     s_total = cusum_sigma(rs, rc, t_s, sigma)
     glr_update(gs, gc, buf, t_s, rf, airspeed,
                glr_sigma(rs, rc, sigma_f, floor != 0.0), not judged or faulty)
-    stat = cusum_update(cs, cc, t_s, r, s_total, judged and not faulty)
+    stat = (cusum_update(cs, cc, t_s, r, s_total, judged and not faulty)
+            if judged or faulty else cusum_statistic(cs))
     dt = t_s - ms[S_PREV_T] if ms[S_HAVE_PREV_T] != 0.0 else 0.0
     ms[S_PREV_T], ms[S_HAVE_PREV_T] = t_s, 1.0
     if not judged and not faulty:
@@ -234,7 +236,10 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
         lift_interrupt(ls)
         limits_interrupt(ks, False)
         glr_reset(gs)
-        cusum_reset(cs)
+        # the estimate's sigma alone, past its limit for a sample between two GNSS
+        # fixes: a gap the CUSUM bridges (cusum_update); any other reason restarts it
+        if reason != SIGMA_HIGH:
+            cusum_reset(cs)
         drift_step(ds, dc, t_s, rf, False, False, False, 0.0, sigma_f)
         if airspeed >= mc[C_MIN_AIRSPEED]:
             residual_learn(rs, rc, dt)
@@ -246,7 +251,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
     hit_der, z_der = derivative_step(ks, kc, t_s, drf, rate_rms(rs), rate_known(rs, rc),
                                      pitot, airspeed)
     hit_low = low_step(ks, kc, t_s, rf, z_low, converging, airspeed)
-    hit_glr = (glr_hit(gs, gc, rf, airspeed, converging, known)
+    hit_glr = (glr_hit(gs, gc, rf, airspeed, converging)
                and blame_pitot(ks, rf, airspeed))
     hit_cusum = cusum_hit(cs, cc, stat, converging, known)
     hit_lift = lift_test(ls, lc, t_s, pitot, rf, faulty, known, converging, fz, have_fz,

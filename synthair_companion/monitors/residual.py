@@ -62,6 +62,11 @@ LR_TAU_S = 10.0
 #: (``cusum_sigma``): as ``drift``'s delay, a drift is judged against a noise it has not
 #: yet had time to teach.
 NOISE_DELAY_S = 30.0
+#: ... once that snapshot had learnt this long [s]; a younger one is read as it is now
+#: (a noise learnt on a flight's first seconds of verdicts, read late, was too low for
+#: the turbulence that followed). Half of DEV_RMS_TAU_S, so that the delay applies a
+#: minute into the verdicts.
+NOISE_MATURE_S = 30.0
 
 # ---------------------------------------------------------------- state layout
 S_SIG = 0  # the filtered signal's block (criteria.SIG_*, SIG_SIZE slots)
@@ -89,12 +94,12 @@ BLOCKS = {S_SIG: SIG_SIZE, S_RING: RING_N * RING_W}
 
 # ---------------------------------------------------------------- configuration layout
 (C_LOWPASS_HZ, C_MAX_FRACTION, C_RMS_TAU, C_WARMUP, C_NOISE_FLOOR, C_DEV_TAU,
- C_DEV_WARMUP, C_LR_TAU, C_TWO, C_DELAY) = range(10)
-N_CONFIG = 10
+ C_DEV_WARMUP, C_LR_TAU, C_TWO, C_DELAY, C_MATURE) = range(11)
+N_CONFIG = 11
 CONFIG = {"lowpass_hz": C_LOWPASS_HZ, "max_fraction": C_MAX_FRACTION,
           "rms_tau_s": C_RMS_TAU, "warmup_s": C_WARMUP, "noise_floor": C_NOISE_FLOOR,
           "dev_tau_s": C_DEV_TAU, "dev_warmup_s": C_DEV_WARMUP, "lr_tau_s": C_LR_TAU,
-          "two": C_TWO, "delay_s": C_DELAY}
+          "two": C_TWO, "delay_s": C_DELAY, "mature_s": C_MATURE}
 
 
 def residual_config(cfg: PitotSection) -> np.ndarray:
@@ -113,6 +118,7 @@ def residual_config(cfg: PitotSection) -> np.ndarray:
     c[C_LR_TAU] = LR_TAU_S
     c[C_TWO] = 2.0
     c[C_DELAY] = NOISE_DELAY_S
+    c[C_MATURE] = NOISE_MATURE_S
     return c
 
 
@@ -216,18 +222,18 @@ def glr_sigma(s, c, sigma, floor):
 def cusum_sigma(s, c, t_s, sigma):
     """``sigma_total`` for the CUSUM, with dev_rms and lr_sigma each the lower of now
     and NOISE_DELAY_S ago (the newest snapshot at least that old, if it had learnt
-    DEV_RMS_TAU_S by then): both learn while the CUSUM's sum is low, and a drift that
+    NOISE_MATURE_S by then): both learn while the CUSUM's sum is low, and a drift that
     grows over tens of seconds was learnt as noise that kept the sum low (the SITL
     plane, -0.1 m/s^2: lr_sigma 0.70 -> 4.8 m/s in 40 s, the sum never above 3.5 of
     its 15). A noise that falls counts at once; a younger one, learnt on a flight's
-    first minute, as it is now (read 30 s late it was too low for the turbulence that
+    first verdicts, as it is now (read 30 s late it was too low for the turbulence that
     followed: healthy suspects)."""
     dev, lr = dev_rms(s, c), lr_sigma(s, c)
     o = ring_newest(s, S_RING, RING_N, RING_W, t_s - c[C_DELAY])
     if o >= 0:
-        if s[o + R_DEV_N] >= c[C_DEV_TAU]:
+        if s[o + R_DEV_N] >= c[C_MATURE]:
             dev = pmin(dev, math.sqrt(s[o + R_DEV_MS]))
-        if s[o + R_LR_M] >= c[C_DEV_TAU]:
+        if s[o + R_LR_M] >= c[C_MATURE]:
             lr = pmin(lr, math.sqrt(2.0 * c[C_LR_TAU] * s[o + R_LR_MS]))
     return total_sigma(c, sigma, dev, lr)
 

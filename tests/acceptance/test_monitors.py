@@ -257,17 +257,19 @@ def _first_by_stage(tmp_path, spec, onset, src=SITL_PLANE, profile="kinematic"):
 
 
 @pytest.mark.parametrize(("src", "profile", "onset"), [
-    (SITL_PLANE, "kinematic", 200.0), (SITL_PLANE, "kinematic", 220.0),
-    (SITL_PLANE, "kinematic", 270.0), (SITL_PLANE, "kinematic", 300.0),
-    (SITL_QUADPLANE, "quadplane", 200.0)], ids=["plane-200", "plane-220", "plane-270",
-                                                "plane-300", "quadplane-200"])
+    (SITL_PLANE, "kinematic", 150.0), (SITL_PLANE, "kinematic", 200.0),
+    (SITL_PLANE, "kinematic", 220.0), (SITL_PLANE, "kinematic", 270.0),
+    (SITL_PLANE, "kinematic", 300.0), (SITL_QUADPLANE, "quadplane", 200.0)],
+    ids=["plane-150", "plane-200", "plane-220", "plane-270", "plane-300", "quadplane-200"])
 def test_a_ramp_on_a_noisy_sitl_pitot_fails_within_the_papers_2_5_s(tmp_path, src,
                                                                      profile, onset):
     """-2.5 m/s^2 on the SITL logs (the plane's pitot noise 1.4 m/s RMS, no lift test):
-    measured 1.42-2.17 s. The GLR read the residual's RMS (1.22 m/s on the plane) as
+    measured 1.42-2.47 s. The GLR read the residual's RMS (1.22 m/s on the plane) as
     its variance per second, which the long-run sigma measures (0.5-0.85): 2.17-2.77 s, and
     2.51 s on the quadplane (residual.glr_sigma). Before that its threshold grew with
-    the derivative threshold, i.e. with the same broadband noise: 2.17-3.37 s."""
+    the derivative threshold, i.e. with the same broadband noise: 2.17-3.37 s. At 150 s,
+    3 s after the plane's first verdict, the GLR waited for the residual's noise to be
+    known (10 s): `high` at 2.82 s; judging on the floor, 2.47 s."""
     first = _first_by_stage(tmp_path, f"pitot-ramp@{onset}:-2.5", onset, src, profile)
     assert first["failed"] is not None and first["failed"] <= 2.5, first
 
@@ -284,11 +286,16 @@ def test_a_drift_on_the_sitl_plane_is_judged_through_its_sigma_spikes(tmp_path, 
     assert first[stage] is not None and first[stage] <= within_s, first
 
 
-def test_a_drift_on_the_sitl_plane_is_suspect_before_it_is_4_mps_wrong(tmp_path):
-    """-0.1 m/s^2 at 270 s, before ``drift`` judges (from 310 s): the CUSUM's suspect
-    (measured 34.9 s, 3.5 m/s wrong). Its sigma learnt the drift as noise (lr_sigma 0.70
-    -> 4.8 m/s in 40 s), which kept it quiet: no suspect, failed by `drift` at 42.9 s."""
-    first = _first_by_stage(tmp_path, "pitot-drift@270:-0.1", 270.0)
+@pytest.mark.parametrize("onset", [200.0, 270.0])
+def test_a_drift_on_the_sitl_plane_is_suspect_before_it_is_4_mps_wrong(tmp_path, onset):
+    """-0.1 m/s^2 before ``drift`` judges (from 310 s): the CUSUM's suspect (measured
+    31.8 and 34.4 s, 3.2 and 3.4 m/s wrong). Its sigma learnt the drift as noise
+    (lr_sigma 0.70 -> 4.8 m/s in 40 s), which kept it quiet: at 270 s no suspect,
+    failed by `drift` at 42.9 s. At 200 s a one-sample suspension (the estimate's sigma
+    between two GNSS fixes) restarted its baseline as a running mean, which took in half
+    of the drift, and the noise read 30 s late counted only once it had learnt a minute
+    (from 237 s): suspect at 47.5 s."""
+    first = _first_by_stage(tmp_path, f"pitot-drift@{onset:g}:-0.1", onset)
     assert first["suspect"] is not None and 0.1 * first["suspect"] < 4.0, first
 
 

@@ -52,12 +52,12 @@ def test_the_cusum_reads_the_noise_as_it_was_before_a_drift():
     assert R.cusum_sigma(s, RC, t, 2.0) >= 2.0
 
 
-def test_a_noise_learnt_for_less_than_a_minute_is_read_as_it_is():
-    """40 s of healthy residual, then the drift: the snapshot 30 s old had learnt under
-    DEV_RMS_TAU_S (a flight's first verdicts, where the turbulence that follows may be
+def test_a_noise_learnt_for_less_than_half_a_minute_is_read_as_it_is():
+    """20 s of healthy residual, then the drift: the snapshot 30 s old had learnt under
+    NOISE_MATURE_S (a flight's first verdicts, where the turbulence that follows may be
     stronger than what was learnt), so the noise is read as it is now."""
     s = R.residual_state()
-    t = _learn(s, _white(3, int(40 * RATE_HZ), 1.5))
+    t = _learn(s, _white(3, int(20 * RATE_HZ), 1.5))
     n = int(30 * RATE_HZ)
     t = _learn(s, _white(4, n, 1.5) + _drift(n), t)
     assert R.cusum_sigma(s, RC, t, 0.0) == R.sigma_total(s, RC, 0.0)
@@ -72,3 +72,14 @@ def test_a_noise_that_falls_counts_at_once():
     assert math.isclose(R.cusum_sigma(s, RC, t, 0.0), now)
     o = ring_newest(s, R.S_RING, R.RING_N, R.RING_W, t - R.NOISE_DELAY_S)
     assert o >= 0 and now < math.sqrt(s[o + R.R_DEV_MS])  # the snapshot had learnt more
+
+
+def test_a_noise_learnt_for_half_a_minute_is_read_as_it_was():
+    """45 s of healthy residual (lr_sigma's mean square, which starts LR_TAU_S late,
+    past NOISE_MATURE_S), then 30 s of the drift: read as the snapshot before the
+    drift, not as now."""
+    s = R.residual_state()
+    t = _learn(s, _white(9, int(45 * RATE_HZ), 1.5))
+    n = int(30 * RATE_HZ)
+    t = _learn(s, _white(10, n, 1.5) + _drift(n), t)
+    assert R.cusum_sigma(s, RC, t, 0.0) < 0.9 * R.sigma_total(s, RC, 0.0)

@@ -26,7 +26,7 @@ def _hits(pitot, synthetic):
         rf = float(p - v)
         G.glr_update(s, c, buf, k / RATE_HZ, rf, float(v), SIGMA, False)
         peak = max(peak, s[G.S_STATISTIC])
-        if first is None and G.glr_hit(s, c, rf, float(v), False, True):
+        if first is None and G.glr_hit(s, c, rf, float(v), False):
             first = k
     return first, peak
 
