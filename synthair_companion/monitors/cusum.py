@@ -61,23 +61,26 @@ def cusum_reset(s):
     s[S_LEARNT] = 0.0
 
 
+def cusum_statistic(s):
+    """max(g+, g-) [sigma s] as it stands."""
+    return pmax(s[S_G_POS], s[S_G_NEG])
+
+
 def cusum_update(s, c, t_s, residual, sigma, learn):
     """One sample of the raw residual: the statistic max(g+, g-) [sigma s]; the
     baseline learns while ``learn`` and both sums are below h/4. A gap under a second
     since the previous sample is bridged (a one-sample suspension between two GNSS
     fixes: a restart would relearn the baseline as a running mean from one sample on,
     and a drift into it); a gap of a second or more restarts the test here."""
+    if s[S_HAVE_BASELINE] != 0.0 and t_s - s[S_T] >= 1.0:
+        cusum_reset(s)
     if s[S_HAVE_BASELINE] == 0.0:
         s[S_BASELINE], s[S_HAVE_BASELINE], s[S_T] = residual, 1.0, t_s
         return 0.0
     dt = t_s - s[S_T]
     if not dt > 0.0:  # a repeated (or older) time stamp: nothing new
-        return pmax(s[S_G_POS], s[S_G_NEG])
+        return cusum_statistic(s)
     s[S_T] = t_s
-    if dt >= 1.0:
-        cusum_reset(s)
-        s[S_BASELINE], s[S_HAVE_BASELINE] = residual, 1.0
-        return 0.0
     z = (residual - s[S_BASELINE]) / sigma
     k = c[C_K]
     if c[C_TWO_SIDED] != 0.0:
@@ -86,12 +89,7 @@ def cusum_update(s, c, t_s, residual, sigma, learn):
     if learn and pmax(s[S_G_POS], s[S_G_NEG]) < c[C_H] / 4:
         s[S_LEARNT] += dt
         s[S_BASELINE] += dt / pmin(s[S_LEARNT], c[C_TAU]) * (residual - s[S_BASELINE])
-    return pmax(s[S_G_POS], s[S_G_NEG])
-
-
-def cusum_statistic(s):
-    """max(g+, g-) [sigma s] as it stands."""
-    return pmax(s[S_G_POS], s[S_G_NEG])
+    return cusum_statistic(s)
 
 
 def cusum_quiet(c, statistic):
@@ -124,7 +122,7 @@ def cusum_hit(s, c, statistic, converging, noise_known):
     return hit
 
 
-_JIT = jit_together(globals(), ("cusum_reset", "cusum_update", "cusum_statistic",
+_JIT = jit_together(globals(), ("cusum_reset", "cusum_statistic", "cusum_update",
                                 "cusum_quiet",
                                 "cusum_has_baseline", "cusum_deviation", "cusum_baseline",
                                 "cusum_hit"))

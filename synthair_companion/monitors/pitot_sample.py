@@ -186,11 +186,13 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
 
     1. ``stuck`` on the raw reading; no synthetic estimate: NO_ESTIMATE.
     2. The residual r = pitot - synthetic filtered; the suspension reason.
-    3. The GLR window and the CUSUM take r, normalised by glr_sigma and cusum_sigma
-       (both freeze their baselines while suspended or latched).
+    3. The GLR window takes r, normalised by glr_sigma (its baseline frozen while
+       suspended or latched); the CUSUM the samples with a verdict or a latched fault,
+       normalised by cusum_sigma (its baseline frozen while latched).
     4. Suspended (and nothing latched): the lift reference runs without learning, the
-       other criteria restart (``drift`` bridges a gap under a second), the residual's
-       noise learns; return the reason.
+       other criteria restart (``drift`` bridges a gap under a second, the CUSUM one
+       whose only reason is the estimate's sigma), the residual's noise learns; return
+       the reason.
     5. The criteria: high, derivative, low, glr, cusum, lift, dead and jump (after
        lift: they read this sample's lift reference), drift.
     6. Healthy (nothing latched, no abrupt criterion fired): the noise learns.
