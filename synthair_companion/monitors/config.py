@@ -441,10 +441,11 @@ class SubstituteSection(_Strict):
     #: RMS, agree_fraction x range)
     agree_sigmas: Pos = 4.0
     agree_fraction: Pos = 0.03
-    #: an input that does not read its command (criterion ``command``) for this long is
-    #: named [s]: judged only on a command settled for settle_s (a motor or a servo
-    #: follows its command within tenths of a second) and within the commands the
-    #: fit has seen (its mean +- 3 sigma + extrapolate_fraction x range)
+    #: an input that reads outside the fitted values of all its commands of the last
+    #: settle_s (criterion ``command``) for this long is named [s] (a motor or a servo
+    #: follows its command within tenths of a second), judged only where those
+    #: commands lie within the ones the fit has seen (its mean +- 3 sigma +
+    #: extrapolate_fraction x range)
     mismatch_s: Pos = 1.0
     #: off its command this long, the input is a suspect for the vote [s]: longer than
     #: one period of 10 Hz ESC telemetry, whose held reading lags a moving command

@@ -9,7 +9,9 @@ sigma = residual.cusum_sigma [m/s] (the residual's noise as it was 30 s ago wher
 that was lower: a drift does not teach its own sigma); k [sigma]; h [sigma s].
 Weighting by dt makes h independent of the sample rate. The baseline follows r with
 time constant ``baseline_tau_s`` only while both sums are below h/4, so a drift is
-not learnt away; over its first tau seconds it is the running mean. The caller feeds
+not learnt away; over its first tau seconds it is the running mean. It is the
+estimate's bias, and an estimate that converges (its sigma halved: the wind seen in a
+turn) has another: the quiet test then restarts (SIGMA_DROP). The caller feeds
 the samples with a verdict only: a gap under a second between two is bridged, a longer
 one restarts the test (``cusum_update``).
 
@@ -25,10 +27,20 @@ from synthair_companion.monitors.config import CusumSection
 from synthair_companion.monitors.criteria import pmax, pmin
 
 # ---------------------------------------------------------------- state layout
-(S_BASELINE, S_HAVE_BASELINE, S_G_POS, S_G_NEG, S_T, S_LEARNT, S_STATISTIC) = range(7)
-N_STATE = 7  # S_STATISTIC: max(g+, g-) when the criterion last fired (its event's)
+(S_BASELINE, S_HAVE_BASELINE, S_G_POS, S_G_NEG, S_T, S_LEARNT, S_STATISTIC,
+ S_SIGMA, S_SIGMA_NOW) = range(9)
+N_STATE = 9  # S_STATISTIC: max(g+, g-) when the criterion last fired (its event's)
 STATE = {"baseline": S_BASELINE, "have_baseline": S_HAVE_BASELINE, "g_pos": S_G_POS,
-         "g_neg": S_G_NEG, "t": S_T, "learnt": S_LEARNT, "statistic": S_STATISTIC}
+         "g_neg": S_G_NEG, "t": S_T, "learnt": S_LEARNT, "statistic": S_STATISTIC,
+         "sigma": S_SIGMA, "sigma_now": S_SIGMA_NOW}
+
+#: the baseline is the estimate's bias: one learnt while the estimate's own sigma was
+#: more than 1/SIGMA_DROP times what it is now is not the bias of the estimate that has
+#: since converged, and the quiet test restarts (S_SIGMA: that sigma, learnt alike)
+SIGMA_DROP = 0.5
+#: S_SIGMA_NOW: the estimate's sigma low-passed over SIGMA_TAU_S [s] (it rises and
+#: falls by a factor of ten between two GNSS fixes)
+SIGMA_TAU_S = 2.0
 
 # ---------------------------------------------------------------- configuration layout
 C_ENABLED, C_K, C_H, C_TAU, C_TWO_SIDED = range(5)
@@ -66,21 +78,29 @@ def cusum_statistic(s):
     return pmax(s[S_G_POS], s[S_G_NEG])
 
 
-def cusum_update(s, c, t_s, residual, sigma, learn):
+def cusum_update(s, c, t_s, residual, sigma, sigma_est, learn):
     """One sample of the raw residual: the statistic max(g+, g-) [sigma s]; the
-    baseline learns while ``learn`` and both sums are below h/4. A gap under a second
-    since the previous sample is bridged (a one-sample suspension between two GNSS
-    fixes: a restart would relearn the baseline as a running mean from one sample on,
-    and a drift into it); a gap of a second or more restarts the test here."""
-    if s[S_HAVE_BASELINE] != 0.0 and t_s - s[S_T] >= 1.0:
+    baseline learns while ``learn`` and both sums are below h/4. ``sigma``: the
+    residual's [m/s] (residual.cusum_sigma); ``sigma_est``: the estimate's own. A gap
+    under a second since the previous sample is bridged (a one-sample suspension
+    between two GNSS fixes: a restart would relearn the baseline as a running mean from
+    one sample on, and a drift into it); a gap of a second or more restarts the test
+    here, and so does, while it learns and both sums are below h/4, an estimate whose
+    sigma has fallen below SIGMA_DROP of the one its baseline was learnt on."""
+    if s[S_HAVE_BASELINE] != 0.0 and (
+            t_s - s[S_T] >= 1.0
+            or (learn and s[S_SIGMA_NOW] < SIGMA_DROP * s[S_SIGMA]
+                and pmax(s[S_G_POS], s[S_G_NEG]) < c[C_H] / 4)):
         cusum_reset(s)
     if s[S_HAVE_BASELINE] == 0.0:
         s[S_BASELINE], s[S_HAVE_BASELINE], s[S_T] = residual, 1.0, t_s
+        s[S_SIGMA], s[S_SIGMA_NOW] = sigma_est, sigma_est
         return 0.0
     dt = t_s - s[S_T]
     if not dt > 0.0:  # a repeated (or older) time stamp: nothing new
         return cusum_statistic(s)
     s[S_T] = t_s
+    s[S_SIGMA_NOW] += pmin(dt / SIGMA_TAU_S, 1.0) * (sigma_est - s[S_SIGMA_NOW])
     z = (residual - s[S_BASELINE]) / sigma
     k = c[C_K]
     if c[C_TWO_SIDED] != 0.0:
@@ -88,7 +108,9 @@ def cusum_update(s, c, t_s, residual, sigma, learn):
     s[S_G_NEG] = pmax(0.0, s[S_G_NEG] + (-z - k) * dt)
     if learn and pmax(s[S_G_POS], s[S_G_NEG]) < c[C_H] / 4:
         s[S_LEARNT] += dt
-        s[S_BASELINE] += dt / pmin(s[S_LEARNT], c[C_TAU]) * (residual - s[S_BASELINE])
+        w = dt / pmin(s[S_LEARNT], c[C_TAU])
+        s[S_BASELINE] += w * (residual - s[S_BASELINE])
+        s[S_SIGMA] += w * (sigma_est - s[S_SIGMA])
     return cusum_statistic(s)
 
 

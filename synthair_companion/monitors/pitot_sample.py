@@ -229,7 +229,7 @@ def sample(states, configs, buf, t_s, pitot, have_syn, airspeed, sigma, sigma_f,
     s_total = cusum_sigma(rs, rc, t_s, sigma)
     glr_update(gs, gc, buf, t_s, rf, airspeed,
                glr_sigma(rs, rc, sigma_f, floor != 0.0), not judged or faulty)
-    stat = (cusum_update(cs, cc, t_s, r, s_total, judged and not faulty)
+    stat = (cusum_update(cs, cc, t_s, r, s_total, sigma, judged and not faulty)
             if judged or faulty else cusum_statistic(cs))
     dt = t_s - ms[S_PREV_T] if ms[S_HAVE_PREV_T] != 0.0 else 0.0
     ms[S_PREV_T], ms[S_HAVE_PREV_T] = t_s, 1.0

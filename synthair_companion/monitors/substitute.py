@@ -26,9 +26,14 @@ only when it reads the fitted value (within max(``agree_sigmas`` x residual RMS,
 ``agree_fraction`` R)) for the input's recovery time.
 
 The same agreement names a failing input directly (criterion ``command``): a usable
-fit, a command settled for ``settle_s`` within the commands the fit has seen, and a
-reading off the fitted value for ``mismatch_s``. A sensor that reads half, holds its
-value or drops to 0 while its command says otherwise is named whatever the force
+fit, the commands of the last ``settle_s`` within the commands the fit has seen, and a
+reading outside the fitted values of all of them (by the agreement's tolerance) for
+``mismatch_s``. A motor or a servo reaches its command within ``settle_s``, so a
+healthy reading lies among the fitted values of the commands it was given meanwhile,
+however fast they move (a throttle in turbulence moves by more than the tolerance
+every few tenths of a second; judged only on a command held still, a pusher RPM at 0
+went unjudged for 5.8 s on vsqp-transition seed 1). A sensor that reads half, holds
+its value or drops to 0 while its command says otherwise is named whatever the force
 model makes of it (the vote needs the estimate to have left the pitot first).
 """
 
@@ -145,12 +150,12 @@ class CommandFits:
                 self.fits[i] = CommandFit(cfg, span)
         self.ok = [Persistence(rpm_recovery_s), Persistence(rpm_recovery_s),
                    Persistence(skew_recovery_s)]
-        #: the reading off its command (criterion ``command``); the command's value it
-        #: settled at and since when
+        #: the reading off its command (criterion ``command``); each input's commands
+        #: of the last settle_s, (time, value), oldest first
         self.off = [Persistence(cfg.mismatch_s) for _ in range(3)]
         self._off_since: list[float | None] = [None, None, None]
         self._last_t = -math.inf
-        self._settled = [(math.nan, -math.inf)] * 3
+        self._recent: list[list[tuple[float, float]]] = [[], [], []]
 
     @staticmethod
     def reading(i: int, inp: StepInputs) -> float | None:
@@ -187,20 +192,38 @@ class CommandFits:
         return fit.agrees(x, y)
 
     def mismatch(self, i: int, t_s: float, inp: StepInputs) -> bool:
-        """Input ``i`` has read off its settled command for mismatch_s: named."""
+        """Input ``i`` has read off every command of the last settle_s for mismatch_s:
+        named."""
         fit = self.fits[i]
         x = inp.commands[i] if fit is not None and inp.commands is not None else None
-        if x is None:
+        recent = self._recent[i]
+        if x is None or not math.isfinite(x):
+            recent.clear()
             self._off_since[i] = None
             self.off[i].update(t_s, False)
             return False
-        ref, since = self._settled[i]
-        if not abs(x - ref) <= self.cfg.agree_fraction * fit.range:
-            self._settled[i] = (x, t_s)
-            since = t_s
-        judged = (fit.usable() and t_s - since >= self.cfg.settle_s and fit.within(x)
-                  and self.reading(i, inp) is not None)
-        off = judged and not self.agrees(i, inp)
+        if not recent or t_s > recent[-1][0]:
+            recent.append((t_s, x))
+        # keep the newest command at least settle_s old: the window then spans settle_s
+        while len(recent) > 1 and recent[1][0] <= t_s - self.cfg.settle_s:
+            recent.pop(0)
+        y = self.reading(i, inp)
+        judged = (fit is not None and fit.usable() and y is not None
+                  and recent[0][0] <= t_s - self.cfg.settle_s)
+        off = False
+        if judged:
+            lo = min(c for _, c in recent)
+            hi = max(c for _, c in recent)
+            judged = fit.within(lo) and fit.within(hi)
+            if judged and i != SKEW and lo <= 0.0:
+                # a motor commanded off reads below idle; between off and on, no verdict
+                off = hi <= 0.0 and y >= self.idle[i]
+            elif judged:
+                a, b = fit.coefficients
+                tol = max(self.cfg.agree_sigmas * fit.residual_rms,
+                          self.cfg.agree_fraction * fit.range)
+                y_lo, y_hi = sorted((a + b * lo, a + b * hi))
+                off = not y_lo - tol <= y <= y_hi + tol
         if not off:
             self._off_since[i] = None
         elif self._off_since[i] is None:
@@ -209,7 +232,7 @@ class CommandFits:
         return self.off[i].update(t_s, off)
 
     def off_now(self, i: int) -> bool:
-        """Input ``i`` read off its settled command at the last ``mismatch``."""
+        """Input ``i`` read off its recent commands at the last ``mismatch``."""
         return self._off_since[i] is not None
 
     def holding(self, i: int) -> bool:

@@ -254,16 +254,16 @@ def test_a_stuck_accelerometer_axis_is_named_and_readmitted_once_it_moves(flight
 def test_an_rpm_that_reads_half_its_command_is_named_against_the_command(flights):
     """The pusher RPM reads half for 10 s: nothing reads as stopped, so only its
     command says it is wrong: the reading off its command for 0.12 s makes it a suspect
-    input the vote may name, or ``command`` names it once the throttle has settled and
-    the reading stayed off its fit for 1 s while the acceleration followed the command
-    (seeds 1-24: 23 named, 21 by the vote, 2 by ``command``, 20 within 4 s; before the
-    command, none named). The RPM is taken from the fit, and the fault cleared once it
-    reads its command again. This seed: by the vote at 2.4 s; before the GLR's
-    isolation read the ramp's onset (the next test), by ``command``, after the pitot."""
+    input the vote may name, or ``command`` names it once the reading has stayed off
+    the fitted values of its last 0.5 s of commands for 1 s while the acceleration
+    followed the command (seeds 1-24: 24 named within 4 s, 22 by the vote, 2 by
+    ``command``; before the command, none named). The RPM is taken from the fit, and
+    the fault cleared once it reads its command again. This seed: by ``command`` at
+    1.08 s (by the vote at 2.4 s while ``command`` judged only a throttle held still)."""
     tr, est, events = flights[(SCALED_SEED, "rpm-scaled", True)]
     onset = tr["t_s"][0] + RPM_ONSET_S
     end = onset + RPM_FOR_S
-    det, clr = _named_once(events, "rpm_fault", "model_vote", "pusher_rpm")
+    det, clr = _named_once(events, "rpm_fault", "command", "pusher_rpm")
     assert 0.0 <= det.t_s - onset <= 4.0, det.t_s - onset
     assert det.detail["stand_in"]["from"] == "command"
     assert end + 5.0 <= clr.t_s <= end + 6.0
@@ -275,8 +275,8 @@ def test_an_rpm_that_reads_half_its_command_is_not_blamed_on_the_pitot(flights):
     judged the pitot's movement since the two last agreed within half the high
     threshold, by when the estimate had moved most of its way, and blamed the pitot.
     Judged since the fitted ramp's onset, the estimate moved, not the pitot (seeds 1-24:
-    3 flights with a pitot detection, 7 before; seeds 2 and 22, named by ``command``,
-    and 12 still blame the pitot first)."""
+    no flight with a pitot detection; 7 before, 3 while ``command`` judged only a
+    throttle held still)."""
     _, _, events = flights[(SCALED_SEED, "rpm-scaled", True)]
     assert [e for e in events if e.kind == "pitot_fault"] == []
 

@@ -1,5 +1,6 @@
 """The CUSUM across the samples it is not fed (monitors/cusum.py, cusum_update): a gap
-under a second bridged, a longer one a restart."""
+under a second bridged, a longer one a restart; and across an estimate that converges:
+its sigma halved, a quiet test restarts."""
 
 from __future__ import annotations
 
@@ -12,11 +13,12 @@ CC = C.cusum_config(CusumSection())
 SIGMA = 1.0
 
 
-def _feed(s, t0_s, t1_s, r, dt=0.1):
-    """The residual ``r`` every ``dt`` from ``t0_s`` to before ``t1_s``; the statistic."""
+def _feed(s, t0_s, t1_s, r, dt=0.1, sigma_est=0.5, learn=True):
+    """The residual ``r`` every ``dt`` from ``t0_s`` to before ``t1_s``, the estimate's
+    sigma ``sigma_est``; the statistic."""
     stat, n = 0.0, round((t1_s - t0_s) / dt)
     for i in range(n):
-        stat = C.cusum_update(s, CC, t0_s + i * dt, r, SIGMA, True)
+        stat = C.cusum_update(s, CC, t0_s + i * dt, r, SIGMA, sigma_est, learn)
     return stat
 
 
@@ -38,7 +40,7 @@ def test_a_gap_of_a_second_or_more_restarts_from_the_next_sample():
     s = C.cusum_state()
     _feed(s, 0.0, 60.0, -1.0)
     _feed(s, 60.0, 63.0, -4.0)
-    assert C.cusum_update(s, CC, 64.5, -4.0, SIGMA, True) == 0.0
+    assert C.cusum_update(s, CC, 64.5, -4.0, SIGMA, 0.5, True) == 0.0
     assert C.cusum_baseline(s) == -4.0 and C.cusum_statistic(s) == 0.0
 
 
@@ -46,5 +48,35 @@ def test_a_repeated_time_stamp_adds_nothing():
     s = C.cusum_state()
     _feed(s, 0.0, 60.0, -1.0)
     a = _feed(s, 60.0, 61.0, -4.0)
-    assert C.cusum_update(s, CC, 60.9, -40.0, SIGMA, True) == a
+    assert C.cusum_update(s, CC, 60.9, -40.0, SIGMA, 0.5, True) == a
 
+
+
+def test_an_estimate_that_converges_restarts_the_baseline():
+    """The live SITL quadplane (docs/fault-detection.md): a baseline of +1.5 m/s learnt
+    while the estimate's sigma was 0.65 m/s; after a turn the sigma is 0.15 and the
+    healthy residual -1. Kept, the baseline put the deviation at -2.5 m/s (2.5 sigma,
+    past k = 1) and the sum climbed 1.5 per second to a healthy suspect; restarted
+    once the low-passed sigma is below half, it is the new bias."""
+    s = C.cusum_state()
+    _feed(s, 0.0, 12.0, 1.5, sigma_est=0.65)
+    stat = _feed(s, 12.0, 42.0, -1.0, sigma_est=0.15)
+    assert math.isclose(C.cusum_baseline(s), -1.0, abs_tol=0.05)
+    assert stat < 1.0
+    kept = C.cusum_state()  # the same residual with the sigma unchanged: a real drop
+    _feed(kept, 0.0, 12.0, 1.5, sigma_est=0.65)
+    assert _feed(kept, 12.0, 42.0, -1.0, sigma_est=0.65) >= CC[C.C_H]
+
+
+def test_a_sigma_that_falls_during_a_drift_or_a_fault_keeps_the_sums():
+    """Above h/4 (evidence gathered) or while not learning (a fault latched: the
+    baseline is the healthy level recovery compares with) the test is not restarted."""
+    s = C.cusum_state()
+    _feed(s, 0.0, 60.0, -1.0, sigma_est=0.65)
+    a = _feed(s, 60.0, 63.0, -4.0, sigma_est=0.65)  # 2 sigma s per second: 6 > h/4
+    b = _feed(s, 63.0, 70.0, -4.0, sigma_est=0.1)
+    assert b >= a + 2.0 * 6.5 and math.isclose(C.cusum_baseline(s), -1.0, abs_tol=0.15)
+    latched = C.cusum_state()
+    _feed(latched, 0.0, 60.0, -1.0, sigma_est=0.65)
+    _feed(latched, 60.0, 70.0, -6.0, sigma_est=0.1, learn=False)
+    assert math.isclose(C.cusum_baseline(latched), -1.0, abs_tol=0.01)

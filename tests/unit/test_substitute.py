@@ -155,9 +155,21 @@ def test_a_healthy_reading_is_never_named():
                         lambda t: 7000.0 + 300.0 * math.sin(t / 3.0)) is None
 
 
-def test_no_verdict_while_the_command_moves_or_outside_what_the_fit_has_seen():
+def test_a_moving_command_judges_against_its_last_settle_s():
+    """A throttle in turbulence moves by more than the tolerance every few tenths of a
+    second: a healthy motor lagging it by 0.3 s is never named, a sensor at 0 is."""
+    def command(t):
+        return 7000.0 + 300.0 * math.sin(4.0 * t)  # 1200 RPM/s at its fastest
+
+    assert _named_after(_learnt_fits(), 60.0,
+                        lambda t, x: 1000.0 + command(t - 0.3), command) is None
+    after = _named_after(_learnt_fits(), 60.0, lambda t, x: 0.0, command)
+    assert after == pytest.approx(CFG.settle_s + CFG.mismatch_s, abs=0.1)
+
+
+def test_no_verdict_outside_what_the_fit_has_seen():
     fits = _learnt_fits()
-    # a throttle slewing 2000 RPM/s: never settled
+    # a throttle slewing 2000 RPM/s across 5000-9000: mostly beyond the commands seen
     assert _named_after(fits, 60.0, lambda t, x: 500.0,
                         lambda t: 5000.0 + 2000.0 * ((t - 60.0) % 2.0)) is None
     # full throttle, far above the 6700-7300 the fit learnt: no extrapolated verdict
