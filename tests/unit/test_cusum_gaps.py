@@ -52,20 +52,34 @@ def test_a_repeated_time_stamp_adds_nothing():
 
 
 
+def _converge(s, sigma_after):
+    """12 s at +1.5 m/s with the estimate's sigma at 0.65 m/s; then, over 3 s, the
+    residual to -1 and the sigma to ``sigma_after`` (the live trace: 143-146 s); 27 s
+    more. The statistic."""
+    _feed(s, 0.0, 12.0, 1.5, sigma_est=0.65)
+    stat = 0.0
+    for i in range(300):
+        t = 12.0 + 0.1 * i
+        f = min(t - 12.0, 3.0) / 3.0
+        stat = C.cusum_update(s, CC, t, 1.5 - 2.5 * f, SIGMA,
+                              0.65 + (sigma_after - 0.65) * f, True)
+    return stat
+
+
 def test_an_estimate_that_converges_restarts_the_baseline():
     """The live SITL quadplane (docs/fault-detection.md): a baseline of +1.5 m/s learnt
     while the estimate's sigma was 0.65 m/s; after a turn the sigma is 0.15 and the
     healthy residual -1. Kept, the baseline put the deviation at -2.5 m/s (2.5 sigma,
     past k = 1) and the sum climbed 1.5 per second to a healthy suspect; restarted
-    once the low-passed sigma is below half, it is the new bias."""
+    once the low-passed sigma is below half, it is the new bias. (A residual that
+    moves in a tenth of a second passes h/4 before the 2 s low-pass has fallen: then
+    the test is not restarted, docs/fault-detection.md.)"""
     s = C.cusum_state()
-    _feed(s, 0.0, 12.0, 1.5, sigma_est=0.65)
-    stat = _feed(s, 12.0, 42.0, -1.0, sigma_est=0.15)
+    stat = _converge(s, 0.15)
     assert math.isclose(C.cusum_baseline(s), -1.0, abs_tol=0.05)
     assert stat < 1.0
     kept = C.cusum_state()  # the same residual with the sigma unchanged: a real drop
-    _feed(kept, 0.0, 12.0, 1.5, sigma_est=0.65)
-    assert _feed(kept, 12.0, 42.0, -1.0, sigma_est=0.65) >= CC[C.C_H]
+    assert _converge(kept, 0.65) >= CC[C.C_H]
 
 
 def test_a_sigma_that_falls_during_a_drift_or_a_fault_keeps_the_sums():
@@ -80,3 +94,4 @@ def test_a_sigma_that_falls_during_a_drift_or_a_fault_keeps_the_sums():
     _feed(latched, 0.0, 60.0, -1.0, sigma_est=0.65)
     _feed(latched, 60.0, 70.0, -6.0, sigma_est=0.1, learn=False)
     assert math.isclose(C.cusum_baseline(latched), -1.0, abs_tol=0.01)
+
