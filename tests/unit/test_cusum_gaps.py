@@ -51,7 +51,6 @@ def test_a_repeated_time_stamp_adds_nothing():
     assert C.cusum_update(s, CC, 60.9, -40.0, SIGMA, 0.5, True) == a
 
 
-
 def _converge(s, sigma_after):
     """12 s at +1.5 m/s with the estimate's sigma at 0.65 m/s; then, over 3 s, the
     residual to -1 and the sigma to ``sigma_after`` (the live trace: 143-146 s); 27 s
@@ -94,4 +93,3 @@ def test_a_sigma_that_falls_during_a_drift_or_a_fault_keeps_the_sums():
     _feed(latched, 0.0, 60.0, -1.0, sigma_est=0.65)
     _feed(latched, 60.0, 70.0, -6.0, sigma_est=0.1, learn=False)
     assert math.isclose(C.cusum_baseline(latched), -1.0, abs_tol=0.01)
-
