@@ -40,6 +40,7 @@ model makes of it (the vote needs the estimate to have left the pitot first).
 from __future__ import annotations
 
 import math
+from collections import deque
 
 from synthair_companion.core.synchroniser import StepInputs
 from synthair_companion.monitors.config import SubstituteSection
@@ -114,13 +115,18 @@ class CommandFit:
         return (self.fitted_s >= self.cfg.min_fit_s
                 and self.residual_rms <= self.cfg.max_residual_fraction * self.range)
 
+    @property
+    def tolerance(self) -> float:
+        """How far a healthy reading may lie from the fitted value."""
+        return max(self.cfg.agree_sigmas * self.residual_rms,
+                   self.cfg.agree_fraction * self.range)
+
     def agrees(self, x: float | None, y: float | None) -> bool:
         """The reading ``y`` is the fitted value of the command ``x``."""
         if x is None or y is None:
             return False
         a, b = self.coefficients
-        tol = max(self.cfg.agree_sigmas * self.residual_rms, self.cfg.agree_fraction * self.range)
-        return abs(y - (a + b * x)) <= tol
+        return abs(y - (a + b * x)) <= self.tolerance
 
 
 class CommandFits:
@@ -155,7 +161,7 @@ class CommandFits:
         self.off = [Persistence(cfg.mismatch_s) for _ in range(3)]
         self._off_since: list[float | None] = [None, None, None]
         self._last_t = -math.inf
-        self._recent: list[list[tuple[float, float]]] = [[], [], []]
+        self._recent: list[deque[tuple[float, float]]] = [deque(), deque(), deque()]
 
     @staticmethod
     def reading(i: int, inp: StepInputs) -> float | None:
@@ -206,7 +212,7 @@ class CommandFits:
             recent.append((t_s, x))
         # keep the newest command at least settle_s old: the window then spans settle_s
         while len(recent) > 1 and recent[1][0] <= t_s - self.cfg.settle_s:
-            recent.pop(0)
+            recent.popleft()
         y = self.reading(i, inp)
         judged = (fit is not None and fit.usable() and y is not None
                   and recent[0][0] <= t_s - self.cfg.settle_s)
@@ -220,10 +226,8 @@ class CommandFits:
                 off = hi <= 0.0 and y >= self.idle[i]
             elif judged:
                 a, b = fit.coefficients
-                tol = max(self.cfg.agree_sigmas * fit.residual_rms,
-                          self.cfg.agree_fraction * fit.range)
                 y_lo, y_hi = sorted((a + b * lo, a + b * hi))
-                off = not y_lo - tol <= y <= y_hi + tol
+                off = not y_lo - fit.tolerance <= y <= y_hi + fit.tolerance
         if not off:
             self._off_since[i] = None
         elif self._off_since[i] is None:
