@@ -1,7 +1,7 @@
 """``synthair sim``: the built-in simulator and the JSBSim flights (issue 4).
 
     synthair sim SCENARIO --out LOG.tlog [--truth TRUTH.csv] [--fault KIND@T[:PARAM][/DUR]]...
-                 [--seed N] [--duration S] [--udp URL] [--speed X]
+                 [--seed N] [--airframe-seed N] [--duration S] [--udp URL] [--speed X]
 
 Writes a tlog with ArduPilot's message set and a truth CSV, or (``--udp``) streams
 the flight live like a SITL autopilot (``--out`` then records what was sent).
@@ -58,6 +58,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fault", action="append", default=[], metavar="KIND@T[:PARAM]",
                    help="inject a sensor fault (repeatable; kinds below)")
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--airframe-seed", type=int, metavar="N",
+                   help="seed of the truth's perturbed coefficients alone (default: --seed); "
+                   "one airframe seed with two --seed values is one airframe flown twice")
     p.add_argument("--duration", type=float, help="flight duration [s] (scenario default)")
     p.add_argument("--udp", metavar="URL", help="stream live: udpout:HOST:PORT or udpin:HOST:PORT")
     p.add_argument("--speed", type=float, default=1.0,
@@ -103,7 +106,7 @@ def _config(args) -> SimConfig:
         check_output(args.truth, "--truth", [args.out] if args.out is not None else [])
     return SimConfig(args.scenario, seed=args.seed, duration_s=args.duration, faults=faults,
                      perturbation=args.perturbation, perturb_by=args.perturb_by,
-                     wind_mps=args.wind,
+                     airframe_seed=args.airframe_seed, wind_mps=args.wind,
                      wind_from_deg=args.wind_from, turbulence=args.turbulence,
                      truth_wind=args.truth_wind)
 

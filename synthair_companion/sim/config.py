@@ -36,6 +36,10 @@ class SimConfig:
     #: "coefficient": each coefficient its own factor; "term": one per force term
     #: (``vehicles.perturb_model``).
     perturb_by: str = "coefficient"
+    #: Seed of the truth's perturbed coefficients alone (None: ``seed``). The same
+    #: airframe seed with two ``seed`` values is one airframe flown twice (turbulence,
+    #: sensor noise and timing differ): fit on one flight, judge on the other.
+    airframe_seed: int | None = None
     wind_mps: float | None = None
     wind_from_deg: float | None = None
     turbulence: str | None = None

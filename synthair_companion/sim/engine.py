@@ -73,6 +73,9 @@ class Simulation(SimulationOutputs):
         ss = np.random.SeedSequence(int(cfg.seed))
         (r_pert, r_wind, r_imu, r_ahrs, r_gnss, r_pitot, r_esc, r_misc, r_beta,
          r_split) = (np.random.default_rng(s) for s in ss.spawn(10))
+        if cfg.airframe_seed is not None:  # the airframe seed's own first stream
+            r_pert = np.random.default_rng(np.random.SeedSequence(int(cfg.airframe_seed))
+                                           .spawn(1)[0])
         nominal = spec.profile.model
         self.truth_model_section = perturb_model(nominal, cfg.perturbation, r_pert,
                                                  cfg.perturb_by)

@@ -397,3 +397,21 @@ def test_bad_fault_spec_is_a_usage_error(tmp_path):
                  "5", "--quiet"]) == 0
     assert (tmp_path / "ok.tlog").stat().st_size > 10_000
 
+
+
+def test_airframe_seed_is_one_airframe_flown_twice():
+    """``airframe_seed`` draws the truth's coefficients alone: airframe N flown with any
+    flight seed has seed N's coefficients, and the flight seed still sets the flight
+    (its turbulence differs from another flight seed's)."""
+    own = Simulation(SimConfig("vsqp-transition", seed=3))
+    again = Simulation(SimConfig("vsqp-transition", seed=8, airframe_seed=3))
+    assert again.truth_model_section == own.truth_model_section
+    assert again.truth != Simulation(SimConfig("vsqp-transition", seed=8)).truth
+    gusts = []
+    for seed in (8, 9):
+        s = Simulation(SimConfig("vsqp-transition", seed=seed, airframe_seed=3, record=True))
+        steps = s.steps()
+        for _ in range(500):
+            next(steps)
+        gusts.append([r[19:22] for r in s.record])  # the turbulence (wtn, wte, wtd)
+    assert gusts[0] != gusts[1]
