@@ -18,7 +18,7 @@ from pathlib import Path
 
 from synthair_companion.cli import UsageError, check_output
 from synthair_companion.sim.atmosphere import TURBULENCE_W20_MPS
-from synthair_companion.sim.config import SimConfig
+from synthair_companion.sim.config import WIND_CHANGE_S, SimConfig
 from synthair_companion.sim.engine import Simulation
 from synthair_companion.sim.faults_adapter import fault_kinds_help, parse_fault
 from synthair_companion.sim.jsbsim_flight import JsbsimFlight
@@ -67,6 +67,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="live speed-up (default 1 = real time; 0 = as fast as possible)")
     p.add_argument("--wind", type=float, help="steady wind at 50 m [m/s] (scenario default)")
     p.add_argument("--wind-from", type=float, help="wind direction it blows from [deg]")
+    p.add_argument("--wind-change", metavar="T:SPEED:FROM",
+                   help="the steady wind turns into SPEED m/s from FROM deg at T seconds, "
+                   f"over {WIND_CHANGE_S:g} s (built-in scenarios; e.g. 60:6:180 while "
+                   "hovering)")
     p.add_argument("--turbulence", choices=tuple(TURBULENCE_W20_MPS),
                    help="Dryden turbulence level (scenario default)")
     p.add_argument("--perturbation", type=float, default=0.15,
@@ -94,6 +98,17 @@ def _config(args) -> SimConfig:
         raise UsageError("--perturbation must be in [0, 1)")
     if args.wind is not None and args.wind < 0:
         raise UsageError("--wind must be >= 0 m/s")
+    change = None
+    if args.wind_change is not None:
+        try:
+            change = tuple(float(x) for x in args.wind_change.split(":"))
+        except ValueError:
+            change = ()
+        if len(change) != 3 or not change[0] >= 0 or not change[1] >= 0:
+            raise UsageError(f"--wind-change {args.wind_change!r}: T:SPEED:FROM with T >= 0 s "
+                             "and SPEED >= 0 m/s, e.g. 60:6:180")
+        if is_jsbsim_scenario(args.scenario):
+            raise UsageError("--wind-change: built-in scenarios only")
     faults = []
     for f in args.fault:
         try:
@@ -106,7 +121,7 @@ def _config(args) -> SimConfig:
         check_output(args.truth, "--truth", [args.out] if args.out is not None else [])
     return SimConfig(args.scenario, seed=args.seed, duration_s=args.duration, faults=faults,
                      perturbation=args.perturbation, perturb_by=args.perturb_by,
-                     airframe_seed=args.airframe_seed, wind_mps=args.wind,
+                     airframe_seed=args.airframe_seed, wind_mps=args.wind, wind_change=change,
                      wind_from_deg=args.wind_from, turbulence=args.turbulence,
                      truth_wind=args.truth_wind)
 

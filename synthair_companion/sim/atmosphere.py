@@ -124,6 +124,13 @@ class Wind:
         n0 = rng.standard_normal(3)
         self.turb = [su * float(n0[0]), su * float(n0[1]), sw * float(n0[2])]
 
+    def set_steady(self, speed_mps: float, from_deg: float) -> None:
+        """Change the steady wind (the gusts go on)."""
+        self.speed_mps = float(speed_mps)
+        d = math.radians(from_deg)
+        self._dir_n = -math.cos(d)
+        self._dir_e = -math.sin(d)
+
     def steady(self, h_agl_m: float) -> tuple[float, float, float]:
         """Mean wind (NED, m/s) at height ``h_agl_m`` above ground."""
         w = self.speed_mps

@@ -23,6 +23,11 @@ TRUTH_COLUMNS = (
 )
 
 
+#: How long a ``SimConfig.wind_change`` takes [s]: a front or a sea breeze setting in
+#: over seconds, not a step.
+WIND_CHANGE_S = 10.0
+
+
 @dataclass
 class SimConfig:
     """Everything that defines a simulated flight (deterministic given ``seed``)."""
@@ -42,6 +47,9 @@ class SimConfig:
     airframe_seed: int | None = None
     wind_mps: float | None = None
     wind_from_deg: float | None = None
+    #: (t_s, speed_mps, from_deg): the steady wind turns into this one from t_s on,
+    #: linearly over WIND_CHANGE_S (the wind vector blended), e.g. while hovering.
+    wind_change: tuple[float, float, float] | None = None
     turbulence: str | None = None
     dt_s: float = 0.02
     truth_rate_hz: float = 50.0

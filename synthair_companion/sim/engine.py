@@ -41,7 +41,7 @@ import numpy as np
 
 from synthair_companion.sim import sensors as sens
 from synthair_companion.sim.atmosphere import Wind
-from synthair_companion.sim.config import G0, SimConfig
+from synthair_companion.sim.config import G0, WIND_CHANGE_S, SimConfig
 from synthair_companion.sim.control import Autopilot, clip, dcm, wrap_pi
 from synthair_companion.sim.engine_outputs import SimulationOutputs
 from synthair_companion.sim.faults_adapter import make_injector, parse_fault
@@ -84,6 +84,13 @@ class Simulation(SimulationOutputs):
         sc = self.scenario
         dt = self.dt = cfg.dt_s
         self.wind = Wind(sc.wind_mps, sc.wind_from_deg, sc.turbulence, r_wind, dt)
+        self._wind_change = None
+        if cfg.wind_change is not None:  # (t0, from (n, e), to (n, e)) per unit speed
+            t0, spd, frm = cfg.wind_change
+            d0, d1 = math.radians(sc.wind_from_deg), math.radians(frm)
+            self._wind_change = (float(t0), (-sc.wind_mps * math.cos(d0),
+                                             -sc.wind_mps * math.sin(d0)),
+                                 (-spd * math.cos(d1), -spd * math.sin(d1)))
         self.ap = Autopilot(spec, self.nominal)
         ue = cfg.unmodelled_effects
         vib = cfg.has("vibration")
@@ -155,6 +162,18 @@ class Simulation(SimulationOutputs):
         self._esc_hold: tuple | None = None
         self.mah = 0.0
 
+    def _change_wind(self, t: float) -> None:
+        """The steady wind at ``t`` under ``SimConfig.wind_change``: the vector blended
+        from the scenario's to the new one over WIND_CHANGE_S."""
+        t0, (n0, e0), (n1, e1) = self._wind_change
+        if t < t0:
+            return
+        k = min(1.0, (t - t0) / WIND_CHANGE_S)
+        n, e = n0 + k * (n1 - n0), e0 + k * (e1 - e0)
+        self.wind.set_steady(math.hypot(n, e), math.degrees(math.atan2(-e, -n)))
+        if k >= 1.0:
+            self._wind_change = None
+
     def _ctx(self) -> Ctx:
         wm = self.wind.steady(-self.p[2])
         air = self.air_f
@@ -185,6 +204,8 @@ class Simulation(SimulationOutputs):
         m = spec.mass_kg
         p, v, att = self.p, self.v, self.att
         h = -p[2]
+        if self._wind_change is not None:
+            self._change_wind(t)
         wm = self.wind.steady(h)
         wt = self.wind.step(h, self.va_inst)
         wn, we, wd = wm[0] + wt[0], wm[1] + wt[1], wm[2] + wt[2]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import math
 import os
@@ -415,3 +416,36 @@ def test_airframe_seed_is_one_airframe_flown_twice():
             next(steps)
         gusts.append([r[19:22] for r in s.record])  # the turbulence (wtn, wte, wtd)
     assert gusts[0] != gusts[1]
+
+
+def test_wind_change_turns_the_steady_wind_over_its_slew(tmp_path):
+    """``wind_change``: the truth's mean wind is the scenario's before T, the new one
+    from T + WIND_CHANGE_S on, and in between on the straight line between the two;
+    the CLI refuses a malformed change with exit 2."""
+    from synthair_companion.cli import main
+    from synthair_companion.sim.config import WIND_CHANGE_S
+
+    cfg = SimConfig("vsqp-hover-wind", seed=2, duration_s=60.0, wind_mps=8.0,
+                    wind_from_deg=0.0, turbulence="none", truth_wind="mean",
+                    wind_change=(20.0, 4.0, 90.0))
+    simulate_to_files(cfg, tmp_path / "w.tlog", tmp_path / "w.csv")
+    rows = list(csv.DictReader(open(tmp_path / "w.csv")))
+    t0 = float(rows[0]["t_s"])
+
+    def wind_at(t: float) -> tuple[float, float]:
+        r = min(rows, key=lambda r: abs(float(r["t_s"]) - t0 - t))
+        return float(r["wind_n_mps"]), float(r["wind_e_mps"])
+
+    # from the north (blowing south) at 8, then from the east (blowing west) at 4; the
+    # shear scales both by the same factor at one height, so compare directions and
+    # the ratio of the speeds
+    n0, e0 = wind_at(15.0)
+    n1, e1 = wind_at(20.0 + WIND_CHANGE_S + 5.0)
+    nm, em = wind_at(20.0 + WIND_CHANGE_S / 2)
+    assert n0 < -5.0 and abs(e0) < 1e-6
+    assert e1 < -2.0 and abs(n1) < 1e-6
+    assert math.hypot(n0, e0) / math.hypot(n1, e1) == pytest.approx(2.0, rel=0.15)
+    assert nm == pytest.approx(n0 / 2, rel=0.2) and em == pytest.approx(e1 / 2, rel=0.2)
+    for bad in ("20:4", "x:4:90", "-1:4:90"):
+        assert main(["sim", "vsqp-hover-wind", "--out", str(tmp_path / "b.tlog"),
+                     f"--wind-change={bad}", "--quiet"]) == 2
