@@ -18,6 +18,12 @@ stopped (``wing_borne_from``): while they carry it, a skew held at 0 is hardly w
 (issue 17): the right kind within 4 s, no pitot detection, the RMS within 1.5 m/s.
 Default seeds 1-24 (1-12 are the issue's, 13-24 held out), four faults: about 4 min on
 two cores.
+
+``--fitted``: each seed's airframe is identified first, as its user would (``synthair
+fit`` with the ``vsqp`` template on a healthy flight of the same airframe, flight seed
+1000 + N), and both of its flights are processed with that profile instead of the
+template: the filter's own error is then that of an identified model (issue 19), not
+of a +-15 % one.
 """
 
 from __future__ import annotations
@@ -33,9 +39,11 @@ import numpy as np
 
 from synthair_companion.evaluation.truth import at, phase_at, read_truth
 from synthair_companion.faults import parse_fault
+from synthair_companion.fitting import fit, load_samples
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
+from synthair_companion.settings.toml_write import dumps
 from synthair_companion.sim import SimConfig, simulate_to_files
 
 SCENARIO = "vsqp-transition"
@@ -58,13 +66,26 @@ def wing_borne_from(results, onset: float, prof) -> float | None:
     return None
 
 
-def fly(job: tuple[str, int, str]) -> dict:
-    spec, seed, tmp = job
+def identify(job: tuple[int, str]) -> str:
+    """Fit the ``vsqp`` template to a healthy flight of airframe ``seed`` (flight seed
+    1000 + seed); the fitted profile's path."""
+    seed, tmp = job
+    tlog = Path(tmp) / f"fit-{seed}.tlog"
+    simulate_to_files(SimConfig(SCENARIO, seed=1000 + seed, airframe_seed=seed), tlog, None)
+    template = load_profile("vsqp")
+    out = Path(tmp) / f"fitted-{seed}.toml"
+    out.write_text(dumps(fit(load_samples(tlog, template)[0], template).profile
+                         .model_dump(exclude_none=True)))
+    return str(out)
+
+
+def fly(job: tuple[str, int, str, str]) -> dict:
+    spec, seed, tmp, profile = job
     fault = parse_fault(spec)
     tlog = Path(tmp) / f"{seed}-{spec.replace('/', '_')}.tlog"
     truth = tlog.with_suffix(".csv")
     simulate_to_files(SimConfig(SCENARIO, seed=seed, faults=[spec]), tlog, truth)
-    prof = load_profile("vsqp")
+    prof = load_profile(profile)
     mp = MonitoredPipeline(prof)
     run = process_tlog(tlog, prof, pipeline=mp, parallel=False)
     tr = read_truth(truth)
@@ -112,16 +133,23 @@ def main(argv: list[str] | None = None) -> int:
                                                     "hover-rpm-zero@50/10",
                                                     "accel-x-bias@120:2/10"])
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--fitted", action="store_true",
+                    help="process each seed with its airframe's fitted profile (docstring)")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        jobs = [(f, s, tmp) for f in args.faults for s in args.seeds]
         with multiprocessing.get_context("fork").Pool(args.jobs) as pool:
+            profiles = dict.fromkeys(args.seeds, "vsqp")
+            if args.fitted:
+                fitted = pool.map(identify, [(s, tmp) for s in args.seeds])
+                profiles = dict(zip(args.seeds, fitted, strict=True))
+            jobs = [(f, s, tmp, profiles[s]) for f in args.faults for s in args.seeds]
             out = list(pool.imap(fly, jobs))
     for spec in args.faults:
         rows = [r for r in out if r["spec"] == spec]
         want = EXPECTED.get(rows[0]["target"], "?")
-        print(f"\n{spec} on {SCENARIO}, seeds {args.seeds[0]}-{args.seeds[-1]}")
+        print(f"\n{spec} on {SCENARIO}, seeds {args.seeds[0]}-{args.seeds[-1]}"
+              + (", each airframe's fitted profile" if args.fitted else ""))
         print(" seed  first event                              after [s]  pitot  RMS [m/s]"
               "  healthy")
         for r in rows:

@@ -19,6 +19,10 @@ BENCHES = [
     ("pitot events on the ground, every scenario, seeds 1-12", ["bench_ground_verdicts.py"]),
     ("model-input faults isolated, not blamed on the pitot, seeds 1-24",
      ["bench_isolation.py"]),
+    ("the same with each airframe identified by `synthair fit`",
+     ["bench_isolation.py", "--fitted", "--faults", "rpm-zero@120/10", "skew-stuck@60"]),
+    ("`synthair fit` on 12 simulated airframes, judged on another flight of each",
+     ["../tools/fit_accuracy.py", "--jobs", "2"]),
     ("hostile input: the real flight at 4x under attack, against issue 18's budget",
      ["../tools/hostile.py"]),
 ]
