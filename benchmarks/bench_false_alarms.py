@@ -18,6 +18,9 @@ Defaults: fixed wing, quadplane and VSQP in light and moderate Dryden turbulence
 flights of 1 h for each of seeds 31-38 (40 h); the tests fly seeds 1-24. ``--config``: a
 service config TOML whose ``[monitors]`` replace the defaults (as
 ``tools/detection_table.py --config``), to weigh a threshold before shipping it.
+``--fitted``: a vehicle whose profile has a force model by default (the VSQP) flies
+each seed's airframe identified first (``airframes.py``: ``synthair fit`` on a healthy
+flight of it), as its user would; the others keep their profile.
 """
 
 from __future__ import annotations
@@ -32,6 +35,8 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from airframes import identified_profile
 
 from synthair_companion.monitors.config import MonitorsSection
 from synthair_companion.monitors.runner import MonitoredPipeline
@@ -83,8 +88,8 @@ def poisson_upper(n: int, conf: float = 0.95) -> float:
     return hi
 
 
-def fly(job: tuple[str, str, int, float, MonitorsSection | None]) -> Flight:
-    scenario, turbulence, seed, hours, monitors = job
+def fly(job: tuple[str, str, int, float, MonitorsSection | None, bool]) -> Flight:
+    scenario, turbulence, seed, hours, monitors, fitted = job
     out = Flight(scenario, turbulence, seed, hours)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
@@ -92,6 +97,10 @@ def fly(job: tuple[str, str, int, float, MonitorsSection | None]) -> Flight:
         simulate_to_files(SimConfig(scenario, seed=seed, duration_s=3600.0 * hours,
                                     turbulence=turbulence), tlog)
         profile = load_profile(PROFILE_OF[build_scenario(scenario).vehicle])
+        if fitted and profile.estimator_name(None) == "force-model":
+            profile = load_profile(str(identified_profile(
+                scenario, seed, PROFILE_OF[build_scenario(scenario).vehicle], tmp,
+                turbulence)))
         mp = MonitoredPipeline(profile, cfg=monitors)
         pm = mp.pitot
         sample = pm.sample
@@ -125,6 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", type=Path,
                     help="service config TOML: its [monitors] replace the defaults")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--fitted", action="store_true",
+                    help="fly the force-model vehicles' airframes identified first (docstring)")
     args = ap.parse_args(argv)
     monitors = load_config(args.config)[1].monitors if args.config else None
     pairs = [f.split(":", 1) if ":" in f else (f, "") for f in args.flights]
@@ -134,11 +145,12 @@ def main(argv: list[str] | None = None) -> int:
         if turb and turb not in TURBULENCE_W20_MPS:
             ap.error(f"--flights: unknown turbulence {turb!r} "
                      f"(known: {', '.join(TURBULENCE_W20_MPS)})")
-    jobs = [(sc, turb or build_scenario(sc).turbulence, seed, args.hours, monitors)
-            for sc, turb in pairs for seed in args.seeds]
+    jobs = [(sc, turb or build_scenario(sc).turbulence, seed, args.hours, monitors,
+             args.fitted) for sc, turb in pairs for seed in args.seeds]
     print(f"bench_false_alarms: {len(jobs)} healthy flights of {args.hours:g} h "
           f"({', '.join(args.flights)}; seeds {' '.join(map(str, args.seeds))}) "
-          f"on {args.jobs} processes", flush=True)
+          f"on {args.jobs} processes" + ("; force-model airframes identified first"
+                                         if args.fitted else ""), flush=True)
     t0 = time.perf_counter()
     flights: list[Flight] = []
     if args.jobs > 1 and "fork" in multiprocessing.get_all_start_methods():

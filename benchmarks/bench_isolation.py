@@ -36,14 +36,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from airframes import identified_profile
 
 from synthair_companion.evaluation.truth import at, phase_at, read_truth
 from synthair_companion.faults import parse_fault
-from synthair_companion.fitting import fit, load_samples
 from synthair_companion.monitors.runner import MonitoredPipeline
 from synthair_companion.offline import process_tlog
 from synthair_companion.settings.profile import load_profile
-from synthair_companion.settings.toml_write import dumps
 from synthair_companion.sim import SimConfig, simulate_to_files
 
 SCENARIO = "vsqp-transition"
@@ -67,16 +66,8 @@ def wing_borne_from(results, onset: float, prof) -> float | None:
 
 
 def identify(job: tuple[int, str]) -> str:
-    """Fit the ``vsqp`` template to a healthy flight of airframe ``seed`` (flight seed
-    1000 + seed); the fitted profile's path."""
     seed, tmp = job
-    tlog = Path(tmp) / f"fit-{seed}.tlog"
-    simulate_to_files(SimConfig(SCENARIO, seed=1000 + seed, airframe_seed=seed), tlog, None)
-    template = load_profile("vsqp")
-    out = Path(tmp) / f"fitted-{seed}.toml"
-    out.write_text(dumps(fit(load_samples(tlog, template)[0], template).profile
-                         .model_dump(exclude_none=True)))
-    return str(out)
+    return str(identified_profile(SCENARIO, seed, "vsqp", tmp))
 
 
 def fly(job: tuple[str, int, str, str]) -> dict:

@@ -11,10 +11,10 @@ with those coefficients, V_pitot,k the pitot's; the prior theta_i ~ N(1, p^2) sa
 template is good to about p (``prior``) and holds the terms the flight does not excite
 (paper Section IV's coefficients are wind-tunnel values of one airframe; a user's is
 within tens of percent). Why output error: regressing the measured specific force on
-an air velocity has errors in the variables, since nothing but the model itself sees
-the angle of attack that turbulence moves by degrees. On a simulated VSQP that fit
-turned the lift slope's sign. The filter, run with each theta, is the estimator the
-service deploys, so J measures what the fit is for.
+an air velocity has errors in the variables (nothing but the model itself sees the
+angle of attack that turbulence moves by degrees), which biases the alpha terms
+toward zero. The filter, run with each theta, is the estimator the service deploys,
+so J measures what the fit is for.
 
 * s^2 is the template run's residual variance times its integrated autocorrelation
   time in rows, so rows that move together count as the independent samples they are
@@ -164,8 +164,7 @@ def airspeed_run(samples: list[S.Sample], profile: Profile, estimator: str) -> n
 def _rms(run: np.ndarray, rows: np.ndarray) -> float:
     if len(rows) == 0:
         return math.nan
-    e = run[rows, 1] - run[rows, 2]
-    e = np.where(np.isfinite(e), e, NONFINITE_RESIDUAL_MPS)
+    e = _finite(run[rows, 1] - run[rows, 2])
     return float(np.sqrt(np.mean(e * e)))
 
 

@@ -85,7 +85,7 @@ class Simulation(SimulationOutputs):
         dt = self.dt = cfg.dt_s
         self.wind = Wind(sc.wind_mps, sc.wind_from_deg, sc.turbulence, r_wind, dt)
         self._wind_change = None
-        if cfg.wind_change is not None:  # (t0, from (n, e), to (n, e)) per unit speed
+        if cfg.wind_change is not None:  # (t0, the steady wind (n, e) before, after)
             t0, spd, frm = cfg.wind_change
             d0, d1 = math.radians(sc.wind_from_deg), math.radians(frm)
             self._wind_change = (float(t0), (-sc.wind_mps * math.cos(d0),
