@@ -139,12 +139,14 @@ def load_samples(path: str | Path, profile: Profile, start_s: float | None = Non
 
 
 #: Columns of :func:`airspeed_run`.
-RUN_COLUMNS = ("rx_s", "airspeed", "pitot", "valid", "innovation_az", "hover_rpm")
+RUN_COLUMNS = ("rx_s", "airspeed", "pitot", "valid", "innovation_az", "hover_rpm",
+               "model_rows")
 
 
 def airspeed_run(samples: list[S.Sample], profile: Profile, estimator: str) -> np.ndarray:
     """RUN_COLUMNS per filter step: the estimated airspeed, the pitot TAS (NaN without
-    one), valid (0/1), the a_z model innovation [m/s^2] (NaN without) and the hover RPM."""
+    one), valid (0/1), the a_z model innovation [m/s^2] (NaN without), the hover RPM and
+    whether any model row was fused (0/1)."""
     pipe = Pipeline(profile, estimator)
     feed = pipe.feed
     rows = []
@@ -157,7 +159,8 @@ def airspeed_run(samples: list[S.Sample], profile: Profile, estimator: str) -> n
                 rows.append((r.rx_s, r.airspeed_mps,
                              math.nan if r.pitot_tas_mps is None else r.pitot_tas_mps,
                              1.0 if r.valid else 0.0, math.nan if iz is None else iz[0],
-                             0.0 if h is None else h))
+                             0.0 if h is None else h,
+                             1.0 if any(u.startswith("accel_") for u in r.used) else 0.0))
     return np.array(rows, dtype=float).reshape(-1, len(RUN_COLUMNS))
 
 
@@ -254,6 +257,9 @@ def fit(samples: list[S.Sample], template: Profile, prior: float = DEFAULT_PRIOR
     rows, held, hover = _rows(base, block_s, hold_out_every,
                               template.model.hover.min_rpm if template.model.hover else None)
     fit_s = len(rows) * ROW_SPACING_S
+    if len(rows) and not base[rows, 6].any():
+        raise FitRefused("the force model was never evaluated: the log lacks the inputs the "
+                         "profile's [inputs] name for it (RPM, skew)")
     if fit_s < MIN_FIT_DURATION_S:
         raise FitRefused(
             f"only {fit_s:.0f} s of flight with the pitot above {MIN_FIT_AIRSPEED_MPS:g} m/s "

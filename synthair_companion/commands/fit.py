@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
         fitted = fitted.model_copy(update={"default_estimator": "force-model"})
         why = f"force-model: it beats the kinematic estimator on the {part}"
     else:
-        why = (f"{fitted.default_estimator}, the template's: the kinematic estimator is "
+        why = (f"{fitted.estimator_name(None)}, the template's: the kinematic estimator is "
                f"better on the {part}")
     header = (f"Profile {template.vehicle.name!r} with force-model coefficients identified by\n"
               f"`synthair fit` from {args.log.name} (prior {args.prior:g}; airspeed RMS on\n"

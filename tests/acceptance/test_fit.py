@@ -12,6 +12,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from conftest import ALFA
 
 from synthair_companion.cli import main
 from synthair_companion.fitting import FitRefused, coefficients, fit, load_samples
@@ -111,6 +112,15 @@ def test_fit_refuses_a_flight_without_airspeed(tmp_path, capsys):
                  "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "cannot fit" in err and "pitot above 5 m/s" in err
+    assert not (tmp_path / "x.toml").exists()
+
+
+def test_fit_refuses_a_log_without_the_models_inputs(tmp_path, capsys):
+    """The real fixed-wing flight has no hover rotors, pusher ESC or skew: the VSQP
+    template's model is never evaluated on it."""
+    assert main(["fit", str(ALFA), "--profile", "vsqp", "--out", str(tmp_path / "x.toml"),
+                 "--quiet"]) == 2
+    assert "the force model was never evaluated" in capsys.readouterr().err
     assert not (tmp_path / "x.toml").exists()
 
 
