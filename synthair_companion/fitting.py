@@ -194,7 +194,6 @@ class FitResult:
     sigma: np.ndarray  # posterior 1-sigma of theta
     excited: np.ndarray  # bool per coefficient
     prior: float
-    fit_rows: int
     n_eff: float
     fit_s: float  # seconds of fit rows
     held_s: float  # seconds of held-out rows
@@ -309,7 +308,7 @@ def fit(samples: list[S.Sample], template: Profile, prior: float = DEFAULT_PRIOR
     rms = {part: {"template": _rms(base, r), "fitted": _rms(fit_run, r),
                   "kinematic": _rms(kin, r)}
            for part, r in (("fit", rows), ("held", held))}
-    return FitResult(fitted, coefs, theta, sigma, excited, prior, len(rows), n_eff,
+    return FitResult(fitted, coefs, theta, sigma, excited, prior, n_eff,
                      fit_s, len(held) * ROW_SPACING_S, len(hover) * ROW_SPACING_S,
                      runs[0] + 2, rms)
 
